@@ -1,0 +1,1 @@
+"""Maintenance policies for ScaraCurrent-v0: SB3 training, baselines, the oracle, evaluation."""

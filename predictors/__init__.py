@@ -1,0 +1,1 @@
+"""State estimators on joint currents: filters, datasets, recurrent models, Bayesian optimisation."""
