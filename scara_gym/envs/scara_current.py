@@ -1,0 +1,643 @@
+"""ScaraCurrent-v0: a MuJoCo SCARA robot observed through the stator currents of its joint motors."""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass, replace
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from scara_gym.envs.maintenance import (
+    ACTION_MAINTAIN,
+    MaintenanceConfig,
+    RewardWeights,
+)
+from scara_gym.faults.config import FaultConfig
+from scara_gym.faults.obstruction import (
+    JOINT_NAMES,
+    NO_OBSTRUCTION_INFO,
+    Obstruction,
+    draw_obstructions,
+    joint_index,
+)
+from scara_gym.faults.sensor_faults import FAULT_KINDS, PHASE_NAMES, SensorFault, draw_sensor_fault
+from scara_gym.faults.wear import WearConfig, WearState
+from scara_gym.mechanics.robot import N_JOINTS, Mechanics, RobotParams, model_path
+from scara_gym.motor.pmsm import MotorBank, scale_drive
+from scara_gym.program.cycle import CycleProgram, ProgramParams, ProgramRunner
+from scara_gym.sensors.current_sensor import SENSOR_MODES, CurrentSensorBank, SensorFaultState
+from scara_gym.sensors.hall import HALL_PRESETS, ADCParams, HallSensorParams, RMSTransducerParams
+from scara_gym.servo.drive_loops import ServoBank, ServoParams
+
+SCENARIOS = {
+    # name: (speed setting, joint with a reaction force or None)
+    "S1": (0.03, None),
+    "S2": (0.03, "J2"),
+    "S3": (0.03, "J4"),
+    "S4": (0.06, None),
+    "S5": (0.06, "J2"),
+    "S6": (0.06, "J4"),
+}
+OPTION_KEYS = ("scenario", "payload_kg", "speed", "obstruction", "wear", "demag", "sensor_fault")
+STATE_LABELS = ("healthy", "worn", "obstructed", "maintenance")
+SCENARIO_REACTION_FRACTION = (
+    0.3  # the study's reaction force, as a share of the joint's rated torque
+)
+CONTACT_OBSTACLE_POSITION_M = np.array(
+    [0.33, 0.06, 0.16]
+)  # centre of the box, on the transfer path
+
+
+@dataclass(frozen=True)
+class RandomizationRanges:
+    """Per-episode spread of a robot of the class when ``randomize=True`` (uniform draws)."""
+
+    payload_kg: tuple[float, float] = (0.0, 4.0)
+    friction_scale: tuple[float, float] = (0.8, 1.25)
+    flux_scale: tuple[float, float] = (0.97, 1.03)
+    rotor_inertia_scale: tuple[float, float] = (0.9, 1.1)
+    resistance_scale: tuple[float, float] = (0.9, 1.1)
+
+
+class ScaraCurrentEnv(gym.Env):
+    """A four-axis SCARA doing pick-and-place, seen through its motors' stator currents.
+
+    Each step is one decision period (``decision_period`` s, default 1 s): the program runs the
+    pick-and-place cycle at the speed the action selects, the drives' servo loops and the
+    MuJoCo mechanics run at ``physics_rate`` (960 Hz, an integer multiple of the ADC rate), the
+    PMSM model turns joint torques into phase currents and the Hall sensors + PLC ADC sample
+    them at ``adc_rate``.
+
+    ## Action space
+    ``Discrete(3)``: ``0`` run at the nominal speed, ``1`` slow down, ``2`` flag maintenance
+    (the robot stops for ``maintenance.downtime_s``; wear is restored and obstructions and
+    sensor faults are cleared; flagging a healthy robot is a false alarm at the same cost).
+    Actions during a maintenance stop are ignored.
+
+    ## Observation space
+    ``Dict``:
+
+    * ``"currents"``: float32 (``decision_period * adc_rate``, channels) raw sensor samples of
+      the last period [A]; channels per ``sensor_mode``: ``"rms"`` 4 (``J1_rms``…), ``"abc"``
+      12 (``J1_a, J1_b, J1_c, …``), ``"dq"`` 8 (``J1_d, J1_q, …``); see ``channel_names``.
+    * ``"speed"``: float32 (1,), the speed setting (fraction of each joint's maximum speed).
+    * ``"maintenance"``: float32 (1,), remaining downtime [s].
+
+    ## Reward
+    ``throughput_per_cycle`` * cycles completed this step, minus ``maintenance_cost`` when a
+    maintenance starts, minus ``failure_cost`` on failure; the parts are in
+    ``info["reward_terms"]``. Failure (``terminated=True``) when a joint's wear reaches the
+    threshold or a drive saturates its current for ``faults.overcurrent_s``.
+
+    ## Info (ground truth, never in the observation)
+    ``state`` (a scenario name, else one of ``healthy``, ``worn``, ``obstructed``,
+    ``maintenance``), ``health`` (4,) wear in [0, 1], ``obstruction`` (dict), ``sensor_fault``,
+    ``cycles_done``, ``reward_terms``, ``failure_reason`` (``None``, ``"wear:J2"``,
+    ``"overcurrent:J1"``), ``maintenances``, ``false_alarms``, ``sim_time_s``, and per ADC sample
+    of the period: ``sample_times_s`` (samples,), ``joint_torque`` (samples, 4) [N·m; N for J3],
+    ``joint_position`` [rad; m], ``joint_velocity`` [rad/s; m/s], ``motor_current_q`` [A].
+
+    ## Reset options
+    ``scenario``: ``"S1"``…``"S6"``, the study's states ({no reaction force, on J2, on J4} x
+    {V = 3 %, 6 %}) with every fault process off; ``payload_kg`` (0–4); ``speed`` (nominal
+    speed, (0, 1]); ``obstruction``: ``{"joint": "J2", "magnitude": N·m, "onset_s": 0,
+    "duration_s": inf, "kind": "reaction"|"contact"}``; ``wear``: ``{"J1": 0.5, …}``;
+    ``demag``: ``{"J2": 0.2, …}`` (fractional loss of Psi_f); ``sensor_fault``:
+    ``{"kind": "drift"|"dropout", "joint": "J1", "phase": "a", "onset_s": 0,
+    "drift_rate_a_per_s": 0.01}``.
+
+    ## Arguments
+    ``sensor_mode`` (``"rms"``, ``"abc"``, ``"dq"``), ``adc_rate`` [Hz], ``physics_rate`` [Hz],
+    ``decision_period`` [s], ``payload_kg``, ``randomize`` (spread of :class:`RandomizationRanges`
+    per episode, including each sensor's gain and offset errors), ``ideal_sensor`` (every sensor
+    error off), ``sensor`` (``"closed_loop"``, ``"open_loop"`` or a :class:`HallSensorParams`),
+    ``faults`` (``True`` for the default :class:`FaultConfig`, ``False`` for none, or a config),
+    ``maintenance`` (:class:`MaintenanceConfig`), ``reward`` (:class:`RewardWeights`),
+    ``program``, ``robot``, ``servo``, ``adc`` parameter dataclasses, ``render_mode``
+    (``"rgb_array"`` or ``"human"``), ``width``, ``height``, ``camera_name``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
+
+    def __init__(
+        self,
+        sensor_mode: str = "rms",
+        adc_rate: float = 240.0,
+        physics_rate: float = 960.0,
+        decision_period: float = 1.0,
+        payload_kg: float = 2.0,
+        randomize: bool = False,
+        ideal_sensor: bool = False,
+        sensor: str | HallSensorParams = "closed_loop",
+        faults: bool | FaultConfig = True,
+        maintenance: MaintenanceConfig | None = None,
+        reward: RewardWeights | None = None,
+        program: ProgramParams | None = None,
+        robot: RobotParams | None = None,
+        servo: ServoParams | None = None,
+        adc: ADCParams | None = None,
+        randomization: RandomizationRanges | None = None,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        camera_name: str = "overview",
+    ) -> None:
+        if sensor_mode not in SENSOR_MODES:
+            raise ValueError(f"sensor_mode must be one of {SENSOR_MODES}, got {sensor_mode!r}")
+        for name, value in (
+            ("adc_rate", adc_rate),
+            ("physics_rate", physics_rate),
+            ("decision_period", decision_period),
+        ):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value}")
+        decimation = physics_rate / adc_rate
+        if abs(decimation - round(decimation)) > 1e-9 or round(decimation) < 2:
+            raise ValueError(
+                f"physics_rate must be an integer multiple (>= 2) of adc_rate, got {physics_rate} / {adc_rate}"
+            )
+        samples = decision_period * adc_rate
+        if abs(samples - round(samples)) > 1e-9 or round(samples) < 1:
+            raise ValueError(
+                f"decision_period * adc_rate must be a whole number of samples (>= 1), got {samples}"
+            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        if isinstance(sensor, str):
+            if sensor not in HALL_PRESETS:
+                raise ValueError(
+                    f"sensor must be one of {tuple(HALL_PRESETS)} or HallSensorParams, got {sensor!r}"
+                )
+            sensor = HALL_PRESETS[sensor]()
+        self.metadata = {**self.metadata, "render_fps": max(1, int(round(1.0 / decision_period)))}
+
+        self.sensor_mode = sensor_mode
+        self.adc_rate = float(adc_rate)
+        self.physics_rate = float(physics_rate)
+        self.decision_period = float(decision_period)
+        self.samples_per_step = int(round(samples))
+        self.decimation = int(round(decimation))
+        self.physics_steps = self.samples_per_step * self.decimation
+        self.physics_dt = 1.0 / self.physics_rate
+        self._sample_rows = np.arange(self.decimation - 1, self.physics_steps, self.decimation)
+        self.randomize = bool(randomize)
+        self.fault_config = FaultConfig() if faults is True else (faults or None)
+        self.maintenance_config = maintenance or MaintenanceConfig()
+        self.reward_weights = reward or RewardWeights()
+        self.program_params = program or ProgramParams()
+        self.randomization = randomization or RandomizationRanges()
+        base_robot = robot or RobotParams()
+        self.robot_params = replace(
+            base_robot, payload_kg=payload_kg, physics_rate_hz=self.physics_rate
+        )
+        self.servo_params = servo or ServoParams()
+
+        self.model = mujoco.MjModel.from_xml_path(model_path())
+        self.data = mujoco.MjData(self.model)
+        self.mechanics = Mechanics(self.model, self.data, self.robot_params)
+        max_speed = np.array([d.max_joint_speed for d in self.robot_params.drives])
+        self.program = CycleProgram(self.program_params, max_speed)
+        self.runner = ProgramRunner(self.program)
+        self.sensors = CurrentSensorBank(
+            sensor_mode,
+            sensor,
+            adc or ADCParams(),
+            RMSTransducerParams(),
+            N_JOINTS,
+            1.0 / self.adc_rate,
+            ideal=ideal_sensor,
+        )
+        self._fixed_unit_rng_seed = (
+            0  # the sensor errors of the one unit a non-randomised robot has
+        )
+        self.servo = self._tune_servo()
+        self.motors = MotorBank(self.robot_params.drives, self.physics_dt)
+        self.rated_joint_force = np.array(
+            [
+                d.motor.rated_torque_nm * d.transmission.ratio * d.transmission.efficiency
+                for d in self.robot_params.drives
+            ]
+        )
+        wear_config = (
+            self.fault_config.wear if self.fault_config and self.fault_config.wear else WearConfig()
+        )
+        self.wear = WearState(wear_config, N_JOINTS)
+        self.sensor_fault_state = SensorFaultState()
+
+        bound = self.sensors.bound_a
+        self.channel_names = self.sensors.channel_names
+        self.action_space = spaces.Discrete(3)
+        self.observation_space = spaces.Dict(
+            {
+                "currents": spaces.Box(
+                    -bound, bound, (self.samples_per_step, self.sensors.n_channels), np.float32
+                ),
+                "speed": spaces.Box(0.0, 1.0, (1,), np.float32),
+                "maintenance": spaces.Box(
+                    0.0, self.maintenance_config.downtime_s, (1,), np.float32
+                ),
+            }
+        )
+        self.render_mode = render_mode
+        self.width, self.height, self.camera_name = width, height, camera_name
+        self._renderer = None
+        self._warned_headless = False
+        self._episode_ready = False
+
+    # ----------------------------------------------------------------------------- set-up
+    def _tune_servo(self) -> ServoBank:
+        """Gains and feedforward from the drive's nominal model of the robot at home."""
+        mech = self.mechanics
+        nominal = self.servo_params.nominal_payload_kg
+        mech.set_payload(nominal)
+        mech.reset(self.program.home)
+        inertia = mech.joint_inertia()
+        gravity = mech.gravity_force()
+        mech.set_payload(self.robot_params.payload_kg)
+        servo = ServoBank(self.servo_params, inertia, mech.base_viscous, mech.base_coulomb, gravity)
+        mech.set_servo_gains(servo.kp, servo.kv)
+        return servo
+
+    def _draw_robot(self, payload_kg: float) -> None:
+        """This episode's robot of the class: payload, friction and motor constants."""
+        rng, r = self.np_random, self.randomization
+        drives = self.robot_params.drives
+        self.friction_scale = np.ones(N_JOINTS)
+        if self.randomize:
+            payload_kg = rng.uniform(*r.payload_kg)
+            self.friction_scale = rng.uniform(*r.friction_scale, N_JOINTS)
+            drives = tuple(
+                scale_drive(
+                    d,
+                    flux_linkage_wb=d.motor.flux_linkage_wb * rng.uniform(*r.flux_scale),
+                    rotor_inertia_kgm2=d.motor.rotor_inertia_kgm2
+                    * rng.uniform(*r.rotor_inertia_scale),
+                    stator_resistance_ohm=d.motor.stator_resistance_ohm
+                    * rng.uniform(*r.resistance_scale),
+                )
+                for d in drives
+            )
+        self.payload_kg = float(payload_kg)
+        self.drives = drives
+        self.motors = MotorBank(drives, self.physics_dt)
+        self.model.dof_armature[:N_JOINTS] = self.motors.armature[:, 0]
+        self.mechanics.set_payload(self.payload_kg)
+        if self.randomize:
+            self.sensors.reset(rng)
+        else:
+            self.sensors.reset(np.random.default_rng(self._fixed_unit_rng_seed))
+
+    # ----------------------------------------------------------------------------- gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - set(OPTION_KEYS)
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {sorted(unknown)}; valid options are {OPTION_KEYS}"
+            )
+        rng = self.np_random
+        self.scenario = options.get("scenario")
+        if self.scenario is not None and self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {tuple(SCENARIOS)}, got {self.scenario!r}")
+        payload = options.get("payload_kg", self.robot_params.payload_kg)
+        if not (isinstance(payload, (int, float)) and 0.0 <= payload <= 4.0):
+            raise ValueError(f"payload_kg must lie in [0, 4] kg, got {payload!r}")
+        self._draw_robot(float(payload))
+
+        nominal, slow = self.maintenance_config.nominal_speed, self.maintenance_config.slow_speed
+        if self.scenario is not None:
+            v, _ = SCENARIOS[self.scenario]
+            nominal, slow = (
+                v,
+                v * self.maintenance_config.slow_speed / self.maintenance_config.nominal_speed,
+            )
+        if "speed" in options:
+            speed = options["speed"]
+            if not (isinstance(speed, (int, float)) and 0.0 < speed <= 1.0):
+                raise ValueError(
+                    f"speed must lie in (0, 1] (fraction of maximum speed), got {speed!r}"
+                )
+            slow = speed * slow / nominal
+            nominal = float(speed)
+        self.speed_levels = (float(nominal), float(slow))
+
+        processes = self.fault_config is not None and self.scenario is None
+        fc = self.fault_config
+        self.wear.draw(rng, enabled=bool(processes and fc.wear is not None))
+        self.obstructions: list[Obstruction] = []
+        if processes and fc.obstruction is not None:
+            self.obstructions = draw_obstructions(fc.obstruction, self.rated_joint_force, rng)
+        self.sensor_fault: SensorFault | None = None
+        if processes and fc.sensor is not None:
+            self.sensor_fault = draw_sensor_fault(fc.sensor, self.sensors.n_phases, rng)
+        self.flux_loss = np.zeros(N_JOINTS)
+        if self.scenario is not None:
+            _, joint = SCENARIOS[self.scenario]
+            if joint is not None:
+                j = joint_index(joint)
+                magnitude = SCENARIO_REACTION_FRACTION * self.rated_joint_force[j]
+                self.obstructions = [Obstruction("reaction", j, magnitude, 0.0, np.inf)]
+        self._apply_explicit_options(options)
+
+        self.sensor_fault_state.clear()
+        self.mechanics.reset(self.program.home)
+        zero = np.zeros((N_JOINTS, 1))
+        self.mechanics.hold_command(
+            self.servo.command(self.program.home[:, None], zero, zero)[:, 0]
+        )
+        self.mechanics.place_obstacle(None)
+        self.runner.reset(override=0.0)
+        self.time_s = 0.0
+        self.downtime_left_s = 0.0
+        self.maintenances = 0
+        self.false_alarms = 0
+        self._saturated_run_s = np.zeros(N_JOINTS)
+        self._episode_ready = True
+        self._last_motor = None
+        # One period at rest gives the first observation (the drives energised, holding home).
+        obs, info = self._run_period(target_speed=0.0, terms=_zero_terms())
+        return obs, info
+
+    def _apply_explicit_options(self, options: dict[str, Any]) -> None:
+        if "obstruction" in options:
+            spec = dict(options["obstruction"])
+            kind = spec.pop("kind", "reaction")
+            if kind not in ("reaction", "contact"):
+                raise ValueError(f"obstruction kind must be 'reaction' or 'contact', got {kind!r}")
+            j = joint_index(spec.pop("joint", "J1"), "obstruction joint")
+            magnitude = float(spec.pop("magnitude", 0.0))
+            onset = float(spec.pop("onset_s", 0.0))
+            duration = float(spec.pop("duration_s", np.inf))
+            if spec:
+                raise ValueError(
+                    f"unknown obstruction keys {sorted(spec)}; valid: kind, joint, magnitude, onset_s, duration_s"
+                )
+            for name, value in (
+                ("obstruction magnitude", magnitude),
+                ("obstruction onset_s", onset),
+                ("obstruction duration_s", duration),
+            ):
+                if not value >= 0:
+                    raise ValueError(f"{name} must be >= 0, got {value}")
+            self.obstructions = [Obstruction(kind, j, magnitude, onset, onset + duration)]
+        if "wear" in options:
+            wear = self.wear.wear.copy()
+            for name, value in dict(options["wear"]).items():
+                j = joint_index(name, "wear joint")
+                if not 0.0 <= float(value) <= 1.0:
+                    raise ValueError(f"wear of {name} must lie in [0, 1], got {value}")
+                wear[j] = float(value)
+            self.wear.set(wear)
+        if "demag" in options:
+            for name, value in dict(options["demag"]).items():
+                j = joint_index(name, "demag joint")
+                if not 0.0 <= float(value) < 1.0:
+                    raise ValueError(
+                        f"demag of {name} must lie in [0, 1) (fraction of Psi_f lost), got {value}"
+                    )
+                self.flux_loss[j] = float(value)
+        if "sensor_fault" in options:
+            spec = dict(options["sensor_fault"])
+            kind = spec.pop("kind", "dropout")
+            if kind not in FAULT_KINDS:
+                raise ValueError(f"sensor_fault kind must be one of {FAULT_KINDS}, got {kind!r}")
+            j = joint_index(spec.pop("joint", "J1"), "sensor_fault joint")
+            phase = spec.pop("phase", "a")
+            if phase not in PHASE_NAMES[: self.sensors.n_phases]:
+                raise ValueError(
+                    f"sensor_fault phase must be one of {PHASE_NAMES[: self.sensors.n_phases]} in sensor mode {self.sensor_mode!r}, got {phase!r}"
+                )
+            onset = float(spec.pop("onset_s", 0.0))
+            rate = float(spec.pop("drift_rate_a_per_s", 0.01))
+            if spec:
+                raise ValueError(
+                    f"unknown sensor_fault keys {sorted(spec)}; valid: kind, joint, phase, onset_s, drift_rate_a_per_s"
+                )
+            if onset < 0 or rate < 0:
+                raise ValueError(
+                    f"sensor_fault onset_s and drift_rate_a_per_s must be >= 0, got {onset}, {rate}"
+                )
+            self.sensor_fault = SensorFault(kind, j, PHASE_NAMES.index(phase), onset, rate)
+
+    def step(self, action):
+        if not self._episode_ready:
+            raise RuntimeError("call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(
+                f"action must be an integer in {{0, 1, 2}} (Discrete(3)), got {action!r}"
+            )
+        action = int(action)
+        terms = _zero_terms()
+        if self.downtime_left_s <= 0.0 and action == ACTION_MAINTAIN:
+            self._start_maintenance(terms)
+        if self.downtime_left_s > 0.0:
+            target = 0.0
+        else:
+            target = self.speed_levels[min(action, 1)]
+        obs, info = self._run_period(target, terms)
+        self.downtime_left_s = max(0.0, self.downtime_left_s - self.decision_period)
+        obs["maintenance"][0] = self.downtime_left_s
+        info["maintenance_left_s"] = self.downtime_left_s
+        terminated = info["failure_reason"] is not None
+        reward = float(sum(terms.values()))
+        return obs, reward, terminated, False, info
+
+    # ----------------------------------------------------------------------------- internals
+    def _healthy(self) -> bool:
+        return bool(
+            np.all(self.wear.wear < self.maintenance_config.healthy_wear)
+            and not any(o.active(self.time_s) for o in self.obstructions)
+            and not self.sensor_fault_state.active
+            and not np.any(self.flux_loss > 0)
+        )
+
+    def _start_maintenance(self, terms: dict[str, float]) -> None:
+        if self._healthy():
+            self.false_alarms += 1
+            self._event = "false_alarm"
+        else:
+            self._event = "maintenance"
+        self.maintenances += 1
+        terms["maintenance"] = -self.reward_weights.maintenance_cost
+        self.downtime_left_s = self.maintenance_config.downtime_s
+        self.wear.restore()
+        self.flux_loss[:] = 0.0
+        self.obstructions = [o for o in self.obstructions if o.start_s > self.time_s]
+        if self.sensor_fault is not None and self.sensor_fault.start_s <= self.time_s:
+            self.sensor_fault = None
+        self.sensor_fault_state.clear()
+
+    def _apply_faults(self) -> tuple[Obstruction | None, np.ndarray]:
+        """Write this period's fault effects into the model; returns the active obstruction and Psi_f scale."""
+        viscous = self.mechanics.base_viscous * self.friction_scale * self.wear.friction_scale()
+        coulomb = self.mechanics.base_coulomb * self.friction_scale * self.wear.friction_scale()
+        active = None
+        contact = False
+        for o in self.obstructions:
+            if o.active(self.time_s):
+                active = o
+                if o.kind == "reaction":
+                    coulomb = coulomb.copy()
+                    coulomb[o.joint] += o.magnitude
+                else:
+                    contact = True
+        self.mechanics.set_friction(viscous, coulomb)
+        self.mechanics.place_obstacle(CONTACT_OBSTACLE_POSITION_M if contact else None)
+        if self.sensor_fault is not None:
+            self.sensor_fault.apply(self.sensor_fault_state, self.time_s)
+        flux_scale = self.wear.flux_scale() * (1.0 - self.flux_loss)
+        return active, flux_scale
+
+    def _run_period(self, target_speed: float, terms: dict[str, float]):
+        obstruction, flux_scale = self._apply_faults()
+        period = 1.0 / self.adc_rate
+        ref = self.runner.advance(target_speed, self.samples_per_step, period)
+        command = self.servo.command(ref.q, ref.qd, ref.qdd)
+        mech = self.mechanics
+        mech.run(self.servo.slopes(command, mech.command, period, self.decimation))
+        now, delayed = mech.sample(self._sample_rows, self.motors.delay_steps)
+        ripple = self.wear.ripple_torque(self.motors.ratio * now.q, self.motors.rated_torque)
+        out = self.motors.run(
+            delayed, now.q, now.qd, flux_scale=flux_scale[:, None], disturbance_nm=ripple
+        )
+        currents = self.sensors.measure(out, self.np_random, self.sensor_fault_state)
+
+        work = np.abs(now.force * now.qd).sum(axis=1) * period
+        self.wear.accumulate(work)
+        failure = self._check_failure(out.i_q_command_a)
+        self.time_s += self.decision_period
+        terms["throughput"] = self.reward_weights.throughput_per_cycle * ref.cycles_advanced
+        if failure is not None:
+            terms["failure"] = -self.reward_weights.failure_cost
+
+        obs = {
+            "currents": currents,
+            "speed": np.array([target_speed], dtype=np.float32),
+            "maintenance": np.array([self.downtime_left_s], dtype=np.float32),
+        }
+        times = (
+            self.time_s
+            - self.decision_period
+            + (np.arange(self.samples_per_step) + 1) / self.adc_rate
+        )
+        info = {
+            "state": self._state_label(obstruction),
+            "health": self.wear.wear.copy(),
+            "obstruction": obstruction.info(self.time_s - self.decision_period)
+            if obstruction
+            else dict(NO_OBSTRUCTION_INFO),
+            "sensor_fault": self.sensor_fault.info()
+            if self.sensor_fault and self.sensor_fault_state.active
+            else None,
+            "cycles_done": self.runner.cycles_done,
+            "reward_terms": dict(terms),
+            "failure_reason": failure,
+            "maintenances": self.maintenances,
+            "false_alarms": self.false_alarms,
+            "event": getattr(self, "_event", None),
+            "sim_time_s": self.time_s,
+            "sample_times_s": times,
+            "joint_torque": now.force.T,
+            "joint_position": now.q.T,
+            "joint_velocity": now.qd.T,
+            "motor_current_q": out.i_q_a.T,
+            "payload_kg": self.payload_kg,
+        }
+        self._event = None
+        self._last_motor = out
+        return obs, info
+
+    def _check_failure(self, i_q_command: np.ndarray) -> str | None:
+        failed = np.flatnonzero(self.wear.failed)
+        if failed.size:
+            return f"wear:{JOINT_NAMES[failed[0]]}"
+        if self.fault_config is None:
+            return None
+        saturated = np.abs(i_q_command) >= self.motors.peak_current
+        if not saturated.any():
+            self._saturated_run_s[:] = 0.0
+            return None
+        for j in range(N_JOINTS):
+            longest, self._saturated_run_s[j] = _saturation_runs(
+                saturated[j], self._saturated_run_s[j], 1.0 / self.adc_rate
+            )
+            if longest >= self.fault_config.overcurrent_s:
+                return f"overcurrent:{JOINT_NAMES[j]}"
+        return None
+
+    def _state_label(self, obstruction: Obstruction | None) -> str:
+        if self.scenario is not None:
+            return self.scenario
+        if self.downtime_left_s > 0.0:
+            return "maintenance"
+        if obstruction is not None:
+            return "obstructed"
+        if np.any(self.wear.wear >= self.maintenance_config.healthy_wear):
+            return "worn"
+        return "healthy"
+
+    # ----------------------------------------------------------------------------- rendering
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or 'human'"
+            )
+            return None
+        if self.render_mode == "human" and not _display_available():
+            if not self._warned_headless:
+                gym.logger.warn(
+                    "render_mode='human' needs a display and none was found ($DISPLAY and "
+                    "$WAYLAND_DISPLAY are unset): nothing is shown; use render_mode='rgb_array' headless"
+                )
+                self._warned_headless = True
+            return None
+        mujoco.mj_forward(self.model, self.data)
+        if self.render_mode == "human":
+            if self._renderer is None:
+                from mujoco import viewer
+
+                self._renderer = viewer.launch_passive(self.model, self.data)
+            self._renderer.sync()
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
+        self._renderer.update_scene(self.data, camera=self.camera_name)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.mechanics.close()
+
+
+def _display_available() -> bool:
+    return sys.platform != "linux" or bool(
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    )
+
+
+def _saturation_runs(flag: np.ndarray, carried_s: float, dt: float) -> tuple[float, float]:
+    """Longest saturated stretch [s] including the one carried in, and the stretch carried out."""
+    if flag.all():
+        total = carried_s + flag.size * dt
+        return total, total
+    padded = np.concatenate(([0], flag.astype(np.int8), [0]))
+    edges = np.flatnonzero(np.diff(padded))
+    runs = (edges[1::2] - edges[::2]) * dt
+    leading = carried_s + (edges[1] * dt if flag[0] else 0.0)
+    trailing = runs[-1] if flag[-1] else 0.0
+    longest = max(leading, float(runs.max()) if runs.size else 0.0)
+    return longest, trailing
+
+
+def _zero_terms() -> dict[str, float]:
+    return {"throughput": 0.0, "maintenance": 0.0, "failure": 0.0}

@@ -1,0 +1,106 @@
+"""Obstructions: a reaction force or torque opposing a joint's motion, or an object on the path.
+
+A reaction obstruction adds Coulomb-like resistance (MuJoCo ``frictionloss``) to one joint for
+its duration, as a hand or a fixture pushing against the arm would: the study's S2/S3
+(reaction force on J2 / J4). A contact obstruction places a compliant object on the transfer
+path, which the quill strikes and pushes through.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+JOINT_NAMES = ("J1", "J2", "J3", "J4")
+
+
+def joint_index(name: str, option: str = "joint") -> int:
+    """Index of a joint name ``"J1"``..``"J4"``; ValueError naming ``option`` otherwise."""
+    if name not in JOINT_NAMES:
+        raise ValueError(f"{option} must be one of {JOINT_NAMES}, got {name!r}")
+    return JOINT_NAMES.index(name)
+
+
+def check_range(option: str, value: tuple[float, float], minimum: float = 0.0) -> None:
+    """Validate a (low, high) distribution bound pair."""
+    lo, hi = value
+    if not (minimum <= lo <= hi):
+        raise ValueError(f"{option} must satisfy {minimum} <= low <= high, got {value}")
+
+
+@dataclass(frozen=True)
+class ObstructionConfig:
+    """Distributions of the episodic obstructions (drawn per episode from the env's RNG)."""
+
+    probability: float = 0.35  # chance that an episode has a reaction obstruction
+    joints: tuple[str, ...] = ("J2", "J4")
+    onset_s: tuple[float, float] = (20.0, 400.0)
+    duration_s: tuple[float, float] = (10.0, 60.0)
+    magnitude_fraction: tuple[float, float] = (0.15, 0.4)  # of the joint's rated torque / force
+    contact_probability: float = 0.1  # chance of an object on the transfer path
+    contact_onset_s: tuple[float, float] = (20.0, 400.0)
+
+    def __post_init__(self) -> None:
+        for name in ("probability", "contact_probability"):
+            p = getattr(self, name)
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {p}")
+        for j in self.joints:
+            joint_index(j, "joints")
+        for name in ("onset_s", "duration_s", "magnitude_fraction", "contact_onset_s"):
+            check_range(name, getattr(self, name))
+
+
+@dataclass
+class Obstruction:
+    """One obstruction of an episode."""
+
+    kind: str  # "reaction" or "contact"
+    joint: int  # the joint it opposes (for a contact: the joint that strikes, J1)
+    magnitude: float  # [N·m] or [N]; for a contact, unused
+    start_s: float
+    end_s: float  # np.inf: until maintenance
+
+    def active(self, time_s: float) -> bool:
+        return self.start_s <= time_s < self.end_s
+
+    def info(self, time_s: float) -> dict:
+        return {
+            "active": self.active(time_s),
+            "kind": self.kind,
+            "joint": JOINT_NAMES[self.joint],
+            "magnitude": float(self.magnitude),
+            "start_s": float(self.start_s),
+            "end_s": float(self.end_s),
+        }
+
+
+NO_OBSTRUCTION_INFO = {
+    "active": False,
+    "kind": "none",
+    "joint": "none",
+    "magnitude": 0.0,
+    "start_s": 0.0,
+    "end_s": 0.0,
+}
+
+
+def draw_obstructions(
+    config: ObstructionConfig, rated_joint_force: np.ndarray, rng: np.random.Generator
+) -> list[Obstruction]:
+    """This episode's obstructions."""
+    drawn: list[Obstruction] = []
+    if config.joints and rng.random() < config.probability:
+        joint = joint_index(config.joints[int(rng.integers(len(config.joints)))])
+        start = rng.uniform(*config.onset_s)
+        magnitude = rng.uniform(*config.magnitude_fraction) * rated_joint_force[joint]
+        drawn.append(
+            Obstruction(
+                "reaction", joint, magnitude, start, start + rng.uniform(*config.duration_s)
+            )
+        )
+    if rng.random() < config.contact_probability:
+        start = rng.uniform(*config.contact_onset_s)
+        drawn.append(Obstruction("contact", 0, 0.0, start, np.inf))
+    return drawn

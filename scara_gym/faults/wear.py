@@ -1,0 +1,116 @@
+"""Progressive degradation: per-joint wear that grows with the mechanical work the joint does.
+
+Wear w in [0, 1] starts after an onset (a share of the joint's life drawn per episode) and grows
+in proportion to the mechanical work |tau * qdot| dt at a rate drawn per episode, so that no two
+episodes fail alike and running slower wears slower. Its effects, all visible in the currents:
+
+* gearbox aging: viscous and Coulomb friction grow by ``friction_gain`` * w;
+* a bearing defect: a torque ripple periodic in the motor angle (``bearing_order`` per motor
+  revolution) of amplitude ``ripple_fraction`` * w of the rated motor torque;
+* demagnetisation (on the joints where it is drawn): Psi_f falls by ``demag_fraction`` * w, so
+  the same torque takes more current.
+
+The joint fails when its wear reaches ``failure_threshold``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scara_gym.faults.obstruction import check_range
+
+
+@dataclass(frozen=True)
+class WearConfig:
+    """Wear process parameters; ranges are drawn per episode and joint."""
+
+    life_work_j: tuple[float, ...] = (9000.0, 4500.0, 2500.0, 250.0)  # work at rate 1 to w = 1
+    rate: tuple[float, float] = (0.3, 2.5)  # log-uniform rate multiplier
+    onset_fraction: tuple[float, float] = (0.0, 0.3)  # life used before wear begins
+    friction_gain: float = 2.0
+    ripple_fraction: float = 0.3
+    bearing_order: float = 3.6
+    demag_probability: float = 0.3
+    demag_fraction: float = 0.25
+    failure_threshold: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_range("rate", self.rate, minimum=1e-9)
+        check_range("onset_fraction", self.onset_fraction)
+        for name in ("friction_gain", "ripple_fraction", "bearing_order", "demag_fraction"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.demag_probability <= 1.0:
+            raise ValueError(f"demag_probability must lie in [0, 1], got {self.demag_probability}")
+        if not 0.0 < self.failure_threshold <= 1.0:
+            raise ValueError(f"failure_threshold must lie in (0, 1], got {self.failure_threshold}")
+        if any(w <= 0 for w in self.life_work_j):
+            raise ValueError(f"life_work_j must be > 0 per joint, got {self.life_work_j}")
+
+
+class WearState:
+    """The wear of the four joints in one episode."""
+
+    def __init__(self, config: WearConfig, n_joints: int) -> None:
+        self.config = config
+        self.n_joints = n_joints
+        self.life = np.asarray(config.life_work_j, dtype=float)
+        self.wear = np.zeros(n_joints)
+        self.rate = np.ones(n_joints)
+        self.onset_work = np.zeros(n_joints)
+        self.work_done = np.zeros(n_joints)
+        self.demag = np.zeros(n_joints, dtype=bool)
+        self.enabled = False
+        self.bearing_phase = np.zeros(n_joints)
+
+    def draw(self, rng: np.random.Generator, enabled: bool) -> None:
+        """New episode: draw rates, onsets and which joints demagnetise."""
+        c = self.config
+        lo, hi = np.log(c.rate[0]), np.log(c.rate[1])
+        self.rate = np.exp(rng.uniform(lo, hi, self.n_joints))
+        self.onset_work = rng.uniform(*c.onset_fraction, self.n_joints) * self.life
+        self.demag = rng.random(self.n_joints) < c.demag_probability
+        self.bearing_phase = rng.uniform(0.0, 2.0 * np.pi, self.n_joints)
+        self.enabled = enabled
+        self.restore()
+
+    def restore(self) -> None:
+        """Maintenance: new parts, the wear process starts again."""
+        self.wear = np.zeros(self.n_joints)
+        self.work_done = np.zeros(self.n_joints)
+
+    def set(self, wear: np.ndarray) -> None:
+        self.wear = np.clip(np.asarray(wear, dtype=float), 0.0, 1.0)
+
+    def accumulate(self, work_j: np.ndarray) -> None:
+        """Add one period's mechanical work per joint [J]."""
+        if not self.enabled:
+            return
+        before = self.work_done
+        self.work_done = before + work_j
+        beyond = np.maximum(self.work_done - np.maximum(before, self.onset_work), 0.0)
+        self.wear = np.minimum(self.wear + self.rate * beyond / self.life, 1.0)
+
+    @property
+    def failed(self) -> np.ndarray:
+        return self.wear >= self.config.failure_threshold
+
+    def friction_scale(self) -> np.ndarray:
+        return 1.0 + self.config.friction_gain * self.wear
+
+    def flux_scale(self) -> np.ndarray:
+        return 1.0 - self.config.demag_fraction * self.wear * self.demag
+
+    def ripple_torque(self, motor_angle: np.ndarray, rated_torque: np.ndarray) -> np.ndarray | None:
+        """Bearing-defect torque (joints, n) [N·m] at motor angles (joints, n), or None if no wear.
+
+        ``rated_torque`` is (joints, 1).
+        """
+        if not np.any(self.wear > 0.0):
+            return None
+        amplitude = self.config.ripple_fraction * self.wear[:, None] * rated_torque
+        return amplitude * np.sin(
+            self.config.bearing_order * motor_angle + self.bearing_phase[:, None]
+        )

@@ -1,0 +1,193 @@
+"""The robot's mechanics in MuJoCo (stage 3 of the signal chain).
+
+Loads the MJCF of ``scara_gym/assets``, writes the drives' reflected rotor inertia
+(``armature``), friction and the servo actuators into it, and steps one decision period at a
+time through ``mujoco.rollout`` so the physics loop runs in compiled code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib import resources
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from scara_gym.motor.pmsm import JointDrive, JointMotion, default_drives
+
+N_JOINTS = 4
+JOINT_NAMES = ("J1", "J2", "J3", "J4")
+PAYLOAD_RANGE_KG = (0.0, 4.0)
+MODEL_FILE = "scara_yk400.xml"
+
+
+@dataclass(frozen=True)
+class JointFriction:
+    """Joint-side friction: viscous [N·m·s/rad or N·s/m] and Coulomb [N·m or N]."""
+
+    viscous: float
+    coulomb: float
+
+
+def default_friction() -> tuple[JointFriction, ...]:
+    """Friction of gearboxes and ball screw of this class, seen at the joints."""
+    return (
+        JointFriction(viscous=0.6, coulomb=1.2),
+        JointFriction(viscous=0.3, coulomb=0.6),
+        JointFriction(viscous=15.0, coulomb=8.0),
+        JointFriction(viscous=0.01, coulomb=0.08),
+    )
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """The robot's physical parameters."""
+
+    payload_kg: float = 2.0
+    friction: tuple[JointFriction, ...] = field(default_factory=default_friction)
+    drives: tuple[JointDrive, ...] = field(default_factory=default_drives)
+    physics_rate_hz: float = 960.0
+
+    def __post_init__(self) -> None:
+        lo, hi = PAYLOAD_RANGE_KG
+        if not lo <= self.payload_kg <= hi:
+            raise ValueError(f"payload_kg must lie in [{lo}, {hi}] kg, got {self.payload_kg}")
+        if not self.physics_rate_hz > 0:
+            raise ValueError(f"physics_rate_hz must be > 0, got {self.physics_rate_hz}")
+        if len(self.friction) != N_JOINTS or len(self.drives) != N_JOINTS:
+            raise ValueError(f"friction and drives need {N_JOINTS} entries, one per joint")
+
+
+def model_path() -> str:
+    return str(resources.files("scara_gym") / "assets" / MODEL_FILE)
+
+
+class Mechanics:
+    """The MuJoCo model and data of one robot, stepped a decision period at a time."""
+
+    STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, params: RobotParams) -> None:
+        self.model = model
+        self.data = data
+        self.params = params
+        model.opt.timestep = 1.0 / params.physics_rate_hz
+        self.payload_body = model.body("payload").id
+        self.obstacle_mocap = model.body_mocapid[model.body("obstacle").id]
+        self.base_armature = np.array([d.reflected_inertia for d in params.drives])
+        model.dof_armature[:N_JOINTS] = self.base_armature
+        self.actuator_force_limit = np.array([d.peak_joint_force for d in params.drives])
+        model.actuator_forcerange[:, 0] = -self.actuator_force_limit
+        model.actuator_forcerange[:, 1] = self.actuator_force_limit
+        self.base_viscous = np.array([f.viscous for f in params.friction])
+        self.base_coulomb = np.array([f.coulomb for f in params.friction])
+        self.set_friction(self.base_viscous, self.base_coulomb)
+        self._payload_inertia_per_kg = (
+            model.body_inertia[self.payload_body] / model.body_mass[self.payload_body]
+        )
+        self.set_payload(params.payload_kg)
+        self._state = np.empty(mujoco.mj_stateSize(model, self.STATE_SPEC))
+        self._rollout = rollout.Rollout(nthread=0)
+        self._qvel_column = 1 + model.nq  # state layout: time, qpos, qvel, act, ...
+        self._out_state: np.ndarray | None = None
+        self._out_sensor: np.ndarray | None = None
+
+    def close(self) -> None:
+        self._rollout.close()
+
+    def set_payload(self, payload_kg: float) -> None:
+        self.model.body_mass[self.payload_body] = payload_kg
+        self.model.body_inertia[self.payload_body] = self._payload_inertia_per_kg * max(
+            payload_kg, 1e-6
+        )
+
+    def set_friction(self, viscous: np.ndarray, coulomb: np.ndarray) -> None:
+        self.model.dof_damping[:N_JOINTS] = viscous
+        self.model.dof_frictionloss[:N_JOINTS] = coulomb
+
+    def set_servo_gains(self, kp: np.ndarray, kv: np.ndarray) -> None:
+        self.model.actuator_biasprm[:, 1] = -kp
+        self.model.actuator_biasprm[:, 2] = -kv
+
+    def place_obstacle(self, position_m: np.ndarray | None) -> None:
+        """Put the workspace object at ``position_m`` (x, y, z of its centre) or park it away."""
+        parked = np.array([2.0, 2.0, -1.0])
+        self.data.mocap_pos[self.obstacle_mocap] = parked if position_m is None else position_m
+        # Nothing else in the model collides: without the object, skip collision detection.
+        if position_m is None:
+            self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        else:
+            self.model.opt.disableflags &= ~mujoco.mjtDisableBit.mjDSBL_CONTACT
+
+    def joint_inertia(self) -> np.ndarray:
+        """Diagonal of the joint-space inertia matrix at the current configuration (incl. armature)."""
+        mujoco.mj_forward(self.model, self.data)
+        full = np.zeros((self.model.nv, self.model.nv))
+        mujoco.mj_fullM(self.model, self.data, full)
+        return np.diag(full)[:N_JOINTS].copy()
+
+    def gravity_force(self) -> np.ndarray:
+        """Generalised gravity force on each joint at the current configuration (qfrc_bias at rest)."""
+        saved = self.data.qvel.copy()
+        self.data.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        bias = -self.data.qfrc_bias[:N_JOINTS].copy()
+        self.data.qvel[:] = saved
+        mujoco.mj_forward(self.model, self.data)
+        return bias
+
+    def reset(self, qpos: np.ndarray) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:N_JOINTS] = qpos
+        mujoco.mj_forward(self.model, self.data)
+
+    def hold_command(self, command: np.ndarray) -> None:
+        """Set the servo command (actuator activation) directly, as the drive does when enabled."""
+        self.data.act[:N_JOINTS] = command
+
+    @property
+    def command(self) -> np.ndarray:
+        return self.data.act[:N_JOINTS].copy()
+
+    def run(self, ctrl: np.ndarray) -> None:
+        """Step once per row of ``ctrl`` (n, 4) in compiled code, recording the sensors."""
+        n = ctrl.shape[0]
+        if self._out_state is None or self._out_state.shape[1] != n:
+            self._out_state = np.empty((1, n, self._state.size))
+            self._out_sensor = np.empty((1, n, self.model.nsensordata))
+        mujoco.mj_getState(self.model, self.data, self._state, self.STATE_SPEC)
+        self._rollout.rollout(
+            [self.model],
+            [self.data],
+            self._state[None, :],
+            ctrl[None, :, :],
+            skip_checks=True,
+            nstep=n,
+            state=self._out_state,
+            sensordata=self._out_sensor,
+        )
+        mujoco.mj_setState(self.model, self.data, self._out_state[0, -1], self.STATE_SPEC)
+
+    def sample(self, rows: np.ndarray, delay_steps: np.ndarray) -> tuple[JointMotion, JointMotion]:
+        """Motion (joints, rows) at the recorded steps ``rows`` (each >= 1) of the last :meth:`run`,
+        and ``delay_steps`` (per joint, at most 1) physics steps before them, interpolated.
+
+        A sensor row holds the state a step started from; the state row after it gives the
+        velocity the step ended with, hence the acceleration the integrator applied.
+        """
+        sensors = self._out_sensor[0]
+        j = N_JOINTS
+        rate = self.params.physics_rate_hz
+        now, before = sensors[rows].T.copy(), sensors[rows - 1].T.copy()
+        qd_now, qd_before = now[j : 2 * j], before[j : 2 * j]
+        qd_next = self._out_state[0, rows, self._qvel_column : self._qvel_column + j].T
+        qdd_now = (qd_next - qd_now) * rate
+        qdd_before = (qd_now - qd_before) * rate
+        w = delay_steps.reshape(j, 1)
+        delayed = now - np.tile(w, (3, 1)) * (now - before)
+        delayed_qdd = qdd_now - w * (qdd_now - qdd_before)
+        return (
+            JointMotion(now[:j], qd_now, qdd_now, now[2 * j :]),
+            JointMotion(delayed[:j], delayed[j : 2 * j], delayed_qdd, delayed[2 * j :]),
+        )

@@ -1,0 +1,191 @@
+"""The robot program: a pick-and-place cycle between taught points, and the speed override.
+
+The cycle is planned once at 100 % speed (each joint's maximum speed and acceleration). The
+speed setting then time-scales it like a robot controller's override: at a setting k the
+program's clock runs k times as fast, so the study's V = 3 % is k = 0.03. Changing k ramps at
+``override_rate_per_s`` so the reference stays smooth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scara_gym.program import profile as profiles
+from scara_gym.program.kinematics import inverse_kinematics
+
+TABLE_STEP_S = 2.0e-4  # resolution of the cycle's lookup table [nominal s]
+
+
+@dataclass(frozen=True)
+class TaughtPoint:
+    """A taught work position: tool centre (x, y) [m], quill stroke at the work [m], roll [rad]."""
+
+    x_m: float
+    y_m: float
+    depth_m: float
+    roll_rad: float
+
+
+@dataclass(frozen=True)
+class ProgramParams:
+    """The pick-and-place program."""
+
+    pick: TaughtPoint = TaughtPoint(0.25, -0.25, 0.05, 0.0)
+    place: TaughtPoint = TaughtPoint(0.05, 0.33, 0.05, np.pi / 2)
+    travel_depth_m: float = 0.01  # quill stroke while travelling, clear of its upper stop
+    dwell_s: float = 0.15  # gripper close/open at 100 %, scaled with the speed like the moves
+    max_accel: tuple[float, ...] = (40.0, 80.0, 10.0, 300.0)  # at 100 % [rad/s², m/s²]
+    profile: str = "trapezoid"
+    override_rate_per_s: float = 2.0  # speed-setting change per second
+
+    def __post_init__(self) -> None:
+        if self.profile not in profiles.PROFILES:
+            raise ValueError(f"profile must be one of {profiles.PROFILES}, got {self.profile!r}")
+
+
+@dataclass
+class Segment:
+    name: str
+    start_s: float
+    duration_s: float
+    q_start: np.ndarray
+    delta: np.ndarray
+    accel_fraction: float
+
+
+class CycleProgram:
+    """The cycle as segments on a nominal (100 %-speed) clock, evaluated vectorised."""
+
+    def __init__(self, params: ProgramParams, max_speed: np.ndarray) -> None:
+        self.params = params
+        self.max_speed = np.asarray(max_speed, dtype=float)
+        max_accel = np.asarray(params.max_accel, dtype=float)
+        travel = params.travel_depth_m
+        above_pick = inverse_kinematics(params.pick.x_m, params.pick.y_m, travel, params.pick.roll_rad)
+        at_pick = above_pick.copy()
+        at_pick[2] = params.pick.depth_m
+        above_place = inverse_kinematics(
+            params.place.x_m, params.place.y_m, 0.0, params.place.roll_rad
+        )
+        at_place = above_place.copy()
+        at_place[2] = params.place.depth_m
+        route = [
+            ("descend_pick", above_pick, at_pick),
+            ("grip", at_pick, at_pick),
+            ("lift_pick", at_pick, above_pick),
+            ("transfer", above_pick, above_place),
+            ("descend_place", above_place, at_place),
+            ("release", at_place, at_place),
+            ("lift_place", at_place, above_place),
+            ("return", above_place, above_pick),
+        ]
+        self.segments: list[Segment] = []
+        t = 0.0
+        for name, a, b in route:
+            delta = b - a
+            if np.any(delta != 0.0):
+                duration, alpha = profiles.plan_move(
+                    delta, self.max_speed, max_accel, params.profile
+                )
+            else:
+                duration, alpha = params.dwell_s, 0.5
+            self.segments.append(Segment(name, t, duration, a, delta, alpha))
+            t += duration
+        self.home = above_pick
+        self.cycle_s = t
+        self._start = np.array([s.start_s for s in self.segments])
+        self._end = self._start + np.array([s.duration_s for s in self.segments])
+        self._duration = np.array([s.duration_s for s in self.segments])
+        self._q0 = np.stack([s.q_start for s in self.segments])
+        self._delta = np.stack([s.delta for s in self.segments])
+        self._alpha = np.array([s.accel_fraction for s in self.segments])
+        grid = np.arange(int(np.ceil(self.cycle_s / TABLE_STEP_S)) + 2) * TABLE_STEP_S
+        table = np.hstack(self.evaluate_exact(grid)).T  # (12, grid): q, dq/ds, d²q/ds²
+        self._table = table[:, :-1].copy()
+        self._table_step = np.diff(table, axis=1)
+
+    def segment_name(self, s_nominal: float) -> str:
+        """Name of the segment the program is in at nominal time ``s_nominal``."""
+        idx = int(np.searchsorted(self._end, s_nominal % self.cycle_s, side="right"))
+        return self.segments[min(idx, len(self.segments) - 1)].name
+
+    def evaluate(self, s_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, dq/ds and d²q/ds² (4, n) at nominal times s (n,) (the cycle repeats).
+
+        Interpolated in a table of the exact profile at ``TABLE_STEP_S`` of nominal time (far finer
+        than the controller's command period at any speed setting up to 100 %).
+        """
+        x = np.mod(s_nominal, self.cycle_s) * (1.0 / TABLE_STEP_S)
+        i = x.astype(np.intp)
+        out = self._table[:, i] + (x - i) * self._table_step[:, i]
+        return out[0:4], out[4:8], out[8:12]
+
+    def evaluate_exact(self, s_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, dq/ds and d²q/ds² (n, 4) at nominal times s from the segments' profiles."""
+        s = np.mod(s_nominal, self.cycle_s)
+        idx = np.minimum(np.searchsorted(self._end, s, side="right"), len(self.segments) - 1)
+        duration = self._duration[idx]
+        u = (s - self._start[idx]) / duration
+        pos, vel, acc = profiles.evaluate(u, self._alpha[idx], self.params.profile)
+        delta = self._delta[idx]
+        q = self._q0[idx] + delta * pos[:, None]
+        dq = delta * (vel / duration)[:, None]
+        ddq = delta * (acc / duration**2)[:, None]
+        return q, dq, ddq
+
+
+@dataclass
+class Reference:
+    """Servo references over one decision period (4, n) and the program's progress."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    cycles_advanced: float
+
+
+@dataclass
+class ProgramRunner:
+    """Runs the cycle under a speed override that ramps toward its setting."""
+
+    program: CycleProgram
+    s_nominal: float = 0.0  # program clock [nominal s]
+    override: float = 0.0  # current speed setting, fraction of maximum
+    _dt_cache: dict = field(default_factory=dict, repr=False)
+
+    def reset(self, override: float) -> None:
+        self.s_nominal = 0.0
+        self.override = override
+
+    @property
+    def cycles_done(self) -> float:
+        return self.s_nominal / self.program.cycle_s
+
+    def advance(self, target: float, n_steps: int, dt: float) -> Reference:
+        """References at the next ``n_steps`` instants ``dt`` apart while the override moves to ``target``."""
+        key = (n_steps, dt)
+        if key not in self._dt_cache:
+            self._dt_cache[key] = dt * np.arange(1, n_steps + 1)
+        t = self._dt_cache[key]
+        start = self.s_nominal
+        change = target - self.override
+        if change == 0.0:  # steady speed setting: the common case
+            k = self.override
+            s = start + k * t
+            q, dq, ddq = self.program.evaluate(s)
+            qd, qdd = dq * k, ddq * (k * k)
+        else:
+            rate = self.program.params.override_rate_per_s
+            ramp = np.clip(change, -rate * t, rate * t)
+            k = self.override + ramp
+            k_dot = np.where(np.abs(change) > rate * t, np.sign(change) * rate, 0.0)
+            s = start + np.cumsum(k) * dt
+            q, dq, ddq = self.program.evaluate(s)
+            qd, qdd = dq * k, ddq * (k * k) + dq * k_dot
+            self.override = float(k[-1])
+        self.s_nominal = float(s[-1])
+        return Reference(
+            q=q, qd=qd, qdd=qdd, cycles_advanced=(self.s_nominal - start) / self.program.cycle_s
+        )

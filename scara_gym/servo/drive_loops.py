@@ -1,0 +1,69 @@
+"""The drives' position and velocity loops (stage 2 of the signal chain).
+
+Each joint's servo is a PD loop on position and velocity error with model-based feedforward
+(inertia, nominal friction, gravity on the quill), as a servo drive's cascaded loops are tuned.
+It runs inside MuJoCo as an affine actuator, force = act - kp*q - kv*qdot, so the loop closes
+at the physics rate in compiled code. The command act = kp*q_ref + kv*qdot_ref + feedforward is
+computed at the controller's command instants (one per ADC sample) and interpolated linearly
+in between, as drives interpolate cyclic position commands: the actuator integrates its
+``ctrl``, which carries the command's slope. The force is limited to what the motor's peak
+current can produce.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """Gains as closed-loop bandwidths; feedforward uses the drive's nominal model of the robot."""
+
+    position_bandwidth_hz: tuple[float, ...] = (8.0, 10.0, 15.0, 15.0)
+    damping_ratio: float = 1.0
+    nominal_payload_kg: float = 2.0  # the payload the feedforward is tuned for
+    friction_smoothing: tuple[float, ...] = (0.02, 0.02, 0.002, 0.05)  # joint speed of sign change
+
+
+class ServoBank:
+    """Gains and feedforward of the four joint servos."""
+
+    def __init__(
+        self,
+        params: ServoParams,
+        inertia: np.ndarray,
+        viscous: np.ndarray,
+        coulomb: np.ndarray,
+        gravity_force: np.ndarray,
+    ) -> None:
+        """``inertia``: joint-side inertia estimates [kg·m², kg]; ``gravity_force``: nominal force
+        gravity exerts on each joint (only the quill's is non-zero) [N·m, N]."""
+        omega = 2.0 * np.pi * np.asarray(params.position_bandwidth_hz)
+        self.kp = inertia * omega**2
+        self.kv = 2.0 * params.damping_ratio * inertia * omega
+        # Column vectors: references are (joints, instants).
+        self._kp, self._kv = self.kp[:, None], self.kv[:, None]
+        self._inertia = inertia[:, None]
+        self._viscous = viscous[:, None]
+        self._coulomb = coulomb[:, None]
+        self._gravity = gravity_force[:, None]
+        self._inv_smoothing = 1.0 / np.asarray(params.friction_smoothing)[:, None]
+
+    def command(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> np.ndarray:
+        """The drive command (4, n) [N·m; N] for references (4, n) at command instants."""
+        return (
+            self._kp * q_ref
+            + (self._kv + self._viscous) * qd_ref
+            + self._inertia * qdd_ref
+            + self._coulomb * np.clip(qd_ref * self._inv_smoothing, -1.0, 1.0)
+            - self._gravity
+        )
+
+    @staticmethod
+    def slopes(command: np.ndarray, current: np.ndarray, period_s: float, steps: int) -> np.ndarray:
+        """Actuator ``ctrl`` per physics step (n * steps, 4): the slope that carries the command
+        from ``current`` (4,) through each of the n commands (4, n), one command period apart."""
+        knots = np.hstack((current[:, None], command))
+        return np.repeat((np.diff(knots, axis=1) * (1.0 / period_s)).T, steps, axis=0)
