@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import mujoco
 import numpy as np
 import pytest
@@ -59,7 +57,9 @@ def test_dominant_electrical_frequency_matches_joint_speed():
         if stop - start < 480:  # at least 2 s for a frequency resolution of 0.5 Hz
             continue
         window = slice(start, stop)
-        expected = motors.pole_pairs[j, 0] * motors.ratio[j, 0] * abs(speed[window].mean()) / (2 * np.pi)
+        expected = (
+            motors.pole_pairs[j, 0] * motors.ratio[j, 0] * abs(speed[window].mean()) / (2 * np.pi)
+        )
         signal = phases[window, j, 0] - phases[window, j, 0].mean()
         n = 8 * signal.size
         spectrum = np.abs(np.fft.rfft(signal * np.hanning(signal.size), n))
@@ -73,16 +73,22 @@ def test_dominant_electrical_frequency_matches_joint_speed():
 def frictionless_quill_robot(payload_kg: float = 2.0) -> RobotParams:
     friction = list(default_friction())
     friction[2] = JointFriction(viscous=friction[2].viscous, coulomb=0.0)
-    drives = tuple(scale_drive(d, cogging_fraction=0.0, coulomb_friction_nm=0.0) for d in default_drives())
+    drives = tuple(
+        scale_drive(d, cogging_fraction=0.0, coulomb_friction_nm=0.0) for d in default_drives()
+    )
     return RobotParams(payload_kg=payload_kg, friction=tuple(friction), drives=drives)
 
 
 @pytest.mark.parametrize("payload_kg", [0.0, 2.0, 4.0])
 def test_quill_holding_current_equals_gravity_through_the_screw(payload_kg):
     robot = frictionless_quill_robot(payload_kg)
-    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False, robot=robot, payload_kg=payload_kg)
+    env = ScaraCurrentEnv(
+        sensor_mode="dq", ideal_sensor=True, faults=False, robot=robot, payload_kg=payload_kg
+    )
     _, info = env.reset(seed=0)  # the first period: energised, holding at home
-    moving_mass = sum(env.model.body_mass[env.model.body(b).id] for b in ("quill", "tool", "payload"))
+    moving_mass = sum(
+        env.model.body_mass[env.model.body(b).id] for b in ("quill", "tool", "payload")
+    )
     drive = robot.drives[2]
     gravity_n = moving_mass * 9.81
     # at standstill the transmission passes the held load without loss
@@ -121,10 +127,17 @@ def test_current_implied_torque_matches_inverse_dynamics():
             + motors.cogging * np.sin(6.0 * out.theta_e_rad)
         )
         through = torque - motor_side
-        implied = through / motors.transmission_gain(through, answered.qd) + motors.armature * answered.qdd
+        implied = (
+            through / motors.transmission_gain(through, answered.qd)
+            + motors.armature * answered.qdd
+        )
         inverse = np.empty_like(implied)
         for k in range(implied.shape[1]):
-            data.qpos[:4], data.qvel[:4], data.qacc[:4] = answered.q[:, k], answered.qd[:, k], answered.qdd[:, k]
+            data.qpos[:4], data.qvel[:4], data.qacc[:4] = (
+                answered.q[:, k],
+                answered.qd[:, k],
+                answered.qdd[:, k],
+            )
             mujoco.mj_inverse(model, data)
             inverse[:, k] = data.qfrc_inverse[:4]
         errors.append(np.abs(implied - inverse).max(axis=1))
@@ -139,7 +152,9 @@ def test_current_implied_torque_matches_inverse_dynamics():
 def test_payload_raises_rms_current_of_loaded_joints():
     rms = {}
     for payload in (0.0, 4.0):
-        env = ScaraCurrentEnv(sensor_mode="rms", ideal_sensor=True, faults=False, payload_kg=payload)
+        env = ScaraCurrentEnv(
+            sensor_mode="rms", ideal_sensor=True, faults=False, payload_kg=payload
+        )
         env.reset(seed=0)
         records = run(env, 6)
         currents = np.concatenate([obs["currents"] for obs, _ in records])

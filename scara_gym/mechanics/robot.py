@@ -67,6 +67,8 @@ class Mechanics:
     """The MuJoCo model and data of one robot, stepped a decision period at a time."""
 
     STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    # rollout resets what its control vector does not carry: the object's pose travels with it
+    CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, params: RobotParams) -> None:
         self.model = model
@@ -118,7 +120,7 @@ class Mechanics:
         if position_m is None:
             self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         else:
-            self.model.opt.disableflags &= ~mujoco.mjtDisableBit.mjDSBL_CONTACT
+            self.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
     def joint_inertia(self) -> np.ndarray:
         """Diagonal of the joint-space inertia matrix at the current configuration (incl. armature)."""
@@ -156,12 +158,16 @@ class Mechanics:
         if self._out_state is None or self._out_state.shape[1] != n:
             self._out_state = np.empty((1, n, self._state.size))
             self._out_sensor = np.empty((1, n, self.model.nsensordata))
+            self._control = np.empty((1, n, ctrl.shape[1] + 3))
+        self._control[0, :, : ctrl.shape[1]] = ctrl
+        self._control[0, :, ctrl.shape[1] :] = self.data.mocap_pos[self.obstacle_mocap]
         mujoco.mj_getState(self.model, self.data, self._state, self.STATE_SPEC)
         self._rollout.rollout(
             [self.model],
             [self.data],
             self._state[None, :],
-            ctrl[None, :, :],
+            self._control,
+            control_spec=int(self.CONTROL_SPEC),
             skip_checks=True,
             nstep=n,
             state=self._out_state,

@@ -63,7 +63,9 @@ class CycleProgram:
         self.max_speed = np.asarray(max_speed, dtype=float)
         max_accel = np.asarray(params.max_accel, dtype=float)
         travel = params.travel_depth_m
-        above_pick = inverse_kinematics(params.pick.x_m, params.pick.y_m, travel, params.pick.roll_rad)
+        above_pick = inverse_kinematics(
+            params.pick.x_m, params.pick.y_m, travel, params.pick.roll_rad
+        )
         at_pick = above_pick.copy()
         at_pick[2] = params.pick.depth_m
         above_place = inverse_kinematics(

@@ -1,0 +1,81 @@
+"""Run policies on ScaraCurrent-v0 episodes and summarise what they earned."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from agents.baselines import Policy
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    """One episode's outcome."""
+
+    seed: int
+    episode_return: float
+    steps: int
+    failed: bool
+    failure_reason: str | None
+    maintenances: int
+    false_alarms: int
+    throughput_cycles: float
+    downtime_s: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
+    """Play one episode of ``policy`` from ``reset(seed=seed)``."""
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    total, steps, downtime = 0.0, 0, 0.0
+    period = env.unwrapped.decision_period
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs, info))
+        total += reward
+        steps += 1
+        if info["state"] == "maintenance":
+            downtime += period
+        if terminated or truncated:
+            break
+    return EpisodeStats(
+        seed=seed,
+        episode_return=float(total),
+        steps=steps,
+        failed=info["failure_reason"] is not None,
+        failure_reason=info["failure_reason"],
+        maintenances=int(info["maintenances"]),
+        false_alarms=int(info["false_alarms"]),
+        throughput_cycles=float(info["cycles_done"]),
+        downtime_s=downtime,
+    )
+
+
+def evaluate(env: gym.Env, policy: Policy, seeds: Iterable[int]) -> list[EpisodeStats]:
+    """``policy`` on each seed."""
+    return [run_episode(env, policy, int(s)) for s in seeds]
+
+
+def mean_return(stats: list[EpisodeStats]) -> float:
+    return float(np.mean([s.episode_return for s in stats]))
+
+
+def tune_parameter(
+    make_policy: Callable[[float], Policy],
+    candidates: Iterable[float],
+    env: gym.Env,
+    seeds: Iterable[int],
+) -> tuple[float, float]:
+    """The candidate whose policy earns the highest mean return on ``seeds`` (and that return)."""
+    seeds = list(seeds)
+    best, best_return = None, -np.inf
+    for value in candidates:
+        r = mean_return(evaluate(env, make_policy(value), seeds))
+        if r > best_return:
+            best, best_return = value, r
+    return best, best_return
