@@ -45,8 +45,8 @@
     <camera name="top" pos="0.2 0 1.6" xyaxes="1 0 0 0 1 0" fovy="45"/>
 
     <!-- work tables at the taught pick and place points -->
-    <geom name="pick_table" type="box" pos="0.25 -0.25 0.08" size="0.06 0.06 0.08" material="table"/>
-    <geom name="place_table" type="box" pos="0.05 0.33 0.08" size="0.06 0.06 0.08" material="table"/>
+    <geom name="pick_table" type="box" pos="0.26 -0.25 0.08" size="0.06 0.06 0.08" material="table"/>
+    <geom name="place_table" type="box" pos="-0.02 0.26 0.08" size="0.06 0.06 0.08" material="table"/>
 
     <!-- an object that faults may place on the cycle's path (parked out of reach otherwise) -->
     <body name="obstacle" mocap="true" pos="2 2 -1">

@@ -24,6 +24,7 @@ from scara_gym.faults.obstruction import (
     Obstruction,
     draw_obstructions,
     joint_index,
+    opposing_direction,
 )
 from scara_gym.faults.sensor_faults import FAULT_KINDS, PHASE_NAMES, SensorFault, draw_sensor_fault
 from scara_gym.faults.wear import WearConfig, WearState
@@ -45,12 +46,12 @@ SCENARIOS = {
 }
 OPTION_KEYS = ("scenario", "payload_kg", "speed", "obstruction", "wear", "demag", "sensor_fault")
 STATE_LABELS = ("healthy", "worn", "obstructed", "maintenance")
-SCENARIO_REACTION_FRACTION = (
-    0.3  # the study's reaction force, as a share of the joint's rated torque
-)
+# the study's reaction force, as a share of the joint's rated torque
+SCENARIO_REACTION_FRACTION = 0.3
+SATURATION_FRACTION = 0.999  # servo force this close to its limit: the drive is current-limited
 CONTACT_OBSTACLE_POSITION_M = np.array(
-    [0.33, 0.06, 0.16]
-)  # centre of the box, on the transfer path
+    [0.286, 0.137, 0.16]
+)  # box centre, on the transfer path  # centre of the box, on the transfer path
 
 
 @dataclass(frozen=True)
@@ -360,6 +361,7 @@ class ScaraCurrentEnv(gym.Env):
         self.maintenances = 0
         self.false_alarms = 0
         self._saturated_run_s = np.zeros(N_JOINTS)
+        self._held_direction = np.ones(N_JOINTS)
         self._episode_ready = True
         self._last_motor = None
         # One period at rest gives the first observation (the drives energised, holding home).
@@ -484,11 +486,7 @@ class ScaraCurrentEnv(gym.Env):
         for o in self.obstructions:
             if o.active(self.time_s):
                 active = o
-                if o.kind == "reaction":
-                    coulomb = coulomb.copy()
-                    coulomb[o.joint] += o.magnitude
-                else:
-                    contact = True
+                contact = contact or o.kind == "contact"
         self.mechanics.set_friction(viscous, coulomb)
         self.mechanics.place_obstacle(CONTACT_OBSTACLE_POSITION_M if contact else None)
         if self.sensor_fault is not None:
@@ -502,7 +500,10 @@ class ScaraCurrentEnv(gym.Env):
         ref = self.runner.advance(target_speed, self.samples_per_step, period)
         command = self.servo.command(ref.q, ref.qd, ref.qdd)
         mech = self.mechanics
-        mech.run(self.servo.slopes(command, mech.command, period, self.decimation))
+        mech.run(
+            self.servo.slopes(command, mech.command, period, self.decimation),
+            self._reaction_force(obstruction, ref),
+        )
         now, delayed = mech.sample(self._sample_rows, self.motors.delay_steps)
         ripple = self.wear.ripple_torque(self.motors.ratio * now.q, self.motors.rated_torque)
         out = self.motors.run(
@@ -512,7 +513,7 @@ class ScaraCurrentEnv(gym.Env):
 
         work = np.abs(now.force * now.qd).sum(axis=1) * period
         self.wear.accumulate(work)
-        failure = self._check_failure(out.i_q_command_a)
+        failure = self._check_failure(out.i_q_command_a, now.force)
         self.time_s += self.decision_period
         terms["throughput"] = self.reward_weights.throughput_per_cycle * ref.cycles_advanced
         if failure is not None:
@@ -555,22 +556,39 @@ class ScaraCurrentEnv(gym.Env):
         self._last_motor = out
         return obs, info
 
-    def _check_failure(self, i_q_command: np.ndarray) -> str | None:
+    def _reaction_force(self, obstruction: Obstruction | None, ref) -> np.ndarray | None:
+        """Per-physics-step joint force (n, 4) of an active reaction obstruction, else None."""
+        if obstruction is None or obstruction.kind != "reaction":
+            return None
+        j = obstruction.joint
+        direction, self._held_direction[j] = opposing_direction(ref.qd[j], self._held_direction[j])
+        force = np.zeros((self.physics_steps, N_JOINTS))
+        force[:, j] = -obstruction.magnitude * np.repeat(direction, self.decimation)
+        return force
+
+    def _check_failure(self, i_q_command: np.ndarray, joint_force: np.ndarray) -> str | None:
+        """A drive at its current limit for ``overcurrent_s`` trips first; then worn-out joints.
+
+        At the limit either the current demand reaches the peak current or the servo force sits
+        at the force that current gives (``joint_force`` is (joints, samples)).
+        """
+        if self.fault_config is not None:
+            limit = SATURATION_FRACTION * self.mechanics.actuator_force_limit[:, None]
+            saturated = (np.abs(i_q_command) >= self.motors.peak_current) | (
+                np.abs(joint_force) >= limit
+            )
+            if saturated.any():
+                for j in range(N_JOINTS):
+                    longest, self._saturated_run_s[j] = _saturation_runs(
+                        saturated[j], self._saturated_run_s[j], 1.0 / self.adc_rate
+                    )
+                    if longest >= self.fault_config.overcurrent_s:
+                        return f"overcurrent:{JOINT_NAMES[j]}"
+            else:
+                self._saturated_run_s[:] = 0.0
         failed = np.flatnonzero(self.wear.failed)
         if failed.size:
             return f"wear:{JOINT_NAMES[failed[0]]}"
-        if self.fault_config is None:
-            return None
-        saturated = np.abs(i_q_command) >= self.motors.peak_current
-        if not saturated.any():
-            self._saturated_run_s[:] = 0.0
-            return None
-        for j in range(N_JOINTS):
-            longest, self._saturated_run_s[j] = _saturation_runs(
-                saturated[j], self._saturated_run_s[j], 1.0 / self.adc_rate
-            )
-            if longest >= self.fault_config.overcurrent_s:
-                return f"overcurrent:{JOINT_NAMES[j]}"
         return None
 
     def _state_label(self, obstruction: Obstruction | None) -> str:

@@ -1,9 +1,11 @@
 """Obstructions: a reaction force or torque opposing a joint's motion, or an object on the path.
 
-A reaction obstruction adds Coulomb-like resistance (MuJoCo ``frictionloss``) to one joint for
-its duration, as a hand or a fixture pushing against the arm would: the study's S2/S3
-(reaction force on J2 / J4). A contact obstruction places a compliant object on the transfer
-path, which the quill strikes and pushes through.
+A reaction obstruction pushes against one joint for its duration with a force of constant
+magnitude that opposes the joint's motion, and, while the joint rests, keeps pushing against
+the direction it last moved in (as a preloaded fixture or a hand pushing back would), so the
+servo must hold against it: the study's S2/S3 (reaction force on J2 / J4). A contact
+obstruction places a compliant object on the transfer path, which the quill strikes and pushes
+through.
 """
 
 from __future__ import annotations
@@ -50,6 +52,18 @@ class ObstructionConfig:
             joint_index(j, "joints")
         for name in ("onset_s", "duration_s", "magnitude_fraction", "contact_onset_s"):
             check_range(name, getattr(self, name))
+
+
+def opposing_direction(velocity: np.ndarray, last: float) -> tuple[np.ndarray, float]:
+    """Sign of motion per instant, holding the last non-zero sign through rests.
+
+    ``last`` is the sign held from before the first instant; returns the signs and the sign to
+    hold afterwards.
+    """
+    sign = np.sign(velocity)
+    index = np.maximum.accumulate(np.where(sign != 0.0, np.arange(sign.size), -1))
+    held = np.where(index >= 0, sign[np.maximum(index, 0)], last)
+    return held, float(held[-1])
 
 
 @dataclass

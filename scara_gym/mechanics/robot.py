@@ -67,8 +67,13 @@ class Mechanics:
     """The MuJoCo model and data of one robot, stepped a decision period at a time."""
 
     STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    # rollout resets what its control vector does not carry: the object's pose travels with it
-    CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+    # rollout resets what its control vector does not carry: external joint forces and the
+    # object's pose travel with it
+    CONTROL_SPEC = (
+        mujoco.mjtState.mjSTATE_CTRL
+        | mujoco.mjtState.mjSTATE_QFRC_APPLIED
+        | mujoco.mjtState.mjSTATE_MOCAP_POS
+    )
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, params: RobotParams) -> None:
         self.model = model
@@ -93,6 +98,7 @@ class Mechanics:
         self._rollout = rollout.Rollout(nthread=0)
         self._qvel_column = 1 + model.nq  # state layout: time, qpos, qvel, act, ...
         self._out_state: np.ndarray | None = None
+        self._force_written = False
         self._out_sensor: np.ndarray | None = None
 
     def close(self) -> None:
@@ -152,15 +158,21 @@ class Mechanics:
     def command(self) -> np.ndarray:
         return self.data.act[:N_JOINTS].copy()
 
-    def run(self, ctrl: np.ndarray) -> None:
-        """Step once per row of ``ctrl`` (n, 4) in compiled code, recording the sensors."""
-        n = ctrl.shape[0]
+    def run(self, ctrl: np.ndarray, external_force: np.ndarray | None = None) -> None:
+        """Step once per row of ``ctrl`` (n, 4) in compiled code, recording the sensors.
+
+        ``external_force`` (n, 4): generalised force on each joint per step (an obstruction).
+        """
+        n, nu, nv = ctrl.shape[0], self.model.nu, self.model.nv
         if self._out_state is None or self._out_state.shape[1] != n:
             self._out_state = np.empty((1, n, self._state.size))
             self._out_sensor = np.empty((1, n, self.model.nsensordata))
-            self._control = np.empty((1, n, ctrl.shape[1] + 3))
-        self._control[0, :, : ctrl.shape[1]] = ctrl
-        self._control[0, :, ctrl.shape[1] :] = self.data.mocap_pos[self.obstacle_mocap]
+            self._control = np.zeros((1, n, nu + nv + 3))
+        self._control[0, :, :nu] = ctrl
+        if external_force is not None or self._force_written:
+            self._control[0, :, nu : nu + nv] = 0.0 if external_force is None else external_force
+            self._force_written = external_force is not None
+        self._control[0, :, nu + nv :] = self.data.mocap_pos[self.obstacle_mocap]
         mujoco.mj_getState(self.model, self.data, self._state, self.STATE_SPEC)
         self._rollout.rollout(
             [self.model],

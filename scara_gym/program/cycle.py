@@ -32,8 +32,8 @@ class TaughtPoint:
 class ProgramParams:
     """The pick-and-place program."""
 
-    pick: TaughtPoint = TaughtPoint(0.25, -0.25, 0.05, 0.0)
-    place: TaughtPoint = TaughtPoint(0.05, 0.33, 0.05, np.pi / 2)
+    pick: TaughtPoint = TaughtPoint(0.26, -0.25, 0.05, 0.0)
+    place: TaughtPoint = TaughtPoint(-0.02, 0.26, 0.05, np.pi / 2)
     travel_depth_m: float = 0.01  # quill stroke while travelling, clear of its upper stop
     dwell_s: float = 0.15  # gripper close/open at 100 %, scaled with the speed like the moves
     max_accel: tuple[float, ...] = (40.0, 80.0, 10.0, 300.0)  # at 100 % [rad/s², m/s²]
@@ -69,7 +69,7 @@ class CycleProgram:
         at_pick = above_pick.copy()
         at_pick[2] = params.pick.depth_m
         above_place = inverse_kinematics(
-            params.place.x_m, params.place.y_m, 0.0, params.place.roll_rad
+            params.place.x_m, params.place.y_m, travel, params.place.roll_rad
         )
         at_place = above_place.copy()
         at_place[2] = params.place.depth_m
