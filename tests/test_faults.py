@@ -222,7 +222,7 @@ def test_same_seed_same_bytes_with_every_fault_process_and_randomisation_on():
         ({"demag": {"J2": -0.1}}, r"demag of J2 must lie in \[0, 1\)"),
         (
             {"sensor_fault": {"kind": "drift", "joint": "J1", "drift_rate_a_per_s": -1}},
-            "drift_rate_a_per_s must be >= 0",
+            "drift_rate_a_per_s must be finite and >= 0",
         ),
         ({"sensor_fault": {"kind": "noise"}}, "sensor_fault kind must be one of"),
         ({"colour": "red"}, "unknown reset option"),

@@ -423,9 +423,9 @@ class ScaraCurrentEnv(gym.Env):
                 raise ValueError(
                     f"unknown sensor_fault keys {sorted(spec)}; valid: kind, joint, phase, onset_s, drift_rate_a_per_s"
                 )
-            if onset < 0 or rate < 0:
+            if not (onset >= 0 and rate >= 0 and np.isfinite(onset) and np.isfinite(rate)):
                 raise ValueError(
-                    f"sensor_fault onset_s and drift_rate_a_per_s must be >= 0, got {onset}, {rate}"
+                    f"sensor_fault onset_s and drift_rate_a_per_s must be finite and >= 0, got {onset}, {rate}"
                 )
             self.sensor_fault = SensorFault(kind, j, PHASE_NAMES.index(phase), onset, rate)
 
