@@ -1,9 +1,11 @@
 """Cost of ScaraCurrent-v0's step against MuJoCo stepping the same model bare.
 
 One run, one core: for each configuration the environment's step and ``mujoco.mj_step`` with
-``nstep`` = the step's physics sub-steps are timed side by side, alternating in repetitions
-(the machines are noisy); the figures are medians over repetitions. The bare run starts from the
-environment's own state, so both integrate the same model in motion.
+``nstep`` = the step's physics sub-steps are timed side by side, alternating in repetitions,
+in CPU time of the calling thread (the machines are noisy; CPU time does not count the time
+other processes hold the core); the figures are medians over repetitions. The bare run starts from the
+environment's state at the start of each period, so both integrate the same model through the
+same stretch of motion.
 
     python benchmarks/env_step.py [--steps 100] [--repeats 7]
 
@@ -38,19 +40,22 @@ def measure(kwargs: dict, steps: int, repeats: int) -> dict[str, float]:
     bare = mujoco.MjData(env.model)
     env_times, bare_times = [], []
     for _ in range(repeats):
-        mujoco.mj_getState(env.model, env.data, state, spec)
-        t0 = time.perf_counter()
+        env_s = bare_s = 0.0
         for _ in range(steps):
+            # the bare run integrates the same period from the same state, holding the command
+            mujoco.mj_getState(env.model, env.data, state, spec)
+            t0 = time.thread_time()
             _, _, terminated, _, _ = env.step(0)
+            env_s += time.thread_time() - t0
+            mujoco.mj_setState(env.model, bare, state, spec)
+            bare.ctrl[:] = env.data.ctrl
+            t0 = time.thread_time()
+            mujoco.mj_step(env.model, bare, nstep=env.physics_steps)
+            bare_s += time.thread_time() - t0
             if terminated:
                 env.reset()
-        env_times.append(time.perf_counter() - t0)
-        mujoco.mj_setState(env.model, bare, state, spec)
-        bare.ctrl[:] = env.data.ctrl
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            mujoco.mj_step(env.model, bare, nstep=env.physics_steps)
-        bare_times.append(time.perf_counter() - t0)
+        env_times.append(env_s)
+        bare_times.append(bare_s)
     env.close()
     env_s, bare_s = float(np.median(env_times)), float(np.median(bare_times))
     ratios = np.array(env_times) / np.array(bare_times)
