@@ -16,6 +16,7 @@ from collections.abc import Sequence
 COMMAND_MODULES: tuple[str, ...] = (
     "predictors.cli",
     "agents.commands",
+    "agents.record_cli",
 )
 
 

@@ -10,9 +10,10 @@ timelines where the previous one ended):
   positions, so the arm moves through its cycle; ``world/scene`` holds the floor and tables,
   ``world/obstacle`` the workspace obstacle while a contact obstruction is active.
 * ``joints/<J>/current/raw``: the raw sensor samples of the joint's channels at their own
-  sample times; ``current/filtered``: the study's anti-pulse average of blocks of
-  ``block_samples`` samples (from :mod:`predictors.filters`; the series is left out when
-  ``predictors`` is not installed); ``current/rms``: the phase-current RMS of the same blocks;
+  sample times; ``current/filtered``: the samples through ``current_filter`` (e.g. the
+  study's anti-pulse average, ``predictors.filters.anti_pulse_average``) in blocks of
+  ``block_samples`` samples, when one is given (the simulator does not depend on the
+  predictors); ``current/rms``: the phase-current RMS of the same blocks;
   ``joints/<J>/torque``: the true joint torque [N·m] (force [N] for J3).
 * ``truth/state/<label>`` (1 while the true state is ``label``), ``truth/health`` (wear);
   ``estimator/state_probs/<label>`` and ``estimator/anomaly_score`` when an estimator wrapper
@@ -109,7 +110,7 @@ class RecorderConfig:
 
     pose_rate_hz: float = 10.0
     block_samples: int = 12
-    flush_every_steps: int = 10
+    flush_every_steps: int = 20
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.pose_rate_hz) and self.pose_rate_hz > 0):
@@ -133,15 +134,6 @@ def _import_rerun():
     return rr, rrb
 
 
-def _anti_pulse_filter() -> Callable[[np.ndarray, int], np.ndarray] | None:
-    """The study's filter from ``predictors``, or None where that package is not installed."""
-    try:
-        from predictors.filters import anti_pulse_average
-    except ImportError:
-        return None
-    return anti_pulse_average
-
-
 def _ns(seconds: Any) -> np.ndarray:
     """Seconds as integer nanoseconds (rounded, so 2.0 s is exactly 2e9 ns)."""
     return np.round(np.asarray(seconds, dtype=np.float64) * 1e9).astype(np.int64)
@@ -162,6 +154,10 @@ def _check_output_path(path: str | os.PathLike) -> tuple[Path, Path]:
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    except (FileExistsError, NotADirectoryError) as err:
+        raise ValueError(
+            f"path {str(out)!r} is not writable (a part of its folder is a file): choose a .rrd file in a folder you can write to"
+        ) from err
     except OSError as err:
         raise ValueError(
             f"path {str(out)!r} is not writable ({err.strerror or err}): choose a .rrd file in a folder you can write to"
@@ -194,19 +190,21 @@ class _Rows:
     def __init__(self, entity: str, kind: str) -> None:
         self.entity, self.kind = entity, kind  # kind: "scalars" or "poses"
         self._times: list[np.ndarray] = []
-        self._steps: list[np.ndarray] = []
+        self._steps: list[int] = []
         self._values: list[tuple[np.ndarray, ...]] = []
 
     def add(self, times_ns: np.ndarray, step: int, *values: np.ndarray) -> None:
-        self._times.append(np.asarray(times_ns, dtype=np.int64).reshape(-1))
-        self._steps.append(np.full(self._times[-1].size, step, dtype=np.int64))
-        self._values.append(tuple(np.array(v, dtype=np.float64) for v in values))
+        """Rows at ``times_ns`` of ``step``; ``values`` must not change afterwards (no copy is made)."""
+        self._times.append(times_ns)
+        self._steps.append(step)
+        self._values.append(tuple(np.asarray(v, dtype=np.float64) for v in values))
 
     def send(self, rec: Any, rr: Any) -> None:
         if not self._times:
             return
+        counts = [t.size for t in self._times]
         times = np.concatenate(self._times).astype("timedelta64[ns]")
-        steps = np.concatenate(self._steps)
+        steps = np.repeat(np.array(self._steps, dtype=np.int64), counts)
         values = [np.concatenate(v) for v in zip(*self._values, strict=True)]
         if self.kind == "scalars":
             columns = rr.Scalars.columns(scalars=values[0].reshape(times.size, -1))
@@ -241,7 +239,10 @@ class RerunRecorder(gym.Wrapper):
     ``path`` on :meth:`close`, so no half-written recording is ever there (an unwritable path
     fails here, before any episode runs). ``connect``: a viewer URL to stream to, e.g.
     :data:`DEFAULT_VIEWER_URL`; nothing listens on a port. ``recording_id``: by default derived
-    from the first ``reset`` seed, so the same seed writes the same data. Put estimator
+    from ``recording_name`` and the first ``reset`` seed, so the same seed writes the same data.
+    ``current_filter(samples, n)``: the filter of the ``current/filtered`` series (none: no
+    such series).
+    The file appears on :meth:`close` (or at the end of a ``with`` block). Put estimator
     wrappers inside the recorder so their ``state_probs`` reach it; their label names are read
     from a ``label_names`` attribute in the wrapper chain where there is one.
     """
@@ -255,6 +256,7 @@ class RerunRecorder(gym.Wrapper):
         config: RecorderConfig | None = None,
         recording_id: str | None = None,
         recording_name: str | None = None,
+        current_filter: Callable[[np.ndarray, int], np.ndarray] | None = None,
     ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, ScaraCurrentEnv):
@@ -271,14 +273,7 @@ class RerunRecorder(gym.Wrapper):
             raise ValueError(
                 f"config.pose_rate_hz must be <= the ADC rate {base.adc_rate} Hz, got {self.config.pose_rate_hz}"
             )
-        self._filter = _anti_pulse_filter()
-        if self._filter is not None:
-            from predictors.filters import validate_filter_n
-
-            try:
-                validate_filter_n(self.config.block_samples)
-            except ValueError as err:
-                raise ValueError(f"config.block_samples: {err}") from err
+        self._filter = current_filter
         self._rr, self._rrb = _import_rerun()
         self.url = _check_viewer_url(connect) if connect is not None else None
         self.path: Path | None = None
@@ -343,12 +338,18 @@ class RerunRecorder(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._step += 1
         self._record_period(obs, info, action=int(action), reward=float(reward))
-        if terminated or truncated:
+        if (terminated or truncated) and not self._episode.ended:
             reason = info.get("failure_reason")
             self._end_episode(f"failure {reason}" if terminated and reason else "time limit")
         elif (self._step + 1) % self.config.flush_every_steps == 0:
             self._send_rows()
         return obs, reward, terminated, truncated, info
+
+    def flush(self, timeout_s: float = 10.0) -> None:
+        """Send the rows gathered so far and wait (at most ``timeout_s``) until the sinks have them."""
+        if self._rec is not None:
+            self._send_rows()
+            self._rec.flush(timeout_sec=timeout_s)
 
     def close(self) -> None:
         """Send what is left, finish the file and rename it onto ``path``; then close the env."""
@@ -376,9 +377,11 @@ class RerunRecorder(gym.Wrapper):
 
     def _start(self, seed: int | None) -> None:
         rr = self._rr
-        if self.recording_id is None:
+        if self.recording_name is None:
+            self.recording_name = f"ScaraCurrent-v0 seed {seed} ({self._base.sensor_mode})"
+        if self.recording_id is None:  # same name and seed, same id; other policies get their own
             self.recording_id = (
-                str(uuid.uuid5(_RECORDING_NAMESPACE, f"{APPLICATION_ID}/seed={seed}"))
+                str(uuid.uuid5(_RECORDING_NAMESPACE, f"{self.recording_name}/seed={seed}"))
                 if seed is not None
                 else str(uuid.uuid4())
             )
@@ -395,9 +398,7 @@ class RerunRecorder(gym.Wrapper):
         if self.url is not None:
             sinks.append(rr.GrpcSink(self.url))
         rec.set_sinks(*sinks, default_blueprint=blueprint)
-        rec.send_recording_name(
-            self.recording_name or f"ScaraCurrent-v0 seed {seed} ({self._base.sensor_mode})"
-        )
+        rec.send_recording_name(self.recording_name)
         self._rec = rec
         self._log_static()
 
@@ -428,7 +429,6 @@ class RerunRecorder(gym.Wrapper):
             (DOWNTIME, "maintenance left [s]"),
             (RETURN, "return"),
             (CYCLES, "cycles done"),
-            (ANOMALY_SCORE, "anomaly score"),
         ):
             self._series(entity, [name], None)
 
@@ -519,8 +519,9 @@ class RerunRecorder(gym.Wrapper):
                 ),
                 column_shares=[2, 3],
             ),
-            rrb.TimePanel(timeline=SIM_TIME),
-            collapse_panels=True,
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(timeline=SIM_TIME, state="expanded"),
         )
 
     # ------------------------------------------------------------------------- per period
@@ -531,12 +532,13 @@ class RerunRecorder(gym.Wrapper):
         ep.end_s = t1
         start, end = _ns([t0]), _ns([t1])
         times = _ns(ep.offset_s + np.asarray(info["sample_times_s"]))
-        currents = np.asarray(obs["currents"], dtype=np.float64)
+        currents = np.array(obs["currents"], dtype=np.float64)
         n = self.config.block_samples
         n_blocks = currents.shape[0] // n
         block_times = times[n - 1 :: n][:n_blocks]
         filtered = self._filter(currents, n) if self._filter is not None and n_blocks else None
-        torque = np.asarray(info["joint_torque"])
+        # Copies: rows are sent steps later, and the env may reuse its arrays.
+        torque = np.array(info["joint_torque"], dtype=np.float64)
         for j, (joint, (cols, _)) in enumerate(self._joints.items()):
             x = currents[:, cols]
             self._rows[joint_entity(joint, "current/raw")].add(times, k, x)
@@ -553,8 +555,8 @@ class RerunRecorder(gym.Wrapper):
         rows = self._rows
         if action is not None:
             rows[ACTION].add(start, k, [action])
-        rows[SPEED].add(start, k, np.asarray(obs["speed"]).reshape(1))
-        rows[DOWNTIME].add(end, k, np.asarray(obs["maintenance"]).reshape(1))
+        rows[SPEED].add(start, k, np.array(obs["speed"], dtype=np.float64).reshape(1))
+        rows[DOWNTIME].add(end, k, np.array(obs["maintenance"], dtype=np.float64).reshape(1))
         state = str(info["state"])
         labels = tuple(SCENARIOS) if state in SCENARIOS else STATE_LABELS
         for label in labels:
@@ -562,7 +564,7 @@ class RerunRecorder(gym.Wrapper):
             if entity not in rows:
                 self._series(entity, [label], None, 2.0)
             rows[entity].add(start, k, [float(state == label)])
-        rows[HEALTH].add(end, k, np.asarray(info["health"]).reshape(1, -1))
+        rows[HEALTH].add(end, k, np.array(info["health"], dtype=np.float64).reshape(1, -1))
         terms = info.get("reward_terms", {})
         rows[REWARD_TERMS].add(
             end, k, np.array([[terms.get(name, 0.0) for name in REWARD_TERM_NAMES]])
@@ -604,7 +606,9 @@ class RerunRecorder(gym.Wrapper):
             for label, p in zip(self._estimator_labels, probs, strict=True):
                 self._rows[f"{STATE_PROBS}/{label}"].add(end, k, [p])
         if "anomaly_score" in obs:
-            score = np.asarray(obs["anomaly_score"], dtype=np.float64).reshape(-1)[:1]
+            if ANOMALY_SCORE not in self._rows:
+                self._series(ANOMALY_SCORE, ["anomaly score"], None, 2.0)
+            score = np.array(obs["anomaly_score"], dtype=np.float64).reshape(-1)[:1]
             self._rows[ANOMALY_SCORE].add(end, k, score)
 
     def _record_events(
@@ -614,13 +618,15 @@ class RerunRecorder(gym.Wrapper):
         obstruction = info.get("obstruction") or {}
         active = bool(obstruction.get("active", False))
         if active and not ep.obstruction:
-            unit = "N" if obstruction.get("joint") == "J3" else "N·m"
-            self._event(
-                t0,
-                f"obstruction on: {obstruction.get('kind')} on {obstruction.get('joint')}, "
-                f"{obstruction.get('magnitude', 0.0):.3g} {unit}",
-                "WARN",
-            )
+            if obstruction.get("kind") == "contact":
+                text = "obstruction on: contact with the obstacle on the transfer path"
+            else:
+                unit = "N" if obstruction.get("joint") == "J3" else "N·m"
+                text = (
+                    f"obstruction on: {obstruction.get('kind')} on {obstruction.get('joint')}, "
+                    f"{obstruction.get('magnitude', 0.0):.3g} {unit}"
+                )
+            self._event(t0, text, "WARN")
         elif ep.obstruction and not active:
             self._event(t0, "obstruction cleared", "INFO")
         contact = active and obstruction.get("kind") == "contact"
@@ -701,9 +707,8 @@ class RerunRecorder(gym.Wrapper):
             return
         if self._episode is not None and not self._episode.ended:
             self._end_episode("recorder closed")
-        self._send_rows()
         try:
-            self._rec.flush(timeout_sec=10.0)
+            self.flush()
         except RuntimeError as err:  # the viewer went away; the file is still complete
             warnings.warn(f"streaming to {self.url} failed: {err}", RuntimeWarning, stacklevel=3)
         self._rec.disconnect()

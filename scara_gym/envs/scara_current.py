@@ -609,7 +609,7 @@ class ScaraCurrentEnv(gym.Env):
                 "render() called without a render_mode; pass render_mode='rgb_array' or 'human'"
             )
             return None
-        if self.render_mode == "human" and not _display_available():
+        if self.render_mode == "human" and not display_available():
             if not self._warned_headless:
                 gym.logger.warn(
                     "render_mode='human' needs a display and none was found ($DISPLAY and "
@@ -637,7 +637,8 @@ class ScaraCurrentEnv(gym.Env):
         self.mechanics.close()
 
 
-def _display_available() -> bool:
+def display_available() -> bool:
+    """Whether a window can be opened here (on Linux: an X11 or Wayland display is set)."""
     return sys.platform != "linux" or bool(
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     )

@@ -26,7 +26,7 @@ from scara_gym.faults.obstruction import check_range
 class WearConfig:
     """Wear process parameters; ranges are drawn per episode and joint."""
 
-    life_work_j: tuple[float, ...] = (26000.0, 900.0, 2400.0, 30.0)  # work [J] at rate 1 to w = 1
+    life_work_j: tuple[float, ...] = (26000.0, 3800.0, 2000.0, 64.0)  # work [J] at rate 1 to w = 1
     rate: tuple[float, float] = (0.3, 2.5)  # log-uniform rate multiplier
     onset_fraction: tuple[float, float] = (0.0, 0.3)  # life used before wear begins
     friction_gain: float = 2.0

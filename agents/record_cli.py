@@ -1,0 +1,134 @@
+"""``scara-pdm record`` and ``scara-pdm replay``: episodes as Rerun recordings.
+
+``record`` plays one episode of a policy on ScaraCurrent-v0 and writes it to a ``.rrd``
+file (optionally streaming it to a running viewer as well); ``replay`` opens a recording in
+the Rerun viewer where there is a display, and otherwise says how to open it and what it holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from agents.policies import BASELINE_NAMES
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``record`` and ``replay`` to ``scara-pdm``."""
+    record = subparsers.add_parser(
+        "record",
+        help="record one episode of a policy as a Rerun .rrd file",
+        description="Play one ScaraCurrent-v0 episode of a policy and record it for the Rerun viewer: "
+        "the moving robot, every joint's currents and torque, truth, estimator and agent, events.",
+    )
+    record.add_argument(
+        "--policy",
+        required=True,
+        help=f"a baseline ({', '.join(BASELINE_NAMES)}; NAME:VALUE sets its parameter, "
+        "e.g. fixed_interval:100) or a trained-policy file",
+    )
+    record.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    record.add_argument("--out", type=Path, required=True, help="the .rrd file to write")
+    record.add_argument(
+        "--sensor-mode", default="rms", help="rms (default), abc or dq: what the sensors measure"
+    )
+    record.add_argument(
+        "--max-steps",
+        type=_positive_int,
+        default=None,
+        help="end the episode after N steps (default: the environment's limit)",
+    )
+    record.add_argument(
+        "--connect",
+        nargs="?",
+        const=True,
+        default=None,
+        metavar="URL",
+        help="also stream to a running Rerun viewer at URL (default: the local viewer, port 9876)",
+    )
+    record.set_defaults(func=_record)
+
+    replay = subparsers.add_parser(
+        "replay",
+        help="open a recorded episode in the Rerun viewer",
+        description="Open a .rrd recording in the Rerun viewer where there is a display; "
+        "otherwise print how to open it and a summary of what it holds.",
+    )
+    replay.add_argument("file", type=Path, help="a .rrd file written by `scara-pdm record`")
+    replay.add_argument(
+        "--no-viewer", action="store_true", help="only print the summary, even with a display"
+    )
+    replay.set_defaults(func=_replay)
+
+
+def _record(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+    from agents.evaluation import run_episode
+    from agents.policies import resolve_policy
+    from predictors.filters import anti_pulse_average
+    from scara_gym.recording import DEFAULT_VIEWER_URL, RerunRecorder
+
+    kwargs = {"sensor_mode": args.sensor_mode}
+    if args.max_steps is not None:
+        kwargs["max_episode_steps"] = args.max_steps
+    env = gym.make("ScaraCurrent-v0", **kwargs)
+    try:
+        policy = resolve_policy(args.policy, env)
+        recorder = RerunRecorder(
+            env,
+            args.out,
+            connect=DEFAULT_VIEWER_URL if args.connect is True else args.connect,
+            recording_name=f"{policy.name} seed {args.seed} ({args.sensor_mode})",
+            current_filter=anti_pulse_average,
+        )
+    except BaseException:
+        env.close()
+        raise
+    with recorder:
+        stats = run_episode(recorder, policy, args.seed)
+    outcome = f"failure {stats.failure_reason}" if stats.failed else "no failure"
+    print(
+        f"recorded {policy.name}, seed {args.seed}, sensor mode {args.sensor_mode}: "
+        f"{stats.steps} steps, return {stats.episode_return:.4g}, {outcome}, "
+        f"{stats.maintenances} maintenance(s) ({stats.false_alarms} false alarm(s))"
+    )
+    size_mb = recorder.path.stat().st_size / 1e6
+    print(f"wrote {recorder.path} ({size_mb:.1f} MB)")
+    print(f"open it with: rerun {recorder.path}   (or: scara-pdm replay {recorder.path})")
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from scara_gym.envs.scara_current import display_available
+    from scara_gym.recording import describe_rrd, read_rrd
+
+    contents = read_rrd(args.file)
+    print(describe_rrd(contents))
+    if not args.no_viewer and display_available():
+        subprocess.Popen(
+            [sys.executable, "-m", "rerun_cli", str(args.file)],
+            start_new_session=True,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        print(f"opening {args.file} in the Rerun viewer")
+    else:
+        print(
+            f"no display here: open the file where there is one with `rerun {args.file}` "
+            "(pip install 'scara-pdm[rerun]'), or drop it into a Rerun 0.41 viewer"
+        )
+    return 0
