@@ -26,6 +26,15 @@ class Policy(Protocol):
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int: ...
 
 
+def joint_rms_levels(currents: np.ndarray, filter_n: int = 12) -> np.ndarray:
+    """Per-joint RMS [A] of one period's EMI-filtered currents (samples, channels): the
+    channels of a joint (1 RMS, 3 phases or d/q) are pooled, joints in channel order."""
+    filtered = anti_pulse_average(np.asarray(currents, dtype=np.float64), filter_n)
+    per_channel = np.sqrt(np.mean(filtered**2, axis=0))
+    joints = per_channel.reshape(4, -1)
+    return np.sqrt(np.mean(joints**2, axis=1))
+
+
 def _in_maintenance(obs: dict[str, np.ndarray]) -> bool:
     return float(obs["maintenance"][0]) > 0.0
 
@@ -102,10 +111,7 @@ class CurrentRMSThreshold:
 
     def level(self, currents: np.ndarray) -> np.ndarray:
         """Per-joint RMS of the EMI-filtered currents of one period."""
-        filtered = anti_pulse_average(np.asarray(currents, dtype=np.float64), self.filter_n)
-        per_channel = np.sqrt(np.mean(filtered**2, axis=0))
-        joints = per_channel.reshape(4, -1)
-        return np.sqrt(np.mean(joints**2, axis=1))
+        return joint_rms_levels(currents, self.filter_n)
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
         if _in_maintenance(obs) or float(obs["speed"][0]) == 0.0:

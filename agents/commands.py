@@ -1,9 +1,192 @@
-"""Sub-commands of the agents: ``demo`` (and, as they land, train, evaluate, record, replay)."""
+"""Sub-commands of the agents: ``train``, ``evaluate`` and ``demo``."""
 
 from __future__ import annotations
 
 import argparse
+import sys
+
+
+def _agent_item(text: str) -> tuple[str, str]:
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path:
+        raise argparse.ArgumentTypeError(
+            f"must be NAME=PATH (e.g. ppo_estimator=agent.zip), got {text!r}"
+        )
+    return name, path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the agents' sub-commands to ``scara-pdm``."""
+    train = subparsers.add_parser(
+        "train",
+        help="train a maintenance agent (PPO by default, DQN as an option) with SB3",
+        description=(
+            "Train an SB3 agent (MultiInputPolicy) on ScaraCurrent-v0 from current features and, "
+            "with --classifier, a saved estimator's state probabilities. Writes agent.zip, "
+            "best.zip (best on validation episodes), checkpoints/, validation.json and "
+            "TensorBoard logs (tb/) into --out."
+        ),
+    )
+    train.add_argument(
+        "--config",
+        default="ppo",
+        help="a TOML file or the name of one in agents/configs (ppo, dqn; default ppo)",
+    )
+    train.add_argument(
+        "--algorithm",
+        choices=("ppo", "dqn"),
+        default=None,
+        help="override the config's algorithm (its [ppo] or [dqn] table applies)",
+    )
+    train.add_argument(
+        "--classifier",
+        default=None,
+        help="estimator file (.safetensors) whose state probabilities the agent sees; "
+        "without it the agent acts on the current features alone (the ablation)",
+    )
+    train.add_argument("--regressor", default=None, help="a regression estimator (anomaly score)")
+    train.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")
+    train.add_argument("--n-envs", type=int, default=None, help="override n_envs")
+    train.add_argument("--seed", type=int, default=None, help="override seed (0..999)")
+    train.add_argument("--name", default=None, help="the agent's name (default from the inputs)")
+    train.add_argument("--out", default="runs/train", help="output folder (default runs/train)")
+    train.add_argument("--no-tensorboard", action="store_true")
+    train.add_argument("--no-progress", action="store_true")
+    train.set_defaults(func=_train)
+
+    ev = subparsers.add_parser(
+        "evaluate",
+        help="every maintenance policy on the same held-out episodes -> evaluation.json",
+        description=(
+            "Search the baselines' parameters (fixed interval, RMS threshold, estimator "
+            "threshold, oracle threshold) on tuning episodes, then run every policy and the "
+            "given agents on the same held-out episodes; writes evaluation.json and "
+            "evaluation.png into --out and prints the table."
+        ),
+    )
+    ev.add_argument(
+        "--classifier", default=None, help="estimator file for the estimator-threshold baseline"
+    )
+    ev.add_argument(
+        "--agent",
+        action="append",
+        type=_agent_item,
+        default=[],
+        metavar="NAME=PATH",
+        help="a trained agent to include (repeatable), e.g. ppo_estimator=runs/a/best.zip",
+    )
+    ev.add_argument("--episodes", type=int, default=50, help="held-out episodes (default 50)")
+    ev.add_argument(
+        "--tuning-episodes",
+        type=int,
+        default=12,
+        help="episodes for the baselines' parameter search (default 12)",
+    )
+    ev.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    ev.add_argument("--out", default="runs/evaluate", help="output folder (default runs/evaluate)")
+    ev.add_argument("--no-progress", action="store_true")
+    ev.set_defaults(func=_evaluate)
+
+    demo = subparsers.add_parser(
+        "demo",
+        help="the whole pipeline at a small scale: data, BO estimator, PPO, evaluation, recording",
+        description=(
+            "Record a maintenance data set from randomised robots, tune an estimator with a few "
+            "Bayesian-optimisation trials, train PPO on it, evaluate against the baselines and "
+            "the oracle on held-out episodes, and record one episode for Rerun. The demo preset "
+            "takes about 10 minutes on 2 CPU cores; small and full run longer."
+        ),
+    )
+    demo.add_argument("--preset", default="demo", choices=("demo", "small", "full"))
+    demo.add_argument("--out", default=None, help="output folder (default runs/<preset>)")
+    demo.add_argument("--config", default="ppo", help="agent config (default ppo)")
+    demo.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
+    demo.add_argument("--no-progress", action="store_true")
+    demo.set_defaults(func=_demo)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from agents.training import load_config, train_agent
+
+    cfg = load_config(
+        args.config,
+        algorithm=args.algorithm,
+        total_timesteps=args.timesteps,
+        n_envs=args.n_envs,
+        seed=args.seed,
+    )
+    files = {}
+    if args.classifier:
+        files["classifier"] = args.classifier
+    if args.regressor:
+        files["regressor"] = args.regressor
+    try:
+        outcome = train_agent(
+            cfg,
+            args.out,
+            estimator_files=files,
+            name=args.name,
+            progress=not args.no_progress,
+            tensorboard=not args.no_tensorboard,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"interrupted: every file in {args.out} is complete (checkpoints, best.zip); "
+            "the final agent.zip was not written",
+            file=sys.stderr,
+        )
+        return 130
+    print(f"trained {outcome.timesteps} steps in {outcome.wall_s:.0f} s")
+    for h in outcome.validation:
+        print(
+            f"  validation at {h['timesteps']}: mean return {h['mean_return']:.1f}, "
+            f"{h['failures']} failure(s)"
+        )
+    print(f"final agent: {outcome.final}")
+    if outcome.best is not None:
+        print(f"best agent:  {outcome.best}")
+    print(f"TensorBoard: tensorboard --logdir {outcome.out_dir / 'tb'}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from agents.evaluate import EvaluationSettings, evaluate_all, print_evaluation
+
+    settings = EvaluationSettings(
+        episodes=args.episodes, tuning_episodes=args.tuning_episodes, workers=args.workers
+    )
+    agents = dict(args.agent)
+    if len(agents) != len(args.agent):
+        raise ValueError("each --agent NAME must be different")
+    result = evaluate_all(
+        args.out,
+        classifier=args.classifier,
+        agents=agents,
+        settings=settings,
+        progress=not args.no_progress,
+    )
+    print_evaluation(result)
+    if result.get("gap_closed") is not None:
+        print(f"gap_closed: {result['gap_closed']:.3f}")
+    print(f"wrote {Path(args.out) / 'evaluation.json'} and {Path(args.out) / 'evaluation.png'}")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from agents.pipeline import run_pipeline
+
+    out = args.out or f"runs/{args.preset}"
+    run_pipeline(
+        args.preset,
+        out,
+        config=args.config,
+        workers=args.workers,
+        seed=args.seed,
+        record=not args.no_record,
+        progress=not args.no_progress,
+    )
+    return 0

@@ -1,0 +1,565 @@
+"""Every maintenance policy on the same held-out episodes: baselines, the estimator alone, the
+RL agents and the oracle, with their parameters searched on separate tuning episodes.
+
+Policies (each a :class:`PolicySpec`, rebuilt inside worker processes):
+
+* ``run_to_failure`` (always nominal speed), ``always_slow``;
+* ``fixed_interval``: maintain every N periods, N searched on the tuning seeds;
+* ``rms_threshold``: :class:`agents.baselines.CurrentRMSThreshold`, threshold searched;
+* ``estimator_threshold``: :class:`EstimatorThreshold`, the estimator without RL, threshold
+  searched;
+* ``oracle``: :class:`agents.baselines.Oracle` (true wear from ``info``), threshold searched;
+* trained agents (``ppo_estimator``, ``ppo_currents``...): agent files.
+
+The seeds come from disjoint blocks (:mod:`agents.seeds`): tuning from ``TUNING``, the report
+from ``HELD_OUT``, which nothing else uses. ``evaluation.json`` holds per policy the mean
+return with a 95 % confidence interval (Student t), failures, false alarms, maintenances,
+throughput (cycles) and downtime [s], per-episode records and the chosen parameters; a rich
+table and a PNG plot go with it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import time
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents import seeds as seed_blocks
+from agents.evaluation import EpisodeStats, evaluate
+from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
+from predictors.datasets.atomic import atomic_write
+from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
+
+#: Policies whose parameter is searched, and their default candidate grids.
+DEFAULT_GRIDS: dict[str, tuple[float, ...]] = {
+    "fixed_interval": (40, 60, 80, 100, 130, 160, 200),
+    "rms_threshold": (1.5, 2.0, 3.0, 4.0, 6.0),
+    "estimator_threshold": (0.2, 0.35, 0.5, 0.65, 0.8),
+    "oracle": (0.6, 0.7, 0.8, 0.9, 0.95),
+}
+#: Policies that are not RL agents and read no ground truth: "the best baseline" is among them.
+BASELINES = (
+    "run_to_failure",
+    "always_slow",
+    "fixed_interval",
+    "rms_threshold",
+    "estimator_threshold",
+)
+EVALUATION_FORMAT = "scara-pdm-evaluation"
+
+
+# --------------------------------------------------------------------------------------
+# The estimator without RL
+# --------------------------------------------------------------------------------------
+class EstimatorThreshold:
+    """Maintain when the estimator's smoothed probability of ``label`` (``"critical"``) reaches
+    ``threshold``; the estimator runs as the agents see it (streaming, smoothed over
+    ``features.ema_steps`` periods and restarted by every maintenance)."""
+
+    def __init__(
+        self,
+        threshold: float,
+        classifier: Any,
+        env: gym.Env,
+        features: FeatureConfig | None = None,
+        label: str = "critical",
+        name: str = "estimator_threshold",
+    ) -> None:
+        if not 0.0 < threshold <= 1.0:
+            raise ValueError(f"threshold must lie in (0, 1] (a probability), got {threshold}")
+        self.threshold = float(threshold)
+        self.name = name
+        self.pipeline = ObservationPipeline(
+            observation_wrappers(env, {"classifier": classifier}, features)
+        )
+        labels = tuple(self.pipeline.wrappers[0].label_names)
+        if label not in labels:
+            raise ValueError(f"label must be one of the estimator's labels {labels}, got {label!r}")
+        self.index = labels.index(label)
+
+    def reset(self) -> None:
+        self.pipeline.reset()
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
+        feats = self.pipeline(obs)
+        if float(obs["maintenance"][0]) > 0.0:
+            return ACTION_NOMINAL
+        if float(feats["state_probs_ema"][self.index]) >= self.threshold:
+            return ACTION_MAINTAIN
+        return ACTION_NOMINAL
+
+
+# --------------------------------------------------------------------------------------
+# Policy specifications (picklable, rebuilt in each worker)
+# --------------------------------------------------------------------------------------
+KINDS = (
+    "run_to_failure",
+    "always_slow",
+    "fixed_interval",
+    "rms_threshold",
+    "estimator_threshold",
+    "oracle",
+    "agent",
+)
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What to build: ``kind`` (one of :data:`KINDS`), its ``value`` (interval [periods] or
+    threshold), and a file (``path``: the classifier or the agent)."""
+
+    name: str
+    kind: str
+    value: float | None = None
+    path: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
+        if self.kind in ("estimator_threshold", "agent") and not self.path:
+            raise ValueError(f"policy {self.name!r} of kind {self.kind!r} needs a file (path)")
+        if self.kind in DEFAULT_GRIDS and self.value is None:
+            raise ValueError(f"policy {self.name!r} of kind {self.kind!r} needs a value")
+
+    def with_value(self, value: float) -> PolicySpec:
+        """The same policy with another parameter value."""
+        return PolicySpec(self.name, self.kind, value, self.path)
+
+
+_CACHE: dict[Any, Any] = {}
+
+
+def _cached_env(env_kwargs: dict[str, Any], max_steps: int) -> gym.Env:
+    key = ("env", json.dumps(env_kwargs, sort_keys=True), max_steps)
+    if key not in _CACHE:
+        import scara_gym  # noqa: F401
+
+        _CACHE[key] = gym.make("ScaraCurrent-v0", max_episode_steps=max_steps, **env_kwargs)
+    return _CACHE[key]
+
+
+def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
+    """The policy of ``spec`` acting in ``env``."""
+    from agents.baselines import ConstantAction, CurrentRMSThreshold, FixedInterval, Oracle
+
+    if spec.kind == "run_to_failure":
+        return ConstantAction(0, name=spec.name)
+    if spec.kind == "always_slow":
+        return ConstantAction(1, name=spec.name)
+    if spec.kind == "fixed_interval":
+        return FixedInterval(int(spec.value), name=spec.name)
+    if spec.kind == "rms_threshold":
+        return CurrentRMSThreshold(float(spec.value), name=spec.name)
+    if spec.kind == "oracle":
+        return Oracle(float(spec.value), name=spec.name)
+    if spec.kind == "estimator_threshold":
+        key = ("estimator", spec.path)
+        if key not in _CACHE:
+            from predictors.estimator import load_estimator
+
+            _CACHE[key] = load_estimator(spec.path, task="classification")
+        return EstimatorThreshold(float(spec.value), _CACHE[key], env, name=spec.name)
+    from agents.agent_io import load_policy
+
+    return load_policy(spec.path, env, name=spec.name)
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _run_task(
+    spec: PolicySpec, env_kwargs: dict[str, Any], max_steps: int, seeds: list[int]
+) -> list[dict[str, Any]]:
+    env = _cached_env(env_kwargs, max_steps)
+    policy = build_policy(spec, env)
+    return [s.as_dict() for s in evaluate(env, policy, seeds)]
+
+
+def _chunks(seeds: Sequence[int], size: int) -> list[list[int]]:
+    return [list(seeds[i : i + size]) for i in range(0, len(seeds), size)]
+
+
+def run_specs(
+    specs: Sequence[PolicySpec],
+    seeds: Sequence[int],
+    env_kwargs: dict[str, Any],
+    max_steps: int,
+    *,
+    workers: int = 2,
+    chunk: int = 5,
+    progress: bool = True,
+    desc: str = "episodes",
+) -> list[list[EpisodeStats]]:
+    """Every spec on every seed, in ``workers`` processes; per spec its episodes, seed order."""
+    from tqdm.auto import tqdm
+
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    seeds = [int(s) for s in seeds]
+    tasks = [(i, part) for i in range(len(specs)) for part in _chunks(seeds, chunk)]
+    results: list[dict[int, dict]] = [{} for _ in specs]
+    bar = tqdm(total=len(specs) * len(seeds), unit="ep", desc=desc, disable=not progress)
+    with bar:
+        if workers == 1:
+            _worker_init()
+            for i, part in tasks:
+                for row in _run_task(specs[i], env_kwargs, max_steps, part):
+                    results[i][row["seed"]] = row
+                bar.update(len(part))
+        else:
+            import multiprocessing as mp
+
+            with ProcessPoolExecutor(
+                workers, mp_context=mp.get_context("spawn"), initializer=_worker_init
+            ) as pool:
+                futures = {
+                    pool.submit(_run_task, specs[i], env_kwargs, max_steps, part): (i, part)
+                    for i, part in tasks
+                }
+                from concurrent.futures import as_completed
+
+                for fut in as_completed(futures):
+                    i, part = futures[fut]
+                    for row in fut.result():
+                        results[i][row["seed"]] = row
+                    bar.update(len(part))
+    return [[EpisodeStats(**results[i][s]) for s in seeds] for i in range(len(specs))]
+
+
+# --------------------------------------------------------------------------------------
+# Statistics
+# --------------------------------------------------------------------------------------
+def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
+    """Mean return with a 95 % Student-t confidence interval, and the episode averages."""
+    from scipy import stats as st
+
+    returns = np.array([s.episode_return for s in stats], dtype=np.float64)
+    n = returns.size
+    if n == 0:
+        raise ValueError("summarise needs at least one episode")
+    mean = float(returns.mean())
+    sd = float(returns.std(ddof=1)) if n > 1 else 0.0
+    half = float(st.t.ppf(0.975, n - 1) * sd / math.sqrt(n)) if n > 1 else math.inf
+    return {
+        "episodes": n,
+        "mean_return": mean,
+        "ci95": [mean - half, mean + half] if math.isfinite(half) else None,
+        "ci95_half_width": half if math.isfinite(half) else None,
+        "std_return": sd,
+        "failures": int(sum(s.failed for s in stats)),
+        "failure_rate": float(np.mean([s.failed for s in stats])),
+        "false_alarms": float(np.mean([s.false_alarms for s in stats])),
+        "maintenances": float(np.mean([s.maintenances for s in stats])),
+        "throughput_cycles": float(np.mean([s.throughput_cycles for s in stats])),
+        "downtime_s": float(np.mean([s.downtime_s for s in stats])),
+        "steps": float(np.mean([s.steps for s in stats])),
+    }
+
+
+def gap_closed(results: dict[str, dict[str, Any]], agent: str = "ppo_estimator") -> dict[str, Any]:
+    """(agent - best baseline) / (oracle - best baseline), on mean returns; the best baseline is
+    the best of :data:`BASELINES` present."""
+    present = [b for b in BASELINES if b in results]
+    if agent not in results or "oracle" not in results or not present:
+        return {"gap_closed": None, "best_baseline": None}
+    best = max(present, key=lambda b: results[b]["mean_return"])
+    base = results[best]["mean_return"]
+    span = results["oracle"]["mean_return"] - base
+    value = (results[agent]["mean_return"] - base) / span if span > 0 else None
+    return {"gap_closed": value, "best_baseline": best, "agent": agent}
+
+
+# --------------------------------------------------------------------------------------
+# The whole evaluation
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """Sizes of one evaluation: episodes (held-out and tuning), workers, the environment."""
+
+    episodes: int = 50
+    tuning_episodes: int = 12
+    workers: int = 2
+    max_episode_steps: int = 600
+    env: dict[str, Any] = field(default_factory=lambda: {"randomize": True})
+    grids: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(DEFAULT_GRIDS))
+
+    def __post_init__(self) -> None:
+        for name, lo in (
+            ("episodes", 2),
+            ("tuning_episodes", 1),
+            ("workers", 1),
+            ("max_episode_steps", 1),
+        ):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+        for kind, grid in self.grids.items():
+            if kind not in DEFAULT_GRIDS:
+                raise ValueError(f"grids keys must be among {sorted(DEFAULT_GRIDS)}, got {kind!r}")
+            if not grid:
+                raise ValueError(f"the {kind} grid must hold at least one candidate")
+
+
+def evaluate_all(
+    out_dir: str | os.PathLike,
+    *,
+    classifier: str | os.PathLike | None = None,
+    agents: dict[str, str | os.PathLike] | None = None,
+    settings: EvaluationSettings | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Tune the baselines on the tuning seeds, run every policy on the held-out seeds, and write
+    ``evaluation.json`` and ``evaluation.png`` into ``out_dir``; returns the JSON's content.
+
+    ``agents`` maps a policy name (``"ppo_estimator"``, ``"ppo_currents"``) to an agent file.
+    """
+    s = settings or EvaluationSettings()
+    out = Path(out_dir)
+    agents = {k: str(v) for k, v in (agents or {}).items()}
+    for name, path in agents.items():
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"agent file of {name!r} not found: {path}")
+    if classifier is not None and not Path(classifier).is_file():
+        raise FileNotFoundError(f"classifier file not found: {classifier}")
+    start = time.perf_counter()
+    tuning = seed_blocks.seeds(seed_blocks.TUNING, s.tuning_episodes)
+    held_out = seed_blocks.seeds(seed_blocks.HELD_OUT, s.episodes)
+
+    tuned_specs = [
+        PolicySpec("fixed_interval", "fixed_interval", 1),
+        PolicySpec("rms_threshold", "rms_threshold", 2.0),
+    ]
+    if classifier is not None:
+        tuned_specs.append(
+            PolicySpec("estimator_threshold", "estimator_threshold", 0.5, str(classifier))
+        )
+    tuned_specs.append(PolicySpec("oracle", "oracle", 0.9))
+    candidates = [spec.with_value(v) for spec in tuned_specs for v in s.grids[spec.kind]]
+    tuning_stats = run_specs(
+        candidates,
+        tuning,
+        s.env,
+        s.max_episode_steps,
+        workers=s.workers,
+        progress=progress,
+        desc="tuning baselines",
+    )
+    search: dict[str, list[dict[str, float]]] = {}
+    chosen: dict[str, float] = {}
+    for spec, stats in zip(candidates, tuning_stats, strict=True):
+        search.setdefault(spec.name, []).append(
+            {"value": spec.value, "mean_return": summarise(stats)["mean_return"]}
+        )
+    for name, rows in search.items():
+        chosen[name] = max(rows, key=lambda r: r["mean_return"])["value"]
+
+    specs = [
+        PolicySpec("run_to_failure", "run_to_failure"),
+        PolicySpec("always_slow", "always_slow"),
+    ]
+    specs += [spec.with_value(chosen[spec.name]) for spec in tuned_specs]
+    specs += [PolicySpec(name, "agent", path=path) for name, path in agents.items()]
+    held_stats = run_specs(
+        specs,
+        held_out,
+        s.env,
+        s.max_episode_steps,
+        workers=s.workers,
+        progress=progress,
+        desc="held-out episodes",
+    )
+    policies = {}
+    for spec, stats in zip(specs, held_stats, strict=True):
+        entry = summarise(stats)
+        entry["kind"] = spec.kind
+        entry["parameter"] = spec.value
+        entry["file"] = spec.path
+        entry["episodes_detail"] = [x.as_dict() for x in stats]
+        policies[spec.name] = entry
+    result = {
+        "format": EVALUATION_FORMAT,
+        "format_version": 1,
+        "settings": {**asdict(s), "grids": {k: list(v) for k, v in s.grids.items()}},
+        "seeds": {
+            "held_out": held_out,
+            "tuning": tuning,
+            "blocks": {
+                "dataset": seed_blocks.DATASET,
+                "training": seed_blocks.TRAINING,
+                "validation": seed_blocks.VALIDATION,
+                "tuning": seed_blocks.TUNING,
+                "held_out": seed_blocks.HELD_OUT,
+            },
+        },
+        "tuning": {"search": search, "chosen": chosen},
+        "policies": policies,
+        **gap_closed(policies),
+        "wall_s": time.perf_counter() - start,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_write(out / "evaluation.json") as handle:
+        handle.write(json.dumps(result, indent=2, allow_nan=False).encode())
+    plot_evaluation(result, out / "evaluation.png")
+    return result
+
+
+# --------------------------------------------------------------------------------------
+# Reporting
+# --------------------------------------------------------------------------------------
+def _parameter_text(name: str, entry: dict[str, Any]) -> str:
+    v = entry.get("parameter")
+    if v is None:
+        return ""
+    if entry.get("kind") == "fixed_interval":
+        return f"every {int(v)} steps"
+    return f"threshold {v:g}"
+
+
+def evaluation_table(result: dict[str, Any]) -> Any:
+    """A rich Table of the evaluation (one row per policy)."""
+    from rich.table import Table
+
+    n = next(iter(result["policies"].values()))["episodes"]
+    table = Table(title=f"Maintenance policies on {n} held-out episodes (randomised robots)")
+    for col, justify in (
+        ("policy", "left"),
+        ("parameter", "left"),
+        ("mean return", "right"),
+        ("95 % CI", "right"),
+        ("failures", "right"),
+        ("false alarms", "right"),
+        ("maint.", "right"),
+        ("cycles", "right"),
+        ("downtime [s]", "right"),
+    ):
+        table.add_column(col, justify=justify)
+    for name, e in result["policies"].items():
+        ci = e.get("ci95")
+        table.add_row(
+            name,
+            _parameter_text(name, e),
+            f"{e['mean_return']:.1f}",
+            f"[{ci[0]:.1f}, {ci[1]:.1f}]" if ci else "-",
+            f"{e['failures']}/{e['episodes']}",
+            f"{e['false_alarms']:.2f}",
+            f"{e['maintenances']:.2f}",
+            f"{e['throughput_cycles']:.1f}",
+            f"{e['downtime_s']:.0f}",
+        )
+    return table
+
+
+def markdown_table(result: dict[str, Any]) -> str:
+    """The evaluation as a Markdown table (for the README)."""
+    lines = [
+        "| policy | parameter | mean return | 95 % CI | failures | false alarms | "
+        "maintenances | cycles | downtime [s] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, e in result["policies"].items():
+        ci = e.get("ci95")
+        ci_text = f"[{ci[0]:.1f}, {ci[1]:.1f}]" if ci else "-"
+        lines.append(
+            f"| {name} | {_parameter_text(name, e)} | {e['mean_return']:.1f} | {ci_text} | "
+            f"{e['failures']}/{e['episodes']} | {e['false_alarms']:.2f} | "
+            f"{e['maintenances']:.2f} | {e['throughput_cycles']:.1f} | {e['downtime_s']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def plot_evaluation(result: dict[str, Any], path: str | os.PathLike) -> Path:
+    """Mean return with 95 % CI per policy, as a PNG written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(result["policies"])
+    means = [result["policies"][n]["mean_return"] for n in names]
+    halves = [result["policies"][n].get("ci95_half_width") or 0.0 for n in names]
+    colors = [
+        "#888888" if n in BASELINES else "#d62728" if n == "oracle" else "#1f77b4" for n in names
+    ]
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(names) + 1.5))
+    ax.barh(names, means, xerr=halves, color=colors, capsize=3)
+    ax.invert_yaxis()
+    ax.axvline(0, color="black", linewidth=0.8)
+    ax.set_xlabel("mean episode return (95 % CI)")
+    gap = result.get("gap_closed")
+    title = "held-out episodes"
+    if gap is not None:
+        title += f" — gap closed {gap:.2f} (vs {result.get('best_baseline')})"
+    ax.set_title(title)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    path = Path(path)
+    with atomic_write(path) as handle:
+        handle.write(buf.getvalue())
+    return path
+
+
+def print_evaluation(result: dict[str, Any], console: Any = None) -> None:
+    """The table, then the gap line."""
+    from rich.console import Console
+
+    if console is None:
+        console = Console()
+        if not console.is_terminal:  # a log file or a pipe: room for the whole table
+            console = Console(width=140)
+    console.print(evaluation_table(result))
+    if result.get("gap_closed") is not None:
+        console.print(f"best non-oracle baseline: {result['best_baseline']}")
+
+
+def load_evaluation(path: str | os.PathLike) -> dict[str, Any]:
+    """Read an ``evaluation.json``; a foreign or damaged file raises ValueError."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"evaluation file not found: {path}")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from err
+    if not isinstance(data, dict) or data.get("format") != EVALUATION_FORMAT:
+        raise ValueError(f"{path} is not a {EVALUATION_FORMAT} file")
+    return data
+
+
+def names_of(specs: Iterable[PolicySpec]) -> list[str]:
+    """The policies' names, in order."""
+    return [s.name for s in specs]
+
+
+__all__ = [
+    "BASELINES",
+    "DEFAULT_GRIDS",
+    "KINDS",
+    "EstimatorThreshold",
+    "EvaluationSettings",
+    "PolicySpec",
+    "build_policy",
+    "evaluate_all",
+    "evaluation_table",
+    "gap_closed",
+    "load_evaluation",
+    "markdown_table",
+    "plot_evaluation",
+    "print_evaluation",
+    "run_specs",
+    "summarise",
+]

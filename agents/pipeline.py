@@ -1,0 +1,352 @@
+"""The whole maintenance pipeline in stages: record a data set, tune an estimator, train the
+agents, evaluate everything on held-out episodes, record one episode for Rerun.
+
+:data:`PRESETS` sizes the stages: ``demo`` (what ``make demo`` runs: minutes on 2 CPU cores),
+``small`` (the benchmark: under an hour on 2 cores, with the ablation) and ``full``. Each stage
+writes into its own folder of ``out_dir`` and reports its time; every file is written
+atomically, and a rerun resumes the estimator's Optuna study instead of repeating it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from predictors.datasets.atomic import atomic_write
+
+
+@dataclass(frozen=True)
+class PipelinePreset:
+    """Sizes of one run (episodes and steps are decision periods of 1 s).
+
+    ``dataset_*``: the estimator's recording; ``bo_*``: the Optuna study (``bo_space``
+    overrides bounds of the maintenance search space); ``timesteps`` and ``ppo``: the agents'
+    training (``ppo`` overrides the ``[ppo]`` table of the config); ``ablation`` also trains the
+    agent without the estimator; ``eval_*``: held-out and tuning episodes; ``grids``: candidate
+    parameters of the tuned baselines; ``record_steps``: length of the recorded episode.
+    """
+
+    name: str
+    dataset_episodes: int
+    dataset_max_steps: int | None
+    bo_trials: int
+    bo_max_windows: int
+    bo_space: dict[str, Any]
+    timesteps: int
+    ablation: bool
+    eval_episodes: int
+    tuning_episodes: int
+    grids: dict[str, tuple[float, ...]] | None = None
+    ppo: dict[str, Any] = field(default_factory=dict)
+    eval_freq: int = 0
+    validation_episodes: int = 2
+    checkpoint_freq: int = 0
+    record_steps: int = 300
+    notes: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        d = dataclasses.asdict(self)
+        if self.grids is not None:
+            d["grids"] = {k: list(v) for k, v in self.grids.items()}
+        return d
+
+
+PRESETS: dict[str, PipelinePreset] = {
+    "demo": PipelinePreset(
+        name="demo",
+        dataset_episodes=12,
+        dataset_max_steps=300,
+        bo_trials=3,
+        bo_max_windows=6_000,
+        bo_space={"hidden_size": (16, 32), "epochs": (3, 6), "window": (20, 40)},
+        timesteps=16_384,
+        ablation=False,
+        eval_episodes=10,
+        tuning_episodes=4,
+        grids={
+            "fixed_interval": (60, 100, 150),
+            "rms_threshold": (2.0, 4.0),
+            "estimator_threshold": (0.35, 0.6),
+            "oracle": (0.8, 0.9),
+        },
+        ppo={"n_steps": 512, "batch_size": 256, "learning_rate": 1e-3},
+        eval_freq=8_192,
+        validation_episodes=2,
+        record_steps=200,
+        notes="demo: 12 short recorded episodes, 3 BO trials, 16k PPO steps, 10 held-out "
+        "episodes (the CLI's evaluate uses >= 50); numbers show the pipeline, not its best",
+    ),
+    "small": PipelinePreset(
+        name="small",
+        dataset_episodes=30,
+        dataset_max_steps=None,
+        bo_trials=6,
+        bo_max_windows=15_000,
+        bo_space={},
+        timesteps=60_000,
+        ablation=True,
+        eval_episodes=50,
+        tuning_episodes=10,
+        ppo={"n_steps": 512, "batch_size": 256, "learning_rate": 5e-4},
+        eval_freq=20_000,
+        validation_episodes=3,
+        checkpoint_freq=20_000,
+        record_steps=600,
+        notes="small: the benchmark's budget (under an hour on 2 CPU cores)",
+    ),
+    "full": PipelinePreset(
+        name="full",
+        dataset_episodes=80,
+        dataset_max_steps=None,
+        bo_trials=20,
+        bo_max_windows=40_000,
+        bo_space={},
+        timesteps=300_000,
+        ablation=True,
+        eval_episodes=100,
+        tuning_episodes=20,
+        eval_freq=25_000,
+        validation_episodes=6,
+        checkpoint_freq=50_000,
+        record_steps=600,
+        notes="full: hours on 2 CPU cores",
+    ),
+}
+
+
+def get_preset(preset: str | PipelinePreset) -> PipelinePreset:
+    """A preset by name, or the given one."""
+    if isinstance(preset, PipelinePreset):
+        return preset
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    return PRESETS[preset]
+
+
+class Stages:
+    """Announces each stage with a rule and reports its wall time (rich console)."""
+
+    def __init__(self, total: int, console: Any = None) -> None:
+        from rich.console import Console
+
+        self.console = console or Console()
+        self.total = total
+        self.number = 0
+        self.times: dict[str, float] = {}
+
+    def run(self, title: str, fn: Callable[[], Any]) -> Any:
+        """Run one stage ``fn`` under a header; its result is returned."""
+        self.number += 1
+        self.console.rule(f"[bold]stage {self.number}/{self.total}: {title}")
+        start = time.perf_counter()
+        result = fn()
+        self.times[title] = time.perf_counter() - start
+        self.console.print(f"[green]done[/green] in {self.times[title]:.0f} s")
+        return result
+
+
+def _record_episode(
+    agent_path: Path, classifier_path: Path, out: Path, steps: int, seed: int, console: Any
+) -> Path | None:
+    """One held-out episode of the agent as a Rerun recording, if the recorder is available."""
+    try:
+        from scara_gym.recording import RerunRecorder
+    except ImportError as err:
+        console.print(f"[yellow]no Rerun recording: scara_gym.recording is unavailable ({err})")
+        return None
+    import gymnasium as gym
+
+    import scara_gym  # noqa: F401
+    from agents.agent_io import load_policy
+    from agents.evaluation import run_episode
+    from predictors.wrappers import EstimatorObservation
+
+    env = gym.make("ScaraCurrent-v0", randomize=True, max_episode_steps=steps)
+    try:
+        policy = load_policy(agent_path, env, name="ppo_estimator")
+        # The estimator inside the recorder puts its probabilities into the recording too.
+        shown = EstimatorObservation(env, classifier_path)
+        recorder = RerunRecorder(shown, out, recording_name=f"ppo_estimator seed {seed}")
+    except ImportError as err:
+        env.close()
+        console.print(f"[yellow]no Rerun recording: {err}")
+        return None
+    with recorder:
+        stats = run_episode(recorder, policy, seed)
+    console.print(
+        f"recorded {stats.steps} steps (return {stats.episode_return:.1f}, "
+        f"{stats.maintenances} maintenance(s), failure: {stats.failure_reason})"
+    )
+    return recorder.path
+
+
+def run_pipeline(
+    preset: str | PipelinePreset = "demo",
+    out_dir: str | Path = "runs/demo",
+    *,
+    config: str = "ppo",
+    workers: int = 2,
+    seed: int = 0,
+    record: bool = True,
+    progress: bool = True,
+    console: Any = None,
+) -> dict[str, Any]:
+    """Run every stage of ``preset`` into ``out_dir``; returns (and writes as
+    ``pipeline.json``) the paths, the evaluation summary and the stage times."""
+    from agents import seeds as seed_blocks
+    from agents.evaluate import DEFAULT_GRIDS, EvaluationSettings, evaluate_all, print_evaluation
+    from agents.training import load_config, train_agent
+    from predictors.maintenance_labels import (
+        maintenance_search_space,
+        record_maintenance_dataset,
+        tune_maintenance_estimator,
+    )
+    from predictors.training import set_threads
+
+    p = get_preset(preset)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    n_stages = 5 + int(p.ablation) + int(record)
+    stages = Stages(n_stages, console)
+    console = stages.console
+    console.print(f"[bold]scara-pdm pipeline[/bold], preset {p.name!r}: {p.notes}")
+    console.print(f"output folder: {out.resolve()}")
+    paths: dict[str, str] = {}
+
+    def dataset() -> tuple[Path, Any]:
+        ds = record_maintenance_dataset(
+            p.dataset_episodes,
+            first_seed=seed_blocks.DATASET,
+            max_steps=p.dataset_max_steps,
+            progress=progress,
+        )
+        console.print(ds.summary())
+        return ds.save(out / "dataset" / "maintenance.npz"), ds
+
+    data_path, ds = stages.run("record the maintenance data set (randomised robots)", dataset)
+    paths["dataset"] = str(data_path)
+
+    def estimator() -> Path:
+        set_threads(workers)
+        result = tune_maintenance_estimator(
+            ds,
+            out / "estimator",
+            n_trials=p.bo_trials,
+            seed=seed,
+            max_windows=p.bo_max_windows,
+            space=maintenance_search_space(**p.bo_space),
+            study_name=f"maintenance-{p.name}",
+            progress=progress,
+        )
+        info = result.estimator.spec.info
+        console.print(
+            f"best of {result.n_trials} trials ({result.n_complete} complete, {result.n_pruned} "
+            f"pruned): trial {result.best_trial}, validation loss {result.best_value:.4f}, "
+            f"params {result.best_params}, {info.get('epochs_trained')} epochs"
+        )
+        return result.estimator_path
+
+    classifier = stages.run(f"tune the estimator ({p.bo_trials} BO trials)", estimator)
+    paths["classifier"] = str(classifier)
+
+    cfg = load_config(
+        config,
+        total_timesteps=p.timesteps,
+        eval_freq=p.eval_freq,
+        eval_episodes=p.validation_episodes,
+        checkpoint_freq=p.checkpoint_freq,
+        seed=seed,
+    )
+    if p.ppo and cfg.algorithm == "ppo":
+        cfg = cfg.replace(hyperparams={**cfg.hyperparams, **p.ppo})
+    agents: dict[str, str] = {}
+
+    def train(name: str, files: dict[str, Path] | None) -> Path:
+        outcome = train_agent(
+            cfg, out / "agents" / name, estimator_files=files, name=name, progress=progress
+        )
+        console.print(
+            f"{outcome.timesteps} steps in {outcome.wall_s:.0f} s; validation: "
+            + ", ".join(f"{h['timesteps']}: {h['mean_return']:.1f}" for h in outcome.validation)
+        )
+        return outcome.agent
+
+    agents[f"{cfg.algorithm}_estimator"] = str(
+        stages.run(
+            f"train {cfg.algorithm.upper()} + estimator ({p.timesteps} steps)",
+            lambda: train(f"{cfg.algorithm}_estimator", {"classifier": classifier}),
+        )
+    )
+    if p.ablation:
+        agents[f"{cfg.algorithm}_currents"] = str(
+            stages.run(
+                f"train {cfg.algorithm.upper()} on the currents alone (ablation)",
+                lambda: train(f"{cfg.algorithm}_currents", None),
+            )
+        )
+    paths.update({f"agent_{k}": v for k, v in agents.items()})
+
+    settings = EvaluationSettings(
+        episodes=p.eval_episodes,
+        tuning_episodes=p.tuning_episodes,
+        workers=workers,
+        grids=dict(p.grids or DEFAULT_GRIDS),
+    )
+    result = stages.run(
+        f"evaluate on {p.eval_episodes} held-out episodes",
+        lambda: evaluate_all(
+            out / "evaluation",
+            classifier=classifier,
+            agents=agents,
+            settings=settings,
+            progress=progress,
+        ),
+    )
+    print_evaluation(result, console)
+    paths["evaluation"] = str(out / "evaluation" / "evaluation.json")
+    paths["plot"] = str(out / "evaluation" / "evaluation.png")
+
+    if record:
+        rrd = stages.run(
+            "record one held-out episode for Rerun",
+            lambda: _record_episode(
+                Path(agents[f"{cfg.algorithm}_estimator"]),
+                Path(classifier),
+                out / "recording" / "episode.rrd",
+                p.record_steps,
+                seed_blocks.HELD_OUT,
+                console,
+            ),
+        )
+        if rrd is not None:
+            paths["recording"] = str(rrd)
+
+    summary = {
+        "preset": p.to_dict(),
+        "paths": paths,
+        "gap_closed": result.get("gap_closed"),
+        "best_baseline": result.get("best_baseline"),
+        "mean_returns": {k: v["mean_return"] for k, v in result["policies"].items()},
+        "stage_wall_s": stages.times,
+    }
+    with atomic_write(out / "pipeline.json") as handle:
+        handle.write(json.dumps(summary, indent=2, allow_nan=False, default=str).encode())
+    console.rule("[bold]where everything went")
+    for key, value in paths.items():
+        console.print(f"  {key:<22} {value}")
+    console.print(f"  {'summary':<22} {out / 'pipeline.json'}")
+    console.print(f"  {'TensorBoard':<22} tensorboard --logdir {out / 'agents'}")
+    if "recording" in paths:
+        console.print(f"  open the recording with: rerun {paths['recording']}")
+    total = sum(stages.times.values())
+    console.print(f"total {total / 60:.1f} min")
+    return summary
+
+
+__all__ = ["PRESETS", "PipelinePreset", "Stages", "get_preset", "run_pipeline"]

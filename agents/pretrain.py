@@ -1,0 +1,196 @@
+"""A behaviour-cloning warm start for the RL agents: a teacher that reads the true wear labels
+the agent's own observations, the policy learns them, then RL takes over.
+
+PPO from scratch spends most of a small budget first unlearning a maintenance every third
+period and then discovering, through rare failures, when to maintain. The warm start
+(``[pretrain]`` in the config, ``teacher = "oracle"``) supplies that knowledge the way the
+estimator gets its labels: from ground truth at training time only.
+
+* Behaviour: runs that maintain when the largest true wear reaches ``threshold`` plus an
+  overshoot drawn per maintenance cycle from ``overshoot`` (some cycles run to failure), so
+  worn and failing robots are visited.
+* Labels: the teacher's action in every visited state: maintain when the largest true wear is
+  at least ``threshold`` (and the robot is not stopped), else run at nominal speed.
+* Learning: cross-entropy of the policy on the labels (classes weighted by inverse frequency,
+  so the rare maintain is learnt) and a regression of the value function on the runs'
+  discounted returns, so that the first RL updates start from sensible advantages.
+
+The agent itself still acts from its observations alone (currents, estimator outputs); the
+teacher reads ``info`` only while the training data are collected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
+
+TEACHERS = ("none", "oracle")
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """Settings of the warm start (``threshold`` is a wear in (0, 1]; ``overshoot`` its range
+    above it; counts are episodes and epochs; ``learning_rate`` per step)."""
+
+    teacher: str = "none"
+    threshold: float = 0.85
+    overshoot: tuple[float, float] = (0.0, 0.2)
+    episodes: int = 12
+    epochs: int = 40
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    value_weight: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"pretrain teacher must be one of {TEACHERS}, got {self.teacher!r}")
+        if not 0.0 < self.threshold <= 1.0:
+            raise ValueError(f"pretrain threshold must lie in (0, 1] (wear), got {self.threshold}")
+        lo, hi = tuple(self.overshoot)
+        if not 0.0 <= lo <= hi:
+            raise ValueError(
+                f"pretrain overshoot must satisfy 0 <= low <= high, got {self.overshoot}"
+            )
+        object.__setattr__(self, "overshoot", (float(lo), float(hi)))
+        for name, hi in (("episodes", 500), ("epochs", 10_000), ("batch_size", 1 << 20)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
+                raise ValueError(f"pretrain {name} must be an integer in 1..{hi}, got {v!r}")
+        if not 0.0 < self.learning_rate <= 1.0:
+            raise ValueError(f"pretrain learning_rate must be in (0, 1], got {self.learning_rate}")
+        if not self.value_weight >= 0.0:
+            raise ValueError(f"pretrain value_weight must be >= 0, got {self.value_weight}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether a warm start runs."""
+        return self.teacher != "none"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        d = asdict(self)
+        d["overshoot"] = list(self.overshoot)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PretrainConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown pretrain settings {unknown}; known: {sorted(known)}")
+        data = dict(data)
+        if "overshoot" in data:
+            data["overshoot"] = tuple(data["overshoot"])
+        return cls(**data)
+
+
+def collect(
+    env: Any,
+    config: PretrainConfig,
+    seeds: list[int],
+    gamma: float,
+    reward_scale: float,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Teacher-labelled runs in ``env`` (the agent's observation stack): observations stacked
+    per key, the teacher's actions, and the discounted returns of the scaled rewards."""
+    from tqdm.auto import tqdm
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
+    obs_rows: dict[str, list[np.ndarray]] = {}
+    actions: list[int] = []
+    returns: list[float] = []
+    limit = getattr(env.spec, "max_episode_steps", None) or 600
+    bar = tqdm(total=len(seeds) * limit, unit="step", desc="teacher runs", disable=not progress)
+    with bar:
+        for seed in seeds:
+            obs, info = env.reset(seed=int(seed))
+            at = config.threshold + rng.uniform(*config.overshoot)
+            rewards: list[float] = []
+            while True:
+                stopped = float(obs["maintenance"][0]) > 0.0
+                wear = float(np.max(info["health"]))
+                label = ACTION_MAINTAIN if not stopped and wear >= config.threshold else 0
+                act = ACTION_MAINTAIN if not stopped and wear >= at else ACTION_NOMINAL
+                if act == ACTION_MAINTAIN:
+                    at = config.threshold + rng.uniform(*config.overshoot)
+                for key, value in obs.items():
+                    obs_rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
+                actions.append(label)
+                obs, reward, terminated, truncated, info = env.step(act)
+                rewards.append(reward * reward_scale)
+                bar.update(1)
+                if terminated or truncated:
+                    break
+            g, back = 0.0, []
+            for r in reversed(rewards):
+                g = r + gamma * g
+                back.append(g)
+            returns.extend(reversed(back))
+    return {
+        "obs": {k: np.stack(v) for k, v in obs_rows.items()},
+        "actions": np.asarray(actions, dtype=np.int64),
+        "returns": np.asarray(returns, dtype=np.float32),
+    }
+
+
+def clone(
+    model: Any, data: dict[str, Any], config: PretrainConfig, seed: int = 0
+) -> dict[str, Any]:
+    """Fit the SB3 policy (and its value function) to the teacher's data; returns the final
+    losses and the policy's agreement with the teacher per action."""
+    import torch
+
+    policy = model.policy
+    policy.set_training_mode(True)
+    gen = torch.Generator().manual_seed(seed)
+    n = data["actions"].shape[0]
+    obs = {k: torch.as_tensor(v) for k, v in data["obs"].items()}
+    actions = torch.as_tensor(data["actions"])
+    returns = torch.as_tensor(data["returns"])
+    counts = np.bincount(data["actions"], minlength=3).astype(np.float64)
+    present = counts > 0
+    weights = np.where(present, counts.sum() / np.maximum(counts, 1) / present.sum(), 0.0)
+    class_weight = torch.as_tensor(weights, dtype=torch.float32)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
+    last = {}
+    for _ in range(config.epochs):
+        perm = torch.randperm(n, generator=gen)
+        for i in range(0, n, config.batch_size):
+            b = perm[i : i + config.batch_size]
+            batch = {k: v[b] for k, v in obs.items()}
+            dist = policy.get_distribution(batch)
+            logits = dist.distribution.logits
+            ce = torch.nn.functional.cross_entropy(logits, actions[b], weight=class_weight)
+            values = policy.predict_values(batch).flatten()
+            vf = torch.nn.functional.mse_loss(values, returns[b])
+            loss = ce + config.value_weight * vf
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
+            optimizer.step()
+            last = {"cross_entropy": float(ce), "value_mse": float(vf)}
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        pred = policy.get_distribution(obs).distribution.logits.argmax(dim=1).numpy()
+    agree = {
+        name: float(np.mean(pred[data["actions"] == a] == a))
+        if np.any(data["actions"] == a)
+        else math.nan
+        for a, name in ((ACTION_NOMINAL, "nominal"), (ACTION_MAINTAIN, "maintain"))
+    }
+    return {
+        **last,
+        "samples": int(n),
+        "maintain_share": float(np.mean(data["actions"] == ACTION_MAINTAIN)),
+        "agreement": {k: v for k, v in agree.items() if not math.isnan(v)},
+    }
+
+
+__all__ = ["TEACHERS", "PretrainConfig", "clone", "collect"]

@@ -1,0 +1,533 @@
+"""Training of the maintenance agents with Stable-Baselines3 (PPO by default, DQN as an option).
+
+The policy is SB3's ``MultiInputPolicy`` on the Dict of :class:`agents.features.PolicyFeatures`
+(with or without an estimator inside: the agent and its ablation). Environments run in
+parallel (``SubprocVecEnv`` when there is more than one CPU and more than one environment),
+episodes come from their own seed block (:mod:`agents.seeds`), the reward is scaled by
+``reward_scale`` for the learner only (returns are reported unscaled). Callbacks validate the
+agent on validation seeds (keeping the best as ``best.zip``) and write checkpoints; every file
+is written atomically. Hyper-parameters live in TOML files (``agents/configs/``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents import seeds as seed_blocks
+from agents.agent_io import ALGORITHMS, AgentPolicy, save_agent
+from agents.features import FeatureConfig, observation_wrappers
+from agents.pretrain import PretrainConfig
+from predictors.datasets.atomic import atomic_write
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+VEC_ENVS = ("auto", "subproc", "dummy")
+ENV_ID = "ScaraCurrent-v0"
+#: Algorithm arguments a config may not set (the trainer sets them).
+_RESERVED = {
+    "policy",
+    "env",
+    "seed",
+    "tensorboard_log",
+    "verbose",
+    "device",
+    "policy_kwargs",
+    "_init_setup_model",
+}
+
+
+def _toml_load(path: Path) -> dict[str, Any]:
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        try:
+            import tomli as tomllib  # type: ignore[no-redef]
+        except ModuleNotFoundError as err:
+            raise RuntimeError(
+                "reading TOML configs on Python 3.10 needs the 'tomli' package"
+            ) from err
+    try:
+        with open(path, "rb") as handle:
+            return tomllib.load(handle)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{path} is not valid TOML: {err}") from err
+
+
+def _positive_int(name: str, value: object, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """One training run. Counts are environment steps (one step = one decision period).
+
+    ``hyperparams`` are the algorithm's own keyword arguments (the ``[ppo]`` or ``[dqn]``
+    table); ``env`` the arguments of ``ScaraCurrent-v0``; ``reward_scale`` multiplies the
+    reward the learner sees; ``eval_freq``/``checkpoint_freq`` of 0 switch those off.
+    ``pretrain`` (PPO only) is the behaviour-cloning warm start of :mod:`agents.pretrain`.
+    ``initial_action_probs`` (PPO only; nominal, slow, maintain) sets the untrained policy's
+    action probabilities through the bias of its action layer (whose weights start near 0): a
+    prior that rarely stops the robot, so that training meets worn robots and failures from
+    the start instead of first unlearning a maintenance every third period.
+    """
+
+    algorithm: str = "ppo"
+    total_timesteps: int = 150_000
+    n_envs: int = 2
+    vec_env: str = "auto"
+    seed: int = 0
+    max_episode_steps: int = 600
+    reward_scale: float = 0.02
+    net_arch: tuple[int, ...] = (64, 64)
+    eval_freq: int = 25_000
+    eval_episodes: int = 4
+    checkpoint_freq: int = 50_000
+    env: dict[str, Any] = field(default_factory=lambda: {"randomize": True})
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    initial_action_probs: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+        _positive_int("total_timesteps", self.total_timesteps)
+        _positive_int("n_envs", self.n_envs)
+        if self.n_envs > 64:
+            raise ValueError(f"n_envs must be in 1..64, got {self.n_envs}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
+        seed_blocks.training_seed(self.seed)  # validates 0..999
+        _positive_int("max_episode_steps", self.max_episode_steps)
+        if not (isinstance(self.reward_scale, (int, float)) and 0 < self.reward_scale <= 1e3):
+            raise ValueError(
+                f"reward_scale must be a number in (0, 1000], got {self.reward_scale!r}"
+            )
+        arch = tuple(self.net_arch)
+        if not arch or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in arch):
+            raise ValueError(f"net_arch must be a non-empty list of layer sizes >= 1, got {arch}")
+        object.__setattr__(self, "net_arch", arch)
+        for name in ("eval_freq", "checkpoint_freq"):
+            _positive_int(name, getattr(self, name), 0)
+        _positive_int("eval_episodes", self.eval_episodes)
+        if not isinstance(self.env, dict):
+            raise ValueError(f"env must be a table of ScaraCurrent-v0 arguments, got {self.env!r}")
+        if not isinstance(self.features, FeatureConfig):
+            raise ValueError("features must be a FeatureConfig")
+        if not isinstance(self.pretrain, PretrainConfig):
+            raise ValueError("pretrain must be a PretrainConfig")
+        if self.pretrain.enabled and self.algorithm != "ppo":
+            raise ValueError("the [pretrain] warm start applies to PPO only")
+        if self.initial_action_probs is not None:
+            p = tuple(float(v) for v in self.initial_action_probs)
+            if len(p) != 3 or min(p) <= 0 or abs(sum(p) - 1.0) > 1e-6:
+                raise ValueError(
+                    "initial_action_probs must be 3 probabilities > 0 that sum to 1 (nominal, "
+                    f"slow, maintain), got {self.initial_action_probs!r}"
+                )
+            if self.algorithm != "ppo":
+                raise ValueError("initial_action_probs applies to PPO only")
+            object.__setattr__(self, "initial_action_probs", p)
+        self._check_hyperparams()
+
+    def _check_hyperparams(self) -> None:
+        from agents.agent_io import _algorithm_class
+
+        params = inspect.signature(_algorithm_class(self.algorithm).__init__).parameters
+        allowed = set(params) - _RESERVED - {"self"}
+        bad = sorted(set(self.hyperparams) - allowed)
+        if bad:
+            raise ValueError(
+                f"[{self.algorithm}] has unknown or reserved settings {bad}; allowed: "
+                f"{sorted(allowed)}"
+            )
+        for key, value in self.hyperparams.items():
+            if not isinstance(value, (int, float, str, bool, type(None), list)):
+                raise ValueError(f"[{self.algorithm}] {key} must be a plain value, got {value!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        d = dataclasses.asdict(self)
+        d["net_arch"] = list(self.net_arch)
+        d["features"] = self.features.to_dict()
+        d["pretrain"] = self.pretrain.to_dict()
+        if self.initial_action_probs is not None:
+            d["initial_action_probs"] = list(self.initial_action_probs)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AgentConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
+        data = dict(data)
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown agent config keys {unknown}; known: {sorted(known)}")
+        if "features" in data:
+            data["features"] = FeatureConfig.from_dict(dict(data["features"]))
+        if "pretrain" in data:
+            data["pretrain"] = PretrainConfig.from_dict(dict(data["pretrain"]))
+        for key in ("net_arch", "initial_action_probs"):
+            if data.get(key) is not None:
+                data[key] = tuple(data[key])
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> AgentConfig:
+        """A copy with ``changes``."""
+        return dataclasses.replace(self, **changes)
+
+
+def config_path(name_or_path: str | os.PathLike) -> Path:
+    """A config file: a path, or the name of one in ``agents/configs`` (``"ppo"``, ``"dqn"``)."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise FileNotFoundError(f"config file not found: {p}")
+        return p
+    candidate = CONFIG_DIR / f"{name_or_path}.toml"
+    if not candidate.is_file():
+        names = sorted(f.stem for f in CONFIG_DIR.glob("*.toml"))
+        raise FileNotFoundError(f"no config {name_or_path!r}: give a .toml path or one of {names}")
+    return candidate
+
+
+def load_config(source: str | os.PathLike = "ppo", **overrides: Any) -> AgentConfig:
+    """Read a TOML config (see ``agents/configs/ppo.toml``); ``overrides`` replace fields.
+
+    The table named by ``algorithm`` (``[ppo]`` or ``[dqn]``) gives ``hyperparams``; the other
+    algorithm's table is ignored, so one file can hold both.
+    """
+    path = config_path(source)
+    raw = _toml_load(path)
+    algorithm = overrides.get("algorithm", raw.get("algorithm", "ppo"))
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+    data = {k: v for k, v in raw.items() if k not in ALGORITHMS}
+    data["hyperparams"] = dict(raw.get(algorithm, {}))
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return AgentConfig.from_dict(data)
+    except TypeError as err:
+        raise ValueError(f"{path}: {err}") from err
+
+
+# --------------------------------------------------------------------------------------
+# Environments
+# --------------------------------------------------------------------------------------
+def make_env(config: AgentConfig) -> gym.Env:
+    """A plain ``ScaraCurrent-v0`` with the config's arguments and time limit."""
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+
+    return gym.make(ENV_ID, max_episode_steps=config.max_episode_steps, **config.env)
+
+
+def _scale_reward(reward: float, scale: float) -> float:
+    return reward * scale
+
+
+def _make_train_env(config: AgentConfig, estimator_files: dict[str, str], threads: int) -> gym.Env:
+    """One training environment: the observation stack, a Monitor (unscaled returns), then the
+    learner's reward scaling. Runs in a worker process for ``SubprocVecEnv``."""
+    from stable_baselines3.common.monitor import Monitor
+
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    env = make_env(config)
+    env = observation_wrappers(env, estimator_files or None, config.features)[-1]
+    env = Monitor(env)
+    return gym.wrappers.TransformReward(env, partial(_scale_reward, scale=config.reward_scale))
+
+
+def resolve_vec_env(config: AgentConfig) -> str:
+    """``"subproc"`` or ``"dummy"``: subprocesses pay only with several envs and CPUs."""
+    if config.vec_env != "auto":
+        return config.vec_env
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cpus = os.cpu_count() or 1
+    return "subproc" if config.n_envs > 1 and cpus > 1 else "dummy"
+
+
+def make_vec_env(config: AgentConfig, estimator_files: dict[str, str] | None = None) -> Any:
+    """The vectorised training environments (not yet seeded)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    kind = resolve_vec_env(config)
+    files = {k: str(v) for k, v in (estimator_files or {}).items()}
+    fns = [
+        partial(_make_train_env, config, files, 1 if kind == "subproc" else 0)
+        for _ in range(config.n_envs)
+    ]
+    if kind == "subproc":
+        return SubprocVecEnv(fns)
+    return DummyVecEnv(fns)
+
+
+# --------------------------------------------------------------------------------------
+# Callbacks
+# --------------------------------------------------------------------------------------
+def _write_json(path: Path, payload: Any) -> None:
+    with atomic_write(path) as handle:
+        handle.write(json.dumps(payload, indent=2, allow_nan=False).encode())
+
+
+def _callbacks(
+    config: AgentConfig,
+    out: Path,
+    save: Callable[[Any, Path], Path],
+    policy_for: Callable[[Any, gym.Env], AgentPolicy],
+    history: list[dict[str, Any]],
+) -> list[Any]:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.evaluation import evaluate
+
+    class Checkpoints(BaseCallback):
+        """Every ``checkpoint_freq`` steps: ``checkpoints/agent_<steps>.zip`` (atomic)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_at = config.checkpoint_freq
+
+        def _on_step(self) -> bool:
+            if config.checkpoint_freq and self.num_timesteps >= self.next_at:
+                self.next_at += config.checkpoint_freq
+                save(self.model, out / "checkpoints" / f"agent_{self.num_timesteps}.zip")
+            return True
+
+    class Validation(BaseCallback):
+        """Every ``eval_freq`` steps: the agent on the validation seeds; the best is kept."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_at = config.eval_freq
+            self.best = -math.inf
+            self.env = make_env(config)
+            self.seeds = seed_blocks.seeds(seed_blocks.VALIDATION, config.eval_episodes)
+
+        def _on_step(self) -> bool:
+            if config.eval_freq and self.num_timesteps >= self.next_at:
+                self.next_at += config.eval_freq
+                self.validate()
+            return True
+
+        def validate(self) -> float:
+            policy = policy_for(self.model, self.env)
+            stats = evaluate(self.env, policy, self.seeds)
+            mean = float(np.mean([s.episode_return for s in stats]))
+            self.logger.record("validation/mean_return", mean)
+            self.logger.record("validation/failures", sum(s.failed for s in stats))
+            history.append(
+                {
+                    "timesteps": int(self.num_timesteps),
+                    "mean_return": mean,
+                    "failures": int(sum(s.failed for s in stats)),
+                }
+            )
+            if mean > self.best:
+                self.best = mean
+                save(self.model, out / "best.zip")
+            _write_json(out / "validation.json", {"seeds": self.seeds, "history": history})
+            return mean
+
+        def _on_training_end(self) -> None:
+            if config.eval_freq and (not history or history[-1]["timesteps"] != self.num_timesteps):
+                self.validate()  # the final agent competes for best.zip too
+            self.env.close()
+
+    return [Checkpoints(), Validation()]
+
+
+# --------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------
+@dataclass
+class TrainOutcome:
+    """Where a training run put its files, and how long it took [s]."""
+
+    out_dir: Path
+    final: Path
+    best: Path | None
+    validation: list[dict[str, Any]]
+    wall_s: float
+    timesteps: int
+    pretrained: Path | None = None
+
+    @property
+    def agent(self) -> Path:
+        """The file to use: the best validated agent when there is one, else the final one."""
+        return self.best if self.best is not None and self.best.is_file() else self.final
+
+
+def _warm_start(
+    model: Any,
+    config: AgentConfig,
+    files: dict[str, str],
+    out: Path,
+    save: Callable[[Any, Path], Path],
+    progress: bool,
+) -> Path:
+    """Behaviour cloning of the teacher (:mod:`agents.pretrain`) on episodes of the training
+    seed block (offset 500); writes ``pretrained.zip`` (the cloned agent before RL) and
+    ``pretrain.json``."""
+    from agents import pretrain
+
+    env = observation_wrappers(make_env(config), files or None, config.features)[-1]
+    first = seed_blocks.training_seed(config.seed) + 500
+    seeds = list(range(first, first + config.pretrain.episodes))
+    gamma = float(config.hyperparams.get("gamma", 0.99))
+    try:
+        data = pretrain.collect(env, config.pretrain, seeds, gamma, config.reward_scale, progress)
+    finally:
+        env.close()
+    report = pretrain.clone(model, data, config.pretrain, seed=config.seed)
+    _write_json(out / "pretrain.json", {"seeds": seeds, **report})
+    return save(model, out / "pretrained.zip")
+
+
+def _policy_kwargs(config: AgentConfig) -> dict[str, Any]:
+    return {"net_arch": list(config.net_arch)}
+
+
+def agent_meta(config: AgentConfig, name: str, timesteps: int) -> dict[str, Any]:
+    """The metadata stored in an agent file (see :mod:`agents.agent_io`)."""
+    from predictors.datasets.container import package_version
+
+    return {
+        "name": name,
+        "algorithm": config.algorithm,
+        "hyperparams": dict(config.hyperparams),
+        "policy_kwargs": _policy_kwargs(config),
+        "features": config.features.to_dict(),
+        "env_id": ENV_ID,
+        "env_kwargs": config.to_dict()["env"],
+        "max_episode_steps": config.max_episode_steps,
+        "config": config.to_dict(),
+        "timesteps": int(timesteps),
+        "package_version": package_version(),
+    }
+
+
+def train_agent(
+    config: AgentConfig,
+    out_dir: str | os.PathLike,
+    *,
+    estimator_files: dict[str, str | os.PathLike] | None = None,
+    name: str | None = None,
+    progress: bool = True,
+    tensorboard: bool = True,
+    threads: int | None = 1,
+) -> TrainOutcome:
+    """Train an agent into ``out_dir``: ``agent.zip`` (final), ``best.zip`` (best on the
+    validation seeds), ``checkpoints/``, ``validation.json``, ``config.json`` and TensorBoard
+    logs in ``tb/``. ``estimator_files`` (roles ``classifier``/``regressor``) put estimators in
+    the observation; without them the agent acts on the current features alone.
+
+    An interruption (Ctrl-C, a kill) leaves only complete files: each is written to a
+    temporary name and renamed.
+    """
+    from stable_baselines3.common.utils import set_random_seed
+
+    from agents.agent_io import _algorithm_class
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
+    for role, f in files.items():
+        if not Path(f).is_file():
+            raise FileNotFoundError(f"{role} estimator file not found: {f}")
+    label = name or (f"{config.algorithm}_estimator" if files else f"{config.algorithm}_currents")
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    _write_json(
+        out / "config.json", {"name": label, "estimator_files": files, "config": config.to_dict()}
+    )
+    history: list[dict[str, Any]] = []
+    loaded_estimators: dict[str, Any] = {}
+
+    def save(model: Any, path: Path) -> Path:
+        return save_agent(model, path, agent_meta(config, label, model.num_timesteps), files)
+
+    def policy_for(model: Any, env: gym.Env) -> AgentPolicy:
+        if files and not loaded_estimators:
+            from predictors.estimator import load_estimator
+
+            loaded_estimators.update({r: load_estimator(f) for r, f in files.items()})
+        return AgentPolicy(model, env, loaded_estimators or None, config.features, name=label)
+
+    vec = make_vec_env(config, files)
+    start = time.perf_counter()
+    try:
+        cls = _algorithm_class(config.algorithm)
+        set_random_seed(config.seed)
+        model = cls(
+            "MultiInputPolicy",
+            vec,
+            seed=config.seed,
+            verbose=0,
+            device="cpu",
+            tensorboard_log=str(out / "tb") if tensorboard else None,
+            policy_kwargs=_policy_kwargs(config),
+            **config.hyperparams,
+        )
+        if config.initial_action_probs is not None:
+            import torch
+
+            with torch.no_grad():
+                bias = model.policy.action_net.bias
+                bias.copy_(torch.log(torch.tensor(config.initial_action_probs)))
+        pretrained = None
+        if config.pretrain.enabled:
+            pretrained = _warm_start(model, config, files, out, save, progress)
+        # SB3 seeded the environments with config.seed + i; move them to their own block.
+        vec.seed(seed_blocks.training_seed(config.seed))
+        callbacks = _callbacks(config, out, save, policy_for, history)
+        model.learn(
+            config.total_timesteps, callback=callbacks, progress_bar=progress, tb_log_name=label
+        )
+        final = save(model, out / "agent.zip")
+    finally:
+        vec.close()
+    best = out / "best.zip"
+    return TrainOutcome(
+        out,
+        final,
+        best if best.is_file() else None,
+        history,
+        time.perf_counter() - start,
+        int(model.num_timesteps),
+        pretrained,
+    )
+
+
+__all__ = [
+    "CONFIG_DIR",
+    "AgentConfig",
+    "TrainOutcome",
+    "agent_meta",
+    "config_path",
+    "load_config",
+    "make_env",
+    "make_vec_env",
+    "resolve_vec_env",
+    "train_agent",
+]

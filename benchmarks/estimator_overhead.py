@@ -1,0 +1,146 @@
+"""What an estimator wrapper costs per environment step, and what streaming saves.
+
+1. The wrapped step against the bare step: ``ScaraCurrent-v0`` alone and wrapped in
+   :class:`predictors.wrappers.EstimatorObservation` (an LSTM classifier and an LSTM
+   regressor), stepped in alternating blocks with the same actions so that both see the same
+   machine load; the goal is a ratio of at most 1.2.
+2. Streaming against re-running: the estimator's per-step work on one period's 20 filtered
+   samples, (a) streaming with the carried hidden state (what the wrapper does), (b) re-running
+   the model on the window of the last ``window`` samples for each new sample (a stateless
+   windowed estimator), (c) re-running the whole episode so far for each step.
+
+    python benchmarks/estimator_overhead.py [--classifier FILE] [--steps 300]
+
+Without ``--classifier`` an untrained LSTM of hidden size 32 and window 40 stands in (the cost
+does not depend on the weights).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def _stand_in(task: str, hidden: int, window: int, seed: int):
+    import torch
+
+    from predictors.estimator import Estimator, EstimatorSpec, HyperParams, Scaling
+    from predictors.maintenance_labels import MAINTENANCE_LABELS
+    from predictors.models import ModelConfig, build_model
+
+    torch.manual_seed(seed)
+    channels = ("J1_rms", "J2_rms", "J3_rms", "J4_rms")
+    k = len(MAINTENANCE_LABELS) if task == "classification" else 4
+    cfg = ModelConfig(layer="lstm", task=task, n_inputs=4, n_outputs=k, hidden_size=hidden)
+    spec = EstimatorSpec(
+        model=cfg,
+        hyperparams=HyperParams(hidden_size=hidden, window=window),
+        scaling=Scaling((0.5,) * 4, (0.4,) * 4),
+        channel_names=channels,
+        label_names=MAINTENANCE_LABELS if task == "classification" else (),
+        sample_rate_hz=20.0,
+        filter_n=12,
+        sensor_mode="rms",
+    )
+    return Estimator(build_model(cfg), spec)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--classifier", default=None, help="an estimator file (default: stand-in)")
+    parser.add_argument("--steps", type=int, default=300, help="steps per environment")
+    parser.add_argument("--block", type=int, default=10, help="steps per alternating block")
+    args = parser.parse_args()
+
+    import gymnasium as gym
+    import numpy as np
+    import torch
+
+    import scara_gym  # noqa: F401
+    from predictors.estimator import load_estimator
+    from predictors.filters import anti_pulse_average
+    from predictors.wrappers import EstimatorObservation
+
+    torch.set_num_threads(1)
+    classifier = (
+        load_estimator(args.classifier)
+        if args.classifier
+        else _stand_in("classification", 32, 40, 0)
+    )
+    regressor = _stand_in("regression", classifier.spec.model.hidden_size, classifier.window, 1)
+    bare = gym.make("ScaraCurrent-v0", randomize=True)
+    wrapped = EstimatorObservation(
+        gym.make("ScaraCurrent-v0", randomize=True), classifier, regressor
+    )
+    rng = np.random.default_rng(0)
+    actions = rng.choice([0, 0, 0, 1], size=args.steps)
+    times = {"bare": 0.0, "wrapped": 0.0}
+    for env in (bare, wrapped):
+        env.reset(seed=5_900_000)
+    for start in range(0, args.steps, args.block):
+        for name, env in (("bare", bare), ("wrapped", wrapped)):
+            t0 = time.perf_counter()
+            for a in actions[start : start + args.block]:
+                _, _, term, trunc, _ = env.step(int(a))
+                if term or trunc:
+                    env.reset()
+            times[name] += time.perf_counter() - t0
+    n = args.steps
+    bare_ms, wrapped_ms = 1e3 * times["bare"] / n, 1e3 * times["wrapped"] / n
+    print(
+        f"estimator: LSTM hidden {classifier.spec.model.hidden_size}, window "
+        f"{classifier.window} samples (classifier + regressor), torch threads 1"
+    )
+    print(f"{'bare step':<44} {bare_ms:8.3f} ms")
+    print(f"{'wrapped step (classifier + regressor)':<44} {wrapped_ms:8.3f} ms")
+    print(f"wrapped / bare: {wrapped_ms / bare_ms:.3f}  (goal <= 1.2)")
+
+    # streaming against re-running, on one recorded episode's filtered samples
+    obs, _ = bare.reset(seed=5_900_001)
+    periods = [anti_pulse_average(obs["currents"], 12)]
+    for a in actions[:120]:
+        obs, *_ = bare.step(int(a))
+        periods.append(anti_pulse_average(obs["currents"], 12))
+    w = classifier.window
+    state = classifier.init_state()
+    t_stream = t_window = t_history = 0.0
+    history = np.zeros((0, 4), np.float32)
+    for x in periods:
+        t0 = time.perf_counter()
+        _, state = classifier.step(x, state)
+        t_stream += time.perf_counter() - t0
+        history = np.concatenate([history, x])
+        t0 = time.perf_counter()
+        ends = range(history.shape[0] - x.shape[0], history.shape[0])
+        wins = np.stack(
+            [history[max(0, e - w + 1) : e + 1] for e in ends if e + 1 >= w] or [history[-w:]]
+        )
+        classifier.predict_proba(wins)
+        t_window += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        classifier.step(history, classifier.init_state())
+        t_history += time.perf_counter() - t0
+    m = len(periods)
+    stream_ms, window_ms, history_ms = (1e3 * t / m for t in (t_stream, t_window, t_history))
+    print()
+    print(f"per step ({periods[0].shape[0]} new filtered samples), mean over {m} steps:")
+    print(f"{'  streaming, carried hidden state':<44} {stream_ms:8.3f} ms")
+    print(
+        f"{'  re-running the window for each sample':<44} {window_ms:8.3f} ms "
+        f"({window_ms / stream_ms:.1f} x streaming)"
+    )
+    print(
+        f"{'  re-running the whole episode so far':<44} {history_ms:8.3f} ms "
+        f"({history_ms / stream_ms:.1f} x streaming, and growing)"
+    )
+    bare.close()
+    wrapped.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,54 @@
+"""How much of the gap between the best baseline and the oracle a PPO agent with the estimator
+closes, on held-out episodes of randomised robots.
+
+Runs the whole pipeline with the ``small`` preset (:mod:`agents.pipeline`; under an hour on 2
+CPU cores): records the maintenance data set, Bayesian-optimises the estimator, trains PPO with
+the estimator and PPO on the currents alone (the ablation, same budget), tunes the baselines
+and the oracle on tuning episodes and evaluates everything on 50 held-out episodes. Prints the
+evaluation table, the Markdown table for the README, and last the line
+
+    gap_closed: X
+
+with X = (PPO + estimator - best non-oracle baseline) / (oracle - best non-oracle baseline).
+
+    python benchmarks/maintenance_agent.py [--out runs/bench_agent] [--preset small]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="runs/bench_agent")
+    parser.add_argument("--preset", default="small", choices=("demo", "small", "full"))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args()
+
+    from agents.evaluate import load_evaluation, markdown_table
+    from agents.pipeline import run_pipeline
+
+    summary = run_pipeline(
+        args.preset, args.out, workers=args.workers, record=False, progress=not args.no_progress
+    )
+    result = load_evaluation(summary["paths"]["evaluation"])
+    print()
+    print(markdown_table(result))
+    returns = summary["mean_returns"]
+    if "ppo_estimator" in returns and "ppo_currents" in returns:
+        delta = returns["ppo_estimator"] - returns["ppo_currents"]
+        print(f"\nPPO + estimator - PPO on currents alone: {delta:+.1f} mean return")
+    print(f"best non-oracle baseline: {result.get('best_baseline')}")
+    gap = result.get("gap_closed")
+    print(f"gap_closed: {gap:.3f}" if gap is not None else "gap_closed: nan")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,372 @@
+"""The maintenance problem's labels and data set: wear bands and obstructions of randomised robots.
+
+The study's estimator classifies motion states; the maintenance agent needs one that tells a
+robot's *condition* from its currents. Its labels come from the environment's ground truth
+(``info``), which only the recorder reads:
+
+* ``obstructed``: an obstruction (reaction force or contact) is active this period;
+* otherwise a band of the largest joint wear ``max(info["health"])``: ``healthy`` below
+  :attr:`WearBands.worn`, ``worn`` up to :attr:`WearBands.critical`, ``critical`` above.
+
+The recording drives randomised robots (``randomize=True``: payload, friction, motor
+constants, sensor errors) with a heuristic behaviour policy that reads the true wear, so that
+every band is visited: per episode it draws a share of slow periods and a wear at which it
+maintains (above 1: run to failure). Raw ADC samples pass the anti-pulse filter per step; each
+filtered sample carries its step's label. Whole episodes are split chronologically (the last
+``test_fraction`` of the episodes are the test part: robots never seen in training).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from predictors.datasets.container import CurrentDataset, json_safe, package_version
+from predictors.filters import STUDY_FILTER_N, anti_pulse_average, validate_filter_n
+
+#: Label names of the maintenance estimator, in output order.
+MAINTENANCE_LABELS: tuple[str, ...] = ("healthy", "worn", "critical", "obstructed")
+#: The environment the data set is recorded from.
+DEFAULT_ENV_ID = "ScaraCurrent-v0"
+#: The first reset seed of the recording; the agents keep their seeds apart from this block.
+DEFAULT_FIRST_SEED = 1_000_000
+
+
+@dataclass(frozen=True)
+class WearBands:
+    """Largest-joint wear (dimensionless, 0 new .. 1 failed) where the bands start."""
+
+    worn: float = 0.3
+    critical: float = 0.7
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.worn < self.critical < 1.0:
+            raise ValueError(
+                f"wear bands must satisfy 0 < worn < critical < 1, got worn={self.worn}, "
+                f"critical={self.critical}"
+            )
+
+
+def maintenance_label(info: dict[str, Any], bands: WearBands = WearBands()) -> int:
+    """The label index (into :data:`MAINTENANCE_LABELS`) of one step's ``info``."""
+    obstruction = info.get("obstruction") or {}
+    if obstruction.get("active"):
+        return MAINTENANCE_LABELS.index("obstructed")
+    health = info.get("health")
+    if health is None:
+        raise ValueError("info must hold 'health' (per-joint wear) to label a step")
+    wear = float(np.max(health))
+    if wear >= bands.critical:
+        return MAINTENANCE_LABELS.index("critical")
+    if wear >= bands.worn:
+        return MAINTENANCE_LABELS.index("worn")
+    return MAINTENANCE_LABELS.index("healthy")
+
+
+@dataclass(frozen=True)
+class BehaviourConfig:
+    """The recording's behaviour policy, drawn per episode.
+
+    ``slow_share``: range of the share of periods run slow (switched in runs of
+    ``run_steps`` periods); ``maintain_wear``: range of the true largest wear at which the policy
+    maintains (values above 1 never trigger: run to failure).
+    """
+
+    slow_share: tuple[float, float] = (0.0, 0.5)
+    run_steps: int = 20
+    maintain_wear: tuple[float, float] = (0.75, 1.15)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.slow_share
+        if not 0.0 <= lo <= hi <= 1.0:
+            raise ValueError(
+                f"slow_share must satisfy 0 <= low <= high <= 1, got {self.slow_share}"
+            )
+        if (
+            isinstance(self.run_steps, bool)
+            or not isinstance(self.run_steps, int)
+            or (self.run_steps < 1)
+        ):
+            raise ValueError(f"run_steps must be an integer >= 1, got {self.run_steps!r}")
+        lo, hi = self.maintain_wear
+        if not 0.0 < lo <= hi:
+            raise ValueError(
+                f"maintain_wear must satisfy 0 < low <= high, got {self.maintain_wear}"
+            )
+
+
+def _check_int(name: str, value: object, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def record_maintenance_dataset(
+    n_episodes: int = 40,
+    *,
+    first_seed: int = DEFAULT_FIRST_SEED,
+    filter_n: int = STUDY_FILTER_N,
+    max_steps: int | None = None,
+    segment_steps: int = 100,
+    test_fraction: float = 0.2,
+    bands: WearBands = WearBands(),
+    behaviour: BehaviourConfig = BehaviourConfig(),
+    env_id: str = DEFAULT_ENV_ID,
+    env_kwargs: dict[str, Any] | None = None,
+    progress: bool = True,
+) -> CurrentDataset:
+    """Record ``n_episodes`` episodes (reset seeds ``first_seed``, ``first_seed + 1``, ...) of
+    randomised robots into one filtered, labelled :class:`CurrentDataset`.
+
+    ``max_steps`` caps an episode (default: the environment's time limit); ``segment_steps``
+    cuts each episode into segments of that many periods, so that the training's validation
+    tails (the last part of every segment) span all wear levels. A segment must keep enough
+    windows for a validation tail after ``max_windows`` subsampling: the training leaves a gap
+    of ``window - 1`` (subsampled) windows before it. Labels follow :func:`maintenance_label`.
+    """
+    n_episodes = _check_int("n_episodes", n_episodes, 2)
+    first_seed = _check_int("first_seed", first_seed, 0)
+    filter_n = validate_filter_n(filter_n)
+    segment_steps = _check_int("segment_steps", segment_steps, 1)
+    if max_steps is not None:
+        max_steps = _check_int("max_steps", max_steps, 1)
+    if not (isinstance(test_fraction, (int, float)) and 0.0 < float(test_fraction) < 1.0):
+        raise ValueError(f"test_fraction must be in (0, 1), got {test_fraction!r}")
+    n_test = max(1, int(round(n_episodes * float(test_fraction))))
+    if n_test >= n_episodes:
+        raise ValueError(
+            f"test_fraction={test_fraction} leaves no training episode of {n_episodes}"
+        )
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        raise ValueError(f"env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
+
+    import gymnasium
+    from tqdm.auto import tqdm
+
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+
+    kwargs = {"randomize": True, **(env_kwargs or {})}
+    env = gymnasium.make(env_id, **kwargs)
+    base = env.unwrapped
+    adc_rate, period = float(base.adc_rate), float(base.decision_period)
+    samples = int(base.samples_per_step)
+    if samples % filter_n:
+        env.close()
+        raise ValueError(
+            f"filter_n={filter_n} must divide the {samples} ADC samples of one period "
+            f"(decision_period * adc_rate) so that no filter block spans two periods"
+        )
+    per_step = samples // filter_n
+    channels = tuple(str(c) for c in base.channel_names)
+    limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or 600
+    rng = np.random.default_rng(np.random.SeedSequence([first_seed, n_episodes, 7]))
+    xs, ys, ts, segs, splits, episodes_meta = [], [], [], [], [], []
+    seg_id, clock = 0, 0.0
+    try:
+        bar = tqdm(
+            total=n_episodes * limit,
+            unit="step",
+            disable=not progress,
+            desc="recording maintenance data",
+        )
+        with bar:
+            for k in range(n_episodes):
+                seed = first_seed + k
+                slow_share = rng.uniform(*behaviour.slow_share)
+                maintain_at = rng.uniform(*behaviour.maintain_wear)
+                obs, info = env.reset(seed=seed)
+                slow = False
+                steps, ended = 0, "time_limit"
+                labels: list[int] = []
+                chunks: list[np.ndarray] = []
+                while steps < limit:
+                    if steps % behaviour.run_steps == 0:
+                        slow = bool(rng.random() < slow_share)
+                    in_stop = float(obs["maintenance"][0]) > 0.0
+                    if not in_stop and float(np.max(info["health"])) >= maintain_at:
+                        action = 2
+                    else:
+                        action = 1 if slow else 0
+                    obs, _r, terminated, truncated, info = env.step(action)
+                    chunks.append(anti_pulse_average(obs["currents"], filter_n))
+                    labels.append(maintenance_label(info, bands))
+                    steps += 1
+                    bar.update(1)
+                    if terminated or truncated:
+                        ended = "failure" if terminated else "truncated"
+                        break
+                bar.update(limit - steps)
+                x = np.concatenate(chunks)
+                y = np.repeat(np.asarray(labels, dtype=np.int64), per_step)
+                t = clock + np.arange(1, x.shape[0] + 1) * (filter_n / adc_rate)
+                seg = seg_id + np.repeat(np.arange(steps) // segment_steps, per_step)
+                seg_id = int(seg[-1]) + 1
+                clock = float(t[-1]) + period
+                xs.append(x)
+                ys.append(y)
+                ts.append(t)
+                segs.append(seg)
+                splits.append(np.full(x.shape[0], int(k >= n_episodes - n_test), np.uint8))
+                episodes_meta.append(
+                    {
+                        "reset_seed": seed,
+                        "steps": steps,
+                        "end": ended,
+                        "slow_share": round(float(slow_share), 4),
+                        "maintain_wear": round(float(maintain_at), 4),
+                        "split": "test" if k >= n_episodes - n_test else "train",
+                    }
+                )
+    finally:
+        env.close()
+
+    meta = {
+        "source": "simulator",
+        "protocol": "maintenance",
+        "env_id": env_id,
+        "env_kwargs": json_safe(kwargs),
+        "env_config": {
+            "adc_rate_hz": adc_rate,
+            "decision_period_s": period,
+            "sensor_mode": str(base.sensor_mode),
+        },
+        "first_seed": first_seed,
+        "package_version": package_version(),
+        "raw_sample_rate_hz": adc_rate,
+        "sample_rate_hz": adc_rate / filter_n,
+        "filter": {"name": "anti_pulse_average", "n": filter_n},
+        "wear_bands": {"worn": bands.worn, "critical": bands.critical},
+        "behaviour": json_safe(behaviour.__dict__),
+        "test_fraction": float(test_fraction),
+        "split_rule": "whole episodes, chronological: the last episodes are the test part",
+        "episodes": episodes_meta,
+        "channel_names": list(channels),
+        "label_names": list(MAINTENANCE_LABELS),
+        "dropped_rows": 0,
+    }
+    return CurrentDataset(
+        x=np.concatenate(xs),
+        y=np.concatenate(ys),
+        t=np.concatenate(ts),
+        segment=np.concatenate(segs),
+        split=np.concatenate(splits),
+        channel_names=channels,
+        label_names=MAINTENANCE_LABELS,
+        sample_rate_hz=adc_rate / filter_n,
+        meta=meta,
+    )
+
+
+#: The search space of the maintenance estimator: small, fast cells (they run every step of
+#: every agent) and windows of one to three pick-and-place cycles.
+MAINTENANCE_SPACE_BOUNDS: dict[str, Any] = {
+    "learning_rate": (1e-3, 1e-2),
+    "hidden_size": (16, 64),
+    "num_layers": (1, 1),
+    "dropout": (0.0, 0.3),
+    "batch_size": (64, 128, 256),
+    "epochs": (4, 12),
+    "optimizers": ("adam", "adamw", "rmsprop"),
+    "window": (20, 60),
+}
+#: A known-good point evaluated first, so that a study of a few trials starts from it.
+MAINTENANCE_START_POINT: dict[str, Any] = {
+    "learning_rate": 3e-3,
+    "hidden_size": 32,
+    "dropout": 0.1,
+    "batch_size": 128,
+    "epochs": 10,
+    "optimizer": "adam",
+    "window": 40,
+}
+
+
+def maintenance_search_space(**changes: Any) -> Any:
+    """The :class:`predictors.tuning.SearchSpace` of the maintenance estimator."""
+    from predictors.tuning import SearchSpace
+
+    return SearchSpace(**{**MAINTENANCE_SPACE_BOUNDS, **changes})
+
+
+def tune_maintenance_estimator(
+    dataset: CurrentDataset,
+    out_dir: str | os.PathLike,
+    *,
+    n_trials: int = 8,
+    layer: str = "lstm",
+    sampler: str = "gp",
+    seed: int = 0,
+    max_windows: int | None = 20_000,
+    space: Any = None,
+    study_name: str | None = None,
+    progress: bool = True,
+) -> Any:
+    """Bayesian-optimise the maintenance classifier with :func:`predictors.tuning.tune` (same
+    pipeline as the study's estimators: GP sampler, pruning, SQLite storage in ``out_dir``).
+
+    The study runs until it has ``n_trials`` finished trials (a rerun resumes it); the first is
+    :data:`MAINTENANCE_START_POINT`. Classes are weighted by inverse frequency (critical and
+    obstructed periods are rare). Writes ``best-<layer>-classification.safetensors`` and its
+    summary into ``out_dir``; returns the :class:`predictors.tuning.TuneResult`.
+    """
+    from predictors.tuning import TuneSettings, tune
+
+    if tuple(dataset.label_names) != MAINTENANCE_LABELS:
+        raise ValueError(
+            f"dataset labels must be {MAINTENANCE_LABELS} (record_maintenance_dataset), got "
+            f"{dataset.label_names}"
+        )
+    _check_int("n_trials", n_trials, 1)
+    space = space or maintenance_search_space()
+    start = {k: v for k, v in MAINTENANCE_START_POINT.items()}
+    start["window"] = min(max(start["window"], space.window[0]), space.window[1])
+    start["epochs"] = min(max(start["epochs"], space.epochs[0]), space.epochs[1])
+    start["hidden_size"] = min(
+        max(start["hidden_size"], space.hidden_size[0]), space.hidden_size[1]
+    )
+    start = {k: v for k, v in start.items() if _varies(space, k)}
+    settings = TuneSettings(
+        layer=layer,
+        task="classification",
+        sampler=sampler,
+        n_trials=n_trials,
+        seed=seed,
+        patience=3,
+        pruner_warmup_epochs=2,
+        max_windows=max_windows,
+        balanced_classes=True,
+        device="cpu",
+        enqueue=(start,),
+    )
+    return tune(
+        dataset,
+        settings,
+        space,
+        out_dir=out_dir,
+        total_trials=n_trials,
+        study_name=study_name or f"maintenance-{layer}-classification-{sampler}",
+        progress=progress,
+    )
+
+
+def _varies(space: Any, name: str) -> bool:
+    """Whether the search space samples ``name`` (a fixed dimension is not a trial param)."""
+    attr = {"optimizer": "optimizers"}.get(name, name)
+    values = getattr(space, attr)
+    return len(set(values)) > 1 if name in ("optimizer", "batch_size") else values[0] != values[1]
+
+
+__all__ = [
+    "MAINTENANCE_LABELS",
+    "MAINTENANCE_SPACE_BOUNDS",
+    "MAINTENANCE_START_POINT",
+    "BehaviourConfig",
+    "WearBands",
+    "maintenance_label",
+    "maintenance_search_space",
+    "record_maintenance_dataset",
+    "tune_maintenance_estimator",
+]

@@ -1,0 +1,451 @@
+"""Maintenance agents: configs, training (for real, on a small budget), safe agent files,
+evaluation.json, and the command line."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.agent_io import META_MEMBER, load_policy, read_agent_meta
+from agents.cli import main as cli_main
+from agents.evaluate import EvaluationSettings, PolicySpec, evaluate_all, run_specs
+from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
+from agents.training import AgentConfig, load_config, train_agent
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHORT = 30  # periods per episode in these tests
+
+
+def tiny_config(**changes) -> AgentConfig:
+    """A PPO config that trains in seconds: one env, short episodes, small batches."""
+    base = load_config(
+        "ppo",
+        total_timesteps=256,
+        n_envs=1,
+        vec_env="dummy",
+        max_episode_steps=SHORT,
+        eval_freq=0,
+        checkpoint_freq=0,
+        net_arch=(16,),
+    )
+    hp = {**base.hyperparams, "n_steps": 128, "batch_size": 64, "n_epochs": 2}
+    return base.replace(hyperparams=hp, **changes)
+
+
+@pytest.fixture(scope="module")
+def classifier_file(tmp_path_factory):
+    from test_wrappers import make_estimator
+
+    from predictors.estimator import save_estimator
+
+    return save_estimator(tmp_path_factory.mktemp("est") / "cls.safetensors", make_estimator())
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, classifier_file):
+    """A PPO agent with the estimator, trained for 256 steps."""
+    out = tmp_path_factory.mktemp("agent")
+    cfg = tiny_config(eval_freq=128, eval_episodes=1, checkpoint_freq=128)
+    return train_agent(
+        cfg, out, estimator_files={"classifier": classifier_file}, progress=False, tensorboard=False
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Configs and features
+# --------------------------------------------------------------------------------------
+def test_configs_load_and_validate(tmp_path):
+    ppo = load_config("ppo")
+    assert ppo.algorithm == "ppo" and ppo.hyperparams["gamma"] == 0.995
+    dqn = load_config("dqn")
+    assert dqn.algorithm == "dqn" and "exploration_fraction" in dqn.hyperparams
+    assert load_config("ppo", algorithm="dqn").hyperparams == dqn.hyperparams
+    assert AgentConfig.from_dict(ppo.to_dict()) == ppo
+    with pytest.raises(ValueError, match="n_envs must be an integer >= 1"):
+        load_config("ppo", n_envs=0)
+    with pytest.raises(ValueError, match="reward_scale"):
+        load_config("ppo", reward_scale=-1.0)
+    with pytest.raises(ValueError, match="seed must be an integer in 0..999"):
+        load_config("ppo", seed=1000)
+    bad = tmp_path / "bad.toml"
+    bad.write_text('algorithm = "ppo"\n[ppo]\nnot_an_argument = 3\n')
+    with pytest.raises(ValueError, match=r"unknown or reserved settings \['not_an_argument'\]"):
+        load_config(bad)
+    bad.write_text('algorithm = "ppo"\n[ppo]\nseed = 3\n')
+    with pytest.raises(ValueError, match="reserved"):
+        load_config(bad)
+    bad.write_text('algorithm = "a2c"\n')
+    with pytest.raises(ValueError, match="algorithm must be one of"):
+        load_config(bad)
+    bad.write_text("total_timesteps = [\n")
+    with pytest.raises(ValueError, match="not valid TOML"):
+        load_config(bad)
+    with pytest.raises(FileNotFoundError, match="no config 'nope'"):
+        load_config("nope")
+    with pytest.raises(ValueError, match="unknown feature settings"):
+        FeatureConfig.from_dict({"ema": 3})
+    with pytest.raises(ValueError, match="ema_steps"):
+        FeatureConfig(ema_steps=0.5)
+
+
+def test_policy_features_are_in_their_space(make_env, classifier_file):
+    from gymnasium.utils.env_checker import check_env
+
+    env = observation_wrappers(make_env(randomize=True), {"classifier": classifier_file})[-1]
+    assert isinstance(env, PolicyFeatures)
+    assert {"level", "level_ratio", "operating", "state_probs", "state_probs_ema"} <= set(
+        env.observation_space.spaces
+    )
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=1)
+    for _ in range(8):
+        obs, *_ = env.step(0)
+        assert env.observation_space.contains(obs)
+    assert np.any(obs["level_ratio"] != 0.0)  # the reference is set after 5 periods
+    assert obs["operating"][0] == pytest.approx(8 / 600)
+
+
+# --------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------
+def _sampled_return(model, seeds, env_kwargs, sample_seed=0) -> float:
+    """Mean return of the model's stochastic policy on the given episodes."""
+    import torch
+
+    env = observation_wrappers(gym.make("ScaraCurrent-v0", max_episode_steps=SHORT, **env_kwargs))[
+        -1
+    ]
+    torch.manual_seed(sample_seed)
+    total = 0.0
+    for s in seeds:
+        obs, _ = env.reset(seed=s)
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=False)
+            obs, r, term, trunc, _ = env.step(int(action))
+            total += r
+            done = term or trunc
+    env.close()
+    return total / len(seeds)
+
+
+def test_ppo_training_improves_the_return(tmp_path):
+    """A real PPO run (currents only, 1,024 steps of 30-period episodes, 2 s maintenance
+    stops): it learns that flagging maintenance on a healthy robot costs, so its return beats
+    the untrained policy's on the same episodes."""
+    from stable_baselines3 import PPO
+
+    from scara_gym.envs.maintenance import MaintenanceConfig
+
+    env_kwargs = {"maintenance": MaintenanceConfig(downtime_s=2.0)}
+    cfg = tiny_config(total_timesteps=1024, reward_scale=0.05, env=env_kwargs)
+    hp = {"learning_rate": 3e-3, "n_steps": 256, "n_epochs": 5, "ent_coef": 0.0}
+    cfg = cfg.replace(hyperparams={**cfg.hyperparams, **hp})
+    env = observation_wrappers(gym.make("ScaraCurrent-v0", max_episode_steps=SHORT))[-1]
+    untrained = PPO("MultiInputPolicy", env, seed=0, policy_kwargs={"net_arch": [16]})
+    seeds = [2_500_000 + k for k in range(4)]
+    before = _sampled_return(untrained, seeds, env_kwargs)
+    outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
+    trained_env = gym.make("ScaraCurrent-v0", max_episode_steps=SHORT, **env_kwargs)
+    after = _sampled_return(load_policy(outcome.final, trained_env).model, seeds, env_kwargs)
+    assert after > before + 20.0, (before, after)
+
+
+def test_training_writes_its_files(trained):
+    out = trained.out_dir
+    assert trained.final == out / "agent.zip" and trained.final.is_file()
+    assert trained.best is not None and trained.agent == trained.best
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
+        "agent_128.zip",
+        "agent_256.zip",
+    ]
+    assert [h["timesteps"] for h in trained.validation] == [128, 256]
+    history = json.loads((out / "validation.json").read_text())["history"]
+    assert history == trained.validation
+    assert not [p for p in out.rglob(".*") if p.is_file()]  # no temporary files left
+    meta = read_agent_meta(trained.final)
+    assert meta["algorithm"] == "ppo" and meta["estimators"] == {
+        "classifier": "estimator_classifier.safetensors"
+    }
+    assert meta["timesteps"] == 256
+
+
+def test_dqn_trains_and_loads(tmp_path, make_env):
+    cfg = load_config(
+        "dqn",
+        total_timesteps=200,
+        n_envs=1,
+        vec_env="dummy",
+        eval_freq=0,
+        checkpoint_freq=0,
+        max_episode_steps=SHORT,
+        net_arch=(16,),
+    )
+    hp = {"learning_starts": 50, "buffer_size": 1000, "batch_size": 32}
+    cfg = cfg.replace(hyperparams={**cfg.hyperparams, **hp})
+    outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
+    env = make_env(max_episode_steps=SHORT)
+    policy = load_policy(outcome.final, env)
+    obs, info = env.reset(seed=0)
+    policy.reset()
+    assert policy.act(obs, info) in (0, 1, 2)
+
+
+# --------------------------------------------------------------------------------------
+# Agent files: loading acts like the trained model, and never unpickles
+# --------------------------------------------------------------------------------------
+def test_loaded_agent_acts_like_the_trained_model(trained, make_env):
+    from stable_baselines3 import PPO
+
+    env = make_env(randomize=True, max_episode_steps=SHORT)
+    policy = load_policy(trained.final, env)
+    assert policy.name == "ppo_estimator"
+    wrapped = observation_wrappers(
+        make_env(randomize=True, max_episode_steps=SHORT),
+        policy.estimators,
+        policy.pipeline.wrappers[-1].config,
+    )[-1]
+    reference = PPO.load(trained.final, device="cpu")  # SB3's own loader (it unpickles)
+    obs, info = env.reset(seed=9)
+    wobs, _ = wrapped.reset(seed=9)
+    policy.reset()
+    for _ in range(6):
+        action = policy.act(obs, info)
+        expected, _ = reference.predict(wobs, deterministic=True)
+        assert action == int(expected)
+        obs, _, _, _, info = env.step(action)
+        wobs, *_ = wrapped.step(action)
+
+
+def _rewrite_member(src: Path, dst: Path, name: str, data: bytes) -> None:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            zout.writestr(item, data if item.filename == name else zin.read(item.filename))
+
+
+def test_an_unknown_pickled_entry_is_refused_unexecuted(trained, tmp_path, make_env):
+    import pickle
+
+    marker = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    with zipfile.ZipFile(trained.final) as zf:
+        data = json.loads(zf.read("data"))
+        meta = json.loads(zf.read(META_MEMBER))
+    data["sneaky"] = {":serialized:": base64.b64encode(pickle.dumps(Payload())).decode()}
+    blob = json.dumps(data).encode()
+    import hashlib
+
+    meta["sha256"]["data"] = hashlib.sha256(blob).hexdigest()  # even with a matching digest
+    forged = tmp_path / "forged.zip"
+    step = tmp_path / "step.zip"
+    _rewrite_member(trained.final, step, "data", blob)
+    _rewrite_member(step, forged, META_MEMBER, json.dumps(meta).encode())
+    with pytest.raises(ValueError, match="'sneaky' is stored as a pickle"):
+        load_policy(forged, make_env())
+    assert not marker.exists()
+
+
+def test_missing_altered_or_corrupt_agent_files(trained, tmp_path, make_env):
+    env = make_env()
+    with pytest.raises(FileNotFoundError, match="agent file not found"):
+        load_policy(tmp_path / "none.zip", env)
+    truncated = tmp_path / "truncated.zip"
+    truncated.write_bytes(trained.final.read_bytes()[:5000])
+    with pytest.raises(ValueError, match="not a trained-agent file|damaged"):
+        load_policy(truncated, env)
+    altered = tmp_path / "altered.zip"
+    with zipfile.ZipFile(trained.final) as zf:
+        weights = bytearray(zf.read("policy.pth"))
+    weights[-100] ^= 0xFF
+    _rewrite_member(trained.final, altered, "policy.pth", bytes(weights))
+    with pytest.raises(ValueError, match="'policy.pth' fails its SHA-256 check"):
+        load_policy(altered, env)
+    foreign = tmp_path / "foreign.zip"
+    with zipfile.ZipFile(foreign, "w") as zf:
+        zf.writestr("data", "{}")
+    with pytest.raises(ValueError, match="not a scara-pdm agent file"):
+        load_policy(foreign, env)
+    # an env whose observations differ from the agent's (dq sensors: other channels)
+    with pytest.raises(ValueError, match="channels"):
+        load_policy(trained.final, make_env(sensor_mode="dq"))
+    assert (
+        cli_main(
+            [
+                "evaluate",
+                "--agent",
+                f"x={tmp_path / 'none.zip'}",
+                "--episodes",
+                "2",
+                "--out",
+                str(tmp_path / "ev"),
+            ]
+        )
+        == 2
+    )
+
+
+def test_policies_resolve_an_agent_file(trained, make_env):
+    from agents.policies import resolve_policy
+
+    policy = resolve_policy(str(trained.final), make_env())
+    assert policy.name == "ppo_estimator"
+
+
+_INTERRUPTED = """
+import sys
+from agents.training import load_config, train_agent
+cfg = load_config("ppo", total_timesteps=100000, n_envs=1, vec_env="dummy", max_episode_steps=20,
+                  eval_freq=0, checkpoint_freq=64, net_arch=(8,))
+cfg = cfg.replace(hyperparams={**cfg.hyperparams, "n_steps": 64, "batch_size": 32, "n_epochs": 1})
+train_agent(cfg, sys.argv[1], progress=False, tensorboard=False)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+def test_an_interrupted_training_leaves_only_complete_files(tmp_path, sig):
+    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _INTERRUPTED, str(tmp_path)],
+        cwd=REPO_ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    checkpoints = tmp_path / "checkpoints"
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if checkpoints.is_dir() and len(list(checkpoints.glob("agent_*.zip"))) >= 2:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        proc.send_signal(sig)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not (tmp_path / "agent.zip").exists()  # never finished
+    files = sorted(checkpoints.glob("agent_*.zip"))
+    assert len(files) >= 2
+    for f in files:
+        assert read_agent_meta(f)["algorithm"] == "ppo"  # complete and unaltered
+    if sig == signal.SIGINT:  # a clean interruption removes its temporary file too
+        assert not [p for p in tmp_path.rglob(".*") if p.is_file()]
+
+
+# --------------------------------------------------------------------------------------
+# Evaluation
+# --------------------------------------------------------------------------------------
+def test_evaluation_json_structure(trained, classifier_file, tmp_path):
+    grids = {
+        "fixed_interval": (10, 20),
+        "rms_threshold": (3.0,),
+        "estimator_threshold": (0.5,),
+        "oracle": (0.9,),
+    }
+    settings = EvaluationSettings(
+        episodes=2, tuning_episodes=1, workers=1, max_episode_steps=SHORT, grids=grids
+    )
+    result = evaluate_all(
+        tmp_path,
+        classifier=classifier_file,
+        agents={"ppo_estimator": trained.final},
+        settings=settings,
+        progress=False,
+    )
+    saved = json.loads((tmp_path / "evaluation.json").read_text())
+    assert saved["format"] == "scara-pdm-evaluation"
+    assert saved["policies"].keys() == result["policies"].keys()
+    assert list(saved["policies"]) == [
+        "run_to_failure",
+        "always_slow",
+        "fixed_interval",
+        "rms_threshold",
+        "estimator_threshold",
+        "oracle",
+        "ppo_estimator",
+    ]
+    held, tuning = saved["seeds"]["held_out"], saved["seeds"]["tuning"]
+    assert len(held) == 2 and not set(held) & set(tuning)
+    for name, entry in saved["policies"].items():
+        for key in (
+            "mean_return",
+            "ci95",
+            "failures",
+            "false_alarms",
+            "maintenances",
+            "throughput_cycles",
+            "downtime_s",
+            "episodes_detail",
+        ):
+            assert key in entry, (name, key)
+        lo, hi = entry["ci95"]
+        assert lo <= entry["mean_return"] <= hi
+        assert [e["seed"] for e in entry["episodes_detail"]] == held
+    assert saved["tuning"]["chosen"]["fixed_interval"] in (10, 20)
+    assert [r["value"] for r in saved["tuning"]["search"]["fixed_interval"]] == [10, 20]
+    assert saved["best_baseline"] in (
+        "run_to_failure",
+        "always_slow",
+        "fixed_interval",
+        "rms_threshold",
+        "estimator_threshold",
+    )
+    assert "gap_closed" in saved
+    assert (tmp_path / "evaluation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_same_seeds_give_the_same_episodes_in_workers():
+    spec = PolicySpec("fixed_interval", "fixed_interval", 7)
+    seeds = [5_000_000, 5_000_001]
+    one = run_specs([spec], seeds, {"randomize": True}, 12, workers=1, progress=False)
+    two = run_specs([spec], seeds, {"randomize": True}, 12, workers=2, chunk=1, progress=False)
+    assert one == two
+
+
+def test_evaluation_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="episodes must be an integer >= 2"):
+        EvaluationSettings(episodes=1)
+    with pytest.raises(ValueError, match="grids keys"):
+        EvaluationSettings(grids={"nope": (1,)})
+    with pytest.raises(ValueError, match="needs a value"):
+        PolicySpec("o", "oracle")
+    with pytest.raises(ValueError, match="kind must be one of"):
+        PolicySpec("o", "magic")
+    with pytest.raises(FileNotFoundError, match="classifier file not found"):
+        evaluate_all(
+            tmp_path,
+            classifier=tmp_path / "none.safetensors",
+            settings=EvaluationSettings(episodes=2),
+        )
+
+
+def test_cli_lists_the_agent_commands(capsys):
+    from agents.cli import build_parser
+
+    parser = build_parser()
+    for command in ("train", "evaluate", "demo"):
+        with pytest.raises(SystemExit) as info:
+            parser.parse_args([command, "--help"])
+        assert info.value.code == 0
+    assert "--preset" in capsys.readouterr().out
+    assert cli_main(["train", "--config", "nope"]) == 2

@@ -1,0 +1,210 @@
+"""Saved estimators: round trip, refusal of corrupt, tampered and foreign files, streaming."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from model_fixtures import one_torch_thread, synthetic_dataset  # noqa: F401
+from safetensors.torch import save
+
+from predictors.estimator import (
+    Estimator,
+    EstimatorSpec,
+    HyperParams,
+    Scaling,
+    build_windows,
+    fit_estimator,
+    load_estimator,
+    save_estimator,
+)
+from predictors.models import ModelConfig, build_model
+
+
+def _estimator(layer: str = "lstm", task: str = "classification", window: int = 12,
+               seed: int = 0) -> Estimator:
+    torch.manual_seed(seed)
+    n_out = 3 if task == "classification" else 4
+    cfg = ModelConfig(layer=layer, task=task, n_inputs=4, n_outputs=n_out, hidden_size=8,
+                      num_layers=2, dropout=0.1)
+    spec = EstimatorSpec(
+        model=cfg,
+        hyperparams=HyperParams(hidden_size=8, num_layers=2, dropout=0.1, window=window,
+                                epochs=5),
+        scaling=Scaling(mean=(0.1, 0.2, -0.1, 0.0), std=(1.0, 2.0, 0.5, 1.5)),
+        channel_names=("J1", "J2", "J3", "J4"),
+        label_names=("S1", "S2", "S3"),
+        sample_rate_hz=20.0,
+        filter_n=12,
+        sensor_mode="rms",
+    )
+    return Estimator(build_model(cfg), spec)
+
+
+def _stream(est: Estimator, seq: np.ndarray, sizes: list[int]) -> np.ndarray:
+    state = est.init_state()
+    outs, start = [], 0
+    for n in sizes:
+        out, state = est.step(seq[start : start + n], state)
+        outs.append(out)
+        start += n
+    assert start == len(seq)
+    assert state.n_seen == len(seq)
+    return np.concatenate(outs)
+
+
+@pytest.mark.parametrize("layer", ["rnn", "lstm", "bilstm"])
+@pytest.mark.parametrize("task", ["classification", "regression"])
+def test_round_trip(tmp_path, layer: str, task: str) -> None:
+    est = _estimator(layer, task)
+    path = save_estimator(tmp_path / "e.safetensors", est)
+    assert [p.name for p in tmp_path.iterdir()] == ["e.safetensors"]  # no temp file left
+    back = load_estimator(path)
+    assert back.spec == est.spec
+    windows = np.random.default_rng(0).standard_normal((7, 12, 4)).astype(np.float32)
+    np.testing.assert_array_equal(back.predict(windows), est.predict(windows))
+    if task == "classification":
+        p = back.predict_proba(windows)
+        assert p.shape == (7, 3)
+        np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-6)
+    else:
+        assert back.predict(windows).shape == (7, 4)
+        with pytest.raises(ValueError, match="classification"):
+            back.predict_proba(windows)
+
+
+def test_metadata_is_plain_json(tmp_path) -> None:
+    path = save_estimator(tmp_path / "e.safetensors", _estimator())
+    from safetensors import safe_open
+
+    with safe_open(str(path), "pt") as f:
+        meta = json.loads(f.metadata()["scara_pdm"])
+    for key in ("format_version", "task", "architecture", "hyperparameters", "filter_n",
+                "window", "scaling", "channel_names", "label_names", "sample_rate_hz",
+                "sensor_mode"):
+        assert key in meta
+    assert meta["filter_n"] == 12 and meta["window"] == 12 and meta["sensor_mode"] == "rms"
+    assert meta["architecture"]["layer"] == "lstm"
+
+
+@pytest.mark.parametrize("layer", ["rnn", "lstm"])
+def test_streaming_equals_whole_sequence(layer: str) -> None:
+    for task in ("classification", "regression"):
+        est = _estimator(layer, task)
+        seq = np.random.default_rng(1).standard_normal((53, 4)).astype(np.float32)
+        whole, _ = est.step(seq, est.init_state())
+        streamed = _stream(est, seq, [1, 1, 5, 13, 2, 31])
+        np.testing.assert_allclose(streamed, whole, rtol=1e-5, atol=1e-6)
+        # and the last output equals the window prediction over the whole sequence
+        last = est.predict_proba(seq) if task == "classification" else est.predict(seq)
+        np.testing.assert_allclose(whole[-1], last[0], rtol=1e-5, atol=1e-6)
+
+
+def test_bilstm_streams_on_a_sliding_window() -> None:
+    est = _estimator("bilstm", "classification", window=10)
+    seq = np.random.default_rng(2).standard_normal((40, 4)).astype(np.float32)
+    streamed = _stream(est, seq, [3, 4, 1, 20, 12])
+    wins = np.lib.stride_tricks.sliding_window_view(seq, 10, axis=0).transpose(0, 2, 1)
+    np.testing.assert_allclose(streamed[9:], est.predict_proba(wins), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(streamed[4], est.predict_proba(seq[:5])[0], rtol=1e-5, atol=1e-6)
+
+
+def test_step_validates_input() -> None:
+    est = _estimator()
+    with pytest.raises(ValueError, match="shape"):
+        est.step(np.zeros((3, 5)), est.init_state())
+    with pytest.raises(ValueError, match="finite"):
+        est.step(np.full((2, 4), np.nan), est.init_state())
+    with pytest.raises(ValueError, match="state"):
+        est.step(np.zeros((2, 4)), None)
+    with pytest.raises(ValueError, match="windows"):
+        est.predict(np.zeros((2, 12, 3)))
+
+
+def test_missing_file(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError):
+        load_estimator(tmp_path / "none.safetensors")
+
+
+def test_corrupt_and_truncated_files_are_refused(tmp_path) -> None:
+    path = save_estimator(tmp_path / "e.safetensors", _estimator())
+    data = path.read_bytes()
+    (tmp_path / "trunc.safetensors").write_bytes(data[: len(data) // 2])
+    (tmp_path / "junk.safetensors").write_bytes(b"\x00\x01not a safetensors file" * 10)
+    for name in ("trunc.safetensors", "junk.safetensors"):
+        with pytest.raises(ValueError, match="safetensors"):
+            load_estimator(tmp_path / name)
+
+
+def test_tampered_weights_are_refused(tmp_path) -> None:
+    path = save_estimator(tmp_path / "e.safetensors", _estimator())
+    data = bytearray(path.read_bytes())
+    data[-3] ^= 0xFF  # one byte of the last tensor
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="integrity"):
+        load_estimator(path)
+
+
+def _rewrite(path, tensors: dict, meta_update: dict | None = None, digest: bool = True) -> None:
+    """Write a file with edited metadata and a digest that matches it (a well-formed file of
+    another kind, not a tampered one)."""
+    from safetensors import safe_open
+
+    from predictors import estimator as mod
+
+    with safe_open(str(path), "pt") as f:
+        meta = json.loads(f.metadata()["scara_pdm"])
+    meta.update(meta_update or {})
+    text = json.dumps(meta, sort_keys=True)
+    md = {"scara_pdm": text}
+    if digest:
+        md["sha256"] = mod._digest(text, tensors)
+    path.write_bytes(save(tensors, metadata=md))
+
+
+def test_other_architecture_is_refused(tmp_path) -> None:
+    lstm = save_estimator(tmp_path / "lstm.safetensors", _estimator("lstm"))
+    with pytest.raises(ValueError, match="'lstm' estimator, not 'rnn'"):
+        load_estimator(lstm, layer="rnn")
+    with pytest.raises(ValueError, match="not 'regression'"):
+        load_estimator(lstm, task="regression")
+    # metadata says LSTM, weights are an RNN's
+    rnn_tensors = {k: v.contiguous() for k, v in _estimator("rnn").model.state_dict().items()}
+    _rewrite(lstm, rnn_tensors)
+    with pytest.raises(ValueError, match="do not fit"):
+        load_estimator(lstm)
+
+
+def test_other_format_or_version_is_refused(tmp_path) -> None:
+    path = save_estimator(tmp_path / "e.safetensors", _estimator())
+    tensors = {k: v.contiguous() for k, v in _estimator().model.state_dict().items()}
+    _rewrite(path, tensors, {"format_version": 99})
+    with pytest.raises(ValueError, match="format_version"):
+        load_estimator(path)
+    _rewrite(path, tensors, {"format": "something-else", "format_version": 1})
+    with pytest.raises(ValueError, match="not a scara-pdm-estimator"):
+        load_estimator(path)
+    plain = tmp_path / "plain.safetensors"
+    plain.write_bytes(save(tensors))
+    with pytest.raises(ValueError, match="not a scara-pdm-estimator"):
+        load_estimator(plain)
+    _rewrite(path, tensors, {"format": "scara-pdm-estimator", "architecture": {"layer": "gru"}})
+    with pytest.raises(ValueError, match="layer"):
+        load_estimator(path)
+
+
+def test_fit_estimator_on_a_data_set(tmp_path) -> None:
+    ds = synthetic_dataset(samples_per_state=150)
+    hp = HyperParams(hidden_size=8, epochs=4, window=10, learning_rate=1e-2, batch_size=32)
+    fit = fit_estimator(ds, "lstm", "classification", hp, seed=0)
+    est = fit.estimator
+    assert est.spec.filter_n == 12 and est.spec.sensor_mode == "rms"
+    assert est.label_names == ds.label_names and est.channel_names == ds.channel_names
+    X, y, _ = build_windows(ds, 10, "classification", 1)
+    assert X.shape[1:] == (10, 4) and (est.predict(X) == y).mean() > 0.6
+    again = fit_estimator(ds, "lstm", "classification", hp, seed=0).estimator
+    np.testing.assert_array_equal(again.predict_proba(X), est.predict_proba(X))
+    back = load_estimator(est.save(tmp_path / "fit.safetensors"), layer="lstm")
+    np.testing.assert_array_equal(back.predict_proba(X), est.predict_proba(X))

@@ -1,0 +1,100 @@
+"""The Eq. 4 networks: shapes per layer type and task, validation, causal sequence outputs."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from model_fixtures import one_torch_thread  # noqa: F401
+
+from predictors.models import LAYER_TYPES, ModelConfig, build_model, count_parameters
+
+
+@pytest.mark.parametrize("layer", LAYER_TYPES)
+@pytest.mark.parametrize("task,n_out", [("classification", 6), ("regression", 4)])
+@pytest.mark.parametrize("num_layers", [1, 2])
+def test_output_shapes(layer: str, task: str, n_out: int, num_layers: int) -> None:
+    torch.manual_seed(0)
+    cfg = ModelConfig(layer=layer, task=task, n_inputs=4, n_outputs=n_out, hidden_size=8,
+                      num_layers=num_layers, dropout=0.1)
+    model = build_model(cfg).eval()
+    for batch, steps in ((1, 1), (5, 20), (3, 7)):
+        y = model(torch.randn(batch, steps, 4))
+        assert y.shape == (batch, n_out)
+        assert torch.isfinite(y).all()
+    assert count_parameters(model) > 0
+
+
+def test_layers_are_what_they_say() -> None:
+    rnn = build_model(ModelConfig(layer="rnn", hidden_size=8))
+    lstm = build_model(ModelConfig(layer="lstm", hidden_size=8))
+    bi = build_model(ModelConfig(layer="bilstm", hidden_size=8))
+    assert isinstance(rnn.layer, torch.nn.RNN)
+    assert isinstance(lstm.layer, torch.nn.LSTM) and not lstm.layer.bidirectional
+    assert isinstance(bi.layer, torch.nn.LSTM) and bi.layer.bidirectional
+    assert bi.head.in_features == 16 and lstm.head.in_features == 8
+    # Eq. 4 order: Layer -> PReLU -> Dropout -> Linear
+    assert isinstance(lstm.act, torch.nn.PReLU) and isinstance(lstm.drop, torch.nn.Dropout)
+
+
+@pytest.mark.parametrize("layer", ["rnn", "lstm"])
+def test_sequence_outputs_match_windowed_output(layer: str) -> None:
+    torch.manual_seed(1)
+    model = build_model(ModelConfig(layer=layer, n_inputs=3, n_outputs=2, hidden_size=6)).eval()
+    x = torch.randn(2, 15, 3)
+    seq, _ = model.forward_sequence(x)
+    assert seq.shape == (2, 15, 2)
+    torch.testing.assert_close(seq[:, -1], model(x))
+    torch.testing.assert_close(seq[:, 4], model(x[:, :5]))
+
+
+def test_residual_regression_adds_last_sample() -> None:
+    torch.manual_seed(2)
+    cfg = ModelConfig(layer="lstm", task="regression", n_inputs=3, n_outputs=3, hidden_size=4,
+                      residual=True)
+    model = build_model(cfg).eval()
+    with torch.no_grad():
+        model.head.weight.zero_()
+        model.head.bias.zero_()
+    x = torch.randn(4, 9, 3)
+    torch.testing.assert_close(model(x), x[:, -1])
+
+
+def test_bilstm_has_no_streaming_sequence() -> None:
+    model = build_model(ModelConfig(layer="bilstm", hidden_size=4))
+    with pytest.raises(ValueError, match="causal"):
+        model.forward_sequence(torch.randn(1, 5, 4))
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"layer": "gru"}, "layer"),
+        ({"task": "ranking"}, "task"),
+        ({"dropout": 1.0}, "dropout"),
+        ({"dropout": -0.1}, "dropout"),
+        ({"hidden_size": 0}, "hidden_size"),
+        ({"num_layers": 0}, "num_layers"),
+        ({"n_inputs": 0}, "n_inputs"),
+        ({"residual": True}, "residual"),
+        ({"task": "regression", "n_outputs": 3, "residual": True}, "n_outputs == n_inputs"),
+    ],
+)
+def test_config_rejects_bad_values(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        ModelConfig(**kwargs)
+
+
+def test_wrong_input_shape_is_refused() -> None:
+    model = build_model(ModelConfig(layer="lstm", n_inputs=4, hidden_size=4))
+    with pytest.raises(ValueError, match="shape"):
+        model(torch.randn(2, 5, 3))
+    with pytest.raises(ValueError, match="shape"):
+        model(torch.randn(5, 4))
+
+
+def test_config_round_trip() -> None:
+    cfg = ModelConfig(layer="BiLSTM", task="regression", n_inputs=6, n_outputs=6)
+    assert cfg.layer == "bilstm"
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="unknown"):
+        ModelConfig.from_dict({**cfg.to_dict(), "extra": 1})

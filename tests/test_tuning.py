@@ -1,0 +1,144 @@
+"""Bayesian optimisation: a real Optuna study (GP sampler) in SQLite, resumed; pruning; two
+workers on one study; a worker killed by SIGKILL."""
+
+from __future__ import annotations
+
+import pytest
+from model_fixtures import (  # noqa: F401
+    check_sigkill_worker,
+    check_two_workers,
+    one_torch_thread,
+    synthetic_dataset,
+)
+from optuna.trial import TrialState
+
+from predictors.estimator import load_estimator
+from predictors.tuning import (
+    SearchSpace,
+    TuneSettings,
+    make_sampler,
+    resolve_storage,
+    split_trials,
+    tune,
+)
+
+TINY = SearchSpace(learning_rate=(1e-3, 2e-2), hidden_size=(4, 12), num_layers=(1, 1),
+                   dropout=(0.0, 0.2), batch_size=(32,), epochs=(2, 3),
+                   optimizers=("adam",), window=(8, 12))
+
+
+@pytest.fixture(scope="module")
+def small_ds():
+    return synthetic_dataset(samples_per_state=150)
+
+
+@pytest.fixture(scope="module")
+def data_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "syn.npz"
+    synthetic_dataset(samples_per_state=120).save(path)
+    return path
+
+
+def test_gp_study_in_sqlite_resumes(tmp_path, small_ds) -> None:
+    settings = TuneSettings(layer="lstm", task="classification", sampler="gp", n_trials=3,
+                            n_startup_trials=2, seed=0)
+    first = tune(small_ds, settings, TINY, out_dir=tmp_path, progress=False)
+    assert (tmp_path / "optuna.db").is_file()
+    assert first.storage.startswith("sqlite:///")
+    assert first.n_trials == 3
+    assert first.epochs_trained_total >= 3
+    est = load_estimator(first.estimator_path, layer="lstm", task="classification")
+    assert est.window == first.best_hyperparams.window
+    assert (tmp_path / "best-lstm-classification.json").is_file()
+    # resumed: one more trial is added to the same study (the GP now models the history)
+    second = tune(small_ds, settings.__class__(**{**settings.__dict__, "n_trials": 1}), TINY,
+                  out_dir=tmp_path, progress=False)
+    assert second.n_trials == 4
+    assert [h["number"] for h in second.history] == [0, 1, 2, 3]
+    # a target total only runs what is missing; nothing when reached
+    third = tune(small_ds, settings, TINY, out_dir=tmp_path, total_trials=5, progress=False)
+    assert third.n_trials == 5
+    fourth = tune(small_ds, settings, TINY, out_dir=tmp_path, total_trials=5, progress=False,
+                  build_estimator=False)
+    assert fourth.n_trials == 5 and fourth.estimator is None
+    assert fourth.best_value <= first.best_value
+
+
+@pytest.mark.parametrize("sampler", ["random", "gp"])
+def test_poor_trial_is_pruned(tmp_path, small_ds, sampler: str) -> None:
+    space = SearchSpace(learning_rate=(1e-5, 3e-2), hidden_size=(4, 16), num_layers=(1, 1),
+                        dropout=(0.0, 0.0), batch_size=(32,), epochs=(6, 6),
+                        optimizers=("adam", "sgd"), window=(10, 10))
+    good = {"learning_rate": 2e-2, "hidden_size": 16, "optimizer": "adam"}
+    poor = {"learning_rate": 1e-5, "hidden_size": 4, "optimizer": "sgd"}
+    settings = TuneSettings(layer="lstm", task="classification", sampler=sampler, n_trials=3,
+                            pruner_startup_trials=2, pruner_warmup_epochs=1, patience=10,
+                            enqueue=(good, {**good, "hidden_size": 12}, poor))
+    res = tune(small_ds, settings, space, out_dir=tmp_path, save=False, progress=False)
+    assert [h["pruned"] for h in res.history] == [False, False, True]
+    assert res.n_pruned == 1 and res.n_complete == 2
+    assert 1 <= res.history[2]["epochs_trained"] < 6
+    states = [h["state"] for h in res.history]
+    if sampler == "gp":
+        # GPSampler ignores PRUNED trials; the stopped trial is completed with its value so
+        # far, so that the GP learns the region is poor
+        assert states == ["COMPLETE"] * 3
+        assert res.history[2]["value"] > max(h["value"] for h in res.history[:2])
+    else:
+        assert states == ["COMPLETE", "COMPLETE", "PRUNED"]
+
+
+def test_storage_forms(tmp_path) -> None:
+    assert resolve_storage(None, tmp_path) == f"sqlite:///{tmp_path.resolve()}/optuna.db"
+    assert resolve_storage("postgresql://u@h/db", tmp_path).endswith("://u@h/db")
+    assert resolve_storage("postgresql://u@h/db", tmp_path).startswith("postgresql")
+    assert resolve_storage("postgresql+psycopg2://u@h/db", tmp_path) == (
+        "postgresql+psycopg2://u@h/db")
+    assert resolve_storage(tmp_path / "s.journal", tmp_path).startswith("journal:")
+    assert resolve_storage(f"journal:{tmp_path}/x.log", tmp_path).endswith("x.log")
+    assert resolve_storage(tmp_path / "a.db", tmp_path).startswith("sqlite:///")
+    with pytest.raises(ValueError, match="storage"):
+        resolve_storage("study.txt", tmp_path)
+
+
+def test_settings_and_samplers_validate() -> None:
+    with pytest.raises(ValueError, match="sampler"):
+        TuneSettings(sampler="cmaes")
+    with pytest.raises(ValueError, match="grace_period"):
+        TuneSettings(heartbeat_interval=10, grace_period=5)
+    with pytest.raises(ValueError, match="layer"):
+        TuneSettings(layer="gru")
+    with pytest.raises(ValueError, match="learning_rate"):
+        SearchSpace(learning_rate=(1e-2, 1e-3))
+    from optuna.samplers import GPSampler, RandomSampler, TPESampler
+
+    assert isinstance(make_sampler("gp", 0, 3), GPSampler)
+    assert isinstance(make_sampler("tpe", 0, 3), TPESampler)
+    assert isinstance(make_sampler("random", 0, 3), RandomSampler)
+    assert TuneSettings().sampler == "gp"
+    assert split_trials(5, 2) == [3, 2] and split_trials(1, 3) == [1]
+
+
+def test_two_local_workers_share_a_sqlite_study(tmp_path, small_ds) -> None:
+    settings = TuneSettings(layer="rnn", task="classification", sampler="random", n_trials=4)
+    res = tune(small_ds, settings, TINY, out_dir=tmp_path, workers=2, progress=False)
+    numbers = [h["number"] for h in res.history]
+    assert sorted(numbers) == [0, 1, 2, 3]
+    assert len({h["worker"] for h in res.history}) == 2
+    assert all(h["state"] in ("COMPLETE", "PRUNED") for h in res.history)
+    assert res.estimator_path is not None and res.estimator_path.is_file()
+
+
+def test_two_worker_processes_share_a_journal_study(tmp_path, data_file) -> None:
+    check_two_workers(f"journal:{tmp_path / 'study.journal'}", "journal-two", data_file,
+                      tmp_path)
+
+
+def test_sigkilled_worker_trial_is_failed_and_retried(tmp_path) -> None:
+    data = tmp_path / "big.npz"
+    synthetic_dataset(samples_per_state=800).save(data)
+    check_sigkill_worker(f"sqlite:///{tmp_path / 'kill.db'}", "killed", data, tmp_path)
+    from model_fixtures import load_trials
+
+    trials = load_trials(f"sqlite:///{tmp_path / 'kill.db'}", "killed")
+    assert sum(t.state == TrialState.COMPLETE for t in trials) >= 2
