@@ -156,6 +156,7 @@ def _record_episode(
 ) -> Path | None:
     """One held-out episode of the agent as a Rerun recording, if the recorder is available."""
     try:
+        from predictors.filters import anti_pulse_average
         from scara_gym.recording import RerunRecorder
     except ImportError as err:
         console.print(f"[yellow]no Rerun recording: scara_gym.recording is unavailable ({err})")
@@ -172,7 +173,9 @@ def _record_episode(
         policy = load_policy(agent_path, env, name="ppo_estimator")
         # The estimator inside the recorder puts its probabilities into the recording too.
         shown = EstimatorObservation(env, classifier_path)
-        recorder = RerunRecorder(shown, out, recording_name=f"ppo_estimator seed {seed}")
+        recorder = RerunRecorder(
+            shown, out, recording_name=f"ppo_estimator seed {seed}", current_filter=anti_pulse_average
+        )
     except ImportError as err:
         env.close()
         console.print(f"[yellow]no Rerun recording: {err}")
