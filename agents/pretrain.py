@@ -175,7 +175,7 @@ def clone(
             loss.backward()
             torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
             optimizer.step()
-            last = {"cross_entropy": float(ce), "value_mse": float(vf)}
+            last = {"cross_entropy": float(ce.detach()), "value_mse": float(vf.detach())}
     policy.set_training_mode(False)
     with torch.no_grad():
         pred = policy.get_distribution(obs).distribution.logits.argmax(dim=1).numpy()
