@@ -319,12 +319,14 @@ def evaluate_all(
     classifier: str | os.PathLike | None = None,
     agents: dict[str, str | os.PathLike] | None = None,
     settings: EvaluationSettings | None = None,
+    primary: str = "ppo_estimator",
     progress: bool = True,
 ) -> dict[str, Any]:
     """Tune the baselines on the tuning seeds, run every policy on the held-out seeds, and write
     ``evaluation.json`` and ``evaluation.png`` into ``out_dir``; returns the JSON's content.
 
-    ``agents`` maps a policy name (``"ppo_estimator"``, ``"ppo_currents"``) to an agent file.
+    ``agents`` maps a policy name (``"ppo_estimator"``, ``"ppo_currents"``) to an agent file;
+    ``primary`` names the agent whose ``gap_closed`` is reported.
     """
     s = settings or EvaluationSettings()
     out = Path(out_dir)
@@ -406,7 +408,7 @@ def evaluate_all(
         },
         "tuning": {"search": search, "chosen": chosen},
         "policies": policies,
-        **gap_closed(policies),
+        **gap_closed(policies, primary),
         "wall_s": time.perf_counter() - start,
     }
     out.mkdir(parents=True, exist_ok=True)

@@ -26,9 +26,11 @@ class PipelinePreset:
 
     ``dataset_*``: the estimator's recording; ``bo_*``: the Optuna study (``bo_space``
     overrides bounds of the maintenance search space); ``timesteps`` and ``ppo``: the agents'
-    training (``ppo`` overrides the ``[ppo]`` table of the config); ``ablation`` also trains the
-    agent without the estimator; ``eval_*``: held-out and tuning episodes; ``grids``: candidate
-    parameters of the tuned baselines; ``record_steps``: length of the recorded episode.
+    training (``ppo`` overrides the ``[ppo]`` table of the config); ``pretrain_episodes``: the
+    teacher-labelled episodes of the warm start (when the config has one); ``ablation`` also
+    trains the agent without the estimator; ``eval_*``: held-out and tuning episodes;
+    ``grids``: candidate parameters of the tuned baselines; ``record_steps``: length of the
+    recorded episode.
     """
 
     name: str
@@ -43,6 +45,7 @@ class PipelinePreset:
     tuning_episodes: int
     grids: dict[str, tuple[float, ...]] | None = None
     ppo: dict[str, Any] = field(default_factory=dict)
+    pretrain_episodes: int = 30
     eval_freq: int = 0
     validation_episodes: int = 2
     checkpoint_freq: int = 0
@@ -65,22 +68,23 @@ PRESETS: dict[str, PipelinePreset] = {
         bo_trials=3,
         bo_max_windows=6_000,
         bo_space={"hidden_size": (16, 32), "epochs": (3, 6), "window": (20, 40)},
-        timesteps=16_384,
+        timesteps=12_288,
         ablation=False,
-        eval_episodes=10,
-        tuning_episodes=4,
+        eval_episodes=8,
+        tuning_episodes=3,
         grids={
             "fixed_interval": (60, 100, 150),
             "rms_threshold": (2.0, 4.0),
             "estimator_threshold": (0.35, 0.6),
             "oracle": (0.8, 0.9),
         },
-        ppo={"n_steps": 512, "batch_size": 256, "learning_rate": 1e-3},
-        eval_freq=8_192,
+        pretrain_episodes=6,
+        eval_freq=6_144,
         validation_episodes=2,
         record_steps=200,
-        notes="demo: 12 short recorded episodes, 3 BO trials, 16k PPO steps, 10 held-out "
-        "episodes (the CLI's evaluate uses >= 50); numbers show the pipeline, not its best",
+        notes="demo: 12 short recorded episodes, 3 BO trials, a warm start from 6 episodes and "
+        "12k PPO steps, 8 held-out episodes (the CLI's evaluate uses >= 50); the numbers show "
+        "the pipeline at work, not what it reaches",
     ),
     "small": PipelinePreset(
         name="small",
@@ -89,14 +93,14 @@ PRESETS: dict[str, PipelinePreset] = {
         bo_trials=6,
         bo_max_windows=15_000,
         bo_space={},
-        timesteps=60_000,
+        timesteps=61_440,
         ablation=True,
         eval_episodes=50,
         tuning_episodes=10,
-        ppo={"n_steps": 512, "batch_size": 256, "learning_rate": 5e-4},
-        eval_freq=20_000,
+        pretrain_episodes=30,
+        eval_freq=20_480,
         validation_episodes=3,
-        checkpoint_freq=20_000,
+        checkpoint_freq=20_480,
         record_steps=600,
         notes="small: the benchmark's budget (under an hour on 2 CPU cores)",
     ),
@@ -107,13 +111,14 @@ PRESETS: dict[str, PipelinePreset] = {
         bo_trials=20,
         bo_max_windows=40_000,
         bo_space={},
-        timesteps=300_000,
+        timesteps=307_200,
         ablation=True,
         eval_episodes=100,
         tuning_episodes=20,
-        eval_freq=25_000,
+        pretrain_episodes=60,
+        eval_freq=25_600,
         validation_episodes=6,
-        checkpoint_freq=50_000,
+        checkpoint_freq=51_200,
         record_steps=600,
         notes="full: hours on 2 CPU cores",
     ),
@@ -174,7 +179,10 @@ def _record_episode(
         # The estimator inside the recorder puts its probabilities into the recording too.
         shown = EstimatorObservation(env, classifier_path)
         recorder = RerunRecorder(
-            shown, out, recording_name=f"ppo_estimator seed {seed}", current_filter=anti_pulse_average
+            shown,
+            out,
+            recording_name=f"ppo_estimator seed {seed}",
+            current_filter=anti_pulse_average,
         )
     except ImportError as err:
         env.close()
@@ -268,12 +276,23 @@ def run_pipeline(
     )
     if p.ppo and cfg.algorithm == "ppo":
         cfg = cfg.replace(hyperparams={**cfg.hyperparams, **p.ppo})
+    if cfg.pretrain.enabled:
+        cfg = cfg.replace(pretrain=dataclasses.replace(cfg.pretrain, episodes=p.pretrain_episodes))
     agents: dict[str, str] = {}
+
+    warm_starts: dict[str, str] = {}
 
     def train(name: str, files: dict[str, Path] | None) -> Path:
         outcome = train_agent(
             cfg, out / "agents" / name, estimator_files=files, name=name, progress=progress
         )
+        if outcome.pretrained is not None:
+            warm_starts[name] = str(outcome.pretrained)
+            report = json.loads((outcome.out_dir / "pretrain.json").read_text())
+            console.print(
+                f"warm start: {report['samples']} teacher-labelled periods, agreement "
+                + ", ".join(f"{k} {v:.2f}" for k, v in report["agreement"].items())
+            )
         console.print(
             f"{outcome.timesteps} steps in {outcome.wall_s:.0f} s; validation: "
             + ", ".join(f"{h['timesteps']}: {h['mean_return']:.1f}" for h in outcome.validation)
@@ -294,6 +313,9 @@ def run_pipeline(
             )
         )
     paths.update({f"agent_{k}": v for k, v in agents.items()})
+    evaluated = dict(agents)
+    if f"{cfg.algorithm}_estimator" in warm_starts:  # what RL adds to the warm start
+        evaluated["warm_start_estimator"] = warm_starts[f"{cfg.algorithm}_estimator"]
 
     settings = EvaluationSettings(
         episodes=p.eval_episodes,
@@ -306,8 +328,9 @@ def run_pipeline(
         lambda: evaluate_all(
             out / "evaluation",
             classifier=classifier,
-            agents=agents,
+            agents=evaluated,
             settings=settings,
+            primary=f"{cfg.algorithm}_estimator",
             progress=progress,
         ),
     )

@@ -11,9 +11,11 @@ estimator gets its labels: from ground truth at training time only.
   worn and failing robots are visited.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
   at least ``threshold`` (and the robot is not stopped), else run at nominal speed.
-* Learning: cross-entropy of the policy on the labels (classes weighted by inverse frequency,
-  so the rare maintain is learnt) and a regression of the value function on the runs'
-  discounted returns, so that the first RL updates start from sensible advantages.
+* Learning: cross-entropy of the policy on the labels, classes weighted by their frequency to
+  the power ``-class_weight_power`` (0: unweighted, the policy maintains once it is more than
+  half sure; 1: inverse frequency, it maintains on the slightest doubt; 0.5 between), and a
+  regression of the value function on the runs' discounted returns, so that the first RL
+  updates start from sensible advantages.
 
 The agent itself still acts from its observations alone (currents, estimator outputs); the
 teacher reads ``info`` only while the training data are collected.
@@ -45,6 +47,7 @@ class PretrainConfig:
     batch_size: int = 256
     learning_rate: float = 1e-3
     value_weight: float = 0.5
+    class_weight_power: float = 0.5
 
     def __post_init__(self) -> None:
         if self.teacher not in TEACHERS:
@@ -63,6 +66,10 @@ class PretrainConfig:
                 raise ValueError(f"pretrain {name} must be an integer in 1..{hi}, got {v!r}")
         if not 0.0 < self.learning_rate <= 1.0:
             raise ValueError(f"pretrain learning_rate must be in (0, 1], got {self.learning_rate}")
+        if not 0.0 <= self.class_weight_power <= 1.0:
+            raise ValueError(
+                f"pretrain class_weight_power must lie in [0, 1], got {self.class_weight_power}"
+            )
         if not self.value_weight >= 0.0:
             raise ValueError(f"pretrain value_weight must be >= 0, got {self.value_weight}")
 
@@ -156,7 +163,9 @@ def clone(
     returns = torch.as_tensor(data["returns"])
     counts = np.bincount(data["actions"], minlength=3).astype(np.float64)
     present = counts > 0
-    weights = np.where(present, counts.sum() / np.maximum(counts, 1) / present.sum(), 0.0)
+    freq = counts / counts.sum()
+    weights = np.where(present, np.maximum(freq, 1e-12) ** -config.class_weight_power, 0.0)
+    weights = weights / (weights * freq).sum()  # the mean weight over the samples is 1
     class_weight = torch.as_tensor(weights, dtype=torch.float32)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
     last = {}

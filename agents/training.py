@@ -209,7 +209,7 @@ def load_config(source: str | os.PathLike = "ppo", **overrides: Any) -> AgentCon
     """Read a TOML config (see ``agents/configs/ppo.toml``); ``overrides`` replace fields.
 
     The table named by ``algorithm`` (``[ppo]`` or ``[dqn]``) gives ``hyperparams``; the other
-    algorithm's table is ignored, so one file can hold both.
+    algorithm's table is ignored, so one file can hold both (``[pretrain]`` applies to PPO).
     """
     path = config_path(source)
     raw = _toml_load(path)
@@ -218,6 +218,8 @@ def load_config(source: str | os.PathLike = "ppo", **overrides: Any) -> AgentCon
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
     data = {k: v for k, v in raw.items() if k not in ALGORITHMS}
     data["hyperparams"] = dict(raw.get(algorithm, {}))
+    if algorithm != "ppo":
+        data.pop("pretrain", None)  # the warm start is PPO's, like the [ppo] table
     data.update({k: v for k, v in overrides.items() if v is not None})
     try:
         return AgentConfig.from_dict(data)

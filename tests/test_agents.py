@@ -21,6 +21,7 @@ from agents.agent_io import META_MEMBER, load_policy, read_agent_meta
 from agents.cli import main as cli_main
 from agents.evaluate import EvaluationSettings, PolicySpec, evaluate_all, run_specs
 from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
+from agents.pretrain import PretrainConfig
 from agents.training import AgentConfig, load_config, train_agent
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +41,7 @@ def tiny_config(**changes) -> AgentConfig:
         net_arch=(16,),
     )
     hp = {**base.hyperparams, "n_steps": 128, "batch_size": 64, "n_epochs": 2}
-    return base.replace(hyperparams=hp, **changes)
+    return base.replace(hyperparams=hp, **{"pretrain": PretrainConfig(), **changes})
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +155,7 @@ def test_ppo_training_improves_the_return(tmp_path):
 
     env_kwargs = {"maintenance": MaintenanceConfig(downtime_s=2.0)}
     cfg = tiny_config(total_timesteps=1024, reward_scale=0.05, env=env_kwargs)
-    hp = {"learning_rate": 3e-3, "n_steps": 256, "n_epochs": 5, "ent_coef": 0.0}
+    hp = {"learning_rate": 3e-3, "n_steps": 256, "n_epochs": 5, "ent_coef": 0.0, "clip_range": 0.2}
     cfg = cfg.replace(hyperparams={**cfg.hyperparams, **hp})
     env = observation_wrappers(gym.make("ScaraCurrent-v0", max_episode_steps=SHORT))[-1]
     untrained = PPO("MultiInputPolicy", env, seed=0, policy_kwargs={"net_arch": [16]})
@@ -183,6 +184,37 @@ def test_training_writes_its_files(trained):
         "classifier": "estimator_classifier.safetensors"
     }
     assert meta["timesteps"] == 256
+
+
+def test_behaviour_cloning_warm_start(tmp_path, make_env):
+    """The oracle-labelled warm start: data from the training block, a cloned agent saved
+    before RL, and a policy that agrees with the teacher on most of its data."""
+    from scara_gym.envs.maintenance import MaintenanceConfig
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.wear import WearConfig
+
+    pre = PretrainConfig(
+        teacher="oracle", threshold=0.5, overshoot=(0.0, 0.3), episodes=2, epochs=300
+    )
+    fast_wear = FaultConfig(
+        wear=WearConfig(life_work_j=(2600.0, 90.0, 240.0, 3.0), onset_fraction=(0.0, 0.0))
+    )  # a tenth of the default lives: several wear cycles in 30 periods
+    env = {"faults": fast_wear, "maintenance": MaintenanceConfig(downtime_s=2.0)}
+    cfg = tiny_config(total_timesteps=128, pretrain=pre, env=env)
+    outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
+    assert outcome.pretrained == tmp_path / "pretrained.zip"
+    report = json.loads((tmp_path / "pretrain.json").read_text())
+    assert report["seeds"] == [2_000_500, 2_000_501]
+    assert 0.0 < report["maintain_share"] < 1.0
+    assert set(report["agreement"]) == {"nominal", "maintain"}
+    assert min(report["agreement"].values()) > 0.5
+    load_policy(outcome.pretrained, make_env(max_episode_steps=SHORT))
+    with pytest.raises(ValueError, match="PPO only"):
+        AgentConfig(algorithm="dqn", pretrain=pre)
+    with pytest.raises(ValueError, match="pretrain threshold"):
+        PretrainConfig(teacher="oracle", threshold=1.5)
+    with pytest.raises(ValueError, match="teacher must be one of"):
+        PretrainConfig(teacher="human")
 
 
 def test_dqn_trains_and_loads(tmp_path, make_env):
@@ -312,10 +344,12 @@ def test_policies_resolve_an_agent_file(trained, make_env):
 
 _INTERRUPTED = """
 import sys
+from agents.pretrain import PretrainConfig
 from agents.training import load_config, train_agent
 cfg = load_config("ppo", total_timesteps=100000, n_envs=1, vec_env="dummy", max_episode_steps=20,
                   eval_freq=0, checkpoint_freq=64, net_arch=(8,))
-cfg = cfg.replace(hyperparams={**cfg.hyperparams, "n_steps": 64, "batch_size": 32, "n_epochs": 1})
+cfg = cfg.replace(hyperparams={**cfg.hyperparams, "n_steps": 64, "batch_size": 32, "n_epochs": 1},
+                  pretrain=PretrainConfig())
 train_agent(cfg, sys.argv[1], progress=False, tensorboard=False)
 """
 
