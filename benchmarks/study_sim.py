@@ -123,6 +123,9 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--tasks", default="classification,regression",
                     help="comma-separated subset of classification,regression")
+    ap.add_argument("--n-trials", type=int, default=None,
+                    help="BO trials per model and task instead of the preset's (a rerun into "
+                         "the same --out resumes the studies up to this many)")
     ap.add_argument("--skip-robots", action="store_true", help="skip the across-robots part")
     ap.add_argument("--train-robots", type=int, default=6, help="randomised training recordings")
     ap.add_argument("--test-robots", type=int, default=3, help="unseen test recordings")
@@ -134,6 +137,10 @@ def main() -> int:
         presets = {"regression": BENCH_REGRESSION, "classification": BENCH_CLASSIFICATION}
     else:
         presets = {"regression": PRESETS[args.preset], "classification": PRESETS[args.preset]}
+    if args.n_trials is not None:
+        presets = {t: dataclasses.replace(p, n_trials=args.n_trials,
+                                          notes=(*p.notes, f"{args.n_trials} BO trials per model"))
+                   for t, p in presets.items()}
     out = Path(args.out)
     t0 = time.perf_counter()
     results: dict = {}
@@ -143,8 +150,14 @@ def main() -> int:
         res = run_study(preset, "study", out / task, seed=args.seed, threads=args.threads,
                         tasks=[task], progress=True)
         for name in res["meta"]["models"]:
-            results.setdefault(name, {}).update(
-                {k: v for k, v in res[name].items() if v is not None})
+            entry = results.setdefault(name, {})
+            for key, value in res[name].items():
+                if value is None:
+                    continue
+                if key == "bo" and "bo" in entry:  # one BO record per task
+                    entry["bo"]["per_task"].update(value["per_task"])
+                else:
+                    entry[key] = value
         print(f"\n{task} on the simulator's study protocol (preset {preset.name}, seed "
               f"{args.seed}, {res['meta']['wall_s']:.0f} s, test targets "
               f"{res['meta']['n_test_targets'][task]})")
