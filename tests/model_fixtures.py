@@ -154,8 +154,10 @@ def check_sigkill_worker(storage: str, study_name: str, data: Path, out: Path,
             except Exception:  # the study is not created yet
                 continue
             running = [t for t in trials if t.state == TrialState.RUNNING]
-            done = {t.number for t in trials if t.state == TrialState.COMPLETE}
-            if done and running:
+            complete = [t for t in trials if t.state == TrialState.COMPLETE]
+            done = {t.number for t in complete}
+            # Kill only once the running trial has drawn all its parameters, i.e. it is training.
+            if complete and running and set(running[0].params) >= set(complete[0].params):
                 os.kill(a.pid, signal.SIGKILL)
                 killed = running[0].number
                 completed_before = done
