@@ -24,6 +24,7 @@ temporary name in the same folder and renamed once complete.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import tempfile
@@ -34,6 +35,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from predictors.datasets.atomic import atomic_write
 
 #: The metadata member and its format tag and version.
 META_MEMBER = "scara_pdm_agent.json"
@@ -97,36 +100,26 @@ def save_agent(
         raise ValueError(
             f"estimator roles must be among {sorted(ESTIMATOR_MEMBERS)}, got {unknown}"
         )
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        model.save(tmp, exclude=list(RUNTIME_STATE))
-        with zipfile.ZipFile(tmp, "a", compression=zipfile.ZIP_DEFLATED) as zf:
-            digests = {name: _sha256(zf.read(name)) for name in zf.namelist()}
-            estimators = {}
-            for role, src in estimator_files.items():
-                blob = Path(src).read_bytes()
-                zf.writestr(ESTIMATOR_MEMBERS[role], blob)
-                digests[ESTIMATOR_MEMBERS[role]] = _sha256(blob)
-                estimators[role] = ESTIMATOR_MEMBERS[role]
-            full = {
-                **meta,
-                "format": FORMAT_NAME,
-                "format_version": FORMAT_VERSION,
-                "estimators": estimators,
-                "sha256": digests,
-            }
-            zf.writestr(META_MEMBER, json.dumps(full, indent=2, sort_keys=True, allow_nan=False))
-        with open(tmp, "rb+") as handle:
-            os.fsync(handle.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    buffer = io.BytesIO()
+    model.save(buffer, exclude=list(RUNTIME_STATE))
+    with zipfile.ZipFile(buffer, "a", compression=zipfile.ZIP_DEFLATED) as zf:
+        digests = {name: _sha256(zf.read(name)) for name in zf.namelist()}
+        estimators = {}
+        for role, src in estimator_files.items():
+            blob = Path(src).read_bytes()
+            zf.writestr(ESTIMATOR_MEMBERS[role], blob)
+            digests[ESTIMATOR_MEMBERS[role]] = _sha256(blob)
+            estimators[role] = ESTIMATOR_MEMBERS[role]
+        full = {
+            **meta,
+            "format": FORMAT_NAME,
+            "format_version": FORMAT_VERSION,
+            "estimators": estimators,
+            "sha256": digests,
+        }
+        zf.writestr(META_MEMBER, json.dumps(full, indent=2, sort_keys=True, allow_nan=False))
+    with atomic_write(path) as handle:
+        handle.write(buffer.getvalue())
     return path
 
 

@@ -74,9 +74,22 @@ BENCH_REGRESSION = dataclasses.replace(
 )
 
 
+#: Across robots the current's level no longer tells V = 3 % from 6 % (payload and friction
+#: move it as much as the speed does); the timing of the cycle's moves does, and it takes
+#: windows of 6-12 s (120-240 filtered samples; a cycle lasts 29 s at 6 %, 58 s at 3 %) to see
+#: a move start or stop. Smaller cells keep those long windows affordable on a CPU.
+ROBOTS_SPACE = SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 48), num_layers=(1, 2),
+                           dropout=(0.0, 0.3), batch_size=(32, 64), epochs=(15, 35),
+                           optimizers=("adam", "adamw", "rmsprop"), window=(120, 240))
+
+
 def across_robots(preset: StudyPreset, out: Path, train_seeds: list[int], test_seeds: list[int],
                   samples_per_state: int, n_trials: int) -> dict:
-    """BO-LSTM tuned and trained on randomised robots, tested on robots never seen."""
+    """BO-LSTM tuned and trained on randomised robots, tested on robots never seen.
+
+    Every state of every recording is a robot of its own (``randomize=True`` draws payload,
+    friction and motor constants per episode), so ``len(train_seeds)`` robots per state.
+    """
     import numpy as np
 
     from predictors.datasets import record_study_dataset
@@ -90,8 +103,8 @@ def across_robots(preset: StudyPreset, out: Path, train_seeds: list[int], test_s
                             n_trials=n_trials, seed=0, patience=preset.bo_patience,
                             pruner_warmup_epochs=preset.pruner_warmup_epochs,
                             max_windows=preset.max_train_windows)
-    res = tune(train, settings, preset.space, out_dir=out, study_name="robots-lstm",
-               total_trials=n_trials, progress=False)
+    res = tune(train, settings, ROBOTS_SPACE, out_dir=out, study_name="robots-lstm",
+               total_trials=n_trials, progress=True)
     est = res.estimator
     per_robot = {}
     hits, total = 0, 0
@@ -127,11 +140,11 @@ def main() -> int:
                     help="BO trials per model and task instead of the preset's (a rerun into "
                          "the same --out resumes the studies up to this many)")
     ap.add_argument("--skip-robots", action="store_true", help="skip the across-robots part")
-    ap.add_argument("--train-robots", type=int, default=6, help="randomised training recordings")
-    ap.add_argument("--test-robots", type=int, default=3, help="unseen test recordings")
-    ap.add_argument("--robot-samples", type=int, default=2_000,
+    ap.add_argument("--train-robots", type=int, default=16, help="randomised training recordings")
+    ap.add_argument("--test-robots", type=int, default=4, help="unseen test recordings")
+    ap.add_argument("--robot-samples", type=int, default=1_500,
                     help="samples per state per randomised recording")
-    ap.add_argument("--robot-trials", type=int, default=4)
+    ap.add_argument("--robot-trials", type=int, default=6)
     args = ap.parse_args()
     if args.preset == "bench":
         presets = {"regression": BENCH_REGRESSION, "classification": BENCH_CLASSIFICATION}
@@ -192,7 +205,11 @@ def main() -> int:
         print(f"BO-{layer} vs {layer}: " + "; ".join(parts) + f"; matches: {str(match).lower()}")
     print(f"every_bo_matches_hand: {str(all_match).lower()}")
     preset = presets["classification"]
-    summary = {"study": results}
+    # summary.json keeps the latest figures of every part, so parts can be rerun one at a time.
+    summary_path = out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    for name, entry in results.items():
+        summary.setdefault("study", {}).setdefault(name, {}).update(entry)
     if not args.skip_robots:
         train_seeds = list(range(1000, 1000 + args.train_robots))
         test_seeds = list(range(2000, 2000 + args.test_robots))
@@ -202,7 +219,7 @@ def main() -> int:
         print(f"across robots: trained on seeds {train_seeds}, tested on unseen seeds "
               f"{test_seeds}: per seed {json.dumps(rob['per_test_seed_accuracy'])}")
         print(f"across_robots_bo_lstm_accuracy: {rob['accuracy']:.4f}")
-    with atomic_write(out / "summary.json") as f:
+    with atomic_write(summary_path) as f:
         f.write(json.dumps(summary, indent=2, default=str).encode())
     print(f"wall time {time.perf_counter() - t0:.0f} s; results in {out}")
     acc = (results.get("BO-LSTM", {}).get("classification") or {}).get("accuracy", float("nan"))
