@@ -203,7 +203,8 @@ def main() -> int:
                          f"{b['hand_tuned_epochs']}, {b['n_trials']} trials, "
                          f"{b['epochs_trained_total']} epochs over all trials")
         print(f"BO-{layer} vs {layer}: " + "; ".join(parts) + f"; matches: {str(match).lower()}")
-    print(f"every_bo_matches_hand: {str(all_match).lower()}")
+    if results:
+        print(f"every_bo_matches_hand: {str(all_match).lower()}")
     preset = presets["classification"]
     # summary.json keeps the latest figures of every part, so parts can be rerun one at a time.
     summary_path = out / "summary.json"

@@ -218,6 +218,19 @@ def build_windows(
     return (X, y, g, k) if return_keys else (X, y, g)
 
 
+def overlap_gap(groups: np.ndarray, keys: np.ndarray, window: int) -> int:
+    """Windows to drop between training and validation so that no two overlap in time.
+
+    Windows ``window`` rows long overlap up to ``window - 1`` rows apart; after an even
+    subsample (``max_windows``) consecutive windows of a group lie ``step`` rows apart, so
+    ``ceil((window - 1) / step)`` windows cover that distance.
+    """
+    same = np.diff(groups) == 0
+    steps = np.diff(keys)[same]
+    step = max(1, int(np.min(steps))) if steps.size else 1
+    return math.ceil((window - 1) / step)
+
+
 def _dataset_facts(ds: CurrentDataset) -> tuple[int | None, str | None]:
     meta = ds.meta or {}
     filt = meta.get("filter")
@@ -583,7 +596,8 @@ def fit_estimator(
     if task == "classification" and any(ds.y is None for ds in items):
         raise ValueError("task='classification' needs labelled data sets (y is None)")
     scaling = fit_scaling(items)
-    X, y, groups = build_windows(items, hyperparams.window, task, 0, max_windows=max_windows)
+    X, y, groups, keys = build_windows(items, hyperparams.window, task, 0,
+                                       max_windows=max_windows, return_keys=True)
     if X.shape[0] < 4:
         raise ValueError(
             f"only {X.shape[0]} training windows of length {hyperparams.window}: too few"
@@ -604,8 +618,8 @@ def fit_estimator(
     )
     train_cfg = hyperparams.train_config(seed=seed, **(train_overrides or {}))
     result = train_model(
-        model_cfg, Xs, ys, train_cfg, groups=groups, callback=callback, progress=progress,
-        desc=desc or f"{layer} {task}",
+        model_cfg, Xs, ys, train_cfg, groups=groups, gap=overlap_gap(groups, keys, X.shape[1]),
+        callback=callback, progress=progress, desc=desc or f"{layer} {task}",
     )
     filter_n, sensor_mode = _dataset_facts(first)
     spec = EstimatorSpec(

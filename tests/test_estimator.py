@@ -208,3 +208,20 @@ def test_fit_estimator_on_a_data_set(tmp_path) -> None:
     np.testing.assert_array_equal(again.predict_proba(X), est.predict_proba(X))
     back = load_estimator(est.save(tmp_path / "fit.safetensors"), layer="lstm")
     np.testing.assert_array_equal(back.predict_proba(X), est.predict_proba(X))
+
+
+def test_subsampled_windows_keep_a_validation_split() -> None:
+    """An even subsample of long windows still gives training and validation windows that do
+    not overlap in time (the gap is counted in subsampled windows, not rows)."""
+    from predictors.estimator import overlap_gap
+
+    ds = synthetic_dataset(samples_per_state=150)
+    X, _, groups, keys = build_windows(ds, 40, "classification", 0, max_windows=60,
+                                       return_keys=True)
+    gap = overlap_gap(groups, keys, 40)
+    step = int(np.min(np.diff(keys)[np.diff(groups) == 0]))
+    assert step > 1 and gap == int(np.ceil(39 / step))
+    assert overlap_gap(groups, np.arange(groups.size), 40) == 39
+    hp = HyperParams(hidden_size=8, epochs=2, window=40, learning_rate=1e-2, batch_size=16)
+    fit = fit_estimator(ds, "lstm", "classification", hp, seed=0, max_windows=60)
+    assert fit.estimator.spec.hyperparams.window == 40
