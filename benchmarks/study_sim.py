@@ -28,16 +28,18 @@ from predictors.tuning import SearchSpace  # noqa: E402
 #: the motion's ripple and timing over several seconds, so windows are long; an LSTM needs a
 #: few thousand optimiser steps before it separates the two speeds (its validation loss sits
 #: on a plateau meanwhile), so trials train 15-35 epochs, stop early only after 10 epochs
-#: without progress and are not pruned in their first 12.
+#: without progress and are not pruned in their first 12. BO's first trial is the hand-tuned
+#: configuration (Optuna's enqueue_trial), the expert's guess it sets out to improve on.
 BENCH_CLASSIFICATION = dataclasses.replace(
     PRESETS["quick"],
     name="bench-classification",
     hand_tuned=HyperParams(learning_rate=5e-3, hidden_size=64, num_layers=1, dropout=0.1,
                            batch_size=32, epochs=30, optimizer="adam", window=60),
-    space=SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 96), num_layers=(1, 2),
+    space=SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 64), num_layers=(1, 2),
                       dropout=(0.0, 0.3), batch_size=(32, 64), epochs=(15, 35),
-                      optimizers=("adam", "adamw", "rmsprop"), window=(30, 120)),
+                      optimizers=("adam", "adamw", "rmsprop"), window=(60, 240)),
     n_trials=5,
+    enqueue_hand_tuned=True,
     bo_patience=10,
     pruner_warmup_epochs=12,
     max_train_windows=8_000,
@@ -46,9 +48,10 @@ BENCH_CLASSIFICATION = dataclasses.replace(
     minirocket_max_windows=8_000,
     notes=(
         "benchmark preset for state classification (2-core CPU): hand-tuned twins hidden 64, "
-        "30 epochs, window 60 (3 s); BO over hidden 16-96, 1-2 layers, 15-35 epochs, windows "
-        "of 30-120 samples, 5 trials per model; an even subsample of 8,000 of the 48,000 "
-        "training windows; the study's 10,000 samples per state",
+        "30 epochs, window 60 (3 s); BO over hidden 16-64, 1-2 layers, 15-35 epochs, windows "
+        "of 60-240 samples, 5 trials per model, the first one the hand-tuned configuration; an "
+        "even subsample of 8,000 of the 48,000 training windows; the study's 10,000 samples "
+        "per state",
     ),
 )
 
@@ -62,6 +65,7 @@ BENCH_REGRESSION = dataclasses.replace(
                       dropout=(0.0, 0.3), batch_size=(32, 64, 128), epochs=(5, 20),
                       optimizers=("adam", "adamw", "rmsprop"), window=(5, 40)),
     n_trials=6,
+    enqueue_hand_tuned=True,
     bo_patience=4,
     pruner_warmup_epochs=3,
     max_train_windows=10_000,
@@ -69,7 +73,8 @@ BENCH_REGRESSION = dataclasses.replace(
     notes=(
         "benchmark preset for next-step regression: hand-tuned twins hidden 64, 20 epochs, "
         "window 20; BO over hidden 16-96, 5-20 epochs, windows of 5-40 samples, 6 trials per "
-        "model; an even subsample of 10,000 training windows",
+        "model, the first one the hand-tuned configuration; an even subsample of 10,000 "
+        "training windows",
     ),
 )
 
@@ -139,6 +144,9 @@ def main() -> int:
     ap.add_argument("--n-trials", type=int, default=None,
                     help="BO trials per model and task instead of the preset's (a rerun into "
                          "the same --out resumes the studies up to this many)")
+    ap.add_argument("--layers", default="rnn,lstm,bilstm",
+                    help="comma-separated subset of rnn,lstm,bilstm (a subset writes into "
+                         "OUT/TASK-LAYERS; summary.json keeps the latest figures per model)")
     ap.add_argument("--skip-robots", action="store_true", help="skip the across-robots part")
     ap.add_argument("--train-robots", type=int, default=16, help="randomised training recordings")
     ap.add_argument("--test-robots", type=int, default=4, help="unseen test recordings")
@@ -160,8 +168,10 @@ def main() -> int:
     for task, preset in presets.items():
         if task not in args.tasks.split(","):
             continue
-        res = run_study(preset, "study", out / task, seed=args.seed, threads=args.threads,
-                        tasks=[task], progress=True)
+        layers = args.layers.split(",")
+        folder = task if set(layers) == {"rnn", "lstm", "bilstm"} else f"{task}-{'+'.join(layers)}"
+        res = run_study(preset, "study", out / folder, seed=args.seed, threads=args.threads,
+                        tasks=[task], layers=layers, baselines=folder == task, progress=True)
         for name in res["meta"]["models"]:
             entry = results.setdefault(name, {})
             for key, value in res[name].items():

@@ -258,11 +258,13 @@ def run_study(
     threads: int | None = None,
     figures: bool = True,
     save_estimators: bool = True,
+    baselines: bool = True,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run the study and write ``results.json``, ``report.md`` and the figures into ``out_dir``.
 
-    Returns the results dict. BO studies live in ``out_dir/optuna.db``; a rerun into the same
+    ``baselines=False`` leaves out MiniRocket and the naive forecaster (for a rerun of some
+    models only). Returns the results dict. BO studies live in ``out_dir/optuna.db``; a rerun into the same
     folder resumes them up to the preset's trial budget instead of starting over.
     """
     p = get_preset(preset)
@@ -304,12 +306,12 @@ def run_study(
             runs.append(_bayes_opt(ds, layer, task, p, seed, out, save_estimators, runs[-1],
                                    progress))
             bar.update(1)
-    if "classification" in tasks:
+    if baselines and "classification" in tasks:
         deep_windows = [r.estimator.window for r in runs
                         if r.task == "classification" and r.estimator is not None]
         runs.append(_minirocket(ds, p, seed, max(deep_windows)))
         set_threads(n_threads)  # scikit-learn's thread-pool limits may have changed torch's
-    if "regression" in tasks:
+    if baselines and "regression" in tasks:
         runs.append(_naive(ds))
 
     results = _assemble(ds, runs, p, seed, notes, layers, tasks, time.perf_counter() - start)

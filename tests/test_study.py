@@ -76,6 +76,11 @@ def test_run_study_writes_results_report_and_figures(tmp_path, data_file) -> Non
     again = run_study(TINY, data_file, out, seed=0, progress=False, figures=False,
                       layers=["lstm"], tasks=["classification"])
     assert again["BO-LSTM"]["bo"]["n_trials"] == 2
+    # a rerun of some models only may leave the baselines out; the report still renders
+    subset = run_study(TINY, data_file, tmp_path / "subset", seed=0, progress=False,
+                       layers=["rnn"], tasks=["classification"], baselines=False)
+    assert set(subset["meta"]["models"]) == {"RNN", "BO-RNN"}
+    assert "BO-RNN" in (tmp_path / "subset" / "report.md").read_text()
 
 
 def test_study_command_quick_path(tmp_path, data_file, capsys) -> None:
