@@ -1,0 +1,26 @@
+"""A shortened soak (``benchmarks/soak.py``) as a slow test: run by ``make test-slow`` in CI."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_soak_with_every_fault_and_randomisation_stays_finite_and_flat() -> None:
+    """20,000 random-action steps (dozens of episodes with failures and maintenance): no
+    non-finite value, no MuJoCo warning, memory flat; the full run is 200,000 steps."""
+    run = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "benchmarks" / "soak.py"), "--steps", "20000"],
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=1800,
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    lines = run.stdout.strip().splitlines()
+    assert "non-finite observations or rewards: 0" in lines
+    assert any(line.startswith("MuJoCo warnings: 0 ") for line in lines)
+    assert lines[-1] == "soak_ok: true", run.stdout
