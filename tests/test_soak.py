@@ -12,6 +12,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_soak_with_every_fault_and_randomisation_stays_finite_and_flat() -> None:
     """20,000 random-action steps (dozens of episodes with failures and maintenance): no
     non-finite value, no MuJoCo warning, memory flat; the full run is 200,000 steps."""
