@@ -212,7 +212,8 @@ def main() -> int:
             parts.append(f"{task}: final epochs {b['final_epochs']} vs hand-tuned "
                          f"{b['hand_tuned_epochs']}, {b['n_trials']} trials, "
                          f"{b['epochs_trained_total']} epochs over all trials")
-        print(f"BO-{layer} vs {layer}: " + "; ".join(parts) + f"; matches: {str(match).lower()}")
+        if parts:
+            print(f"BO-{layer} vs {layer}: " + "; ".join(parts) + f"; matches: {str(match).lower()}")
     if results:
         print(f"every_bo_matches_hand: {str(all_match).lower()}")
     preset = presets["classification"]
