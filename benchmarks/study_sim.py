@@ -35,9 +35,9 @@ BENCH_CLASSIFICATION = dataclasses.replace(
     name="bench-classification",
     hand_tuned=HyperParams(learning_rate=5e-3, hidden_size=64, num_layers=1, dropout=0.1,
                            batch_size=32, epochs=30, optimizer="adam", window=60),
-    space=SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 64), num_layers=(1, 2),
+    space=SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 96), num_layers=(1, 2),
                       dropout=(0.0, 0.3), batch_size=(32, 64), epochs=(15, 35),
-                      optimizers=("adam", "adamw", "rmsprop"), window=(60, 240)),
+                      optimizers=("adam", "adamw", "rmsprop"), window=(30, 120)),
     n_trials=5,
     enqueue_hand_tuned=True,
     bo_patience=10,
@@ -48,8 +48,8 @@ BENCH_CLASSIFICATION = dataclasses.replace(
     minirocket_max_windows=8_000,
     notes=(
         "benchmark preset for state classification (2-core CPU): hand-tuned twins hidden 64, "
-        "30 epochs, window 60 (3 s); BO over hidden 16-64, 1-2 layers, 15-35 epochs, windows "
-        "of 60-240 samples, 5 trials per model, the first one the hand-tuned configuration; an "
+        "30 epochs, window 60 (3 s); BO over hidden 16-96, 1-2 layers, 15-35 epochs, windows "
+        "of 30-120 samples, 5 trials per model, the first one the hand-tuned configuration; an "
         "even subsample of 8,000 of the 48,000 training windows; the study's 10,000 samples "
         "per state",
     ),
