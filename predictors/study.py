@@ -263,9 +263,9 @@ def run_study(
 ) -> dict[str, Any]:
     """Run the study and write ``results.json``, ``report.md`` and the figures into ``out_dir``.
 
-    ``baselines=False`` leaves out MiniRocket and the naive forecaster (for a rerun of some
-    models only). Returns the results dict. BO studies live in ``out_dir/optuna.db``; a rerun into the same
+    Returns the results dict. BO studies live in ``out_dir/optuna.db``; a rerun into the same
     folder resumes them up to the preset's trial budget instead of starting over.
+    ``baselines=False`` leaves out MiniRocket and the naive forecaster (a rerun of some models).
     """
     p = get_preset(preset)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
