@@ -26,7 +26,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--maintain-probability", type=float, default=1 / 3,
+                        help="chance of the maintenance action per step (the other two share the "
+                             "rest); small values let wear run to failure")
     args = parser.parse_args()
+    if not 0.0 <= args.maintain_probability <= 1.0:
+        parser.error(f"--maintain-probability must lie in [0, 1], got {args.maintain_probability}")
+    p_other = (1.0 - args.maintain_probability) / 2
+    action_p = [p_other, p_other, args.maintain_probability]
     process = psutil.Process()
     env = ScaraCurrentEnv(randomize=True)
     rng = np.random.default_rng(args.seed)
@@ -36,7 +43,7 @@ def main() -> None:
     t0 = time.perf_counter()
     steps_in_episode = 0
     for step in range(args.steps):
-        obs, reward, terminated, _, info = env.step(int(rng.integers(3)))
+        obs, reward, terminated, _, info = env.step(int(rng.choice(3, p=action_p)))
         steps_in_episode += 1
         if not (np.all(np.isfinite(obs["currents"])) and np.isfinite(reward)):
             bad_values += 1

@@ -14,10 +14,11 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_soak_with_every_fault_and_randomisation_stays_finite_and_flat() -> None:
-    """20,000 random-action steps (dozens of episodes with failures and maintenance): no
-    non-finite value, no MuJoCo warning, memory flat; the full run is 200,000 steps."""
+    """20,000 random-action steps that rarely maintain, so wear runs to failure in some
+    episodes: no non-finite value, no MuJoCo warning, memory flat (the full run: 200,000)."""
     run = subprocess.run(
-        [sys.executable, str(REPO_ROOT / "benchmarks" / "soak.py"), "--steps", "20000"],
+        [sys.executable, str(REPO_ROOT / "benchmarks" / "soak.py"), "--steps", "20000",
+         "--maintain-probability", "0.002"],
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=1800,
     )
     assert run.returncode == 0, run.stderr[-3000:]
@@ -25,3 +26,6 @@ def test_soak_with_every_fault_and_randomisation_stays_finite_and_flat() -> None
     assert "non-finite observations or rewards: 0" in lines
     assert any(line.startswith("MuJoCo warnings: 0 ") for line in lines)
     assert lines[-1] == "soak_ok: true", run.stdout
+    summary = next(line for line in lines if line.startswith("steps: "))
+    failures = int(summary.split(", ")[-1].split()[0])
+    assert failures > 0, summary  # the failure path is exercised
