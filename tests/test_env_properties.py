@@ -4,7 +4,7 @@ finite observations and rewards, or raises the documented ValueError."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from scara_gym import ScaraCurrentEnv
@@ -113,6 +113,7 @@ def test_maintenance_config_validates(nominal, slow, downtime):
     ),
     st.one_of(st.floats(-1000, 5000), st.sampled_from([960.0, 1920.0, 480.0, float("nan")])),
 )
+@example(adc_rate=2.2250738585e-313, physics_rate=1.0)  # a subnormal rate: the ratio overflows
 def test_rates_work_or_raise(adc_rate, physics_rate):
     try:
         env = ScaraCurrentEnv(adc_rate=adc_rate, physics_rate=physics_rate, decision_period=0.5)

@@ -158,7 +158,11 @@ class ScaraCurrentEnv(gym.Env):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value}")
         decimation = physics_rate / adc_rate
-        if abs(decimation - round(decimation)) > 1e-9 or round(decimation) < 2:
+        if (
+            not np.isfinite(decimation)
+            or abs(decimation - round(decimation)) > 1e-9
+            or round(decimation) < 2
+        ):
             raise ValueError(
                 f"physics_rate must be an integer multiple (>= 2) of adc_rate, got {physics_rate} / {adc_rate}"
             )
