@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from predictors.datasets.atomic import atomic_write  # noqa: E402
 from predictors.estimator import HyperParams  # noqa: E402
 from predictors.study import PRESETS, StudyPreset, run_study  # noqa: E402
+from predictors.training import set_threads  # noqa: E402
 from predictors.tuning import SearchSpace  # noqa: E402
 
 #: State classification, sized for a 2-core CPU. The speed setting (V = 3 % vs. 6 %) shows in
@@ -29,7 +30,10 @@ from predictors.tuning import SearchSpace  # noqa: E402
 #: few thousand optimiser steps before it separates the two speeds (its validation loss sits
 #: on a plateau meanwhile), so trials train 15-35 epochs, stop early only after 10 epochs
 #: without progress and are not pruned in their first 12. BO's first trial is the hand-tuned
-#: configuration (Optuna's enqueue_trial), the expert's guess it sets out to improve on.
+#: configuration (Optuna's enqueue_trial), the expert's guess it sets out to improve on, and
+#: the second the same with the ``last_mean`` readout: the study's last-step readout leaves a
+#: causal cell blind to how the window began (hand-tuned LSTM, window 60: 0.785 accuracy with
+#: it, 0.967 with ``last_mean``).
 BENCH_CLASSIFICATION = dataclasses.replace(
     PRESETS["quick"],
     name="bench-classification",
@@ -37,8 +41,9 @@ BENCH_CLASSIFICATION = dataclasses.replace(
                            batch_size=32, epochs=30, optimizer="adam", window=60),
     space=SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 96), num_layers=(1, 2),
                       dropout=(0.0, 0.3), batch_size=(32, 64), epochs=(15, 35),
-                      optimizers=("adam", "adamw", "rmsprop"), window=(30, 120)),
-    n_trials=5,
+                      optimizers=("adam", "adamw", "rmsprop"), window=(30, 120),
+                      readouts=("last", "last_mean")),
+    n_trials=6,
     enqueue_hand_tuned=True,
     bo_patience=10,
     pruner_warmup_epochs=12,
@@ -49,7 +54,8 @@ BENCH_CLASSIFICATION = dataclasses.replace(
     notes=(
         "benchmark preset for state classification (2-core CPU): hand-tuned twins hidden 64, "
         "30 epochs, window 60 (3 s); BO over hidden 16-96, 1-2 layers, 15-35 epochs, windows "
-        "of 30-120 samples, 5 trials per model, the first one the hand-tuned configuration; an "
+        "of 30-120 samples, readout last or last_mean, 6 trials per model, the first two the "
+        "hand-tuned configuration with each readout; an "
         "even subsample of 8,000 of the 48,000 training windows; the study's 10,000 samples "
         "per state",
     ),
@@ -82,10 +88,12 @@ BENCH_REGRESSION = dataclasses.replace(
 #: Across robots the current's level no longer tells V = 3 % from 6 % (payload and friction
 #: move it as much as the speed does); the timing of the cycle's moves does, and it takes
 #: windows of 6-12 s (120-240 filtered samples; a cycle lasts 29 s at 6 %, 58 s at 3 %) to see
-#: a move start or stop. Smaller cells keep those long windows affordable on a CPU.
+#: a move start or stop. Smaller cells keep those long windows affordable on a CPU; the
+#: ``last_mean`` readout lets the cell compare the window's start with its end.
 ROBOTS_SPACE = SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 48), num_layers=(1, 2),
                            dropout=(0.0, 0.3), batch_size=(32, 64), epochs=(15, 35),
-                           optimizers=("adam", "adamw", "rmsprop"), window=(120, 240))
+                           optimizers=("adam", "adamw", "rmsprop"), window=(120, 240),
+                           readouts=("last_mean",))
 
 
 def across_robots(preset: StudyPreset, out: Path, train_seeds: list[int], test_seeds: list[int],
@@ -108,7 +116,8 @@ def across_robots(preset: StudyPreset, out: Path, train_seeds: list[int], test_s
                             n_trials=n_trials, seed=0, patience=preset.bo_patience,
                             pruner_warmup_epochs=preset.pruner_warmup_epochs,
                             max_windows=preset.max_train_windows)
-    res = tune(train, settings, ROBOTS_SPACE, out_dir=out, study_name="robots-lstm",
+    name = "robots-lstm-" + "+".join(ROBOTS_SPACE.readouts)  # a new space: a new study
+    res = tune(train, settings, ROBOTS_SPACE, out_dir=out, study_name=name,
                total_trials=n_trials, progress=True)
     est = res.estimator
     per_robot = {}
@@ -162,6 +171,8 @@ def main() -> int:
         presets = {t: dataclasses.replace(p, n_trials=args.n_trials,
                                           notes=(*p.notes, f"{args.n_trials} BO trials per model"))
                    for t, p in presets.items()}
+    if args.threads is not None:
+        set_threads(args.threads)
     out = Path(args.out)
     t0 = time.perf_counter()
     results: dict = {}
@@ -217,20 +228,23 @@ def main() -> int:
     if results:
         print(f"every_bo_matches_hand: {str(all_match).lower()}")
     preset = presets["classification"]
-    # summary.json keeps the latest figures of every part, so parts can be rerun one at a time.
-    summary_path = out / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
-    for name, entry in results.items():
-        summary.setdefault("study", {}).setdefault(name, {}).update(entry)
+    rob = None
     if not args.skip_robots:
         train_seeds = list(range(1000, 1000 + args.train_robots))
         test_seeds = list(range(2000, 2000 + args.test_robots))
         rob = across_robots(preset, out / "robots", train_seeds, test_seeds, args.robot_samples,
                             args.robot_trials)
-        summary["across_robots"] = rob
         print(f"across robots: trained on seeds {train_seeds}, tested on unseen seeds "
               f"{test_seeds}: per seed {json.dumps(rob['per_test_seed_accuracy'])}")
         print(f"across_robots_bo_lstm_accuracy: {rob['accuracy']:.4f}")
+    # summary.json keeps the latest figures of every part, so parts can be rerun one at a time
+    # (read just before it is written: another part may have finished meanwhile).
+    summary_path = out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    for name, entry in results.items():
+        summary.setdefault("study", {}).setdefault(name, {}).update(entry)
+    if rob is not None:
+        summary["across_robots"] = rob
     with atomic_write(summary_path) as f:
         f.write(json.dumps(summary, indent=2, default=str).encode())
     print(f"wall time {time.perf_counter() - t0:.0f} s; results in {out}")

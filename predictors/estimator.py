@@ -7,9 +7,9 @@ file is refused instead of giving silently wrong predictions.
 
 An :class:`Estimator` works on *filtered* samples (the anti-pulse filter with ``filter_n``
 is applied upstream, as in the data sets). ``predict``/``predict_proba`` take windows;
-``init_state``/``step`` stream sample by sample: causal cells (RNN, LSTM) carry their hidden
-state, so streaming a sequence in chunks equals running it at once; a BiLSTM re-runs on the
-last ``window`` samples for each new one.
+``init_state``/``step`` stream sample by sample: causal models (RNN, LSTM read at the last
+step) carry their hidden state, so streaming a sequence in chunks equals running it at once;
+a BiLSTM or a ``last_mean`` readout re-runs on the last ``window`` samples for each new one.
 """
 
 from __future__ import annotations
@@ -64,7 +64,8 @@ TASK_TARGET: dict[str, str] = {"classification": "label", "regression": "next"}
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class HyperParams:
-    """The study's tuned quantities: learning rate [1/step], sizes and counts, window [samples]."""
+    """The study's tuned quantities: learning rate [1/step], sizes and counts, window [samples],
+    and the network's readout (:data:`predictors.models.READOUTS`)."""
 
     learning_rate: float = 1e-3
     hidden_size: int = 256
@@ -74,6 +75,7 @@ class HyperParams:
     epochs: int = 40
     optimizer: str = "adam"
     window: int = 20
+    readout: str = "last"
 
     def __post_init__(self) -> None:
         if isinstance(self.window, bool) or not isinstance(self.window, int) or not (
@@ -81,7 +83,8 @@ class HyperParams:
         ):
             raise ValueError(f"window must be an integer in 1..100000, got {self.window!r}")
         self.train_config()  # validates learning rate, batch size, epochs, optimiser
-        ModelConfig(hidden_size=self.hidden_size, num_layers=self.num_layers, dropout=self.dropout)
+        ModelConfig(hidden_size=self.hidden_size, num_layers=self.num_layers, dropout=self.dropout,
+                    readout=self.readout)
 
     def train_config(self, **overrides: Any) -> TrainConfig:
         """The :class:`TrainConfig` of these values (``overrides`` for the rest)."""
@@ -355,7 +358,8 @@ class EstimatorSpec:
 @dataclass
 class StreamState:
     """What :meth:`Estimator.step` carries: the recurrent state (causal cells) or the last
-    ``window - 1`` scaled samples (BiLSTM), and the number of samples seen."""
+    ``window - 1`` scaled samples (models that are not causal), and the number of samples
+    seen."""
 
     hidden: HiddenState | None = None
     buffer: np.ndarray | None = None
@@ -470,7 +474,7 @@ class Estimator:
             out, hidden = self.model.forward_sequence(x, state.hidden)
             raw = out[0].cpu().numpy()
             return self._outputs(raw), StreamState(hidden=hidden, n_seen=state.n_seen + s.shape[0])
-        # BiLSTM: each output comes from the window of the last `window` samples.
+        # Not causal (BiLSTM, mean readout): each output comes from the last `window` samples.
         w = self.window
         prev = state.buffer if state.buffer is not None else np.zeros((0, c), np.float32)
         full = np.concatenate([prev, z])
@@ -615,6 +619,7 @@ def fit_estimator(
         num_layers=hyperparams.num_layers,
         dropout=hyperparams.dropout,
         residual=residual,
+        readout=hyperparams.readout,
     )
     train_cfg = hyperparams.train_config(seed=seed, **(train_overrides or {}))
     result = train_model(

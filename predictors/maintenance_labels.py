@@ -354,9 +354,11 @@ def tune_maintenance_estimator(
 
 def _varies(space: Any, name: str) -> bool:
     """Whether the search space samples ``name`` (a fixed dimension is not a trial param)."""
-    attr = {"optimizer": "optimizers"}.get(name, name)
+    attr = {"optimizer": "optimizers", "readout": "readouts"}.get(name, name)
     values = getattr(space, attr)
-    return len(set(values)) > 1 if name in ("optimizer", "batch_size") else values[0] != values[1]
+    if name in ("optimizer", "batch_size", "readout"):
+        return len(set(values)) > 1
+    return values[0] != values[1]
 
 
 __all__ = [

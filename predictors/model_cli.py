@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 
@@ -39,6 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--out", default="runs/tune", help="output folder (default runs/tune)")
     tune.add_argument("--space", default="full", choices=("quick", "full"),
                       help="search space of that study preset (default full)")
+    tune.add_argument("--readouts", default=None,
+                      help="comma-separated readouts to search, of last,last_mean (default: "
+                           "the space's, last: the study's Eq. 4)")
     tune.add_argument("--seed", type=int, default=0)
     tune.add_argument("--patience", type=int, default=5, help="early-stopping patience [epochs]")
     tune.add_argument("--max-windows", type=int, default=None,
@@ -98,6 +102,9 @@ def _run_tune(args: argparse.Namespace) -> int:
     storage = f"journal:{args.journal}" if args.journal is not None else args.storage
     set_threads(args.threads)
     preset = PRESETS[args.space]
+    space = preset.space
+    if args.readouts is not None:
+        space = dataclasses.replace(space, readouts=tuple(_split(args.readouts)))
     ds = load_data(args.data, seed=args.seed, samples_per_state=preset.samples_per_state,
                    cache_dir=args.out, progress=not args.no_progress)
     settings = TuneSettings(
@@ -108,7 +115,7 @@ def _run_tune(args: argparse.Namespace) -> int:
         pruner_warmup_epochs=preset.pruner_warmup_epochs, balanced_classes=args.balanced,
     )
     result = tune(
-        ds, settings, preset.space, storage=storage, study_name=args.study_name,
+        ds, settings, space, storage=storage, study_name=args.study_name,
         workers=args.workers, out_dir=args.out, total_trials=args.total_trials,
         build_estimator=not args.no_estimator, progress=not args.no_progress,
     )

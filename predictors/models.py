@@ -3,6 +3,12 @@
 ``f(x)`` is the anti-pulse-filtered, per-channel scaled current sequence; ``Layer`` is a
 recurrent layer (RNN, LSTM or bidirectional LSTM). A classification head gives one logit per
 motion state, a regression head the next filtered sample of every channel.
+
+The study reads the layer's output at the window's end (``readout="last"``). A causal cell's
+last output is dominated by the last samples, so it hardly compares the window's start with
+its end (which is where the speed of a move shows); ``readout="last_mean"`` joins the mean of
+the outputs over the window to it. That readout needs the whole window, so such a model runs
+on a sliding window instead of streaming.
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ LAYER_TYPES: tuple[str, ...] = ("rnn", "lstm", "bilstm")
 TASKS: tuple[str, ...] = ("classification", "regression")
 #: Display names used in reports and results (``BO-`` is prefixed for tuned models).
 LAYER_DISPLAY: dict[str, str] = {"rnn": "RNN", "lstm": "LSTM", "bilstm": "BiLSTM"}
+#: What the head reads: the window's last output (Eq. 4), or that joined with the window mean.
+READOUTS: tuple[str, ...] = ("last", "last_mean")
 
 #: Recurrent state carried between calls: ``h`` for an RNN, ``(h, c)`` for an LSTM.
 HiddenState = torch.Tensor | tuple[torch.Tensor, torch.Tensor]
@@ -40,6 +48,13 @@ def validate_task(task: object) -> str:
     return str(task)
 
 
+def validate_readout(readout: object) -> str:
+    """Return ``readout`` if it is one of :data:`READOUTS`, else raise ValueError."""
+    if readout not in READOUTS:
+        raise ValueError(f"readout must be one of {READOUTS}, got {readout!r}")
+    return str(readout)
+
+
 def _check_int(name: str, value: object, lo: int, hi: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
         raise ValueError(f"{name} must be an integer in {lo}..{hi}, got {value!r}")
@@ -52,7 +67,7 @@ class ModelConfig:
     ``n_inputs`` is the number of current channels, ``n_outputs`` the number of states
     (classification) or channels (regression). ``residual`` makes a regressor predict the
     change from the last input sample instead of the sample itself (same Eq. 4 network, the
-    last scaled input is added to its output).
+    last scaled input is added to its output). ``readout`` is one of :data:`READOUTS`.
     """
 
     layer: str = "lstm"
@@ -63,10 +78,12 @@ class ModelConfig:
     num_layers: int = 1
     dropout: float = 0.2
     residual: bool = False
+    readout: str = "last"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "layer", validate_layer(self.layer))
         validate_task(self.task)
+        validate_readout(self.readout)
         _check_int("n_inputs", self.n_inputs, 1, 4096)
         _check_int("n_outputs", self.n_outputs, 1, 4096)
         _check_int("hidden_size", self.hidden_size, 1, 8192)
@@ -86,8 +103,9 @@ class ModelConfig:
 
     @property
     def causal(self) -> bool:
-        """True for cells that can run streaming with carried state (RNN, LSTM)."""
-        return self.layer != "bilstm"
+        """True for models that can run streaming with carried state: an RNN or LSTM read at
+        the last step."""
+        return self.layer != "bilstm" and self.readout == "last"
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -110,7 +128,7 @@ class RecurrentEstimator(nn.Module):
 
     For the bidirectional LSTM the window's summary is the forward direction's last output
     joined with the backward direction's output at the first step (each has then seen the
-    whole window).
+    whole window). ``readout="last_mean"`` joins the mean output over the window to that.
     """
 
     def __init__(self, config: ModelConfig) -> None:
@@ -129,6 +147,8 @@ class RecurrentEstimator(nn.Module):
         else:
             self.layer = nn.LSTM(bidirectional=config.layer == "bilstm", **kwargs)
         width = config.hidden_size * (2 if config.layer == "bilstm" else 1)
+        if config.readout == "last_mean":
+            width *= 2
         self.act = nn.PReLU()
         self.drop = nn.Dropout(config.dropout)
         self.head = nn.Linear(width, config.n_outputs)
@@ -152,6 +172,8 @@ class RecurrentEstimator(nn.Module):
             features = torch.cat([out[:, -1, :h], out[:, 0, h:]], dim=-1)
         else:
             features = out[:, -1]
+        if self.config.readout == "last_mean":
+            features = torch.cat([features, out.mean(dim=1)], dim=-1)
         y = self._readout(features)
         if self.config.residual:
             y = y + x[:, -1]
@@ -160,14 +182,15 @@ class RecurrentEstimator(nn.Module):
     def forward_sequence(
         self, x: torch.Tensor, state: HiddenState | None = None
     ) -> tuple[torch.Tensor, HiddenState]:
-        """Causal cells only: outputs at every step ``(B, T, n_outputs)`` and the final state.
+        """Causal models only (:attr:`ModelConfig.causal`): outputs at every step ``(B, T, n_outputs)`` and the final state.
 
         Running a long sequence in chunks, each time passing the returned state on, gives the
         same outputs as running it at once.
         """
         if not self.config.causal:
             raise ValueError(
-                "forward_sequence needs a causal layer ('rnn' or 'lstm'), got 'bilstm'"
+                "forward_sequence needs a causal model (layer 'rnn' or 'lstm', readout 'last'), "
+                f"got layer {self.config.layer!r}, readout {self.config.readout!r}"
             )
         self._check_input(x)
         out, new_state = self.layer(x, state)

@@ -44,7 +44,9 @@ class StudyPreset:
 
     ``hand_tuned`` is the fixed configuration of the hand-tuned twins, trained for its full
     ``epochs`` (``hand_patience=0``, as the study) with the best validation epoch kept;
-    BO trials stop early after ``bo_patience`` epochs without improvement.
+    BO trials stop early after ``bo_patience`` epochs without improvement;
+    ``enqueue_hand_tuned`` makes BO's first trials the hand-tuned configuration, once with
+    each readout of the search space.
     ``max_train_windows`` subsamples the training windows evenly (None: all);
     ``samples_per_state`` applies when the data are recorded from the simulator.
     ``balanced_classes`` weights the classification loss by inverse class frequency; None
@@ -368,8 +370,9 @@ def _bayes_opt(
     hand: _ModelRun, progress: bool,
 ) -> _ModelRun:
     enqueue: tuple[dict[str, Any], ...] = ()
-    if p.enqueue_hand_tuned:
-        enqueue = ({k: v for k, v in p.hand_tuned.to_dict().items()},)
+    if p.enqueue_hand_tuned:  # once per readout the space offers, the twin's own first
+        readouts = sorted(p.space.readouts, key=lambda r: r != p.hand_tuned.readout)
+        enqueue = tuple({**p.hand_tuned.to_dict(), "readout": r} for r in readouts)
     settings = TuneSettings(
         layer=layer, task=task, sampler=p.sampler, n_trials=p.n_trials, seed=seed,
         patience=p.bo_patience, pruner_warmup_epochs=p.pruner_warmup_epochs,

@@ -37,7 +37,7 @@ import numpy as np
 from predictors.datasets import CurrentDataset
 from predictors.datasets.atomic import atomic_write
 from predictors.estimator import Estimator, HyperParams, fit_estimator
-from predictors.models import LAYER_DISPLAY, validate_layer, validate_task
+from predictors.models import LAYER_DISPLAY, READOUTS, validate_layer, validate_task
 from predictors.training import OPTIMIZERS, EpochRecord, set_threads
 
 #: Samplers: Gaussian-process BO (default), TPE, and random search for comparison.
@@ -69,6 +69,7 @@ class SearchSpace:
     epochs: tuple[int, int] = (10, 40)
     optimizers: tuple[str, ...] = ("adam", "adamw", "rmsprop", "sgd")
     window: tuple[int, int] = (10, 60)
+    readouts: tuple[str, ...] = ("last",)
 
     def __post_init__(self) -> None:
         lo, hi = self.learning_rate
@@ -88,6 +89,9 @@ class SearchSpace:
         if not self.optimizers or any(o not in OPTIMIZERS for o in self.optimizers):
             raise ValueError(f"optimizers must be a non-empty subset of {OPTIMIZERS}, got "
                              f"{self.optimizers}")
+        if not self.readouts or any(r not in READOUTS for r in self.readouts):
+            raise ValueError(f"readouts must be a non-empty subset of {READOUTS}, got "
+                             f"{self.readouts}")
 
     def suggest(self, trial: Any) -> HyperParams:
         """Draw one point from an Optuna trial (names equal :class:`HyperParams` fields)."""
@@ -116,6 +120,7 @@ class SearchSpace:
             epochs=integer("epochs", self.epochs),
             optimizer=str(choose("optimizer", self.optimizers)),
             window=integer("window", self.window),
+            readout=str(choose("readout", self.readouts)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -597,6 +602,7 @@ def best_hyperparams(params: dict[str, Any], space: SearchSpace) -> HyperParams:
         "epochs": space.epochs[0],
         "optimizer": space.optimizers[0],
         "window": space.window[0],
+        "readout": space.readouts[0],
     }
     return HyperParams.from_dict({**fixed, **params})
 

@@ -10,9 +10,10 @@ anti-pulse filter and scaling each was trained with, and adds to the observation
   samples and channels of ``(x[t] - x_hat[t]) / std`` (std: the estimator's per-channel
   scaling), so 1 means "as far off as the training data vary".
 
-Causal cells (RNN, LSTM) stream: the hidden state is carried from step to step (reset on
-``reset()``), so each step costs only its own samples and streaming equals running the whole
-episode at once. A BiLSTM runs on a sliding window of its last ``window`` samples.
+Causal models (RNN, LSTM read at the last step) stream: the hidden state is carried from step
+to step (reset on ``reset()``), so each step costs only its own samples and streaming equals
+running the whole episode at once. A BiLSTM, or a cell with the ``last_mean`` readout, runs on
+a sliding window of its last ``window`` samples.
 """
 
 from __future__ import annotations

@@ -24,15 +24,15 @@ from predictors.models import ModelConfig, build_model
 
 
 def _estimator(layer: str = "lstm", task: str = "classification", window: int = 12,
-               seed: int = 0) -> Estimator:
+               seed: int = 0, readout: str = "last") -> Estimator:
     torch.manual_seed(seed)
     n_out = 3 if task == "classification" else 4
     cfg = ModelConfig(layer=layer, task=task, n_inputs=4, n_outputs=n_out, hidden_size=8,
-                      num_layers=2, dropout=0.1)
+                      num_layers=2, dropout=0.1, readout=readout)
     spec = EstimatorSpec(
         model=cfg,
         hyperparams=HyperParams(hidden_size=8, num_layers=2, dropout=0.1, window=window,
-                                epochs=5),
+                                epochs=5, readout=readout),
         scaling=Scaling(mean=(0.1, 0.2, -0.1, 0.0), std=(1.0, 2.0, 0.5, 1.5)),
         channel_names=("J1", "J2", "J3", "J4"),
         label_names=("S1", "S2", "S3"),
@@ -57,8 +57,9 @@ def _stream(est: Estimator, seq: np.ndarray, sizes: list[int]) -> np.ndarray:
 
 @pytest.mark.parametrize("layer", ["rnn", "lstm", "bilstm"])
 @pytest.mark.parametrize("task", ["classification", "regression"])
-def test_round_trip(tmp_path, layer: str, task: str) -> None:
-    est = _estimator(layer, task)
+@pytest.mark.parametrize("readout", ["last", "last_mean"])
+def test_round_trip(tmp_path, layer: str, task: str, readout: str) -> None:
+    est = _estimator(layer, task, readout=readout)
     path = save_estimator(tmp_path / "e.safetensors", est)
     assert [p.name for p in tmp_path.iterdir()] == ["e.safetensors"]  # no temp file left
     back = load_estimator(path)
@@ -102,8 +103,9 @@ def test_streaming_equals_whole_sequence(layer: str) -> None:
         np.testing.assert_allclose(whole[-1], last[0], rtol=1e-5, atol=1e-6)
 
 
-def test_bilstm_streams_on_a_sliding_window() -> None:
-    est = _estimator("bilstm", "classification", window=10)
+@pytest.mark.parametrize("layer,readout", [("bilstm", "last"), ("lstm", "last_mean")])
+def test_non_causal_models_stream_on_a_sliding_window(layer: str, readout: str) -> None:
+    est = _estimator(layer, "classification", window=10, readout=readout)
     seq = np.random.default_rng(2).standard_normal((40, 4)).astype(np.float32)
     streamed = _stream(est, seq, [3, 4, 1, 20, 12])
     wins = np.lib.stride_tricks.sliding_window_view(seq, 10, axis=0).transpose(0, 2, 1)

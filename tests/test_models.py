@@ -59,6 +59,29 @@ def test_residual_regression_adds_last_sample() -> None:
     torch.testing.assert_close(model(x), x[:, -1])
 
 
+@pytest.mark.parametrize("layer", LAYER_TYPES)
+def test_last_mean_readout_joins_the_window_mean(layer: str) -> None:
+    torch.manual_seed(3)
+    cfg = ModelConfig(layer=layer, n_inputs=3, n_outputs=2, hidden_size=5, readout="last_mean")
+    model = build_model(cfg).eval()
+    plain = build_model(ModelConfig(layer=layer, n_inputs=3, n_outputs=2, hidden_size=5))
+    assert model.head.in_features == 2 * plain.head.in_features
+    assert not cfg.causal
+    x = torch.randn(4, 11, 3)
+    out, _ = model.layer(x)
+    last = model(x)
+    # The mean half of the features sees every step: changing the first sample moves the output
+    # even when the last half's weights are zeroed.
+    with torch.no_grad():
+        model.head.weight[:, : plain.head.in_features].zero_()
+    x2 = x.clone()
+    x2[:, 0] += 3.0
+    assert not torch.allclose(model(x), model(x2))
+    assert last.shape == (4, 2) and out.shape[1] == 11
+    with pytest.raises(ValueError, match="readout"):
+        model.forward_sequence(x)
+
+
 def test_bilstm_has_no_streaming_sequence() -> None:
     model = build_model(ModelConfig(layer="bilstm", hidden_size=4))
     with pytest.raises(ValueError, match="causal"):
@@ -76,6 +99,7 @@ def test_bilstm_has_no_streaming_sequence() -> None:
         ({"num_layers": 0}, "num_layers"),
         ({"n_inputs": 0}, "n_inputs"),
         ({"residual": True}, "residual"),
+        ({"readout": "max"}, "readout"),
         ({"task": "regression", "n_outputs": 3, "residual": True}, "n_outputs == n_inputs"),
     ],
 )

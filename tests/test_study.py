@@ -83,6 +83,20 @@ def test_run_study_writes_results_report_and_figures(tmp_path, data_file) -> Non
     assert "BO-RNN" in (tmp_path / "subset" / "report.md").read_text()
 
 
+def test_bo_starts_from_the_hand_tuned_twin_with_each_readout(tmp_path, data_file) -> None:
+    preset = dataclasses.replace(
+        TINY, enqueue_hand_tuned=True,
+        space=dataclasses.replace(TINY.space, readouts=("last_mean", "last")))
+    res = run_study(preset, data_file, tmp_path, seed=0, progress=False, figures=False,
+                    layers=["lstm"], tasks=["classification"], baselines=False)
+    history = res["BO-LSTM"]["bo"]["per_task"]["classification"]["history"]
+    hand = TINY.hand_tuned.to_dict()
+    assert [h["params"]["readout"] for h in history] == ["last", "last_mean"]
+    for h in history:
+        assert h["params"]["window"] == hand["window"]
+        assert h["params"]["learning_rate"] == pytest.approx(hand["learning_rate"])
+
+
 def test_study_command_quick_path(tmp_path, data_file, capsys) -> None:
     out = tmp_path / "cli"
     code = main(["study", "--preset", "quick", "--data", str(data_file), "--out", str(out),

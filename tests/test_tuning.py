@@ -88,6 +88,19 @@ def test_poor_trial_is_pruned(tmp_path, small_ds, sampler: str) -> None:
         assert states == ["COMPLETE", "COMPLETE", "PRUNED"]
 
 
+def test_readout_is_searched_and_saved(tmp_path, small_ds) -> None:
+    space = SearchSpace(**{**TINY.__dict__, "readouts": ("last", "last_mean")})
+    settings = TuneSettings(layer="lstm", task="classification", sampler="random", n_trials=2,
+                            enqueue=({"readout": "last"}, {"readout": "last_mean"}))
+    res = tune(small_ds, settings, space, out_dir=tmp_path, progress=False)
+    assert [h["params"]["readout"] for h in res.history] == ["last", "last_mean"]
+    est = load_estimator(res.estimator_path)
+    assert est.spec.model.readout == res.best_hyperparams.readout == res.best_params["readout"]
+    assert est.spec.model.causal == (est.spec.model.readout == "last")
+    with pytest.raises(ValueError, match="readouts"):
+        SearchSpace(readouts=("max",))
+
+
 def test_storage_forms(tmp_path) -> None:
     assert resolve_storage(None, tmp_path) == f"sqlite:///{tmp_path.resolve()}/optuna.db"
     assert resolve_storage("postgresql://u@h/db", tmp_path).endswith("://u@h/db")
