@@ -13,6 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from predictors.filters import anti_pulse_average
+from predictors.reference import ReferenceLevels
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL, ACTION_SLOW
 
 
@@ -96,34 +97,30 @@ class CurrentRMSThreshold:
     reference_steps: int = 10
     filter_n: int = 12
     name: str = "rms_threshold"
-    _history: list = field(default_factory=list, repr=False)
-    _reference: np.ndarray | None = field(default=None, repr=False)
+    _levels: ReferenceLevels = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not self.threshold > 1.0:
             raise ValueError(
                 f"threshold must be > 1 (a ratio to the reference level), got {self.threshold}"
             )
+        self._levels = ReferenceLevels(self.reference_steps)
 
     def reset(self) -> None:
-        self._history = []
-        self._reference = None
+        self._levels.reset()
 
     def level(self, currents: np.ndarray) -> np.ndarray:
         """Per-joint RMS of the EMI-filtered currents of one period."""
         return joint_rms_levels(currents, self.filter_n)
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
-        if _in_maintenance(obs) or float(obs["speed"][0]) == 0.0:
-            self._history, self._reference = [], None
+        speed = float(obs["speed"][0])
+        if _in_maintenance(obs) or speed == 0.0:
+            self._levels.reset()
             return ACTION_NOMINAL
         level = self.level(obs["currents"])
-        if self._reference is None:
-            self._history.append(level)
-            if len(self._history) >= self.reference_steps:
-                self._reference = np.median(self._history, axis=0) + 1e-3
-            return ACTION_NOMINAL
-        if np.any(level > self.threshold * self._reference):
+        reference = self._levels.update(level, speed, 0.0)
+        if reference is not None and np.any(level > self.threshold * reference):
             return ACTION_MAINTAIN
         return ACTION_NOMINAL
 

@@ -34,9 +34,9 @@ from gymnasium import spaces
 
 from agents.baselines import joint_rms_levels
 from predictors.filters import validate_filter_n
+from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels
 
 N_JOINTS = 4
-_LEVEL_FLOOR_A = 1e-3  # keeps log(level) finite for a channel that reads zero (dropout)
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self.downtime_s = float(getattr(mc, "downtime_s", 1.0)) or 1.0
         self.alpha = 1.0 - math.exp(-1.0 / self.config.ema_steps)
         bound = float(np.max(space["currents"].high))
-        log_lo, log_hi = math.log(_LEVEL_FLOOR_A), math.log(bound + _LEVEL_FLOOR_A)
+        log_lo, log_hi = math.log(LEVEL_FLOOR_A), math.log(bound + LEVEL_FLOOR_A)
         entries: dict[str, spaces.Space] = {
             "level": _box(N_JOINTS, log_lo, log_hi),
             "level_ratio": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
@@ -133,8 +133,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
 
     def _since_maintenance(self) -> None:
         self._ema: dict[float, np.ndarray] = {}
-        self._history: dict[float, list[np.ndarray]] = {}
-        self._reference: dict[float, np.ndarray] = {}
+        self._levels = ReferenceLevels(self.config.reference_steps)
         self._operating = np.zeros(2)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -160,17 +159,13 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             level = self._smooth(self._ema.get(key), level_now)
             self._ema[key] = level
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
-            if key not in self._reference:
-                history = self._history.setdefault(key, [])
-                history.append(level_now)
-                if len(history) >= self.config.reference_steps:
-                    self._reference[key] = np.median(history, axis=0) + _LEVEL_FLOOR_A
-            if key in self._reference:
-                ratio = np.log((level + _LEVEL_FLOOR_A) / self._reference[key])
+            reference = self._levels.update(level_now, speed, downtime)
+            if reference is not None:
+                ratio = np.log((level + LEVEL_FLOOR_A) / reference)
         else:
             level = level_now
         out = {
-            "level": np.log(level + _LEVEL_FLOOR_A).astype(np.float32),
+            "level": np.log(level + LEVEL_FLOOR_A).astype(np.float32),
             "level_ratio": ratio.astype(np.float32),
             "operating": (self._operating / self.config.horizon_steps).astype(np.float32),
             "speed": np.array([speed / self.nominal_speed], dtype=np.float32),

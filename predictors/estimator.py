@@ -234,14 +234,19 @@ def overlap_gap(groups: np.ndarray, keys: np.ndarray, window: int) -> int:
     return math.ceil((window - 1) / step)
 
 
-def _dataset_facts(ds: CurrentDataset) -> tuple[int | None, str | None]:
+def _dataset_facts(ds: CurrentDataset) -> tuple[int | None, str | None, int | None]:
+    """Filter block length, sensor mode and self-calibration reference steps of a data set."""
     meta = ds.meta or {}
     filt = meta.get("filter")
     n = filt.get("n") if isinstance(filt, dict) else meta.get("filter_n")
     env = meta.get("env_config") if isinstance(meta.get("env_config"), dict) else {}
     mode = env.get("sensor_mode", meta.get("sensor_mode"))
-    return (int(n) if isinstance(n, int | np.integer) else None), (
-        str(mode) if mode is not None else None
+    calibration = meta.get("self_calibration")
+    steps = calibration.get("reference_steps") if isinstance(calibration, dict) else None
+    return (
+        int(n) if isinstance(n, int | np.integer) else None,
+        str(mode) if mode is not None else None,
+        int(steps) if isinstance(steps, int | np.integer) else None,
     )
 
 
@@ -254,7 +259,9 @@ class EstimatorSpec:
 
     ``filter_n`` is the anti-pulse block length applied to the raw samples upstream (None for
     a log used as recorded); ``window`` [samples] the training window; ``sample_rate_hz`` the
-    rate of the filtered samples [Hz].
+    rate of the filtered samples [Hz]. ``reference_steps``, when set, says the inputs are
+    self-calibrated (:func:`predictors.reference.self_calibrate` with that many reference
+    periods): each channel over its level after the robot's last maintenance.
     """
 
     model: ModelConfig
@@ -266,6 +273,7 @@ class EstimatorSpec:
     filter_n: int | None = None
     sensor_mode: str | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    reference_steps: int | None = None
 
     def __post_init__(self) -> None:
         c = len(self.channel_names)
@@ -285,6 +293,10 @@ class EstimatorSpec:
             raise ValueError(f"sample_rate_hz must be > 0, got {self.sample_rate_hz!r}")
         if self.filter_n is not None and not 3 <= self.filter_n <= 14:
             raise ValueError(f"filter_n must be None or in 3..14, got {self.filter_n!r}")
+        steps = self.reference_steps
+        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
+                                  or steps < 1):
+            raise ValueError(f"reference_steps must be None or an integer >= 1, got {steps!r}")
 
     @property
     def task(self) -> str:
@@ -311,6 +323,7 @@ class EstimatorSpec:
             "label_names": list(self.label_names),
             "sample_rate_hz": float(self.sample_rate_hz),
             "sensor_mode": self.sensor_mode,
+            "reference_steps": self.reference_steps,
             "package_version": package_version(),
             "info": self.info,
         }
@@ -350,6 +363,8 @@ class EstimatorSpec:
                 filter_n=None if d["filter_n"] is None else int(d["filter_n"]),
                 sensor_mode=None if d["sensor_mode"] is None else str(d["sensor_mode"]),
                 info=dict(d.get("info") or {}),
+                reference_steps=(None if d.get("reference_steps") is None
+                                 else int(d["reference_steps"])),
             )
         except (KeyError, TypeError) as err:
             raise ValueError(f"estimator metadata is incomplete or malformed: {err!r}") from err
@@ -626,7 +641,7 @@ def fit_estimator(
         model_cfg, Xs, ys, train_cfg, groups=groups, gap=overlap_gap(groups, keys, X.shape[1]),
         callback=callback, progress=progress, desc=desc or f"{layer} {task}",
     )
-    filter_n, sensor_mode = _dataset_facts(first)
+    filter_n, sensor_mode, reference_steps = _dataset_facts(first)
     spec = EstimatorSpec(
         model=model_cfg,
         hyperparams=hyperparams,
@@ -636,6 +651,7 @@ def fit_estimator(
         sample_rate_hz=float(first.sample_rate_hz),
         filter_n=filter_n,
         sensor_mode=sensor_mode,
+        reference_steps=reference_steps,
         info={
             "seed": seed,
             "best_epoch": result.best_epoch,

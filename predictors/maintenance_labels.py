@@ -26,6 +26,7 @@ import numpy as np
 
 from predictors.datasets.container import CurrentDataset, json_safe, package_version
 from predictors.filters import STUDY_FILTER_N, anti_pulse_average, validate_filter_n
+from predictors.reference import ReferenceLevels, self_calibrate
 
 #: Label names of the maintenance estimator, in output order.
 MAINTENANCE_LABELS: tuple[str, ...] = ("healthy", "worn", "critical", "obstructed")
@@ -33,6 +34,9 @@ MAINTENANCE_LABELS: tuple[str, ...] = ("healthy", "worn", "critical", "obstructe
 DEFAULT_ENV_ID = "ScaraCurrent-v0"
 #: The first reset seed of the recording; the agents keep their seeds apart from this block.
 DEFAULT_FIRST_SEED = 1_000_000
+#: Periods after a maintenance whose median level is each channel's reference (the agents'
+#: features use as many).
+DEFAULT_REFERENCE_STEPS = 5
 
 
 @dataclass(frozen=True)
@@ -104,6 +108,17 @@ def _check_int(name: str, value: object, minimum: int) -> int:
     return int(value)
 
 
+def _period_inputs(
+    obs: dict[str, np.ndarray], filter_n: int, levels: ReferenceLevels | None
+) -> np.ndarray:
+    """One period's filtered samples, self-calibrated when ``levels`` is given (as
+    :class:`predictors.wrappers.EstimatorObservation` does)."""
+    x = anti_pulse_average(obs["currents"], filter_n)
+    if levels is None:
+        return x
+    return self_calibrate(x, float(obs["speed"][0]), float(obs["maintenance"][0]), levels)
+
+
 def record_maintenance_dataset(
     n_episodes: int = 40,
     *,
@@ -116,6 +131,7 @@ def record_maintenance_dataset(
     behaviour: BehaviourConfig = BehaviourConfig(),
     env_id: str = DEFAULT_ENV_ID,
     env_kwargs: dict[str, Any] | None = None,
+    reference_steps: int | None = DEFAULT_REFERENCE_STEPS,
     progress: bool = True,
 ) -> CurrentDataset:
     """Record ``n_episodes`` episodes (reset seeds ``first_seed``, ``first_seed + 1``, ...) of
@@ -126,6 +142,10 @@ def record_maintenance_dataset(
     tails (the last part of every segment) span all wear levels. A segment must keep enough
     windows for a validation tail after ``max_windows`` subsampling: the training leaves a gap
     of ``window - 1`` (subsampled) windows before it. Labels follow :func:`maintenance_label`.
+    ``reference_steps`` (None: absolute currents [A]) self-calibrates the samples
+    (:func:`predictors.reference.self_calibrate`): each channel over its level in the first
+    that many periods after the last maintenance, so that the estimator learns wear as a
+    change of the robot's own level rather than a level that payload and friction also move.
     """
     n_episodes = _check_int("n_episodes", n_episodes, 2)
     first_seed = _check_int("first_seed", first_seed, 0)
@@ -133,6 +153,8 @@ def record_maintenance_dataset(
     segment_steps = _check_int("segment_steps", segment_steps, 1)
     if max_steps is not None:
         max_steps = _check_int("max_steps", max_steps, 1)
+    if reference_steps is not None:
+        reference_steps = _check_int("reference_steps", reference_steps, 1)
     if not (isinstance(test_fraction, (int, float)) and 0.0 < float(test_fraction) < 1.0):
         raise ValueError(f"test_fraction must be in (0, 1), got {test_fraction!r}")
     n_test = max(1, int(round(n_episodes * float(test_fraction))))
@@ -178,6 +200,8 @@ def record_maintenance_dataset(
                 slow_share = rng.uniform(*behaviour.slow_share)
                 maintain_at = rng.uniform(*behaviour.maintain_wear)
                 obs, info = env.reset(seed=seed)
+                levels = ReferenceLevels(reference_steps) if reference_steps else None
+                _period_inputs(obs, filter_n, levels)  # the wrappers see it too
                 slow = False
                 steps, ended = 0, "time_limit"
                 labels: list[int] = []
@@ -191,7 +215,7 @@ def record_maintenance_dataset(
                     else:
                         action = 1 if slow else 0
                     obs, _r, terminated, truncated, info = env.step(action)
-                    chunks.append(anti_pulse_average(obs["currents"], filter_n))
+                    chunks.append(_period_inputs(obs, filter_n, levels))
                     labels.append(maintenance_label(info, bands))
                     steps += 1
                     bar.update(1)
@@ -238,6 +262,9 @@ def record_maintenance_dataset(
         "raw_sample_rate_hz": adc_rate,
         "sample_rate_hz": adc_rate / filter_n,
         "filter": {"name": "anti_pulse_average", "n": filter_n},
+        "self_calibration": (
+            None if reference_steps is None else {"reference_steps": reference_steps}
+        ),
         "wear_bands": {"worn": bands.worn, "critical": bands.critical},
         "behaviour": json_safe(behaviour.__dict__),
         "test_fraction": float(test_fraction),

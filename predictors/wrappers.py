@@ -10,6 +10,10 @@ anti-pulse filter and scaling each was trained with, and adds to the observation
   samples and channels of ``(x[t] - x_hat[t]) / std`` (std: the estimator's per-channel
   scaling), so 1 means "as far off as the training data vary".
 
+An estimator trained on self-calibrated currents (``spec.reference_steps`` set) gets them here
+the same way as in its data set: :func:`predictors.reference.self_calibrate`, with the
+reference kept from the observation's ``"speed"`` and ``"maintenance"`` entries.
+
 Causal models (RNN, LSTM read at the last step) stream: the hidden state is carried from step
 to step (reset on ``reset()``), so each step costs only its own samples and streaming equals
 running the whole episode at once. A BiLSTM, or a cell with the ``last_mean`` readout, runs on
@@ -28,6 +32,7 @@ from gymnasium import spaces
 
 from predictors.estimator import Estimator, StreamState, load_estimator
 from predictors.filters import anti_pulse_average
+from predictors.reference import ReferenceLevels, self_calibrate
 
 #: How a classifier's per-sample probabilities become one per step.
 REDUCTIONS: tuple[str, ...] = ("mean", "last")
@@ -124,6 +129,17 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
         taken = {"state_probs", "anomaly_score"} & set(space.spaces)
         if taken:
             raise ValueError(f"the observation already holds {sorted(taken)}: wrapped twice?")
+        needs_reference = [
+            est for est in (self.classifier, self.regressor)
+            if est is not None and est.spec.reference_steps is not None
+        ]
+        missing = sorted({"speed", "maintenance"} - set(space.spaces))
+        if needs_reference and missing:
+            raise ValueError(
+                "the estimator was trained on self-calibrated currents (reference_steps="
+                f"{needs_reference[0].spec.reference_steps}), which needs the observation's "
+                f"'speed' and 'maintenance'; the environment's observation lacks {missing}"
+            )
         self.facts = env_sensor_facts(env)
         self.reduce = reduce
         entries = dict(space.spaces)
@@ -155,29 +171,44 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
             self.regressor.init_state() if self.regressor is not None else None
         )
         self._last_prediction: np.ndarray | None = None
+        self._levels = {
+            role: ReferenceLevels(est.spec.reference_steps)
+            for role, est in (("classifier", self.classifier), ("regressor", self.regressor))
+            if est is not None and est.spec.reference_steps is not None
+        }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset the environment and the estimators' carried state."""
         self.reset_state()
         return super().reset(seed=seed, options=options)
 
-    def _filtered(self, currents: np.ndarray, n: int, cache: dict[int, np.ndarray]) -> np.ndarray:
+    def _inputs(
+        self, observation: dict[str, np.ndarray], role: str, n: int, cache: dict[int, np.ndarray]
+    ) -> np.ndarray:
+        """This step's filtered (and, if the estimator wants it, self-calibrated) samples."""
         if n not in cache:
+            currents = np.asarray(observation["currents"], dtype=np.float32)
             cache[n] = currents if n == 1 else anti_pulse_average(currents, n)
-        return cache[n]
+        if role not in self._levels:
+            return cache[n]
+        return self_calibrate(
+            cache[n],
+            float(observation["speed"][0]),
+            float(observation["maintenance"][0]),
+            self._levels[role],
+        )
 
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation with the estimators' outputs for this step's currents."""
-        currents = np.asarray(observation["currents"], dtype=np.float32)
         out = dict(observation)
         cache: dict[int, np.ndarray] = {}
         if self.classifier is not None:
-            x = self._filtered(currents, self._cls_n, cache)
+            x = self._inputs(observation, "classifier", self._cls_n, cache)
             probs, self._cls_state = self.classifier.step(x, self._cls_state)
             p = probs.mean(axis=0) if self.reduce == "mean" else probs[-1]
             out["state_probs"] = np.asarray(p, dtype=np.float32)
         if self.regressor is not None:
-            x = self._filtered(currents, self._reg_n, cache)
+            x = self._inputs(observation, "regressor", self._reg_n, cache)
             pred, self._reg_state = self.regressor.step(x, self._reg_state)
             out["anomaly_score"] = np.array([self._residual_score(x, pred)], dtype=np.float32)
         return out

@@ -1,0 +1,100 @@
+"""Self-calibration of a robot's currents: levels relative to its own state after maintenance.
+
+Across robots of one class, payload and friction move the current's level as much as wear
+does, so an absolute level says little about a robot's condition; its level over the robot's
+own level just after its last maintenance does. :class:`ReferenceLevels` keeps that
+reference per speed setting: the median of the first ``reference_steps`` periods' levels
+after a maintenance stop (the start of an episode counts as one). The RMS-threshold baseline,
+the agents' features and the estimators' self-calibrated input all take their reference from
+it, so they agree on what "as after maintenance" means.
+
+:func:`self_calibrate` applies it to an estimator's input: every channel's filtered samples
+over that channel's reference RMS [dimensionless], so that 1 means "as loud as after the last
+maintenance". Until the reference is complete, the median of the periods seen so far stands in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Added to a reference level [A] so that a channel that reads zero stays finite when divided.
+LEVEL_FLOOR_A = 1e-3
+
+
+def _speed_key(speed: float) -> float:
+    return round(float(speed), 4)
+
+
+class ReferenceLevels:
+    """Per speed setting, the median level of the first ``reference_steps`` operating periods
+    since the last maintenance (see the module)."""
+
+    def __init__(self, reference_steps: int) -> None:
+        if (
+            isinstance(reference_steps, bool)
+            or not isinstance(reference_steps, int | np.integer)
+            or reference_steps < 1
+        ):
+            raise ValueError(f"reference_steps must be an integer >= 1, got {reference_steps!r}")
+        self.reference_steps = int(reference_steps)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every reference (a maintenance stop: the robot's condition starts afresh)."""
+        self._history: dict[float, list[np.ndarray]] = {}
+        self._reference: dict[float, np.ndarray] = {}
+
+    def update(self, level: np.ndarray, speed: float, downtime_s: float) -> np.ndarray | None:
+        """Feed one period's ``level`` [A] run at ``speed`` with ``downtime_s`` of maintenance
+        left; returns the complete reference at this speed (None while it is still forming,
+        during a stop and at standstill). A stop resets every reference."""
+        if downtime_s > 0.0:
+            self.reset()
+            return None
+        if speed <= 0.0:
+            return None
+        key = _speed_key(speed)
+        if key not in self._reference:
+            history = self._history.setdefault(key, [])
+            history.append(np.asarray(level, dtype=np.float64))
+            if len(history) >= self.reference_steps:
+                self._reference[key] = np.median(history, axis=0) + LEVEL_FLOOR_A
+        return self._reference.get(key)
+
+    def provisional(self, speed: float) -> np.ndarray | None:
+        """The reference at ``speed`` if complete, else the median of the periods seen so far
+        (None before the first)."""
+        key = _speed_key(speed)
+        if key in self._reference:
+            return self._reference[key]
+        history = self._history.get(key)
+        if not history:
+            return None
+        return np.median(history, axis=0) + LEVEL_FLOOR_A
+
+
+def channel_levels(filtered: np.ndarray) -> np.ndarray:
+    """RMS [A] of each channel of one period's filtered samples (samples, channels)."""
+    x = np.asarray(filtered, dtype=np.float64)
+    return np.sqrt(np.mean(x * x, axis=0))
+
+
+def self_calibrate(
+    filtered: np.ndarray, speed: float, downtime_s: float, levels: ReferenceLevels
+) -> np.ndarray:
+    """One period's filtered samples (samples, channels) [A] over each channel's reference RMS
+    (updating ``levels``); during a stop or at standstill the samples pass over 1 A."""
+    x = np.asarray(filtered, dtype=np.float32)
+    levels.update(channel_levels(x), speed, downtime_s)
+    reference = None if downtime_s > 0.0 or speed <= 0.0 else levels.provisional(speed)
+    if reference is None:
+        return x.copy()
+    return (x / reference.astype(np.float32)).astype(np.float32)
+
+
+__all__ = [
+    "LEVEL_FLOOR_A",
+    "ReferenceLevels",
+    "channel_levels",
+    "self_calibrate",
+]

@@ -1,0 +1,92 @@
+"""Self-calibration: reference levels after maintenance, and the estimator's self-calibrated
+input, the same in the recorded data set as in the observation wrapper."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from test_wrappers import make_estimator
+
+import scara_gym  # noqa: F401
+from predictors.estimator import Estimator, load_estimator, save_estimator
+from predictors.maintenance_labels import BehaviourConfig, record_maintenance_dataset
+from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels, channel_levels, self_calibrate
+from predictors.wrappers import EstimatorObservation
+
+
+def test_reference_is_the_median_of_the_first_periods_per_speed():
+    levels = ReferenceLevels(3)
+    assert levels.update(np.array([1.0, 2.0]), 1.0, 0.0) is None
+    np.testing.assert_allclose(levels.provisional(1.0), [1.0 + LEVEL_FLOOR_A, 2.0 + LEVEL_FLOOR_A])
+    levels.update(np.array([3.0, 2.0]), 1.0, 0.0)
+    assert levels.provisional(0.5) is None  # another speed has its own reference
+    ref = levels.update(np.array([2.0, 9.0]), 1.0, 0.0)
+    np.testing.assert_allclose(ref, [2.0 + LEVEL_FLOOR_A, 2.0 + LEVEL_FLOOR_A])
+    # complete: later periods do not move it
+    np.testing.assert_allclose(levels.update(np.array([50.0, 50.0]), 1.0, 0.0), ref)
+    assert levels.update(np.array([1.0, 1.0]), 0.0, 0.0) is None  # standstill
+    np.testing.assert_allclose(levels.provisional(1.0), ref)
+    assert levels.update(np.array([1.0, 1.0]), 1.0, 4.0) is None  # a maintenance stop resets
+    assert levels.provisional(1.0) is None
+    with pytest.raises(ValueError, match="reference_steps"):
+        ReferenceLevels(0)
+
+
+def test_self_calibrated_samples_are_relative_to_the_reference():
+    levels = ReferenceLevels(2)
+    x = np.array([[2.0, 0.5], [-2.0, 0.5]], dtype=np.float32)
+    np.testing.assert_allclose(channel_levels(x), [2.0, 0.5])
+    first = self_calibrate(x, 1.0, 0.0, levels)
+    np.testing.assert_allclose(np.abs(first), 1.0, rtol=3e-3)  # its own level: about 1
+    self_calibrate(x, 1.0, 0.0, levels)
+    louder = self_calibrate(3.0 * x, 1.0, 0.0, levels)
+    np.testing.assert_allclose(channel_levels(louder), [3.0, 3.0], rtol=1e-2)
+    np.testing.assert_array_equal(self_calibrate(x, 1.0, 5.0, levels), x)  # a stop: as is
+
+
+def _calibrated(est: Estimator, reference_steps: int) -> Estimator:
+    spec = dataclasses.replace(est.spec, reference_steps=reference_steps)
+    return Estimator(est.model, spec)
+
+
+def test_wrapper_inputs_equal_the_recorded_data_set(tmp_path):
+    """The estimator gets in the environment what it was trained on."""
+    behaviour = BehaviourConfig(slow_share=(0.0, 0.0), maintain_wear=(2.0, 2.0))
+    ds = record_maintenance_dataset(2, first_seed=1_000_000, max_steps=10, segment_steps=10,
+                                    reference_steps=3, behaviour=behaviour, progress=False)
+    assert ds.meta["self_calibration"] == {"reference_steps": 3}
+    est = _calibrated(make_estimator(), 3)
+    path = save_estimator(tmp_path / "cal.safetensors", est)
+    assert load_estimator(path).spec.reference_steps == 3
+    env = gym.make("ScaraCurrent-v0", randomize=True)
+    try:
+        wrapper = EstimatorObservation(env, path)
+        obs, _ = env.reset(seed=1_000_000)
+        wrapper.reset_state()
+        wrapper._inputs(obs, "classifier", 12, {})
+        rows = []
+        for _ in range(10):
+            obs, *_ = env.step(0)
+            rows.append(wrapper._inputs(obs, "classifier", 12, {}))
+        first_episode = ds.x[: 10 * 20]
+        np.testing.assert_allclose(np.concatenate(rows), first_episode, rtol=1e-5, atol=1e-6)
+        # and the levels are about 1 once the reference is complete (nothing wore much yet)
+        assert np.all(np.abs(channel_levels(first_episode[-20:]) - 1.0) < 0.5)
+        obs, _ = wrapper.reset(seed=1_000_000)
+        assert np.isclose(obs["state_probs"].sum(), 1.0, atol=1e-5)
+    finally:
+        env.close()
+
+
+def test_calibrated_estimator_needs_speed_and_maintenance():
+    env = gym.make("ScaraCurrent-v0")
+    try:
+        reduced = gym.wrappers.FilterObservation(env, ["currents", "maintenance"])
+        EstimatorObservation(reduced, make_estimator())  # absolute currents: fine
+        with pytest.raises(ValueError, match="speed"):
+            EstimatorObservation(reduced, _calibrated(make_estimator(), 5))
+    finally:
+        env.close()
