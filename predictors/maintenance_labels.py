@@ -34,9 +34,6 @@ MAINTENANCE_LABELS: tuple[str, ...] = ("healthy", "worn", "critical", "obstructe
 DEFAULT_ENV_ID = "ScaraCurrent-v0"
 #: The first reset seed of the recording; the agents keep their seeds apart from this block.
 DEFAULT_FIRST_SEED = 1_000_000
-#: Periods after a maintenance whose median level is each channel's reference (the agents'
-#: features use as many).
-DEFAULT_REFERENCE_STEPS = 5
 
 
 @dataclass(frozen=True)
@@ -131,7 +128,7 @@ def record_maintenance_dataset(
     behaviour: BehaviourConfig = BehaviourConfig(),
     env_id: str = DEFAULT_ENV_ID,
     env_kwargs: dict[str, Any] | None = None,
-    reference_steps: int | None = DEFAULT_REFERENCE_STEPS,
+    reference_steps: int | None = None,
     progress: bool = True,
 ) -> CurrentDataset:
     """Record ``n_episodes`` episodes (reset seeds ``first_seed``, ``first_seed + 1``, ...) of
