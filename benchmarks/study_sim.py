@@ -88,16 +88,21 @@ BENCH_REGRESSION = dataclasses.replace(
 #: Across robots the current's level no longer tells V = 3 % from 6 % (payload and friction
 #: move it as much as the speed does); the timing of the cycle's moves does, and it takes
 #: windows of 6-12 s (120-240 filtered samples; a cycle lasts 29 s at 6 %, 58 s at 3 %) to see
-#: a move start or stop. Smaller cells keep those long windows affordable on a CPU; the
-#: ``last_mean`` readout lets the cell compare the window's start with its end.
+#: a move start or stop. Smaller cells keep those long windows affordable on a CPU. Here the
+#: study's last-step readout does better than ``last_mean`` (whose mean over 200 steps is
+#: mostly outputs that have seen little of the window): the first three trials of a study with
+#: ``last_mean`` reached validation losses 0.64, 0.66, 0.45 where the same points read at the
+#: last step reached 0.41, 0.18, 0.65.
 ROBOTS_SPACE = SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 48), num_layers=(1, 2),
                            dropout=(0.0, 0.3), batch_size=(32, 64), epochs=(15, 35),
-                           optimizers=("adam", "adamw", "rmsprop"), window=(120, 240),
-                           readouts=("last_mean",))
+                           optimizers=("adam", "adamw", "rmsprop"), window=(120, 240))
+#: BO's first trial across robots: the best point of an earlier 6-trial study on 16 robots.
+ROBOTS_START = {"learning_rate": 6.76e-3, "hidden_size": 30, "num_layers": 2, "dropout": 0.02,
+                "batch_size": 32, "epochs": 35, "optimizer": "rmsprop", "window": 216}
 
 
 def across_robots(preset: StudyPreset, out: Path, train_seeds: list[int], test_seeds: list[int],
-                  samples_per_state: int, n_trials: int) -> dict:
+                  samples_per_state: int, n_trials: int, max_windows: int) -> dict:
     """BO-LSTM tuned and trained on randomised robots, tested on robots never seen.
 
     Every state of every recording is a robot of its own (``randomize=True`` draws payload,
@@ -115,8 +120,10 @@ def across_robots(preset: StudyPreset, out: Path, train_seeds: list[int], test_s
     settings = TuneSettings(layer="lstm", task="classification", sampler=preset.sampler,
                             n_trials=n_trials, seed=0, patience=preset.bo_patience,
                             pruner_warmup_epochs=preset.pruner_warmup_epochs,
-                            max_windows=preset.max_train_windows)
-    name = "robots-lstm-" + "+".join(ROBOTS_SPACE.readouts)  # a new space: a new study
+                            max_windows=max_windows, enqueue=(ROBOTS_START,))
+    # Another space, robot count or subsample is another study.
+    name = (f"robots-lstm-{'+'.join(ROBOTS_SPACE.readouts)}-{len(train_seeds)}robots-"
+            f"{max_windows}windows")
     res = tune(train, settings, ROBOTS_SPACE, out_dir=out, study_name=name,
                total_trials=n_trials, progress=True)
     est = res.estimator
@@ -137,7 +144,8 @@ def across_robots(preset: StudyPreset, out: Path, train_seeds: list[int], test_s
         total += n
     return {"train_seeds": train_seeds, "test_seeds": test_seeds,
             "samples_per_state": samples_per_state, "best_params": res.best_params,
-            "n_trials": res.n_trials, "per_test_seed_accuracy": per_robot,
+            "n_trials": res.n_trials, "max_windows": max_windows,
+            "per_test_seed_accuracy": per_robot,
             "accuracy": hits / total, "n_test_windows": total,
             "best_val_loss": res.best_value}
 
@@ -157,11 +165,13 @@ def main() -> int:
                     help="comma-separated subset of rnn,lstm,bilstm (a subset writes into "
                          "OUT/TASK-LAYERS; summary.json keeps the latest figures per model)")
     ap.add_argument("--skip-robots", action="store_true", help="skip the across-robots part")
-    ap.add_argument("--train-robots", type=int, default=16, help="randomised training recordings")
+    ap.add_argument("--train-robots", type=int, default=32, help="randomised training recordings")
     ap.add_argument("--test-robots", type=int, default=4, help="unseen test recordings")
     ap.add_argument("--robot-samples", type=int, default=1_500,
                     help="samples per state per randomised recording")
-    ap.add_argument("--robot-trials", type=int, default=6)
+    ap.add_argument("--robot-trials", type=int, default=3)
+    ap.add_argument("--robot-max-windows", type=int, default=12_000,
+                    help="evenly subsample the across-robots training windows to this many")
     args = ap.parse_args()
     if args.preset == "bench":
         presets = {"regression": BENCH_REGRESSION, "classification": BENCH_CLASSIFICATION}
@@ -233,7 +243,7 @@ def main() -> int:
         train_seeds = list(range(1000, 1000 + args.train_robots))
         test_seeds = list(range(2000, 2000 + args.test_robots))
         rob = across_robots(preset, out / "robots", train_seeds, test_seeds, args.robot_samples,
-                            args.robot_trials)
+                            args.robot_trials, args.robot_max_windows)
         print(f"across robots: trained on seeds {train_seeds}, tested on unseen seeds "
               f"{test_seeds}: per seed {json.dumps(rob['per_test_seed_accuracy'])}")
         print(f"across_robots_bo_lstm_accuracy: {rob['accuracy']:.4f}")
