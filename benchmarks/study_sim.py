@@ -32,8 +32,8 @@ from predictors.tuning import SearchSpace  # noqa: E402
 #: without progress and are not pruned in their first 12. BO's first trial is the hand-tuned
 #: configuration (Optuna's enqueue_trial), the expert's guess it sets out to improve on, and
 #: the second the same with the ``last_mean`` readout: the study's last-step readout leaves a
-#: causal cell blind to how the window began (hand-tuned LSTM, window 60: 0.785 accuracy with
-#: it, 0.967 with ``last_mean``).
+#: causal cell blind to how the window began. BO's models also read the samples' changes
+#: (``input_diff``), the slope that the speed sets.
 BENCH_CLASSIFICATION = dataclasses.replace(
     PRESETS["quick"],
     name="bench-classification",
@@ -42,7 +42,7 @@ BENCH_CLASSIFICATION = dataclasses.replace(
     space=SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 96), num_layers=(1, 2),
                       dropout=(0.0, 0.3), batch_size=(32, 64), epochs=(15, 35),
                       optimizers=("adam", "adamw", "rmsprop"), window=(30, 120),
-                      readouts=("last", "last_mean")),
+                      readouts=("last", "last_mean"), input_diffs=(True,)),
     n_trials=6,
     enqueue_hand_tuned=True,
     bo_patience=10,
@@ -54,7 +54,8 @@ BENCH_CLASSIFICATION = dataclasses.replace(
     notes=(
         "benchmark preset for state classification (2-core CPU): hand-tuned twins hidden 64, "
         "30 epochs, window 60 (3 s); BO over hidden 16-96, 1-2 layers, 15-35 epochs, windows "
-        "of 30-120 samples, readout last or last_mean, 6 trials per model, the first two the "
+        "of 30-120 samples, readout last or last_mean, with the inputs' changes, 6 trials per "
+        "model, the first two the "
         "hand-tuned configuration with each readout; an "
         "even subsample of 8,000 of the 48,000 training windows; the study's 10,000 samples "
         "per state",

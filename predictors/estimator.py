@@ -65,7 +65,7 @@ TASK_TARGET: dict[str, str] = {"classification": "label", "regression": "next"}
 @dataclass(frozen=True)
 class HyperParams:
     """The study's tuned quantities: learning rate [1/step], sizes and counts, window [samples],
-    and the network's readout (:data:`predictors.models.READOUTS`)."""
+    and the network's readout (:data:`predictors.models.READOUTS`) and input changes."""
 
     learning_rate: float = 1e-3
     hidden_size: int = 256
@@ -76,6 +76,7 @@ class HyperParams:
     optimizer: str = "adam"
     window: int = 20
     readout: str = "last"
+    input_diff: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.window, bool) or not isinstance(self.window, int) or not (
@@ -84,7 +85,7 @@ class HyperParams:
             raise ValueError(f"window must be an integer in 1..100000, got {self.window!r}")
         self.train_config()  # validates learning rate, batch size, epochs, optimiser
         ModelConfig(hidden_size=self.hidden_size, num_layers=self.num_layers, dropout=self.dropout,
-                    readout=self.readout)
+                    readout=self.readout, input_diff=self.input_diff)
 
     def train_config(self, **overrides: Any) -> TrainConfig:
         """The :class:`TrainConfig` of these values (``overrides`` for the rest)."""
@@ -372,9 +373,9 @@ class EstimatorSpec:
 
 @dataclass
 class StreamState:
-    """What :meth:`Estimator.step` carries: the recurrent state (causal cells) or the last
-    ``window - 1`` scaled samples (models that are not causal), and the number of samples
-    seen."""
+    """What :meth:`Estimator.step` carries: the recurrent state and the last scaled sample
+    (causal models), or the last ``window - 1`` scaled samples (models that are not causal),
+    and the number of samples seen."""
 
     hidden: HiddenState | None = None
     buffer: np.ndarray | None = None
@@ -486,9 +487,14 @@ class Estimator:
         z = self.spec.scaling.apply(s)
         if self.spec.model.causal:
             x = torch.as_tensor(z[None], device=self.device)
-            out, hidden = self.model.forward_sequence(x, state.hidden)
+            previous = None
+            if state.buffer is not None:
+                previous = torch.as_tensor(state.buffer[-1:], device=self.device)
+            out, hidden = self.model.forward_sequence(x, state.hidden, previous)
             raw = out[0].cpu().numpy()
-            return self._outputs(raw), StreamState(hidden=hidden, n_seen=state.n_seen + s.shape[0])
+            return self._outputs(raw), StreamState(
+                hidden=hidden, buffer=z[-1:].copy(), n_seen=state.n_seen + s.shape[0]
+            )
         # Not causal (BiLSTM, mean readout): each output comes from the last `window` samples.
         w = self.window
         prev = state.buffer if state.buffer is not None else np.zeros((0, c), np.float32)
@@ -635,6 +641,7 @@ def fit_estimator(
         dropout=hyperparams.dropout,
         residual=residual,
         readout=hyperparams.readout,
+        input_diff=hyperparams.input_diff,
     )
     train_cfg = hyperparams.train_config(seed=seed, **(train_overrides or {}))
     result = train_model(

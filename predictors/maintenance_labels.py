@@ -378,9 +378,11 @@ def tune_maintenance_estimator(
 
 def _varies(space: Any, name: str) -> bool:
     """Whether the search space samples ``name`` (a fixed dimension is not a trial param)."""
-    attr = {"optimizer": "optimizers", "readout": "readouts"}.get(name, name)
+    attr = {"optimizer": "optimizers", "readout": "readouts", "input_diff": "input_diffs"}.get(
+        name, name
+    )
     values = getattr(space, attr)
-    if name in ("optimizer", "batch_size", "readout"):
+    if name in ("optimizer", "batch_size", "readout", "input_diff"):
         return len(set(values)) > 1
     return values[0] != values[1]
 

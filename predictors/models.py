@@ -8,7 +8,9 @@ The study reads the layer's output at the window's end (``readout="last"``). A c
 last output is dominated by the last samples, so it hardly compares the window's start with
 its end (which is where the speed of a move shows); ``readout="last_mean"`` joins the mean of
 the outputs over the window to it. That readout needs the whole window, so such a model runs
-on a sliding window instead of streaming.
+on a sliding window instead of streaming. ``input_diff`` feeds the cell each scaled sample
+together with its change from the previous one (times :data:`DIFF_GAIN`), a causal part of
+``f(x)`` that puts the slope of the current, which the speed sets, in front of the cell.
 """
 
 from __future__ import annotations
@@ -28,6 +30,9 @@ TASKS: tuple[str, ...] = ("classification", "regression")
 LAYER_DISPLAY: dict[str, str] = {"rnn": "RNN", "lstm": "LSTM", "bilstm": "BiLSTM"}
 #: What the head reads: the window's last output (Eq. 4), or that joined with the window mean.
 READOUTS: tuple[str, ...] = ("last", "last_mean")
+#: Gain on the sample-to-sample change of the scaled inputs: filtered currents change little
+#: from one sample to the next, the gain brings those changes to the order of the samples.
+DIFF_GAIN = 5.0
 
 #: Recurrent state carried between calls: ``h`` for an RNN, ``(h, c)`` for an LSTM.
 HiddenState = torch.Tensor | tuple[torch.Tensor, torch.Tensor]
@@ -67,7 +72,8 @@ class ModelConfig:
     ``n_inputs`` is the number of current channels, ``n_outputs`` the number of states
     (classification) or channels (regression). ``residual`` makes a regressor predict the
     change from the last input sample instead of the sample itself (same Eq. 4 network, the
-    last scaled input is added to its output). ``readout`` is one of :data:`READOUTS`.
+    last scaled input is added to its output). ``readout`` is one of :data:`READOUTS`;
+    ``input_diff`` adds each input's change from the previous sample as inputs.
     """
 
     layer: str = "lstm"
@@ -79,11 +85,14 @@ class ModelConfig:
     dropout: float = 0.2
     residual: bool = False
     readout: str = "last"
+    input_diff: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "layer", validate_layer(self.layer))
         validate_task(self.task)
         validate_readout(self.readout)
+        if not isinstance(self.input_diff, bool):
+            raise ValueError(f"input_diff must be True or False, got {self.input_diff!r}")
         _check_int("n_inputs", self.n_inputs, 1, 4096)
         _check_int("n_outputs", self.n_outputs, 1, 4096)
         _check_int("hidden_size", self.hidden_size, 1, 8192)
@@ -136,7 +145,7 @@ class RecurrentEstimator(nn.Module):
         self.config = config
         inter_dropout = config.dropout if config.num_layers > 1 else 0.0
         kwargs = dict(
-            input_size=config.n_inputs,
+            input_size=config.n_inputs * (2 if config.input_diff else 1),
             hidden_size=config.hidden_size,
             num_layers=config.num_layers,
             batch_first=True,
@@ -163,10 +172,19 @@ class RecurrentEstimator(nn.Module):
     def _readout(self, features: torch.Tensor) -> torch.Tensor:
         return self.head(self.drop(self.act(features)))
 
+    def layer_inputs(self, x: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:
+        """What the recurrent layer reads: ``x``, and with ``input_diff`` its change from the
+        sample before (``previous`` (B, C), the sample before the first; none: no change)."""
+        if not self.config.input_diff:
+            return x
+        before = x[:, :1] if previous is None else previous[:, None].to(x.dtype)
+        change = x - torch.cat([before, x[:, :-1]], dim=1)
+        return torch.cat([x, DIFF_GAIN * change], dim=-1)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Logits (classification) or next scaled sample (regression), shape (B, n_outputs)."""
         self._check_input(x)
-        out, _ = self.layer(x)
+        out, _ = self.layer(self.layer_inputs(x))
         if self.config.layer == "bilstm":
             h = self.config.hidden_size
             features = torch.cat([out[:, -1, :h], out[:, 0, h:]], dim=-1)
@@ -180,12 +198,17 @@ class RecurrentEstimator(nn.Module):
         return y
 
     def forward_sequence(
-        self, x: torch.Tensor, state: HiddenState | None = None
+        self,
+        x: torch.Tensor,
+        state: HiddenState | None = None,
+        previous: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, HiddenState]:
-        """Causal models only (:attr:`ModelConfig.causal`): outputs at every step ``(B, T, n_outputs)`` and the final state.
+        """Causal models only (:attr:`ModelConfig.causal`): outputs at every step
+        ``(B, T, n_outputs)`` and the final recurrent state.
 
-        Running a long sequence in chunks, each time passing the returned state on, gives the
-        same outputs as running it at once.
+        Running a long sequence in chunks, each time passing the returned state on (and, with
+        ``input_diff``, the chunk's last sample as ``previous``), gives the same outputs as
+        running it at once.
         """
         if not self.config.causal:
             raise ValueError(
@@ -193,7 +216,7 @@ class RecurrentEstimator(nn.Module):
                 f"got layer {self.config.layer!r}, readout {self.config.readout!r}"
             )
         self._check_input(x)
-        out, new_state = self.layer(x, state)
+        out, new_state = self.layer(self.layer_inputs(x, previous), state)
         y = self._readout(out)
         if self.config.residual:
             y = y + x

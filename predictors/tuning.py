@@ -70,6 +70,7 @@ class SearchSpace:
     optimizers: tuple[str, ...] = ("adam", "adamw", "rmsprop", "sgd")
     window: tuple[int, int] = (10, 60)
     readouts: tuple[str, ...] = ("last",)
+    input_diffs: tuple[bool, ...] = (False,)
 
     def __post_init__(self) -> None:
         lo, hi = self.learning_rate
@@ -92,6 +93,9 @@ class SearchSpace:
         if not self.readouts or any(r not in READOUTS for r in self.readouts):
             raise ValueError(f"readouts must be a non-empty subset of {READOUTS}, got "
                              f"{self.readouts}")
+        if not self.input_diffs or any(not isinstance(d, bool) for d in self.input_diffs):
+            raise ValueError(f"input_diffs must be a non-empty tuple of True/False, got "
+                             f"{self.input_diffs}")
 
     def suggest(self, trial: Any) -> HyperParams:
         """Draw one point from an Optuna trial (names equal :class:`HyperParams` fields)."""
@@ -121,6 +125,7 @@ class SearchSpace:
             optimizer=str(choose("optimizer", self.optimizers)),
             window=integer("window", self.window),
             readout=str(choose("readout", self.readouts)),
+            input_diff=bool(choose("input_diff", self.input_diffs)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -603,6 +608,7 @@ def best_hyperparams(params: dict[str, Any], space: SearchSpace) -> HyperParams:
         "optimizer": space.optimizers[0],
         "window": space.window[0],
         "readout": space.readouts[0],
+        "input_diff": space.input_diffs[0],
     }
     return HyperParams.from_dict({**fixed, **params})
 

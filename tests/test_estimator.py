@@ -24,15 +24,15 @@ from predictors.models import ModelConfig, build_model
 
 
 def _estimator(layer: str = "lstm", task: str = "classification", window: int = 12,
-               seed: int = 0, readout: str = "last") -> Estimator:
+               seed: int = 0, readout: str = "last", input_diff: bool = False) -> Estimator:
     torch.manual_seed(seed)
     n_out = 3 if task == "classification" else 4
     cfg = ModelConfig(layer=layer, task=task, n_inputs=4, n_outputs=n_out, hidden_size=8,
-                      num_layers=2, dropout=0.1, readout=readout)
+                      num_layers=2, dropout=0.1, readout=readout, input_diff=input_diff)
     spec = EstimatorSpec(
         model=cfg,
         hyperparams=HyperParams(hidden_size=8, num_layers=2, dropout=0.1, window=window,
-                                epochs=5, readout=readout),
+                                epochs=5, readout=readout, input_diff=input_diff),
         scaling=Scaling(mean=(0.1, 0.2, -0.1, 0.0), std=(1.0, 2.0, 0.5, 1.5)),
         channel_names=("J1", "J2", "J3", "J4"),
         label_names=("S1", "S2", "S3"),
@@ -57,9 +57,9 @@ def _stream(est: Estimator, seq: np.ndarray, sizes: list[int]) -> np.ndarray:
 
 @pytest.mark.parametrize("layer", ["rnn", "lstm", "bilstm"])
 @pytest.mark.parametrize("task", ["classification", "regression"])
-@pytest.mark.parametrize("readout", ["last", "last_mean"])
-def test_round_trip(tmp_path, layer: str, task: str, readout: str) -> None:
-    est = _estimator(layer, task, readout=readout)
+@pytest.mark.parametrize("readout,input_diff", [("last", False), ("last_mean", True)])
+def test_round_trip(tmp_path, layer: str, task: str, readout: str, input_diff: bool) -> None:
+    est = _estimator(layer, task, readout=readout, input_diff=input_diff)
     path = save_estimator(tmp_path / "e.safetensors", est)
     assert [p.name for p in tmp_path.iterdir()] == ["e.safetensors"]  # no temp file left
     back = load_estimator(path)
@@ -91,9 +91,10 @@ def test_metadata_is_plain_json(tmp_path) -> None:
 
 
 @pytest.mark.parametrize("layer", ["rnn", "lstm"])
-def test_streaming_equals_whole_sequence(layer: str) -> None:
+@pytest.mark.parametrize("input_diff", [False, True])
+def test_streaming_equals_whole_sequence(layer: str, input_diff: bool) -> None:
     for task in ("classification", "regression"):
-        est = _estimator(layer, task)
+        est = _estimator(layer, task, input_diff=input_diff)
         seq = np.random.default_rng(1).standard_normal((53, 4)).astype(np.float32)
         whole, _ = est.step(seq, est.init_state())
         streamed = _stream(est, seq, [1, 1, 5, 13, 2, 31])

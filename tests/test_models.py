@@ -6,7 +6,13 @@ import pytest
 import torch
 from model_fixtures import one_torch_thread  # noqa: F401
 
-from predictors.models import LAYER_TYPES, ModelConfig, build_model, count_parameters
+from predictors.models import (
+    DIFF_GAIN,
+    LAYER_TYPES,
+    ModelConfig,
+    build_model,
+    count_parameters,
+)
 
 
 @pytest.mark.parametrize("layer", LAYER_TYPES)
@@ -82,6 +88,22 @@ def test_last_mean_readout_joins_the_window_mean(layer: str) -> None:
         model.forward_sequence(x)
 
 
+def test_input_diff_feeds_the_changes_and_streams_in_chunks() -> None:
+    torch.manual_seed(4)
+    cfg = ModelConfig(layer="lstm", n_inputs=3, n_outputs=2, hidden_size=5, input_diff=True)
+    model = build_model(cfg).eval()
+    assert model.layer.input_size == 6 and cfg.causal
+    x = torch.randn(2, 12, 3)
+    inputs = model.layer_inputs(x)
+    torch.testing.assert_close(inputs[:, 0, 3:], torch.zeros(2, 3))
+    torch.testing.assert_close(inputs[:, 5, 3:], DIFF_GAIN * (x[:, 5] - x[:, 4]))
+    whole, _ = model.forward_sequence(x)
+    first, state = model.forward_sequence(x[:, :7])
+    second, _ = model.forward_sequence(x[:, 7:], state, previous=x[:, 6])
+    torch.testing.assert_close(torch.cat([first, second], dim=1), whole)
+    torch.testing.assert_close(whole[:, -1], model(x))
+
+
 def test_bilstm_has_no_streaming_sequence() -> None:
     model = build_model(ModelConfig(layer="bilstm", hidden_size=4))
     with pytest.raises(ValueError, match="causal"):
@@ -100,6 +122,7 @@ def test_bilstm_has_no_streaming_sequence() -> None:
         ({"n_inputs": 0}, "n_inputs"),
         ({"residual": True}, "residual"),
         ({"readout": "max"}, "readout"),
+        ({"input_diff": 1}, "input_diff"),
         ({"task": "regression", "n_outputs": 3, "residual": True}, "n_outputs == n_inputs"),
     ],
 )

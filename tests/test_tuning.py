@@ -89,16 +89,22 @@ def test_poor_trial_is_pruned(tmp_path, small_ds, sampler: str) -> None:
 
 
 def test_readout_is_searched_and_saved(tmp_path, small_ds) -> None:
-    space = SearchSpace(**{**TINY.__dict__, "readouts": ("last", "last_mean")})
+    space = SearchSpace(**{**TINY.__dict__, "readouts": ("last", "last_mean"),
+                           "input_diffs": (False, True)})
     settings = TuneSettings(layer="lstm", task="classification", sampler="random", n_trials=2,
-                            enqueue=({"readout": "last"}, {"readout": "last_mean"}))
+                            enqueue=({"readout": "last", "input_diff": False},
+                                     {"readout": "last_mean", "input_diff": True}))
     res = tune(small_ds, settings, space, out_dir=tmp_path, progress=False)
     assert [h["params"]["readout"] for h in res.history] == ["last", "last_mean"]
+    assert [h["params"]["input_diff"] for h in res.history] == [False, True]
     est = load_estimator(res.estimator_path)
     assert est.spec.model.readout == res.best_hyperparams.readout == res.best_params["readout"]
+    assert est.spec.model.input_diff == res.best_params["input_diff"]
     assert est.spec.model.causal == (est.spec.model.readout == "last")
     with pytest.raises(ValueError, match="readouts"):
         SearchSpace(readouts=("max",))
+    with pytest.raises(ValueError, match="input_diffs"):
+        SearchSpace(input_diffs=())
 
 
 def test_storage_forms(tmp_path) -> None:
