@@ -93,10 +93,11 @@ BENCH_REGRESSION = dataclasses.replace(
 #: study's last-step readout does better than ``last_mean`` (whose mean over 200 steps is
 #: mostly outputs that have seen little of the window): the first three trials of a study with
 #: ``last_mean`` reached validation losses 0.64, 0.66, 0.45 where the same points read at the
-#: last step reached 0.41, 0.18, 0.65.
+#: last step reached 0.41, 0.18, 0.65. The cell reads the samples' changes too (``input_diff``).
 ROBOTS_SPACE = SearchSpace(learning_rate=(2e-3, 2e-2), hidden_size=(16, 48), num_layers=(1, 2),
                            dropout=(0.0, 0.3), batch_size=(32, 64), epochs=(15, 35),
-                           optimizers=("adam", "adamw", "rmsprop"), window=(120, 240))
+                           optimizers=("adam", "adamw", "rmsprop"), window=(120, 240),
+                           input_diffs=(True,))
 #: BO's first trial across robots: the best point of an earlier 6-trial study on 16 robots.
 ROBOTS_START = {"learning_rate": 6.76e-3, "hidden_size": 30, "num_layers": 2, "dropout": 0.02,
                 "batch_size": 32, "epochs": 35, "optimizer": "rmsprop", "window": 216}
@@ -123,7 +124,8 @@ def across_robots(preset: StudyPreset, out: Path, train_seeds: list[int], test_s
                             pruner_warmup_epochs=preset.pruner_warmup_epochs,
                             max_windows=max_windows, enqueue=(ROBOTS_START,))
     # Another space, robot count or subsample is another study.
-    name = (f"robots-lstm-{'+'.join(ROBOTS_SPACE.readouts)}-{len(train_seeds)}robots-"
+    diff = "-diff" if ROBOTS_SPACE.input_diffs == (True,) else ""
+    name = (f"robots-lstm-{'+'.join(ROBOTS_SPACE.readouts)}{diff}-{len(train_seeds)}robots-"
             f"{max_windows}windows")
     res = tune(train, settings, ROBOTS_SPACE, out_dir=out, study_name=name,
                total_trials=n_trials, progress=True)
