@@ -43,6 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--readouts", default=None,
                       help="comma-separated readouts to search, of last,last_mean (default: "
                            "the space's, last: the study's Eq. 4)")
+    tune.add_argument("--input-diff", default=None, choices=("no", "yes", "search"),
+                      help="feed the cell each sample's change too: no, yes, or let BO choose "
+                           "(default: the space's, no)")
     tune.add_argument("--seed", type=int, default=0)
     tune.add_argument("--patience", type=int, default=5, help="early-stopping patience [epochs]")
     tune.add_argument("--max-windows", type=int, default=None,
@@ -105,6 +108,9 @@ def _run_tune(args: argparse.Namespace) -> int:
     space = preset.space
     if args.readouts is not None:
         space = dataclasses.replace(space, readouts=tuple(_split(args.readouts)))
+    if args.input_diff is not None:
+        diffs = {"no": (False,), "yes": (True,), "search": (False, True)}[args.input_diff]
+        space = dataclasses.replace(space, input_diffs=diffs)
     ds = load_data(args.data, seed=args.seed, samples_per_state=preset.samples_per_state,
                    cache_dir=args.out, progress=not args.no_progress)
     settings = TuneSettings(

@@ -109,6 +109,20 @@ def test_study_command_quick_path(tmp_path, data_file, capsys) -> None:
     assert "BO-LSTM" in capsys.readouterr().out
 
 
+def test_tune_command_sets_readout_and_input_diff(tmp_path, data_file, capsys) -> None:
+    out = tmp_path / "tune"
+    code = main(["tune", "--data", str(data_file), "--model", "lstm", "--n-trials", "1",
+                 "--space", "quick", "--readouts", "last_mean", "--input-diff", "yes",
+                 "--max-windows", "200", "--out", str(out), "--no-progress", "--threads", "1"])
+    assert code == 0
+    est = load_estimator(out / "best-lstm-classification.safetensors")
+    assert est.spec.model.readout == "last_mean" and est.spec.model.input_diff
+    capsys.readouterr()
+    assert main(["tune", "--data", str(data_file), "--readouts", "max", "--out", str(out),
+                 "--no-progress"]) != 0
+    assert "readouts must be" in capsys.readouterr().err
+
+
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="preset"):
         run_study("huge", "ur3", "/tmp/never")
