@@ -172,7 +172,7 @@ def main() -> int:
     ap.add_argument("--test-robots", type=int, default=4, help="unseen test recordings")
     ap.add_argument("--robot-samples", type=int, default=1_500,
                     help="samples per state per randomised recording")
-    ap.add_argument("--robot-trials", type=int, default=3)
+    ap.add_argument("--robot-trials", type=int, default=5)
     ap.add_argument("--robot-max-windows", type=int, default=12_000,
                     help="evenly subsample the across-robots training windows to this many")
     args = ap.parse_args()
