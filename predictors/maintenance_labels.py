@@ -285,7 +285,8 @@ def record_maintenance_dataset(
 
 
 #: The search space of the maintenance estimator: small, fast cells (they run every step of
-#: every agent) and windows of one to three pick-and-place cycles.
+#: every agent) and windows of one to three pick-and-place cycles; the cells read the samples'
+#: changes too (``input_diff``: causal, so the estimator still streams).
 MAINTENANCE_SPACE_BOUNDS: dict[str, Any] = {
     "learning_rate": (1e-3, 1e-2),
     "hidden_size": (16, 64),
@@ -295,6 +296,7 @@ MAINTENANCE_SPACE_BOUNDS: dict[str, Any] = {
     "epochs": (4, 12),
     "optimizers": ("adam", "adamw", "rmsprop"),
     "window": (20, 60),
+    "input_diffs": (True,),
 }
 #: A known-good point evaluated first, so that a study of a few trials starts from it.
 MAINTENANCE_START_POINT: dict[str, Any] = {

@@ -248,6 +248,7 @@ def test_tune_maintenance_estimator_runs_the_bo_pipeline(tmp_path):
     est = load_estimator(result.estimator_path)
     assert est.label_names == MAINTENANCE_LABELS
     assert est.spec.filter_n == 12 and est.spec.sensor_mode == "rms"
+    assert est.spec.model.input_diff and est.spec.model.causal  # streams with the changes
     env = gym.make("ScaraCurrent-v0")
     try:
         EstimatorObservation(env, result.estimator_path).reset(seed=0)
