@@ -34,7 +34,7 @@ from gymnasium import spaces
 
 from agents.baselines import joint_rms_levels
 from predictors.filters import validate_filter_n
-from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels
+from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels, speed_key
 
 N_JOINTS = 4
 
@@ -153,7 +153,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._since_maintenance()
             self._probs_ema = None
             self._anomaly_ema = None
-        key = round(speed, 4)
+        key = speed_key(speed)
         ratio = np.zeros(N_JOINTS)
         if speed > 0.0 and downtime <= 0.0:
             level = self._smooth(self._ema.get(key), level_now)

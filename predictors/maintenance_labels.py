@@ -353,7 +353,8 @@ def tune_maintenance_estimator(
     start["hidden_size"] = min(
         max(start["hidden_size"], space.hidden_size[0]), space.hidden_size[1]
     )
-    start = {k: v for k, v in start.items() if _varies(space, k)}
+    dims = space.dimensions()
+    start = {k: v for k, v in start.items() if len(set(dims[k])) > 1}  # sampled ones only
     settings = TuneSettings(
         layer=layer,
         task="classification",
@@ -376,17 +377,6 @@ def tune_maintenance_estimator(
         study_name=study_name or f"maintenance-{layer}-classification-{sampler}",
         progress=progress,
     )
-
-
-def _varies(space: Any, name: str) -> bool:
-    """Whether the search space samples ``name`` (a fixed dimension is not a trial param)."""
-    attr = {"optimizer": "optimizers", "readout": "readouts", "input_diff": "input_diffs"}.get(
-        name, name
-    )
-    values = getattr(space, attr)
-    if name in ("optimizer", "batch_size", "readout", "input_diff"):
-        return len(set(values)) > 1
-    return values[0] != values[1]
 
 
 __all__ = [

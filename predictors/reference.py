@@ -21,7 +21,8 @@ import numpy as np
 LEVEL_FLOOR_A = 1e-3
 
 
-def _speed_key(speed: float) -> float:
+def speed_key(speed: float) -> float:
+    """The speed setting as a dictionary key (rounded, so equal settings compare equal)."""
     return round(float(speed), 4)
 
 
@@ -53,7 +54,7 @@ class ReferenceLevels:
             return None
         if speed <= 0.0:
             return None
-        key = _speed_key(speed)
+        key = speed_key(speed)
         if key not in self._reference:
             history = self._history.setdefault(key, [])
             history.append(np.asarray(level, dtype=np.float64))
@@ -64,7 +65,7 @@ class ReferenceLevels:
     def provisional(self, speed: float) -> np.ndarray | None:
         """The reference at ``speed`` if complete, else the median of the periods seen so far
         (None before the first)."""
-        key = _speed_key(speed)
+        key = speed_key(speed)
         if key in self._reference:
             return self._reference[key]
         history = self._history.get(key)
@@ -86,7 +87,7 @@ def self_calibrate(
     (updating ``levels``); during a stop or at standstill the samples pass over 1 A."""
     x = np.asarray(filtered, dtype=np.float32)
     levels.update(channel_levels(x), speed, downtime_s)
-    reference = None if downtime_s > 0.0 or speed <= 0.0 else levels.provisional(speed)
+    reference = levels.provisional(speed)  # None during a stop and at standstill
     if reference is None:
         return x.copy()
     return (x / reference.astype(np.float32)).astype(np.float32)
@@ -97,4 +98,5 @@ __all__ = [
     "ReferenceLevels",
     "channel_levels",
     "self_calibrate",
+    "speed_key",
 ]

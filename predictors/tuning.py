@@ -132,6 +132,12 @@ class SearchSpace:
         """Plain-JSON form."""
         return {k: list(v) for k, v in dataclasses.asdict(self).items()}
 
+    def dimensions(self) -> dict[str, tuple]:
+        """The values or bounds of every dimension, keyed by its :class:`HyperParams` name (a
+        dimension with one distinct value is fixed: no trial samples it)."""
+        plural = {"optimizers": "optimizer", "readouts": "readout", "input_diffs": "input_diff"}
+        return {plural.get(k, k): tuple(v) for k, v in dataclasses.asdict(self).items()}
+
 
 @dataclass(frozen=True)
 class TuneSettings:
@@ -598,18 +604,7 @@ def trial_history(study: Any) -> list[dict[str, Any]]:
 
 def best_hyperparams(params: dict[str, Any], space: SearchSpace) -> HyperParams:
     """HyperParams from a trial's params; fixed dimensions of ``space`` fill the rest."""
-    fixed = {
-        "learning_rate": space.learning_rate[0],
-        "hidden_size": space.hidden_size[0],
-        "num_layers": space.num_layers[0],
-        "dropout": space.dropout[0],
-        "batch_size": space.batch_size[0],
-        "epochs": space.epochs[0],
-        "optimizer": space.optimizers[0],
-        "window": space.window[0],
-        "readout": space.readouts[0],
-        "input_diff": space.input_diffs[0],
-    }
+    fixed = {name: values[0] for name, values in space.dimensions().items()}
     return HyperParams.from_dict({**fixed, **params})
 
 
