@@ -4,10 +4,11 @@ An MLP policy cannot use 240 x C raw samples per step well, and it has no memory
 :class:`PolicyFeatures` wrapper turns each step's observation into a few numbers, computed from
 the observation alone (never from ``info``):
 
-* ``level`` (4,): log of each joint's EMI-filtered current RMS [log A], smoothed over
-  ``ema_steps`` periods at the same speed (a period is not a whole number of cycles, so one
-  period's RMS depends on where in the cycle it falls);
-* ``level_ratio`` (4,): log of that level over the joint's own reference, the median of its
+* ``level`` (4,): log of each joint's EMI-filtered current RMS [log A] over the last
+  ``ema_steps`` periods at the same speed (an exponential average of the mean square: a
+  period is not a whole number of cycles, so one period's RMS depends on where in the cycle
+  it falls, while the RMS over several cycles does not);
+* ``level_ratio`` (4,): log of that level over the joint's own reference, its RMS over the
   first ``reference_steps`` periods at this speed after the last maintenance (0 until then):
   a self-calibration across robots of the class, as the RMS-threshold baseline does;
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
@@ -132,7 +133,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self._anomaly_ema: float | None = None
 
     def _since_maintenance(self) -> None:
-        self._ema: dict[float, np.ndarray] = {}
+        self._mean_square: dict[float, np.ndarray] = {}
         self._levels = ReferenceLevels(self.config.reference_steps)
         self._operating = np.zeros(2)
 
@@ -156,8 +157,9 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         key = speed_key(speed)
         ratio = np.zeros(N_JOINTS)
         if speed > 0.0 and downtime <= 0.0:
-            level = self._smooth(self._ema.get(key), level_now)
-            self._ema[key] = level
+            mean_square = self._smooth(self._mean_square.get(key), level_now * level_now)
+            self._mean_square[key] = mean_square
+            level = np.sqrt(mean_square)
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
             reference = self._levels.update(level_now, speed, downtime)
             if reference is not None:

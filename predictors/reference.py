@@ -3,14 +3,17 @@
 Across robots of one class, payload and friction move the current's level as much as wear
 does, so an absolute level says little about a robot's condition; its level over the robot's
 own level just after its last maintenance does. :class:`ReferenceLevels` keeps that
-reference per speed setting: the median of the first ``reference_steps`` periods' levels
-after a maintenance stop (the start of an episode counts as one). The RMS-threshold baseline,
+reference per speed setting: the quadratic mean (RMS) of the first ``reference_steps``
+periods' levels after a maintenance stop (the start of an episode counts as one), which is the
+RMS over those periods together. A period is not a whole number of cycles, so one period's
+level depends on where in the cycle it falls; a median of such levels is biased (by 10 % on a
+joint whose torque peaks briefly), the RMS over several cycles is not. The RMS-threshold baseline,
 the agents' features and the estimators' self-calibrated input all take their reference from
 it, so they agree on what "as after maintenance" means.
 
 :func:`self_calibrate` applies it to an estimator's input: every channel's filtered samples
 over that channel's reference RMS [dimensionless], so that 1 means "as loud as after the last
-maintenance". Until the reference is complete, the median of the periods seen so far stands in.
+maintenance". Until the reference is complete, the RMS of the periods seen so far stands in.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ def speed_key(speed: float) -> float:
 
 
 class ReferenceLevels:
-    """Per speed setting, the median level of the first ``reference_steps`` operating periods
+    """Per speed setting, the RMS of the first ``reference_steps`` operating periods' levels
     since the last maintenance (see the module)."""
 
     def __init__(self, reference_steps: int) -> None:
@@ -59,11 +62,11 @@ class ReferenceLevels:
             history = self._history.setdefault(key, [])
             history.append(np.asarray(level, dtype=np.float64))
             if len(history) >= self.reference_steps:
-                self._reference[key] = np.median(history, axis=0) + LEVEL_FLOOR_A
+                self._reference[key] = quadratic_mean(history) + LEVEL_FLOOR_A
         return self._reference.get(key)
 
     def provisional(self, speed: float) -> np.ndarray | None:
-        """The reference at ``speed`` if complete, else the median of the periods seen so far
+        """The reference at ``speed`` if complete, else the RMS of the periods seen so far
         (None before the first)."""
         key = speed_key(speed)
         if key in self._reference:
@@ -71,7 +74,13 @@ class ReferenceLevels:
         history = self._history.get(key)
         if not history:
             return None
-        return np.median(history, axis=0) + LEVEL_FLOOR_A
+        return quadratic_mean(history) + LEVEL_FLOOR_A
+
+
+def quadratic_mean(levels: list[np.ndarray]) -> np.ndarray:
+    """The RMS over several periods, from each period's RMS levels (same length each)."""
+    stacked = np.asarray(levels, dtype=np.float64)
+    return np.sqrt(np.mean(stacked * stacked, axis=0))
 
 
 def channel_levels(filtered: np.ndarray) -> np.ndarray:
@@ -97,6 +106,7 @@ __all__ = [
     "LEVEL_FLOOR_A",
     "ReferenceLevels",
     "channel_levels",
+    "quadratic_mean",
     "self_calibrate",
     "speed_key",
 ]

@@ -17,14 +17,15 @@ from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels, channel_levels,
 from predictors.wrappers import EstimatorObservation
 
 
-def test_reference_is_the_median_of_the_first_periods_per_speed():
+def test_reference_is_the_rms_of_the_first_periods_per_speed():
     levels = ReferenceLevels(3)
     assert levels.update(np.array([1.0, 2.0]), 1.0, 0.0) is None
     np.testing.assert_allclose(levels.provisional(1.0), [1.0 + LEVEL_FLOOR_A, 2.0 + LEVEL_FLOOR_A])
     levels.update(np.array([3.0, 2.0]), 1.0, 0.0)
     assert levels.provisional(0.5) is None  # another speed has its own reference
     ref = levels.update(np.array([2.0, 9.0]), 1.0, 0.0)
-    np.testing.assert_allclose(ref, [2.0 + LEVEL_FLOOR_A, 2.0 + LEVEL_FLOOR_A])
+    rms = np.sqrt([(1.0 + 9.0 + 4.0) / 3.0, (4.0 + 4.0 + 81.0) / 3.0])
+    np.testing.assert_allclose(ref, rms + LEVEL_FLOOR_A)
     # complete: later periods do not move it
     np.testing.assert_allclose(levels.update(np.array([50.0, 50.0]), 1.0, 0.0), ref)
     assert levels.update(np.array([1.0, 1.0]), 0.0, 0.0) is None  # standstill
@@ -33,6 +34,21 @@ def test_reference_is_the_median_of_the_first_periods_per_speed():
     assert levels.provisional(1.0) is None
     with pytest.raises(ValueError, match="reference_steps"):
         ReferenceLevels(0)
+
+
+def test_the_reference_of_a_periodic_signal_is_its_rms_wherever_the_periods_fall():
+    """Periods that are not whole cycles: the reference over them is the signal's RMS (a
+    median of the periods' levels is biased)."""
+    t = np.arange(5 * 240) / 240.0
+    cycle_s = 1.7  # one period (240 samples) is 0.59 of a cycle
+    signal = np.where((t % cycle_s) < 0.3, 3.0, 0.5)  # a brief torque peak per cycle
+    levels = ReferenceLevels(5)
+    for period in signal.reshape(5, 240):
+        ref = levels.update(np.array([np.sqrt(np.mean(period**2))]), 1.0, 0.0)
+    whole = np.sqrt(np.mean(signal**2))
+    assert abs(ref[0] - LEVEL_FLOOR_A - whole) / whole < 0.01
+    median = np.median([np.sqrt(np.mean(p**2)) for p in signal.reshape(5, 240)])
+    assert abs(median - whole) / whole > 0.05
 
 
 def test_self_calibrated_samples_are_relative_to_the_reference():
