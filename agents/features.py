@@ -11,6 +11,10 @@ the observation alone (never from ``info``):
 * ``level_ratio`` (4,): log of that level over the joint's own reference, its RMS over the
   first ``reference_steps`` periods at this speed after the last maintenance (0 until then):
   a self-calibration across robots of the class, as the RMS-threshold baseline does;
+* ``level_ratio_fast`` (4,): the same ratio over the last ``fast_ema_steps`` periods: a worn
+  joint's wear speeds up as its friction grows (the last 15 % of a wrist's life can pass in
+  a few periods), which a level averaged over ``ema_steps`` shows too late; the two ratios
+  together also give the trend;
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the
@@ -46,15 +50,16 @@ class FeatureConfig:
 
     filter_n: int = 12
     ema_steps: float = 8.0
+    fast_ema_steps: float = 2.0
     reference_steps: int = 5
     horizon_steps: int = 600
 
     def __post_init__(self) -> None:
         validate_filter_n(self.filter_n)
-        if not (isinstance(self.ema_steps, (int, float)) and 1.0 <= self.ema_steps <= 1000.0):
-            raise ValueError(
-                f"ema_steps must be a number in [1, 1000] periods, got {self.ema_steps!r}"
-            )
+        for name in ("ema_steps", "fast_ema_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and 1.0 <= v <= 1000.0):
+                raise ValueError(f"{name} must be a number in [1, 1000] periods, got {v!r}")
         for name in ("reference_steps", "horizon_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -106,11 +111,13 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self.nominal_speed = float(getattr(mc, "nominal_speed", 1.0))
         self.downtime_s = float(getattr(mc, "downtime_s", 1.0)) or 1.0
         self.alpha = 1.0 - math.exp(-1.0 / self.config.ema_steps)
+        self.alpha_fast = 1.0 - math.exp(-1.0 / self.config.fast_ema_steps)
         bound = float(np.max(space["currents"].high))
         log_lo, log_hi = math.log(LEVEL_FLOOR_A), math.log(bound + LEVEL_FLOOR_A)
         entries: dict[str, spaces.Space] = {
             "level": _box(N_JOINTS, log_lo, log_hi),
             "level_ratio": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
+            "level_ratio_fast": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
             "operating": _box(2, 0.0),
             "speed": _box(1, 0.0, 1.0 / self.nominal_speed),
             "maintenance": _box(1, 0.0, 1.0),
@@ -134,6 +141,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
 
     def _since_maintenance(self) -> None:
         self._mean_square: dict[float, np.ndarray] = {}
+        self._mean_square_fast: dict[float, np.ndarray] = {}
         self._levels = ReferenceLevels(self.config.reference_steps)
         self._operating = np.zeros(2)
 
@@ -142,8 +150,9 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self.reset_state()
         return super().reset(seed=seed, options=options)
 
-    def _smooth(self, previous: Any, value: Any) -> Any:
-        return value if previous is None else previous + self.alpha * (value - previous)
+    def _smooth(self, previous: Any, value: Any, alpha: float | None = None) -> Any:
+        a = self.alpha if alpha is None else alpha
+        return value if previous is None else previous + a * (value - previous)
 
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The features of one step's observation (updates the wrapper's memory)."""
@@ -155,20 +164,24 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._probs_ema = None
             self._anomaly_ema = None
         key = speed_key(speed)
-        ratio = np.zeros(N_JOINTS)
+        ratio, ratio_fast = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
         if speed > 0.0 and downtime <= 0.0:
-            mean_square = self._smooth(self._mean_square.get(key), level_now * level_now)
-            self._mean_square[key] = mean_square
+            square = level_now * level_now
+            mean_square = self._smooth(self._mean_square.get(key), square)
+            fast = self._smooth(self._mean_square_fast.get(key), square, self.alpha_fast)
+            self._mean_square[key], self._mean_square_fast[key] = mean_square, fast
             level = np.sqrt(mean_square)
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
             reference = self._levels.update(level_now, speed, downtime)
             if reference is not None:
                 ratio = np.log((level + LEVEL_FLOOR_A) / reference)
+                ratio_fast = np.log((np.sqrt(fast) + LEVEL_FLOOR_A) / reference)
         else:
             level = level_now
         out = {
             "level": np.log(level + LEVEL_FLOOR_A).astype(np.float32),
             "level_ratio": ratio.astype(np.float32),
+            "level_ratio_fast": ratio_fast.astype(np.float32),
             "operating": (self._operating / self.config.horizon_steps).astype(np.float32),
             "speed": np.array([speed / self.nominal_speed], dtype=np.float32),
             "maintenance": np.array([min(downtime / self.downtime_s, 1.0)], dtype=np.float32),

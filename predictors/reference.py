@@ -7,7 +7,10 @@ reference per speed setting: the quadratic mean (RMS) of the first ``reference_s
 periods' levels after a maintenance stop (the start of an episode counts as one), which is the
 RMS over those periods together. A period is not a whole number of cycles, so one period's
 level depends on where in the cycle it falls; a median of such levels is biased (by 10 % on a
-joint whose torque peaks briefly), the RMS over several cycles is not. The RMS-threshold baseline,
+joint whose torque peaks briefly), the RMS over several cycles is not. Periods louder than
+:data:`OUTLIER_RATIO` times the median of the periods are left out of that RMS: a brief
+obstruction's reaction force can make one period ten times as loud as the others, and the RMS
+over squares would follow it. The RMS-threshold baseline,
 the agents' features and the estimators' self-calibrated input all take their reference from
 it, so they agree on what "as after maintenance" means.
 
@@ -22,6 +25,9 @@ import numpy as np
 
 #: Added to a reference level [A] so that a channel that reads zero stays finite when divided.
 LEVEL_FLOOR_A = 1e-3
+#: A period louder than this times the median of the reference periods is an event, not the
+#: robot's condition (where in the cycle a period falls moves its level by less than 2x).
+OUTLIER_RATIO = 2.0
 
 
 def speed_key(speed: float) -> float:
@@ -78,9 +84,12 @@ class ReferenceLevels:
 
 
 def quadratic_mean(levels: list[np.ndarray]) -> np.ndarray:
-    """The RMS over several periods, from each period's RMS levels (same length each)."""
+    """The RMS over several periods, from each period's RMS levels (same length each), per
+    channel without the periods louder than :data:`OUTLIER_RATIO` times the median."""
     stacked = np.asarray(levels, dtype=np.float64)
-    return np.sqrt(np.mean(stacked * stacked, axis=0))
+    keep = stacked <= OUTLIER_RATIO * np.median(stacked, axis=0)
+    squares = np.where(keep, stacked * stacked, 0.0)
+    return np.sqrt(squares.sum(axis=0) / np.maximum(keep.sum(axis=0), 1))
 
 
 def channel_levels(filtered: np.ndarray) -> np.ndarray:
@@ -104,6 +113,7 @@ def self_calibrate(
 
 __all__ = [
     "LEVEL_FLOOR_A",
+    "OUTLIER_RATIO",
     "ReferenceLevels",
     "channel_levels",
     "quadratic_mean",

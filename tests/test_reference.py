@@ -24,7 +24,8 @@ def test_reference_is_the_rms_of_the_first_periods_per_speed():
     levels.update(np.array([3.0, 2.0]), 1.0, 0.0)
     assert levels.provisional(0.5) is None  # another speed has its own reference
     ref = levels.update(np.array([2.0, 9.0]), 1.0, 0.0)
-    rms = np.sqrt([(1.0 + 9.0 + 4.0) / 3.0, (4.0 + 4.0 + 81.0) / 3.0])
+    # channel 2's 9 A is over OUTLIER_RATIO x its median (2 A): an event, left out
+    rms = np.sqrt([(1.0 + 9.0 + 4.0) / 3.0, (4.0 + 4.0) / 2.0])
     np.testing.assert_allclose(ref, rms + LEVEL_FLOOR_A)
     # complete: later periods do not move it
     np.testing.assert_allclose(levels.update(np.array([50.0, 50.0]), 1.0, 0.0), ref)
