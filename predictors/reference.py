@@ -10,9 +10,9 @@ level depends on where in the cycle it falls; a median of such levels is biased 
 joint whose torque peaks briefly), the RMS over several cycles is not. Periods louder than
 :data:`OUTLIER_RATIO` times the median of the periods are left out of that RMS: a brief
 obstruction's reaction force can make one period ten times as loud as the others, and the RMS
-over squares would follow it. The RMS-threshold baseline,
-the agents' features and the estimators' self-calibrated input all take their reference from
-it, so they agree on what "as after maintenance" means.
+over squares would follow it. The RMS-threshold baseline, the agents' features and the
+estimators' self-calibrated input all take their reference from it, so they agree on what
+"as after maintenance" means.
 
 :func:`self_calibrate` applies it to an estimator's input: every channel's filtered samples
 over that channel's reference RMS [dimensionless], so that 1 means "as loud as after the last
