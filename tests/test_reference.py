@@ -43,12 +43,13 @@ def test_the_reference_of_a_periodic_signal_is_its_rms_wherever_the_periods_fall
     t = np.arange(5 * 240) / 240.0
     cycle_s = 1.7  # one period (240 samples) is 0.59 of a cycle
     signal = np.where((t % cycle_s) < 0.3, 3.0, 0.5)  # a brief torque peak per cycle
+    period_levels = [channel_levels(p[:, None]) for p in signal.reshape(5, 240)]
     levels = ReferenceLevels(5)
-    for period in signal.reshape(5, 240):
-        ref = levels.update(np.array([np.sqrt(np.mean(period**2))]), 1.0, 0.0)
-    whole = np.sqrt(np.mean(signal**2))
+    for level in period_levels:
+        ref = levels.update(level, 1.0, 0.0)
+    whole = channel_levels(signal[:, None])[0]
     assert abs(ref[0] - LEVEL_FLOOR_A - whole) / whole < 0.01
-    median = np.median([np.sqrt(np.mean(p**2)) for p in signal.reshape(5, 240)])
+    median = np.median(period_levels)
     assert abs(median - whole) / whole > 0.05
 
 
