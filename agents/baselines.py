@@ -27,13 +27,18 @@ class Policy(Protocol):
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int: ...
 
 
-def joint_rms_levels(currents: np.ndarray, filter_n: int = 12) -> np.ndarray:
-    """Per-joint RMS [A] of one period's EMI-filtered currents (samples, channels): the
-    channels of a joint (1 RMS, 3 phases or d/q) are pooled, joints in channel order."""
+def joint_samples(currents: np.ndarray, filter_n: int = 12) -> np.ndarray:
+    """One period's EMI-filtered currents (samples, channels) per joint: (4, samples x
+    channels of a joint), the channels of a joint (1 RMS, 3 phases or d/q) pooled, joints in
+    channel order."""
     filtered = anti_pulse_average(np.asarray(currents, dtype=np.float64), filter_n)
-    per_channel = np.sqrt(np.mean(filtered**2, axis=0))
-    joints = per_channel.reshape(4, -1)
-    return np.sqrt(np.mean(joints**2, axis=1))
+    return filtered.reshape(filtered.shape[0], 4, -1).transpose(1, 0, 2).reshape(4, -1)
+
+
+def joint_rms_levels(currents: np.ndarray, filter_n: int = 12) -> np.ndarray:
+    """Per-joint RMS [A] of one period's EMI-filtered currents (samples, channels)."""
+    joints = joint_samples(currents, filter_n)
+    return np.sqrt(np.mean(joints * joints, axis=1))
 
 
 def _in_maintenance(obs: dict[str, np.ndarray]) -> bool:

@@ -15,6 +15,19 @@ the observation alone (never from ``info``):
   joint's wear speeds up as its friction grows (the last 15 % of a wrist's life can pass in
   a few periods), which a level averaged over ``ema_steps`` shows too late; the two ratios
   together also give the trend;
+* ``peak_ratio`` and ``peak_ratio_fast`` (4,) each: log of the ``peak_quantile`` of each
+  joint's filtered absolute current, pooled over the last ``ema_steps`` (``fast_ema_steps``)
+  periods at the same speed, over the same quantile pooled over its reference periods: the
+  current of the moves. Wear raises friction, which acts while a joint moves; the RMS over a
+  period also weighs the dwells and the payload's holding or inertial share, which differ
+  from robot to robot. At a wear of 0.9 the wrist's log-ratio of the RMS lies between 0.35
+  and 1.7 over robots of the class, that of its 95th percentile between 1.3 and 1.7, and the
+  vertical axis's spread halves likewise;
+* ``wear_index`` (2,), with ``peak_sensitivity`` set (the warm start fits it on its teacher's
+  runs, :func:`agents.pretrain.fit_peak_sensitivity`): the largest over the joints of each
+  peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
+  of the most worn joint. One threshold then serves all four joints, and a policy learns it
+  from every joint's maintenances, though the shoulder rarely wears out first;
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the
@@ -30,6 +43,7 @@ trained agent can act in an environment that is not wrapped (evaluation, recordi
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -37,9 +51,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.baselines import joint_rms_levels
+from agents.baselines import joint_samples
 from predictors.filters import validate_filter_n
-from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels, speed_key
+from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels, speed_key, usual_periods
 
 N_JOINTS = 4
 
@@ -53,6 +67,8 @@ class FeatureConfig:
     fast_ema_steps: float = 2.0
     reference_steps: int = 5
     horizon_steps: int = 600
+    peak_quantile: float = 0.95
+    peak_sensitivity: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         validate_filter_n(self.filter_n)
@@ -64,10 +80,28 @@ class FeatureConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        q = self.peak_quantile
+        if isinstance(q, bool) or not (isinstance(q, (int, float)) and 0.5 <= q <= 1.0):
+            raise ValueError(f"peak_quantile must be a number in [0.5, 1], got {q!r}")
+        if self.peak_sensitivity is not None:
+            values = tuple(self.peak_sensitivity)
+            if len(values) != N_JOINTS or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v < math.inf
+                for v in values
+            ):
+                raise ValueError(
+                    f"peak_sensitivity must be {N_JOINTS} finite numbers >= 0 (log-ratio per "
+                    f"unit of wear; 0 leaves a joint out), got {self.peak_sensitivity!r}"
+                )
+            object.__setattr__(self, "peak_sensitivity", tuple(float(v) for v in values))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
-        return asdict(self)
+        d = asdict(self)
+        if self.peak_sensitivity is not None:
+            d["peak_sensitivity"] = list(self.peak_sensitivity)
+        return d
+
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FeatureConfig:
@@ -76,11 +110,103 @@ class FeatureConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown feature settings {unknown}; known: {sorted(known)}")
+        data = dict(data)
+        if data.get("peak_sensitivity") is not None:
+            data["peak_sensitivity"] = tuple(data["peak_sensitivity"])
         return cls(**data)
 
 
 def _box(n: int, low: float = -np.inf, high: float = np.inf) -> spaces.Box:
     return spaces.Box(low, high, (n,), np.float32)
+
+
+def _alpha(steps: float) -> float:
+    """The weight of the newest value in an exponential average over ``steps`` values."""
+    return 1.0 - math.exp(-1.0 / steps)
+
+
+class _LevelTracker:
+    """One per-joint statistic since the last maintenance: per speed, its RMS over the last
+    ``ema_steps`` and ``fast_ema_steps`` periods (exponential averages of its square) and
+    its log-ratios to the :class:`ReferenceLevels` reference (0 until that is complete)."""
+
+    def __init__(self, config: FeatureConfig) -> None:
+        self.alpha, self.alpha_fast = _alpha(config.ema_steps), _alpha(config.fast_ema_steps)
+        self._reference = ReferenceLevels(config.reference_steps)
+        self._slow: dict[float, np.ndarray] = {}
+        self._fast: dict[float, np.ndarray] = {}
+
+    def update(self, value: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Feed one operating period's ``value`` [A]; returns (level, ratio, fast ratio)."""
+        key, square = speed_key(speed), value * value
+        slow = _ema(self._slow.get(key), square, self.alpha)
+        fast = _ema(self._fast.get(key), square, self.alpha_fast)
+        self._slow[key], self._fast[key] = slow, fast
+        level = np.sqrt(slow)
+        reference = self._reference.update(value, speed, 0.0)
+        if reference is None:
+            return level, np.zeros_like(level), np.zeros_like(level)
+        ratio = np.log((level + LEVEL_FLOOR_A) / reference)
+        return level, ratio, np.log((np.sqrt(fast) + LEVEL_FLOOR_A) / reference)
+
+
+class _PeakTracker:
+    """Per speed, each joint's ``peak_quantile`` of the absolute filtered currents pooled over
+    the last ``ema_steps`` and ``fast_ema_steps`` periods (rounded), and their log-ratios to
+    the same quantile pooled over the first ``reference_steps`` periods since the last
+    maintenance (0 until then), without the periods :func:`usual_periods` leaves out."""
+
+    def __init__(self, config: FeatureConfig) -> None:
+        self.quantile = config.peak_quantile
+        self.fast_steps = max(1, round(config.fast_ema_steps))
+        self.reference_steps = config.reference_steps
+        self._recent: dict[float, deque[np.ndarray]] = {}
+        self._window = max(self.fast_steps, round(config.ema_steps))
+        self._first: dict[float, list[np.ndarray]] = {}
+        self._reference: dict[float, np.ndarray] = {}
+
+    def _peak(self, periods: list[np.ndarray]) -> np.ndarray:
+        return np.quantile(np.concatenate(periods, axis=1), self.quantile, axis=1)
+
+    def update(self, samples: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray]:
+        """Feed one operating period's samples (joints, n) [A]; returns (ratio, fast ratio)."""
+        key, magnitude = speed_key(speed), np.abs(samples)
+        recent = self._recent.setdefault(key, deque(maxlen=self._window))
+        recent.append(magnitude)
+        if key not in self._reference:
+            first = self._first.setdefault(key, [])
+            first.append(magnitude)
+            if len(first) < self.reference_steps:
+                zeros = np.zeros(magnitude.shape[0])
+                return zeros, zeros
+            stacked = np.stack(first)  # (periods, joints, n)
+            keep = usual_periods(np.sqrt(np.mean(stacked * stacked, axis=2)))
+            self._reference[key] = LEVEL_FLOOR_A + np.array(
+                [np.quantile(stacked[keep[:, j], j], self.quantile) for j in range(keep.shape[1])]
+            )
+            del self._first[key]
+        reference, periods = self._reference[key], list(recent)
+        slow = self._peak(periods) + LEVEL_FLOOR_A
+        fast = self._peak(periods[-self.fast_steps :]) + LEVEL_FLOOR_A
+        return np.log(slow / reference), np.log(fast / reference)
+
+
+def wear_index(
+    peak_ratio: np.ndarray, peak_ratio_fast: np.ndarray, sensitivity: tuple[float, ...]
+) -> np.ndarray:
+    """The ``wear_index`` feature: (slow, fast) largest peak ratio over its joint's
+    sensitivity, joints with sensitivity 0 left out; ratios stack on the first axes."""
+    scale = np.asarray(sensitivity, dtype=np.float64)
+    used = scale > 0.0
+    if not np.any(used):
+        return np.zeros((*np.shape(peak_ratio)[:-1], 2), dtype=np.float32)
+    slow = np.max(np.asarray(peak_ratio)[..., used] / scale[used], axis=-1)
+    fast = np.max(np.asarray(peak_ratio_fast)[..., used] / scale[used], axis=-1)
+    return np.stack([slow, fast], axis=-1).astype(np.float32)
+
+
+def _ema(previous: Any, value: Any, alpha: float) -> Any:
+    return value if previous is None else previous + alpha * (value - previous)
 
 
 class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
@@ -110,14 +236,16 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         mc = getattr(base, "maintenance_config", None)
         self.nominal_speed = float(getattr(mc, "nominal_speed", 1.0))
         self.downtime_s = float(getattr(mc, "downtime_s", 1.0)) or 1.0
-        self.alpha = 1.0 - math.exp(-1.0 / self.config.ema_steps)
-        self.alpha_fast = 1.0 - math.exp(-1.0 / self.config.fast_ema_steps)
+        self.alpha = _alpha(self.config.ema_steps)
         bound = float(np.max(space["currents"].high))
         log_lo, log_hi = math.log(LEVEL_FLOOR_A), math.log(bound + LEVEL_FLOOR_A)
         entries: dict[str, spaces.Space] = {
             "level": _box(N_JOINTS, log_lo, log_hi),
             "level_ratio": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
             "level_ratio_fast": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
+            "peak_ratio": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
+            "peak_ratio_fast": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
+            **({"wear_index": _box(2)} if self.config.peak_sensitivity else {}),
             "operating": _box(2, 0.0),
             "speed": _box(1, 0.0, 1.0 / self.nominal_speed),
             "maintenance": _box(1, 0.0, 1.0),
@@ -140,9 +268,8 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self._anomaly_ema: float | None = None
 
     def _since_maintenance(self) -> None:
-        self._mean_square: dict[float, np.ndarray] = {}
-        self._mean_square_fast: dict[float, np.ndarray] = {}
-        self._levels = ReferenceLevels(self.config.reference_steps)
+        self._rms = _LevelTracker(self.config)
+        self._peak = _PeakTracker(self.config)
         self._operating = np.zeros(2)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -150,50 +277,44 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self.reset_state()
         return super().reset(seed=seed, options=options)
 
-    def _smooth(self, previous: Any, value: Any, alpha: float | None = None) -> Any:
-        a = self.alpha if alpha is None else alpha
-        return value if previous is None else previous + a * (value - previous)
-
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The features of one step's observation (updates the wrapper's memory)."""
         speed = float(observation["speed"][0])
         downtime = float(observation["maintenance"][0])
-        level_now = joint_rms_levels(observation["currents"], self.config.filter_n)
+        samples = joint_samples(observation["currents"], self.config.filter_n)
+        level = np.sqrt(np.mean(samples * samples, axis=1))
         if downtime > 0.0:  # a maintenance stop: the robot's condition starts afresh
             self._since_maintenance()
             self._probs_ema = None
             self._anomaly_ema = None
-        key = speed_key(speed)
-        ratio, ratio_fast = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+        ratio = ratio_fast = peak_ratio = peak_fast = np.zeros(N_JOINTS)
         if speed > 0.0 and downtime <= 0.0:
-            square = level_now * level_now
-            mean_square = self._smooth(self._mean_square.get(key), square)
-            fast = self._smooth(self._mean_square_fast.get(key), square, self.alpha_fast)
-            self._mean_square[key], self._mean_square_fast[key] = mean_square, fast
-            level = np.sqrt(mean_square)
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
-            reference = self._levels.update(level_now, speed, downtime)
-            if reference is not None:
-                ratio = np.log((level + LEVEL_FLOOR_A) / reference)
-                ratio_fast = np.log((np.sqrt(fast) + LEVEL_FLOOR_A) / reference)
-        else:
-            level = level_now
+            level, ratio, ratio_fast = self._rms.update(level, speed)
+            peak_ratio, peak_fast = self._peak.update(samples, speed)
         out = {
             "level": np.log(level + LEVEL_FLOOR_A).astype(np.float32),
             "level_ratio": ratio.astype(np.float32),
             "level_ratio_fast": ratio_fast.astype(np.float32),
+            "peak_ratio": peak_ratio.astype(np.float32),
+            "peak_ratio_fast": peak_fast.astype(np.float32),
+            **(
+                {"wear_index": wear_index(peak_ratio, peak_fast, self.config.peak_sensitivity)}
+                if self.config.peak_sensitivity
+                else {}
+            ),
             "operating": (self._operating / self.config.horizon_steps).astype(np.float32),
             "speed": np.array([speed / self.nominal_speed], dtype=np.float32),
             "maintenance": np.array([min(downtime / self.downtime_s, 1.0)], dtype=np.float32),
         }
         if self.has_probs:
             p = np.asarray(observation["state_probs"], dtype=np.float64)
-            self._probs_ema = self._smooth(self._probs_ema, p)
+            self._probs_ema = _ema(self._probs_ema, p, self.alpha)
             out["state_probs"] = p.astype(np.float32)
             out["state_probs_ema"] = self._probs_ema.astype(np.float32)
         if self.has_anomaly:
             a = math.log1p(float(observation["anomaly_score"][0]))
-            self._anomaly_ema = self._smooth(self._anomaly_ema, a)
+            self._anomaly_ema = _ema(self._anomaly_ema, a, self.alpha)
             out["anomaly"] = np.array([a, self._anomaly_ema], dtype=np.float32)
         return out
 
@@ -254,4 +375,10 @@ def observation_wrappers(
     return stack
 
 
-__all__ = ["FeatureConfig", "ObservationPipeline", "PolicyFeatures", "observation_wrappers"]
+__all__ = [
+    "FeatureConfig",
+    "ObservationPipeline",
+    "PolicyFeatures",
+    "observation_wrappers",
+    "wear_index",
+]

@@ -11,6 +11,10 @@ estimator gets its labels: from ground truth at training time only.
   worn and failing robots are visited.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
   at least ``threshold`` (and the robot is not stopped), else run at nominal speed.
+* Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
+  joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
+  carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
+  joints.
 * Learning: cross-entropy of the policy on the labels, classes weighted by their frequency to
   the power ``-class_weight_power`` (0: unweighted, the policy maintains once it is more than
   half sure; 1: inverse frequency, it maintains on the slightest doubt; 0.5 between), and a
@@ -106,13 +110,15 @@ def collect(
     progress: bool = False,
 ) -> dict[str, Any]:
     """Teacher-labelled runs in ``env`` (the agent's observation stack): observations stacked
-    per key, the teacher's actions, and the discounted returns of the scaled rewards."""
+    per key, the teacher's actions, the discounted returns of the scaled rewards, and the true
+    per-joint wear that came with each observation (``wear``, for calibration only)."""
     from tqdm.auto import tqdm
 
     rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
     obs_rows: dict[str, list[np.ndarray]] = {}
     actions: list[int] = []
     returns: list[float] = []
+    wear_rows: list[np.ndarray] = []
     limit = getattr(env.spec, "max_episode_steps", None) or 600
     bar = tqdm(total=len(seeds) * limit, unit="step", desc="teacher runs", disable=not progress)
     with bar:
@@ -130,6 +136,7 @@ def collect(
                 for key, value in obs.items():
                     obs_rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
                 actions.append(label)
+                wear_rows.append(np.asarray(info["health"], dtype=np.float32))
                 obs, reward, terminated, truncated, info = env.step(act)
                 rewards.append(reward * reward_scale)
                 bar.update(1)
@@ -144,7 +151,34 @@ def collect(
         "obs": {k: np.stack(v) for k, v in obs_rows.items()},
         "actions": np.asarray(actions, dtype=np.int64),
         "returns": np.asarray(returns, dtype=np.float32),
+        "wear": np.stack(wear_rows),
     }
+
+
+#: Periods whose joint wear is below this tell little about the joint's sensitivity.
+SENSITIVITY_MIN_WEAR = 0.3
+#: Fewer periods than this above :data:`SENSITIVITY_MIN_WEAR`: the joint is left out (0).
+SENSITIVITY_MIN_PERIODS = 10
+
+
+def fit_peak_sensitivity(peak_ratio: np.ndarray, wear: np.ndarray) -> tuple[float, ...]:
+    """Per joint, the median of ``peak_ratio / wear`` over the periods (rows) whose wear is at
+    least :data:`SENSITIVITY_MIN_WEAR` and whose ratio is set: the log-ratio of the joint's
+    peak current per unit of wear [1/wear], robust to obstructed periods. A joint with fewer
+    than :data:`SENSITIVITY_MIN_PERIODS` such periods, or no rise, gets 0 (left out)."""
+    ratio = np.asarray(peak_ratio, dtype=np.float64)
+    w = np.asarray(wear, dtype=np.float64)
+    if ratio.shape != w.shape or ratio.ndim != 2:
+        raise ValueError(
+            f"peak_ratio and wear must be (periods, joints) arrays of one shape, got "
+            f"{ratio.shape} and {w.shape}"
+        )
+    out = []
+    for j in range(ratio.shape[1]):
+        use = (w[:, j] >= SENSITIVITY_MIN_WEAR) & (ratio[:, j] != 0.0)
+        slope = float(np.median(ratio[use, j] / w[use, j])) if use.sum() else 0.0
+        out.append(slope if use.sum() >= SENSITIVITY_MIN_PERIODS and slope > 0.0 else 0.0)
+    return tuple(out)
 
 
 def clone(
@@ -202,4 +236,4 @@ def clone(
     }
 
 
-__all__ = ["TEACHERS", "PretrainConfig", "clone", "collect"]
+__all__ = ["TEACHERS", "PretrainConfig", "clone", "collect", "fit_peak_sensitivity"]

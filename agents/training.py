@@ -324,6 +324,10 @@ def _callbacks(
             self.env = make_env(config)
             self.seeds = seed_blocks.seeds(seed_blocks.VALIDATION, config.eval_episodes)
 
+        def _on_training_start(self) -> None:
+            if config.eval_freq and config.pretrain.enabled:
+                self.validate()  # the warm start competes for best.zip: RL must beat it
+
         def _on_step(self) -> bool:
             if config.eval_freq and self.num_timesteps >= self.next_at:
                 self.next_at += config.eval_freq
@@ -378,18 +382,14 @@ class TrainOutcome:
         return self.best if self.best is not None and self.best.is_file() else self.final
 
 
-def _warm_start(
-    model: Any,
-    config: AgentConfig,
-    files: dict[str, str],
-    out: Path,
-    save: Callable[[Any, Path], Path],
-    progress: bool,
-) -> Path:
-    """Behaviour cloning of the teacher (:mod:`agents.pretrain`) on episodes of the training
-    seed block (offset 500); writes ``pretrained.zip`` (the cloned agent before RL) and
-    ``pretrain.json``."""
+def _teacher_runs(
+    config: AgentConfig, files: dict[str, str], progress: bool
+) -> tuple[AgentConfig, dict[str, Any]]:
+    """The warm start's teacher-labelled episodes (:func:`agents.pretrain.collect`, training
+    seed block, offset 500), and the config with the wear index's ``peak_sensitivity`` fitted
+    on them (unless the config sets one); the runs' observations get the index too."""
     from agents import pretrain
+    from agents.features import wear_index
 
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
     first = seed_blocks.training_seed(config.seed) + 500
@@ -399,8 +399,32 @@ def _warm_start(
         data = pretrain.collect(env, config.pretrain, seeds, gamma, config.reward_scale, progress)
     finally:
         env.close()
+    data["seeds"] = seeds
+    obs = data["obs"]
+    sensitivity = config.features.peak_sensitivity or pretrain.fit_peak_sensitivity(
+        obs["peak_ratio"], data["wear"]
+    )
+    config = config.replace(
+        features=dataclasses.replace(config.features, peak_sensitivity=sensitivity)
+    )
+    obs["wear_index"] = wear_index(obs["peak_ratio"], obs["peak_ratio_fast"], sensitivity)
+    return config, data
+
+
+def _warm_start(
+    model: Any,
+    config: AgentConfig,
+    data: dict[str, Any],
+    out: Path,
+    save: Callable[[Any, Path], Path],
+) -> Path:
+    """Behaviour cloning of the teacher (:mod:`agents.pretrain`) on its runs; writes
+    ``pretrained.zip`` (the cloned agent before RL) and ``pretrain.json``."""
+    from agents import pretrain
+
     report = pretrain.clone(model, data, config.pretrain, seed=config.seed)
-    _write_json(out / "pretrain.json", {"seeds": seeds, **report})
+    report["peak_sensitivity"] = list(config.features.peak_sensitivity or ())
+    _write_json(out / "pretrain.json", {"seeds": data["seeds"], **report})
     return save(model, out / "pretrained.zip")
 
 
@@ -460,6 +484,10 @@ def train_agent(
         import torch
 
         torch.set_num_threads(threads)
+    start = time.perf_counter()
+    teacher = None
+    if config.pretrain.enabled:  # before the environments: it calibrates their features
+        config, teacher = _teacher_runs(config, files, progress)
     _write_json(
         out / "config.json", {"name": label, "estimator_files": files, "config": config.to_dict()}
     )
@@ -477,7 +505,6 @@ def train_agent(
         return AgentPolicy(model, env, loaded_estimators or None, config.features, name=label)
 
     vec = make_vec_env(config, files)
-    start = time.perf_counter()
     try:
         cls = _algorithm_class(config.algorithm)
         set_random_seed(config.seed)
@@ -498,8 +525,8 @@ def train_agent(
                 bias = model.policy.action_net.bias
                 bias.copy_(torch.log(torch.tensor(config.initial_action_probs)))
         pretrained = None
-        if config.pretrain.enabled:
-            pretrained = _warm_start(model, config, files, out, save, progress)
+        if teacher is not None:
+            pretrained = _warm_start(model, config, teacher, out, save)
         # SB3 seeded the environments with config.seed + i; move them to their own block.
         vec.seed(seed_blocks.training_seed(config.seed))
         callbacks = _callbacks(config, out, save, policy_for, history)

@@ -83,11 +83,18 @@ class ReferenceLevels:
         return quadratic_mean(history) + LEVEL_FLOOR_A
 
 
+def usual_periods(levels: np.ndarray) -> np.ndarray:
+    """Which periods (rows of ``levels``: periods x channels, RMS levels) are not louder than
+    :data:`OUTLIER_RATIO` times the median of the periods, per channel (at least half are)."""
+    stacked = np.asarray(levels, dtype=np.float64)
+    return stacked <= OUTLIER_RATIO * np.median(stacked, axis=0)
+
+
 def quadratic_mean(levels: list[np.ndarray]) -> np.ndarray:
     """The RMS over several periods, from each period's RMS levels (same length each), per
-    channel without the periods louder than :data:`OUTLIER_RATIO` times the median."""
+    channel over the :func:`usual_periods`."""
     stacked = np.asarray(levels, dtype=np.float64)
-    keep = stacked <= OUTLIER_RATIO * np.median(stacked, axis=0)
+    keep = usual_periods(stacked)
     squares = np.where(keep, stacked * stacked, 0.0)
     return np.sqrt(squares.sum(axis=0) / np.maximum(keep.sum(axis=0), 1))
 
@@ -118,5 +125,6 @@ __all__ = [
     "channel_levels",
     "quadratic_mean",
     "self_calibrate",
+    "usual_periods",
     "speed_key",
 ]

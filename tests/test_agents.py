@@ -100,6 +100,14 @@ def test_configs_load_and_validate(tmp_path):
         FeatureConfig(ema_steps=0.5)
     with pytest.raises(ValueError, match="fast_ema_steps"):
         FeatureConfig(fast_ema_steps=True)
+    with pytest.raises(ValueError, match=r"peak_quantile must be a number in \[0.5, 1\]"):
+        FeatureConfig(peak_quantile=0.2)
+    with pytest.raises(ValueError, match="peak_sensitivity must be 4 finite numbers >= 0"):
+        FeatureConfig(peak_sensitivity=(0.1, 0.2, -0.1, 1.0))
+    with pytest.raises(ValueError, match="peak_sensitivity must be 4 finite numbers"):
+        FeatureConfig(peak_sensitivity=(0.1, 0.2))
+    fitted = FeatureConfig(peak_sensitivity=[0.2, 0.1, 0.0, 1.5])
+    assert FeatureConfig.from_dict(json.loads(json.dumps(fitted.to_dict()))) == fitted
 
 
 def test_feature_level_is_the_rms_over_periods(make_env):
@@ -122,15 +130,100 @@ def test_feature_level_is_the_rms_over_periods(make_env):
     assert np.all(out["level_ratio"] < out["level_ratio_fast"] - 0.2)
 
 
+def _move_and_dwell(move_a: float, dwell_a: float, moving_share: float = 0.3) -> np.ndarray:
+    """One period (240 samples, 4 joints) that moves for ``moving_share`` of it, else dwells."""
+    x = np.full((240, 4), dwell_a, dtype=np.float32)
+    x[: int(240 * moving_share)] = move_a
+    return x
+
+
+def test_joint_samples_pool_the_channels_of_a_joint():
+    from agents.baselines import joint_rms_levels, joint_samples
+
+    period = _move_and_dwell(2.0, 0.5)
+    three_phase = np.repeat(period, 3, axis=1)
+    three_phase[:, 1::3] *= -1.0
+    joints = joint_samples(three_phase)
+    assert joints.shape == (4, 20 * 3)
+    np.testing.assert_allclose(np.abs(joints), np.abs(joint_samples(period)).repeat(3, axis=1))
+    np.testing.assert_allclose(joint_rms_levels(period), np.sqrt(0.3 * 4 + 0.7 * 0.25))
+
+
+def test_peak_ratio_follows_the_moves_while_the_rms_ratio_dilutes(make_env):
+    """Friction grows with wear and acts while a joint moves: twice the current of the moves
+    reads log 2 in the peak ratios, however long the dwells (whose holding current stays)."""
+    features = PolicyFeatures(make_env(), FeatureConfig(reference_steps=4))
+    speed, running = np.array([1.0], np.float32), np.array([0.0], np.float32)
+    features.reset_state()
+    for k in range(60):
+        worn = k >= 10
+        obs = {
+            "currents": _move_and_dwell(2.0 if worn else 1.0, 0.8),
+            "speed": speed,
+            "maintenance": running,
+        }
+        out = features.observation(obs)
+        if k == 10:  # the first worn period: the fast ratio leads
+            assert np.all(out["peak_ratio_fast"] > out["peak_ratio"] + 0.2)
+    np.testing.assert_allclose(out["peak_ratio"], np.log(2.0), atol=0.01)
+    np.testing.assert_allclose(out["peak_ratio_fast"], np.log(2.0), atol=0.01)
+    assert np.all(out["level_ratio"] < np.log(2.0) - 0.2)
+
+
+def test_wear_index_is_the_largest_ratio_per_unit_of_wear():
+    from agents.features import wear_index
+
+    ratios = np.array([[0.09, 0.02, 0.5, 0.8], [0.18, 0.0, 0.0, 0.4]])
+    fast = ratios + 0.1
+    index = wear_index(ratios, fast, (0.2, 0.1, 0.0, 1.6))  # the third joint is left out
+    np.testing.assert_allclose(index[:, 0], [0.5, 0.9])
+    np.testing.assert_allclose(index[:, 1], [max(0.19 / 0.2, 0.12 / 0.1, 0.9 / 1.6), 1.4])
+    np.testing.assert_allclose(wear_index(ratios, fast, (0.0,) * 4), 0.0)
+
+
+def test_peak_sensitivity_is_fitted_robustly_per_joint():
+    from agents.pretrain import fit_peak_sensitivity
+
+    rng = np.random.default_rng(0)
+    wear = rng.uniform(0.0, 1.0, (400, 4))
+    wear[:, 2] = 0.1  # never worn in the runs: left out
+    slopes = np.array([0.17, 0.13, 0.2, 1.7])
+    ratio = slopes * wear + rng.normal(0.0, 0.005, wear.shape)
+    ratio[::10, 1] += 1.0  # obstructed periods
+    ratio[:30] = 0.0  # references still forming
+    fitted = fit_peak_sensitivity(ratio, wear)
+    np.testing.assert_allclose(fitted, [0.17, 0.13, 0.0, 1.7], rtol=0.08)
+    with pytest.raises(ValueError, match="one shape"):
+        fit_peak_sensitivity(ratio[:, :3], wear)
+
+
+def test_peak_reference_leaves_out_an_obstructed_period(make_env):
+    """A period ten times as loud among the reference periods (a brief obstruction) does not
+    move the peak reference: a robot as after maintenance reads 0."""
+    features = PolicyFeatures(make_env(), FeatureConfig(reference_steps=5))
+    speed, running = np.array([1.0], np.float32), np.array([0.0], np.float32)
+    features.reset_state()
+    for k in range(12):
+        currents = _move_and_dwell(10.0 if k == 2 else 1.0, 0.5)
+        out = features.observation({"currents": currents, "speed": speed, "maintenance": running})
+    np.testing.assert_allclose(out["peak_ratio"], 0.0, atol=1e-6)
+
+
 def test_policy_features_are_in_their_space(make_env, classifier_file):
     from gymnasium.utils.env_checker import check_env
 
-    env = observation_wrappers(make_env(randomize=True), {"classifier": classifier_file})[-1]
+    features = FeatureConfig(peak_sensitivity=(0.2, 0.15, 0.0, 1.7))
+    env = observation_wrappers(
+        make_env(randomize=True), {"classifier": classifier_file}, features
+    )[-1]
     assert isinstance(env, PolicyFeatures)
     assert {
         "level",
         "level_ratio",
         "level_ratio_fast",
+        "peak_ratio",
+        "peak_ratio_fast",
+        "wear_index",
         "operating",
         "state_probs",
         "state_probs_ema",
@@ -227,9 +320,16 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
         wear=WearConfig(life_work_j=(2600.0, 90.0, 240.0, 3.0), onset_fraction=(0.0, 0.0))
     )  # a tenth of the default lives: several wear cycles in 30 periods
     env = {"faults": fast_wear, "maintenance": MaintenanceConfig(downtime_s=2.0)}
-    cfg = tiny_config(total_timesteps=128, pretrain=pre, env=env)
+    cfg = tiny_config(total_timesteps=128, pretrain=pre, env=env, eval_freq=128, eval_episodes=1)
     outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
     assert outcome.pretrained == tmp_path / "pretrained.zip"
+    assert [h["timesteps"] for h in outcome.validation] == [0, 128]  # the warm start competes
+    fitted = read_agent_meta(outcome.pretrained)["features"]["peak_sensitivity"]
+    assert len(fitted) == 4 and min(fitted) >= 0.0  # calibrated on the teacher's runs (too
+    # short here for a joint to be worn for 10 periods: test_peak_sensitivity_is_fitted...)
+    assert json.loads((tmp_path / "config.json").read_text())["config"]["features"][
+        "peak_sensitivity"
+    ] == fitted
     report = json.loads((tmp_path / "pretrain.json").read_text())
     assert report["seeds"] == [2_000_500, 2_000_501]
     assert 0.0 < report["maintain_share"] < 1.0
