@@ -22,7 +22,8 @@ the observation alone (never from ``info``):
   period also weighs the dwells and the payload's holding or inertial share, which differ
   from robot to robot. At a wear of 0.9 the wrist's log-ratio of the RMS lies between 0.35
   and 1.7 over robots of the class, that of its 95th percentile between 1.3 and 1.7, and the
-  vertical axis's spread halves likewise;
+  spread over robots falls to a third on the vertical axis too
+  (``benchmarks/wear_signatures.py``);
 * ``wear_index`` (2,), with ``peak_sensitivity`` set (the warm start fits it on its teacher's
   runs, :func:`agents.pretrain.fit_peak_sensitivity`): the largest over the joints of each
   peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear

@@ -1,0 +1,87 @@
+"""How each joint's wear shows in its currents, robot to robot: the RMS against the peak.
+
+For randomised robots of the class (``randomize=True``), runs each joint at a fixed wear (the
+wear process frozen, no obstructions or sensor faults) and prints, per joint, the log-ratio of
+two statistics of its EMI-filtered currents over the same robot's with new parts, pooled over
+``--periods`` periods at nominal speed: the RMS (what the RMS-threshold baseline and
+``level_ratio`` read) and the ``--quantile`` of the absolute current (``peak_ratio``). A
+statistic whose ratio spreads less over robots at the same wear tells wear apart better.
+
+    python benchmarks/wear_signatures.py [--robots 12] [--periods 10] [--quantile 0.95]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+JOINTS = ("J1", "J2", "J3", "J4")
+WEARS = (0.5, 0.9)
+
+
+def pooled_statistics(env, seed: int, wear: dict[str, float], periods: int, quantile: float):
+    """(RMS, quantile of |i|) per joint [A], pooled over ``periods`` periods after one."""
+    from agents.baselines import joint_samples
+
+    env.reset(seed=seed, options={"wear": wear} if wear else None)
+    env.step(0)  # the first period starts from rest
+    periods_seen = [joint_samples(env.step(0)[0]["currents"]) for _ in range(periods)]
+    samples = np.concatenate(periods_seen, axis=1)
+    return np.sqrt(np.mean(samples**2, axis=1)), np.quantile(np.abs(samples), quantile, axis=1)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, default=12)
+    parser.add_argument("--periods", type=int, default=10)
+    parser.add_argument("--quantile", type=float, default=0.95)
+    parser.add_argument("--first-seed", type=int, default=100)
+    args = parser.parse_args()
+    if args.robots < 2 or args.periods < 1 or not 0.5 <= args.quantile <= 1.0:
+        parser.error("--robots must be >= 2, --periods >= 1 and --quantile in [0.5, 1]")
+
+    import gymnasium as gym
+
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.wear import WearConfig
+
+    frozen = WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0)  # wear stays where it is set
+    env = gym.make("ScaraCurrent-v0", randomize=True, faults=FaultConfig(None, frozen, None))
+    ratios = {(k, w): np.zeros((args.robots, 4)) for k in ("rms", "peak") for w in WEARS}
+    try:
+        for r in range(args.robots):
+            seed = args.first_seed + r
+            new = pooled_statistics(env, seed, {}, args.periods, args.quantile)
+            for j, joint in enumerate(JOINTS):
+                for w in WEARS:
+                    worn = pooled_statistics(env, seed, {joint: w}, args.periods, args.quantile)
+                    for k, a, b in (("rms", worn[0], new[0]), ("peak", worn[1], new[1])):
+                        ratios[(k, w)][r, j] = np.log(a[j] / b[j])
+    finally:
+        env.close()
+    print(f"log-ratio to the same robot with new parts, {args.robots} randomised robots:")
+    print("statistic  wear   " + "  ".join(f"{j:>22}" for j in JOINTS))
+    for k in ("rms", "peak"):
+        for w in WEARS:
+            x = ratios[(k, w)]
+            cells = [
+                f"{m:5.2f} ± {s:4.2f} [{lo:5.2f},{hi:5.2f}]"
+                for m, s, lo, hi in zip(x.mean(0), x.std(0), x.min(0), x.max(0), strict=True)
+            ]
+            print(f"{k:9}  {w:4.1f}   " + "  ".join(f"{c:>22}" for c in cells))
+    spread = ratios[("peak", 0.9)].std(0) / ratios[("rms", 0.9)].std(0)
+    print(
+        "spread of the peak ratio over the RMS ratio's at wear 0.9: "
+        + ", ".join(f"{j} {s:.2f}" for j, s in zip(JOINTS, spread, strict=True))
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
