@@ -13,7 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from predictors.filters import anti_pulse_average
-from predictors.reference import ReferenceLevels
+from predictors.reference import ReferenceLevels, channel_levels
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL, ACTION_SLOW
 
 
@@ -37,8 +37,7 @@ def joint_samples(currents: np.ndarray, filter_n: int = 12) -> np.ndarray:
 
 def joint_rms_levels(currents: np.ndarray, filter_n: int = 12) -> np.ndarray:
     """Per-joint RMS [A] of one period's EMI-filtered currents (samples, channels)."""
-    joints = joint_samples(currents, filter_n)
-    return np.sqrt(np.mean(joints * joints, axis=1))
+    return channel_levels(joint_samples(currents, filter_n).T)
 
 
 def _in_maintenance(obs: dict[str, np.ndarray]) -> bool:

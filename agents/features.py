@@ -54,7 +54,13 @@ from gymnasium import spaces
 
 from agents.baselines import joint_samples
 from predictors.filters import validate_filter_n
-from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels, speed_key, usual_periods
+from predictors.reference import (
+    LEVEL_FLOOR_A,
+    ReferenceLevels,
+    channel_levels,
+    speed_key,
+    usual_periods,
+)
 
 N_JOINTS = 4
 
@@ -102,7 +108,6 @@ class FeatureConfig:
         if self.peak_sensitivity is not None:
             d["peak_sensitivity"] = list(self.peak_sensitivity)
         return d
-
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FeatureConfig:
@@ -181,7 +186,7 @@ class _PeakTracker:
                 zeros = np.zeros(magnitude.shape[0])
                 return zeros, zeros
             stacked = np.stack(first)  # (periods, joints, n)
-            keep = usual_periods(np.sqrt(np.mean(stacked * stacked, axis=2)))
+            keep = usual_periods(np.stack([channel_levels(period.T) for period in first]))
             self._reference[key] = LEVEL_FLOOR_A + np.array(
                 [np.quantile(stacked[keep[:, j], j], self.quantile) for j in range(keep.shape[1])]
             )
@@ -283,7 +288,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         speed = float(observation["speed"][0])
         downtime = float(observation["maintenance"][0])
         samples = joint_samples(observation["currents"], self.config.filter_n)
-        level = np.sqrt(np.mean(samples * samples, axis=1))
+        level = channel_levels(samples.T)
         if downtime > 0.0:  # a maintenance stop: the robot's condition starts afresh
             self._since_maintenance()
             self._probs_ema = None
