@@ -44,8 +44,8 @@ class PretrainConfig:
     above it; counts are episodes and epochs; ``learning_rate`` per step)."""
 
     teacher: str = "none"
-    threshold: float = 0.85
-    overshoot: tuple[float, float] = (0.0, 0.2)
+    threshold: float = 0.6
+    overshoot: tuple[float, float] = (0.25, 0.45)
     episodes: int = 12
     epochs: int = 40
     batch_size: int = 256
