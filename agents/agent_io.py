@@ -295,46 +295,10 @@ def estimators_from_bytes(estimator_bytes: dict[str, bytes]) -> dict[str, Any]:
     return out
 
 
-#: Largest magnitude of a maintain offset (a logit or Q-value shift); beyond it the policy
-#: would always or never maintain.
-MAX_MAINTAIN_OFFSET = 20.0
-
-
-def _action_output_layer(model: Any) -> Any:
-    """The linear layer whose outputs rank the actions: PPO's ``action_net`` (logits) or the
-    last layer of DQN's Q-network."""
-    policy = model.policy
-    if hasattr(policy, "action_net"):
-        return policy.action_net
-    layers = [m for m in policy.q_net.q_net if hasattr(m, "bias")]
-    return layers[-1]
-
-
-def shift_maintain_preference(model: Any, offset: float) -> None:
-    """Add ``offset`` to the model's preference for flagging maintenance (PPO: its logit;
-    DQN: its Q-value), in place: a positive offset maintains earlier, as a lower threshold
-    would. The evaluation searches it on the tuning episodes, like the baselines' thresholds."""
-    import torch
-
-    from scara_gym.envs.maintenance import ACTION_MAINTAIN
-
-    if isinstance(offset, bool) or not isinstance(offset, (int, float)):
-        raise ValueError(f"maintain_offset must be a number, got {offset!r}")
-    if not -MAX_MAINTAIN_OFFSET <= float(offset) <= MAX_MAINTAIN_OFFSET:
-        raise ValueError(
-            f"maintain_offset must lie in [-{MAX_MAINTAIN_OFFSET:g}, {MAX_MAINTAIN_OFFSET:g}], "
-            f"got {offset}"
-        )
-    with torch.no_grad():
-        _action_output_layer(model).bias[ACTION_MAINTAIN] += float(offset)
-
-
 class AgentPolicy:
     """A trained model as a :class:`agents.baselines.Policy`: it turns each raw observation
     into the policy's features (estimator, then :class:`agents.features.PolicyFeatures`) and
-    acts deterministically. It never reads ``info``. ``maintain_offset`` shifts the model's
-    preference for maintaining (:func:`shift_maintain_preference`; the model is changed in
-    place)."""
+    acts deterministically. It never reads ``info``."""
 
     def __init__(
         self,
@@ -343,15 +307,11 @@ class AgentPolicy:
         estimators: dict[str, Any] | None,
         features: Any,
         name: str = "agent",
-        maintain_offset: float = 0.0,
     ) -> None:
         from agents.features import ObservationPipeline, observation_wrappers
 
         self.model = model
         self.name = name
-        self.maintain_offset = float(maintain_offset)
-        if maintain_offset:
-            shift_maintain_preference(model, maintain_offset)
         self.estimators = dict(estimators or {})
         self.pipeline = ObservationPipeline(observation_wrappers(env, estimators, features))
         expected = model.observation_space
@@ -368,15 +328,9 @@ class AgentPolicy:
         return predict_action(self.model, self.pipeline(obs))
 
 
-def load_policy(
-    path: str | os.PathLike,
-    env: gym.Env,
-    name: str | None = None,
-    maintain_offset: float = 0.0,
-) -> AgentPolicy:
+def load_policy(path: str | os.PathLike, env: gym.Env, name: str | None = None) -> AgentPolicy:
     """Load an agent file as a policy acting in ``env`` (a ScaraCurrent-v0 environment that is
-    not wrapped by the agent's observation stack), its preference for maintaining shifted by
-    ``maintain_offset``; no pickled code is executed."""
+    not wrapped by the agent's observation stack); no pickled code is executed."""
     from agents.features import FeatureConfig, observation_wrappers
 
     cache: dict[str, Any] = {}
@@ -390,14 +344,7 @@ def load_policy(
 
     agent = load_agent(path, space_for)
     label = name or str(agent.meta.get("name") or Path(path).stem)
-    return AgentPolicy(
-        agent.model,
-        env,
-        cache["estimators"],
-        cache["features"],
-        name=label,
-        maintain_offset=maintain_offset,
-    )
+    return AgentPolicy(agent.model, env, cache["estimators"], cache["features"], name=label)
 
 
 __all__ = [
@@ -408,12 +355,10 @@ __all__ = [
     "FORMAT_VERSION",
     "META_MEMBER",
     "LoadedAgent",
-    "MAX_MAINTAIN_OFFSET",
     "estimators_from_bytes",
     "load_agent",
     "load_policy",
     "predict_action",
     "read_agent_meta",
     "save_agent",
-    "shift_maintain_preference",
 ]

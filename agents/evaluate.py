@@ -9,9 +9,7 @@ Policies (each a :class:`PolicySpec`, rebuilt inside worker processes):
 * ``estimator_threshold``: :class:`EstimatorThreshold`, the estimator without RL, threshold
   searched;
 * ``oracle``: :class:`agents.baselines.Oracle` (true wear from ``info``), threshold searched;
-* trained agents (``ppo_estimator``, ``ppo_currents``...): agent files, each with its
-  maintain offset searched (:func:`agents.agent_io.shift_maintain_preference`: a shift of
-  its preference for maintaining, the agent's counterpart of a threshold).
+* trained agents (``ppo_estimator``, ``ppo_currents``...): agent files.
 
 The seeds come from disjoint blocks (:mod:`agents.seeds`): tuning from ``TUNING``, the report
 from ``HELD_OUT``, which nothing else uses. ``evaluation.json`` holds per policy the mean
@@ -37,20 +35,17 @@ import gymnasium as gym
 import numpy as np
 
 from agents import seeds as seed_blocks
-from agents.agent_io import MAX_MAINTAIN_OFFSET
 from agents.evaluation import EpisodeStats, evaluate
 from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
 from predictors.datasets.atomic import atomic_write
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 
-#: Policies whose parameter is searched, and their default candidate grids (``agent``: the
-#: maintain offset, a logit or Q-value shift).
+#: Policies whose parameter is searched, and their default candidate grids.
 DEFAULT_GRIDS: dict[str, tuple[float, ...]] = {
     "fixed_interval": (40, 60, 80, 100, 130, 160, 200),
     "rms_threshold": (1.5, 2.0, 3.0, 4.0, 6.0),
     "estimator_threshold": (0.2, 0.35, 0.5, 0.65, 0.8),
     "oracle": (0.6, 0.7, 0.8, 0.9, 0.95),
-    "agent": (0.0, 1.5, 3.0),
 }
 #: Policies that are not RL agents and read no ground truth: "the best baseline" is among them.
 BASELINES = (
@@ -120,9 +115,8 @@ KINDS = (
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """What to build: ``kind`` (one of :data:`KINDS`), its ``value`` (interval [periods],
-    threshold, or an agent's maintain offset, 0 if None), and a file (``path``: the classifier
-    or the agent)."""
+    """What to build: ``kind`` (one of :data:`KINDS`), its ``value`` (interval [periods] or
+    threshold), and a file (``path``: the classifier or the agent)."""
 
     name: str
     kind: str
@@ -134,7 +128,7 @@ class PolicySpec:
             raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
         if self.kind in ("estimator_threshold", "agent") and not self.path:
             raise ValueError(f"policy {self.name!r} of kind {self.kind!r} needs a file (path)")
-        if self.kind in DEFAULT_GRIDS and self.kind != "agent" and self.value is None:
+        if self.kind in DEFAULT_GRIDS and self.value is None:
             raise ValueError(f"policy {self.name!r} of kind {self.kind!r} needs a value")
 
     def with_value(self, value: float) -> PolicySpec:
@@ -177,7 +171,7 @@ def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
         return EstimatorThreshold(float(spec.value), _CACHE[key], env, name=spec.name)
     from agents.agent_io import load_policy
 
-    return load_policy(spec.path, env, name=spec.name, maintain_offset=spec.value or 0.0)
+    return load_policy(spec.path, env, name=spec.name)
 
 
 def _worker_init() -> None:
@@ -317,12 +311,6 @@ class EvaluationSettings:
                 raise ValueError(f"grids keys must be among {sorted(DEFAULT_GRIDS)}, got {kind!r}")
             if not grid:
                 raise ValueError(f"the {kind} grid must hold at least one candidate")
-        bad = [v for v in self.grids.get("agent", ()) if not abs(v) <= MAX_MAINTAIN_OFFSET]
-        if bad:
-            raise ValueError(
-                f"the agent grid (maintain offsets) must lie in [-{MAX_MAINTAIN_OFFSET:g}, "
-                f"{MAX_MAINTAIN_OFFSET:g}], got {bad}"
-            )
 
 
 def evaluate_all(
@@ -361,13 +349,7 @@ def evaluate_all(
             PolicySpec("estimator_threshold", "estimator_threshold", 0.5, str(classifier))
         )
     tuned_specs.append(PolicySpec("oracle", "oracle", 0.9))
-    tuned_specs += [PolicySpec(name, "agent", 0.0, path) for name, path in agents.items()]
-    grids = {
-        spec.name: tuple(s.grids.get(spec.kind, DEFAULT_GRIDS[spec.kind])) for spec in tuned_specs
-    }
-    chosen: dict[str, float] = {name: grid[0] for name, grid in grids.items() if len(grid) == 1}
-    searched = [spec for spec in tuned_specs if spec.name not in chosen]
-    candidates = [spec.with_value(v) for spec in searched for v in grids[spec.name]]
+    candidates = [spec.with_value(v) for spec in tuned_specs for v in s.grids[spec.kind]]
     tuning_stats = run_specs(
         candidates,
         tuning,
@@ -375,9 +357,10 @@ def evaluate_all(
         s.max_episode_steps,
         workers=s.workers,
         progress=progress,
-        desc="tuning parameters",
+        desc="tuning baselines",
     )
     search: dict[str, list[dict[str, float]]] = {}
+    chosen: dict[str, float] = {}
     for spec, stats in zip(candidates, tuning_stats, strict=True):
         search.setdefault(spec.name, []).append(
             {"value": spec.value, "mean_return": summarise(stats)["mean_return"]}
@@ -390,6 +373,7 @@ def evaluate_all(
         PolicySpec("always_slow", "always_slow"),
     ]
     specs += [spec.with_value(chosen[spec.name]) for spec in tuned_specs]
+    specs += [PolicySpec(name, "agent", path=path) for name, path in agents.items()]
     held_stats = run_specs(
         specs,
         held_out,
@@ -443,8 +427,6 @@ def _parameter_text(name: str, entry: dict[str, Any]) -> str:
         return ""
     if entry.get("kind") == "fixed_interval":
         return f"every {int(v)} steps"
-    if entry.get("kind") == "agent":
-        return f"maintain offset {v:+g}"
     return f"threshold {v:g}"
 
 

@@ -29,8 +29,8 @@ class PipelinePreset:
     training (``ppo`` overrides the ``[ppo]`` table of the config); ``pretrain_episodes``: the
     teacher-labelled episodes of the warm start (when the config has one); ``ablation`` also
     trains the agent without the estimator; ``eval_*``: held-out and tuning episodes;
-    ``grids``: candidate parameters of the tuned policies (baselines, oracle, the agents'
-    maintain offsets); ``record_steps``: length of the recorded episode.
+    ``grids``: candidate parameters of the tuned baselines; ``record_steps``: length of the
+    recorded episode.
     """
 
     name: str
@@ -77,7 +77,6 @@ PRESETS: dict[str, PipelinePreset] = {
             "rms_threshold": (2.0, 4.0),
             "estimator_threshold": (0.35, 0.6),
             "oracle": (0.8, 0.9),
-            "agent": (0.0, 2.0),
         },
         pretrain_episodes=6,
         eval_freq=6_144,
@@ -158,16 +157,9 @@ class Stages:
 
 
 def _record_episode(
-    agent_path: Path,
-    maintain_offset: float,
-    classifier_path: Path,
-    out: Path,
-    steps: int,
-    seed: int,
-    console: Any,
+    agent_path: Path, classifier_path: Path, out: Path, steps: int, seed: int, console: Any
 ) -> Path | None:
-    """One held-out episode of the agent (with its tuned maintain offset) as a Rerun
-    recording, if the recorder is available."""
+    """One held-out episode of the agent as a Rerun recording, if the recorder is available."""
     try:
         from predictors.filters import anti_pulse_average
         from scara_gym.recording import RerunRecorder
@@ -183,9 +175,7 @@ def _record_episode(
 
     env = gym.make("ScaraCurrent-v0", randomize=True, max_episode_steps=steps)
     try:
-        policy = load_policy(
-            agent_path, env, name="ppo_estimator", maintain_offset=maintain_offset
-        )
+        policy = load_policy(agent_path, env, name="ppo_estimator")
         # The estimator inside the recorder puts its probabilities into the recording too.
         shown = EstimatorObservation(env, classifier_path)
         recorder = RerunRecorder(
@@ -353,7 +343,6 @@ def run_pipeline(
             "record one held-out episode for Rerun",
             lambda: _record_episode(
                 Path(agents[f"{cfg.algorithm}_estimator"]),
-                float(result["tuning"]["chosen"].get(f"{cfg.algorithm}_estimator", 0.0)),
                 Path(classifier),
                 out / "recording" / "episode.rrd",
                 p.record_steps,

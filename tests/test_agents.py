@@ -19,13 +19,7 @@ import pytest
 
 from agents.agent_io import META_MEMBER, load_policy, read_agent_meta
 from agents.cli import main as cli_main
-from agents.evaluate import (
-    EvaluationSettings,
-    PolicySpec,
-    evaluate_all,
-    markdown_table,
-    run_specs,
-)
+from agents.evaluate import EvaluationSettings, PolicySpec, evaluate_all, run_specs
 from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
 from agents.pretrain import PretrainConfig
 from agents.training import AgentConfig, load_config, train_agent
@@ -369,11 +363,6 @@ def test_dqn_trains_and_loads(tmp_path, make_env):
     obs, info = env.reset(seed=0)
     policy.reset()
     assert policy.act(obs, info) in (0, 1, 2)
-    for offset, action in ((20.0, 2), (-20.0, None)):  # the Q-value of maintaining shifts
-        shifted = load_policy(outcome.final, env, maintain_offset=offset)
-        shifted.reset()
-        got = shifted.act(obs, info)
-        assert got == action if action is not None else got != 2
 
 
 # --------------------------------------------------------------------------------------
@@ -400,31 +389,6 @@ def test_loaded_agent_acts_like_the_trained_model(trained, make_env):
         assert action == int(expected)
         obs, _, _, _, info = env.step(action)
         wobs, *_ = wrapped.step(action)
-
-
-def test_maintain_offset_shifts_only_the_maintain_logit(trained, make_env):
-    import torch
-
-    from agents.agent_io import MAX_MAINTAIN_OFFSET
-
-    env = make_env(randomize=True, max_episode_steps=SHORT)
-    plain, shifted = load_policy(trained.final, env), load_policy(trained.final, env, None, 1.5)
-    assert shifted.maintain_offset == 1.5
-    obs, info = env.reset(seed=4)
-    plain.reset()
-    feats = plain.pipeline(obs)
-    batch = {k: torch.as_tensor(v)[None] for k, v in feats.items()}
-    with torch.no_grad():
-        a = plain.model.policy.get_distribution(batch).distribution.logits[0].numpy()
-        b = shifted.model.policy.get_distribution(batch).distribution.logits[0].numpy()
-    # Categorical logits are normalised: compare the differences to the maintain logit.
-    np.testing.assert_allclose((b[2] - b[:2]) - (a[2] - a[:2]), 1.5, atol=1e-5)
-    always = load_policy(trained.final, env, maintain_offset=MAX_MAINTAIN_OFFSET)
-    always.reset()
-    assert always.act(obs, info) == 2
-    for bad in (MAX_MAINTAIN_OFFSET + 1, float("nan"), "1"):
-        with pytest.raises(ValueError, match=r"maintain_offset must"):
-            load_policy(trained.final, env, maintain_offset=bad)
 
 
 def _rewrite_member(src: Path, dst: Path, name: str, data: bytes) -> None:
@@ -558,7 +522,6 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         "rms_threshold": (3.0,),
         "estimator_threshold": (0.5,),
         "oracle": (0.9,),
-        "agent": (0.0, 1.0),
     }
     settings = EvaluationSettings(
         episodes=2, tuning_episodes=1, workers=1, max_episode_steps=SHORT, grids=grids
@@ -601,13 +564,6 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         assert [e["seed"] for e in entry["episodes_detail"]] == held
     assert saved["tuning"]["chosen"]["fixed_interval"] in (10, 20)
     assert [r["value"] for r in saved["tuning"]["search"]["fixed_interval"]] == [10, 20]
-    assert "oracle" not in saved["tuning"]["search"]  # one candidate: nothing to search
-    assert saved["tuning"]["chosen"]["oracle"] == 0.9
-    # The agent's maintain offset is searched on the tuning seeds like the thresholds.
-    assert [r["value"] for r in saved["tuning"]["search"]["ppo_estimator"]] == [0.0, 1.0]
-    offset = saved["tuning"]["chosen"]["ppo_estimator"]
-    assert saved["policies"]["ppo_estimator"]["parameter"] == offset in (0.0, 1.0)
-    assert f"maintain offset {offset:+g}" in markdown_table(saved)
     assert saved["best_baseline"] in (
         "run_to_failure",
         "always_slow",
@@ -632,8 +588,6 @@ def test_evaluation_bad_input(tmp_path):
         EvaluationSettings(episodes=1)
     with pytest.raises(ValueError, match="grids keys"):
         EvaluationSettings(grids={"nope": (1,)})
-    with pytest.raises(ValueError, match=r"agent grid \(maintain offsets\) must lie in"):
-        EvaluationSettings(grids={"agent": (0.0, 25.0)})
     with pytest.raises(ValueError, match="needs a value"):
         PolicySpec("o", "oracle")
     with pytest.raises(ValueError, match="kind must be one of"):
