@@ -27,12 +27,13 @@ WEARS = (0.5, 0.9)
 def pooled_statistics(env, seed: int, wear: dict[str, float], periods: int, quantile: float):
     """(RMS, quantile of |i|) per joint [A], pooled over ``periods`` periods after one."""
     from agents.baselines import joint_samples
+    from predictors.reference import channel_levels
 
     env.reset(seed=seed, options={"wear": wear} if wear else None)
     env.step(0)  # the first period starts from rest
     periods_seen = [joint_samples(env.step(0)[0]["currents"]) for _ in range(periods)]
     samples = np.concatenate(periods_seen, axis=1)
-    return np.sqrt(np.mean(samples**2, axis=1)), np.quantile(np.abs(samples), quantile, axis=1)
+    return channel_levels(samples.T), np.quantile(np.abs(samples), quantile, axis=1)
 
 
 def main() -> int:
