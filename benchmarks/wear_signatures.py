@@ -7,6 +7,11 @@ two statistics of its EMI-filtered currents over the same robot's with new parts
 ``level_ratio`` read) and the ``--quantile`` of the absolute current (``peak_ratio``). A
 statistic whose ratio spreads less over robots at the same wear tells wear apart better.
 
+The last rows repeat the peak for the same robots with the worn joint demagnetised (as
+``WearConfig.demag_probability`` draws it for some joints: Psi_f falls with the wear), which
+raises every current of the joint by the same factor: a self-calibrated ratio cannot tell that
+from a higher wear.
+
     python benchmarks/wear_signatures.py [--robots 12] [--periods 10] [--quantile 0.95]
 """
 
@@ -52,9 +57,14 @@ def main() -> int:
     from scara_gym.faults.config import FaultConfig
     from scara_gym.faults.wear import WearConfig
 
-    frozen = WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0)  # wear stays where it is set
-    env = gym.make("ScaraCurrent-v0", randomize=True, faults=FaultConfig(None, frozen, None))
-    ratios = {(k, w): np.zeros((args.robots, 4)) for k in ("rms", "peak") for w in WEARS}
+    def frozen_env(demag_probability: float) -> gym.Env:
+        frozen = WearConfig(rate=(1e-9, 1e-9), demag_probability=demag_probability)
+        faults = FaultConfig(None, frozen, None)  # wear stays where it is set
+        return gym.make("ScaraCurrent-v0", randomize=True, faults=faults)
+
+    env, demag_env = frozen_env(0.0), frozen_env(1.0)
+    kinds = ("rms", "peak", "peak, demag")
+    ratios = {(k, w): np.zeros((args.robots, 4)) for k in kinds for w in WEARS}
     try:
         for r in range(args.robots):
             seed = args.first_seed + r
@@ -62,24 +72,34 @@ def main() -> int:
             for j, joint in enumerate(JOINTS):
                 for w in WEARS:
                     worn = pooled_statistics(env, seed, {joint: w}, args.periods, args.quantile)
-                    for k, a, b in (("rms", worn[0], new[0]), ("peak", worn[1], new[1])):
+                    demag = pooled_statistics(
+                        demag_env, seed, {joint: w}, args.periods, args.quantile
+                    )
+                    pairs = ((worn[0], new[0]), (worn[1], new[1]), (demag[1], new[1]))
+                    for k, (a, b) in zip(kinds, pairs, strict=True):
                         ratios[(k, w)][r, j] = np.log(a[j] / b[j])
     finally:
         env.close()
+        demag_env.close()
     print(f"log-ratio to the same robot with new parts, {args.robots} randomised robots:")
-    print("statistic  wear   " + "  ".join(f"{j:>22}" for j in JOINTS))
-    for k in ("rms", "peak"):
+    print("statistic    wear   " + "  ".join(f"{j:>22}" for j in JOINTS))
+    for k in kinds:
         for w in WEARS:
             x = ratios[(k, w)]
             cells = [
                 f"{m:5.2f} ± {s:4.2f} [{lo:5.2f},{hi:5.2f}]"
                 for m, s, lo, hi in zip(x.mean(0), x.std(0), x.min(0), x.max(0), strict=True)
             ]
-            print(f"{k:9}  {w:4.1f}   " + "  ".join(f"{c:>22}" for c in cells))
+            print(f"{k:11}  {w:4.1f}   " + "  ".join(f"{c:>22}" for c in cells))
     spread = ratios[("peak", 0.9)].std(0) / ratios[("rms", 0.9)].std(0)
     print(
         "spread of the peak ratio over the RMS ratio's at wear 0.9: "
         + ", ".join(f"{j} {s:.2f}" for j, s in zip(JOINTS, spread, strict=True))
+    )
+    reads = ratios[("peak, demag", 0.9)].mean(0) / ratios[("peak", 0.9)].mean(0)
+    print(
+        "peak ratio of a demagnetised joint over a sound one's at wear 0.9: "
+        + ", ".join(f"{j} {x:.2f}" for j, x in zip(JOINTS, reads, strict=True))
     )
     return 0
 
