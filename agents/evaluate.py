@@ -242,17 +242,25 @@ def run_specs(
 # --------------------------------------------------------------------------------------
 # Statistics
 # --------------------------------------------------------------------------------------
-def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
-    """Mean return with a 95 % Student-t confidence interval, and the episode averages."""
+def _mean_ci95(values: np.ndarray) -> tuple[float, float, float]:
+    """Mean, standard deviation and the half-width of a 95 % Student-t interval (inf for one
+    value)."""
     from scipy import stats as st
 
+    n = values.size
+    mean = float(values.mean())
+    sd = float(values.std(ddof=1)) if n > 1 else 0.0
+    half = float(st.t.ppf(0.975, n - 1) * sd / math.sqrt(n)) if n > 1 else math.inf
+    return mean, sd, half
+
+
+def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
+    """Mean return with a 95 % Student-t confidence interval, and the episode averages."""
     returns = np.array([s.episode_return for s in stats], dtype=np.float64)
     n = returns.size
     if n == 0:
         raise ValueError("summarise needs at least one episode")
-    mean = float(returns.mean())
-    sd = float(returns.std(ddof=1)) if n > 1 else 0.0
-    half = float(st.t.ppf(0.975, n - 1) * sd / math.sqrt(n)) if n > 1 else math.inf
+    mean, sd, half = _mean_ci95(returns)
     return {
         "episodes": n,
         "mean_return": mean,
@@ -280,6 +288,23 @@ def gap_closed(results: dict[str, dict[str, Any]], agent: str = "ppo_estimator")
     span = results["oracle"]["mean_return"] - base
     value = (results[agent]["mean_return"] - base) / span if span > 0 else None
     return {"gap_closed": value, "best_baseline": best, "agent": agent}
+
+
+def paired_difference(result: dict[str, Any], first: str, second: str) -> dict[str, Any] | None:
+    """Mean return of ``first`` minus ``second`` over the seeds both played (every policy plays
+    the same held-out seeds, so the robot-to-robot spread cancels), with its 95 % interval;
+    None if either policy or its episodes are missing from ``result`` (an evaluation)."""
+    policies = result.get("policies", {})
+    rows = [policies.get(name, {}).get("episodes_detail") for name in (first, second)]
+    if not all(rows):
+        return None
+    a, b = ({r["seed"]: r["episode_return"] for r in row} for row in rows)
+    seeds = sorted(set(a) & set(b))
+    if not seeds:
+        return None
+    mean, _, half = _mean_ci95(np.array([a[s] - b[s] for s in seeds], dtype=np.float64))
+    ci = [mean - half, mean + half] if math.isfinite(half) else None
+    return {"difference": mean, "ci95": ci, "episodes": len(seeds)}
 
 
 # --------------------------------------------------------------------------------------
@@ -560,6 +585,7 @@ __all__ = [
     "gap_closed",
     "load_evaluation",
     "markdown_table",
+    "paired_difference",
     "plot_evaluation",
     "print_evaluation",
     "run_specs",

@@ -31,7 +31,7 @@ def main() -> int:
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
 
-    from agents.evaluate import load_evaluation, markdown_table
+    from agents.evaluate import load_evaluation, markdown_table, paired_difference
     from agents.pipeline import run_pipeline
 
     summary = run_pipeline(
@@ -40,10 +40,14 @@ def main() -> int:
     result = load_evaluation(summary["paths"]["evaluation"])
     print()
     print(markdown_table(result))
-    returns = summary["mean_returns"]
-    if "ppo_estimator" in returns and "ppo_currents" in returns:
-        delta = returns["ppo_estimator"] - returns["ppo_currents"]
-        print(f"\nPPO + estimator - PPO on currents alone: {delta:+.1f} mean return")
+    delta = paired_difference(result, "ppo_estimator", "ppo_currents")
+    if delta is not None:
+        ci = delta["ci95"]
+        ci_text = f" [{ci[0]:+.1f}, {ci[1]:+.1f}]" if ci else ""
+        print(
+            f"\nPPO + estimator - PPO on currents alone: {delta['difference']:+.1f}{ci_text} "
+            f"mean return (95 % CI, paired over {delta['episodes']} seeds)"
+        )
     print(f"best non-oracle baseline: {result.get('best_baseline')}")
     gap = result.get("gap_closed")
     print(f"gap_closed: {gap:.3f}" if gap is not None else "gap_closed: nan")

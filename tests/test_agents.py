@@ -19,7 +19,13 @@ import pytest
 
 from agents.agent_io import META_MEMBER, load_policy, read_agent_meta
 from agents.cli import main as cli_main
-from agents.evaluate import EvaluationSettings, PolicySpec, evaluate_all, run_specs
+from agents.evaluate import (
+    EvaluationSettings,
+    PolicySpec,
+    evaluate_all,
+    paired_difference,
+    run_specs,
+)
 from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
 from agents.pretrain import PretrainConfig
 from agents.training import AgentConfig, load_config, train_agent
@@ -573,6 +579,25 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
     )
     assert "gap_closed" in saved
     assert (tmp_path / "evaluation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_paired_difference_pairs_episodes_by_seed():
+    def policy(returns):
+        return {"episodes_detail": [{"seed": s, "episode_return": r} for s, r in returns]}
+
+    # a robot-to-robot spread of 100 that both policies share, and a steady lead of 3
+    result = {
+        "policies": {
+            "a": policy([(1, 103.0), (2, 3.0), (3, 204.0)]),
+            "b": policy([(3, 200.0), (1, 100.0), (2, 0.0), (9, 50.0)]),
+        }
+    }
+    got = paired_difference(result, "a", "b")
+    assert got["episodes"] == 3
+    assert got["difference"] == pytest.approx(10.0 / 3.0)
+    lo, hi = got["ci95"]
+    assert lo < got["difference"] < hi and hi - lo < 5.0  # unpaired, the spread would swamp it
+    assert paired_difference(result, "a", "missing") is None
 
 
 def test_same_seeds_give_the_same_episodes_in_workers():
