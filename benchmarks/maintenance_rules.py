@@ -1,0 +1,301 @@
+"""Maintenance rules ranked on the same recorded run-to-failure cycles: what the features tell.
+
+Plays the first maintenance cycle of each seed to failure at nominal speed, in the agent's
+observation stack (:func:`agents.features.observation_wrappers`: an agent file's estimator and
+features with ``--agent``, else the features of ``ppo.toml``), and records per period the
+features, the true wear and which joints demagnetise. Nothing before a rule's first
+"maintain" depends on the rule, so that first maintain is exact on these records for every
+rule at once: rules are compared on the very same cycles, far more cheaply and with less noise
+than by playing episodes. An episode's return is then estimated by renewal: cycles drawn from
+the rule's (life, failed) pairs until the horizon, each earning the throughput per period of
+the records, each maintenance costing its downtime and cost, a failure its cost and the rest
+of the episode. That is an approximation (cycles after a maintenance start afresh, a policy's
+later cycles are drawn from its first ones): compare rules with it, and quote
+``benchmarks/maintenance_agent.py`` for the returns of played episodes.
+
+Rules, each threshold searched on the fit cycles (training seed block; the best mean return
+with its two neighbours, so that a threshold at the edge of a failure is not chosen by luck)
+and reported on the check cycles (tuning seed block):
+
+* ``oracle``: the largest true wear reaches the threshold (as :class:`agents.baselines.Oracle`);
+* ``wear_index``: the features' wear index (slow) reaches it: each joint's peak ratio over its
+  sensitivity, the largest over the joints (sensitivities fitted on the fit cycles as the warm
+  start fits them, :func:`agents.pretrain.fit_peak_sensitivity`, unless the agent has its own);
+* ``wear_index, demag known``: the same with separate sensitivities for demagnetised and sound
+  joints, read with each joint's true state: what a demagnetisation-aware index could reach;
+* with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
+  ``--offsets`` value (0: as it acts); where it would slow down, the records run on at
+  nominal speed.
+
+The last lines give the returns of the wear index and of the agent (at the first offset, 0 by
+default) over the oracle's: ``wear_index_over_oracle: X``, ``agent_over_oracle: Y``.
+
+    python benchmarks/maintenance_rules.py [--cycles 60] [--agent runs/demo/agents/ppo_estimator/best.zip]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+#: Thresholds searched for the wear-based rules (largest joint wear or wear index).
+THRESHOLDS = tuple(np.round(np.arange(0.30, 1.301, 0.025), 3))
+#: Monte Carlo episodes of the renewal estimate.
+RENEWAL_EPISODES = 4000
+#: Where the fit cycles start in the training seed block and the check cycles in the tuning
+#: block: after what the warm start and the baselines' search use.
+FIT_START, CHECK_START = 900, 300
+
+
+@dataclass
+class Records:
+    """Per period of the recorded cycles: features (key -> (periods, n)), true wear (periods,
+    4), demagnetising joints (periods, 4) and the cycle each period belongs to; per cycle its
+    length [periods] and whether it ended in a failure (else it reached the horizon)."""
+
+    features: dict[str, np.ndarray]
+    wear: np.ndarray
+    demag: np.ndarray
+    cycle: np.ndarray
+    length: np.ndarray
+    failed: np.ndarray
+    throughput_per_period: float
+
+
+def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
+    """Each seed's first cycle, run to failure at nominal speed in ``env`` (the top of an
+    observation stack), its true wear read from ``info``."""
+    from tqdm.auto import tqdm
+
+    from scara_gym.envs.maintenance import ACTION_NOMINAL
+
+    rows: dict[str, list[np.ndarray]] = {}
+    wear, demag, cycle, length, failed = [], [], [], [], []
+    throughput, periods = 0.0, 0
+    for i, seed in enumerate(tqdm(seeds, desc=label, unit="cycle", disable=not progress)):
+        obs, info = env.reset(seed=int(seed))
+        flags = env.unwrapped.wear.demag.astype(np.float32)
+        n = 0
+        while True:
+            for key, value in obs.items():
+                rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
+            wear.append(np.asarray(info["health"], dtype=np.float32))
+            demag.append(flags)
+            cycle.append(i)
+            obs, _, terminated, truncated, info = env.step(ACTION_NOMINAL)
+            throughput += float(info["reward_terms"]["throughput"])
+            n += 1
+            if terminated or truncated:
+                break
+        periods += n
+        length.append(n)
+        failed.append(bool(terminated))
+    return Records(
+        features={k: np.stack(v) for k, v in rows.items()},
+        wear=np.stack(wear),
+        demag=np.stack(demag),
+        cycle=np.asarray(cycle),
+        length=np.asarray(length),
+        failed=np.asarray(failed),
+        throughput_per_period=throughput / max(periods, 1),
+    )
+
+
+def first_maintain(records: Records, fire: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per cycle, (life [periods], failed) of a rule that maintains at its first ``fire``."""
+    n = len(records.length)
+    first = np.full(n, -1)
+    hits = np.flatnonzero(fire)
+    starts = np.searchsorted(records.cycle, np.arange(n))
+    # hits are in period order: the first of each cycle is its first fire
+    uniq, at = np.unique(records.cycle[hits], return_index=True)
+    first[uniq] = hits[at] - starts[uniq]
+    maintained = first >= 0
+    life = np.where(maintained, first, records.length)
+    return life, ~maintained & records.failed
+
+
+def renewal_return(
+    life: np.ndarray,
+    failed: np.ndarray,
+    records: Records,
+    horizon: int,
+    downtime_periods: int,
+    maintenance_cost: float,
+    failure_cost: float,
+    rng: np.random.Generator,
+) -> float:
+    """Mean episode return of a rule whose cycles are drawn from its (life, failed) pairs."""
+    total = 0.0
+    for _ in range(RENEWAL_EPISODES):
+        t, gain = 0, 0.0
+        while t < horizon:
+            i = rng.integers(len(life))
+            run = min(int(life[i]), horizon - t)
+            gain += records.throughput_per_period * run
+            t += run
+            if t >= horizon:
+                break
+            if failed[i]:
+                gain -= failure_cost
+                break
+            gain -= maintenance_cost
+            t += downtime_periods
+        total += gain
+    return total / RENEWAL_EPISODES
+
+
+def demag_aware_index(records: Records, sound: np.ndarray, demag: np.ndarray) -> np.ndarray:
+    """The slow wear index with each joint's sensitivity taken by its true demagnetisation."""
+    from agents.features import wear_index
+
+    peak = records.features["peak_ratio"]
+    scale = np.where(records.demag > 0, demag, sound)
+    per_joint = np.where(scale > 0, peak / np.where(scale > 0, scale, 1.0), 0.0)
+    return wear_index(per_joint, per_joint, (1.0,) * peak.shape[1])[:, 0]
+
+
+def agent_margins(model: Any, records: Records) -> np.ndarray:
+    """Per period, the agent's maintain logit (Q-value) over its best other action's."""
+    import torch
+
+    from scara_gym.envs.maintenance import ACTION_MAINTAIN
+
+    obs = {k: torch.as_tensor(v) for k, v in records.features.items()}
+    with torch.no_grad():
+        policy = model.policy
+        if hasattr(policy, "q_net"):
+            scores = policy.q_net(obs)
+        else:
+            scores = policy.get_distribution(obs).distribution.logits
+    scores = scores.numpy()
+    others = np.delete(scores, ACTION_MAINTAIN, axis=1).max(axis=1)
+    return scores[:, ACTION_MAINTAIN] - others
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cycles", type=int, default=60, help="fit and check cycles each")
+    parser.add_argument("--agent", default=None, help="an agent file (scara-pdm train)")
+    parser.add_argument("--offsets", default="0,1,2,3", help="maintain-logit shifts of the agent")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args()
+    if not 2 <= args.cycles <= 10_000:
+        parser.error(f"--cycles must be in 2..10000, got {args.cycles}")
+    try:
+        offsets = [float(x) for x in args.offsets.split(",")]
+    except ValueError:
+        parser.error(f"--offsets must be comma-separated numbers, got {args.offsets!r}")
+
+    import torch
+
+    from agents import seeds as seed_blocks
+    from agents.features import observation_wrappers, wear_index
+    from agents.pretrain import fit_peak_sensitivity
+    from agents.training import load_config, make_env
+
+    torch.set_num_threads(1)
+    config = load_config("ppo")
+    env = make_env(config)
+    base = env.unwrapped
+    estimators, features, model = None, config.features, None
+    if args.agent:
+        from agents.agent_io import load_policy
+
+        policy = load_policy(args.agent, env)
+        estimators, model = policy.estimators or None, policy.model
+        features = policy.pipeline.wrappers[-1].config
+    stack = observation_wrappers(env, estimators, features)[-1]
+    progress = not args.no_progress
+    fit_seeds = seed_blocks.seeds(seed_blocks.TRAINING, args.cycles, start=FIT_START)
+    check_seeds = seed_blocks.seeds(seed_blocks.TUNING, args.cycles, start=CHECK_START)
+    fit = record(stack, fit_seeds, progress, "fit cycles")
+    check = record(stack, check_seeds, progress, "check cycles")
+
+    peak = fit.features["peak_ratio"]
+    sensitivity = features.peak_sensitivity or fit_peak_sensitivity(peak, fit.wear)
+    # a joint's wear set to 0 leaves its periods out of the fit
+    sound = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag == 0)))
+    demag = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag > 0)))
+    mc = base.maintenance_config
+    weights = base.reward_weights
+    horizon = int(env.spec.max_episode_steps or config.max_episode_steps)
+    downtime = int(round(mc.downtime_s / base.decision_period))
+
+    def value(records: Records, fire: np.ndarray, seed: int = 0) -> dict[str, float]:
+        life, failed = first_maintain(records, fire)
+        rng = np.random.default_rng(seed)
+        ret = renewal_return(
+            life,
+            failed,
+            records,
+            horizon,
+            downtime,
+            weights.maintenance_cost,
+            weights.failure_cost,
+            rng,
+        )
+        maintained = life < records.length
+        at = [
+            float(records.wear[np.flatnonzero(records.cycle == i)[life[i]]].max())
+            for i in np.flatnonzero(maintained)
+        ]
+        return {
+            "return": ret,
+            "failed": int(failed.sum()),
+            "life_used": float(np.mean(life / records.length)),
+            "wear_at_maintain": float(np.median(at)) if at else float("nan"),
+        }
+
+    def indices(records: Records) -> dict[str, np.ndarray]:
+        peak = records.features["peak_ratio"]
+        return {
+            "oracle": records.wear.max(axis=1),
+            "wear_index": wear_index(peak, peak, sensitivity)[:, 0],
+            "wear_index, demag known": demag_aware_index(records, sound, demag),
+        }
+
+    rows = []
+    fit_indices, check_indices = indices(fit), indices(check)
+    for name, on_fit in fit_indices.items():
+        returns = np.array([value(fit, on_fit >= t)["return"] for t in THRESHOLDS])
+        # with its neighbours: a threshold on the edge of a failure is not chosen by luck
+        smooth = np.convolve(np.pad(returns, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+        best = THRESHOLDS[int(np.argmax(smooth))]
+        rows.append((f"{name} >= {best:.3f}", value(check, check_indices[name] >= best)))
+    if model is not None:
+        margins = agent_margins(model, check)
+        for b in offsets:
+            rows.append((f"agent, offset {b:+g}", value(check, margins + b > 0)))
+
+    print(
+        f"\n{args.cycles} check cycles (tuning seeds), run to failure at nominal speed; "
+        f"throughput {check.throughput_per_period:.3f} per period, "
+        f"{int(check.failed.sum())} of them reach a failure"
+    )
+    print(
+        f"sensitivities: all {np.round(sensitivity, 3).tolist()}, sound joints "
+        f"{np.round(sound, 3).tolist()}, demagnetised {np.round(demag, 3).tolist()}"
+    )
+    print(f"{'rule':36} {'return':>8} {'failed':>7} {'life used':>10} {'wear at maintain':>17}")
+    for name, v in rows:
+        print(
+            f"{name:36} {v['return']:8.1f} {v['failed']:7d} {v['life_used']:10.3f} "
+            f"{v['wear_at_maintain']:17.3f}"
+        )
+    oracle = rows[0][1]["return"]
+    print(f"wear_index_over_oracle: {rows[1][1]['return'] / oracle:.3f}")
+    if model is not None:
+        print(f"agent_over_oracle: {rows[3][1]['return'] / oracle:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

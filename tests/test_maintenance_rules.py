@@ -1,0 +1,67 @@
+"""The counterfactual bookkeeping of ``benchmarks/maintenance_rules.py`` on hand-made records."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "maintenance_rules.py"
+
+
+@pytest.fixture(scope="module")
+def rules():
+    spec = importlib.util.spec_from_file_location("maintenance_rules", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up
+    try:
+        spec.loader.exec_module(module)
+        yield module
+    finally:
+        del sys.modules[spec.name]
+
+
+def _records(rules, lengths, failed, throughput=0.5):
+    cycle = np.concatenate([np.full(n, i) for i, n in enumerate(lengths)])
+    wear = np.concatenate([np.linspace(0.0, 1.0, n) for n in lengths])[:, None] * np.ones(4)
+    return rules.Records(
+        features={},
+        wear=wear.astype(np.float32),
+        demag=np.zeros_like(wear),
+        cycle=cycle,
+        length=np.asarray(lengths),
+        failed=np.asarray(failed),
+        throughput_per_period=throughput,
+    )
+
+
+def test_first_maintain_is_the_first_fire_of_each_cycle(rules):
+    records = _records(rules, [5, 4, 3], [True, True, False])
+    fire = np.zeros(12, dtype=bool)
+    fire[[2, 3]] = True  # cycle 0 (rows 0-4) fires at its periods 2 and 3
+    fire[8] = True  # cycle 1 (rows 5-8) at its period 3; cycle 2 (rows 9-11) never
+    life, failed = rules.first_maintain(records, fire)
+    np.testing.assert_array_equal(life, [2, 3, 3])
+    # cycles 0 and 1 are maintained before they fail; cycle 2 reached the horizon
+    np.testing.assert_array_equal(failed, [False, False, False])
+    life, failed = rules.first_maintain(records, np.zeros(12, dtype=bool))
+    np.testing.assert_array_equal(life, [5, 4, 3])
+    np.testing.assert_array_equal(failed, [True, True, False])
+
+
+def test_renewal_return_counts_throughput_downtime_and_costs(rules):
+    records = _records(rules, [10], [True], throughput=1.0)
+    rng = np.random.default_rng(0)
+    # maintained after 10 periods each time: 10 earned, 10 paid, 5 periods down, ... horizon 30:
+    # 10 - 10 (t=15) + 10 - 10 (t=30) -> 0
+    got = rules.renewal_return(np.array([10]), np.array([False]), records, 30, 5, 10.0, 200.0, rng)
+    assert got == pytest.approx(0.0)
+    # a failure at period 10 ends the episode: 10 - 200
+    got = rules.renewal_return(np.array([10]), np.array([True]), records, 30, 5, 10.0, 200.0, rng)
+    assert got == pytest.approx(-190.0)
+    # a life beyond the horizon earns the horizon's throughput
+    got = rules.renewal_return(np.array([50]), np.array([True]), records, 30, 5, 10.0, 200.0, rng)
+    assert got == pytest.approx(30.0)
