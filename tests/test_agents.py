@@ -496,6 +496,9 @@ def test_an_interrupted_training_leaves_only_complete_files(tmp_path, sig):
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
+        # a shell's background job ignores SIGINT, and so would the training it starts: give
+        # it the default disposition, as in a terminal, however the tests were launched
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     checkpoints = tmp_path / "checkpoints"
     deadline = time.monotonic() + 120
