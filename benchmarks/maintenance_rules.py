@@ -68,6 +68,11 @@ class Records:
     failed: np.ndarray
     throughput_per_period: float
 
+    @property
+    def starts(self) -> np.ndarray:
+        """The row of each cycle's first period."""
+        return np.searchsorted(self.cycle, np.arange(len(self.length)))
+
 
 def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
     """Each seed's first cycle, run to failure at nominal speed in ``env`` (the top of an
@@ -110,13 +115,11 @@ def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
 
 def first_maintain(records: Records, fire: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per cycle, (life [periods], failed) of a rule that maintains at its first ``fire``."""
-    n = len(records.length)
-    first = np.full(n, -1)
+    first = np.full(len(records.length), -1)
     hits = np.flatnonzero(fire)
-    starts = np.searchsorted(records.cycle, np.arange(n))
     # hits are in period order: the first of each cycle is its first fire
     uniq, at = np.unique(records.cycle[hits], return_index=True)
-    first[uniq] = hits[at] - starts[uniq]
+    first[uniq] = hits[at] - records.starts[uniq]
     maintained = first >= 0
     life = np.where(maintained, first, records.length)
     return life, ~maintained & records.failed
@@ -153,13 +156,14 @@ def renewal_return(
 
 
 def demag_aware_index(records: Records, sound: np.ndarray, demag: np.ndarray) -> np.ndarray:
-    """The slow wear index with each joint's sensitivity taken by its true demagnetisation."""
-    from agents.features import wear_index
-
-    peak = records.features["peak_ratio"]
+    """The slow wear index with each joint's sensitivity taken by its true demagnetisation
+    (a joint whose sensitivity is 0 is left out, as in :func:`agents.features.wear_index`)."""
     scale = np.where(records.demag > 0, demag, sound)
-    per_joint = np.where(scale > 0, peak / np.where(scale > 0, scale, 1.0), 0.0)
-    return wear_index(per_joint, per_joint, (1.0,) * peak.shape[1])[:, 0]
+    used = scale > 0
+    per_joint = np.divide(
+        records.features["peak_ratio"], scale, where=used, out=np.zeros(scale.shape)
+    )
+    return per_joint.max(axis=1)
 
 
 def agent_margins(model: Any, records: Records) -> np.ndarray:
@@ -243,15 +247,12 @@ def main() -> int:
             rng,
         )
         maintained = life < records.length
-        at = [
-            float(records.wear[np.flatnonzero(records.cycle == i)[life[i]]].max())
-            for i in np.flatnonzero(maintained)
-        ]
+        at = records.wear[(records.starts + life)[maintained]].max(axis=1)
         return {
             "return": ret,
             "failed": int(failed.sum()),
             "life_used": float(np.mean(life / records.length)),
-            "wear_at_maintain": float(np.median(at)) if at else float("nan"),
+            "wear_at_maintain": float(np.median(at)) if at.size else float("nan"),
         }
 
     def indices(records: Records) -> dict[str, np.ndarray]:
