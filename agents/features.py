@@ -24,6 +24,16 @@ the observation alone (never from ``info``):
   and 1.7 over robots of the class, that of its 95th percentile between 1.3 and 1.7, and the
   spread over robots falls to a third on the vertical axis too
   (``benchmarks/wear_signatures.py``);
+* ``current_rise`` (4 x len(``rise_quantiles``),): by joint, then quantile, how much each
+  ``rise_quantiles`` quantile of the joint's filtered absolute current, pooled over the last
+  ``ema_steps`` periods at the same speed, exceeds the same quantile pooled over its reference
+  periods [A]. The lower quantiles are the dwells and slow stretches, where a healthy
+  horizontal joint or wrist draws almost nothing; a bearing defect's torque ripple (an absolute
+  share of the rated torque, periodic in the motor angle) and the grown friction add current
+  there that does not scale with the robot's payload and inertia, and a demagnetising motor
+  raises a near-zero current by little. At a wear of 0.9 the wrist's median current is about
+  0.15 A above its reference, against 0.02 A when new (``benchmarks/maintenance_rules.py``
+  records the features of whole cycles);
 * ``wear_index`` (2,), with ``peak_sensitivity`` set (the warm start fits it on its teacher's
   runs, :func:`agents.pretrain.fit_peak_sensitivity`): the largest over the joints of each
   peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
@@ -75,6 +85,8 @@ class FeatureConfig:
     reference_steps: int = 5
     horizon_steps: int = 600
     peak_quantile: float = 0.95
+    rise_quantiles: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75)
+    reference_skip: int = 1
     peak_sensitivity: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
@@ -87,9 +99,22 @@ class FeatureConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        v = self.reference_skip
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 100:
+            raise ValueError(f"reference_skip must be an integer in [0, 100] periods, got {v!r}")
         q = self.peak_quantile
         if isinstance(q, bool) or not (isinstance(q, (int, float)) and 0.5 <= q <= 1.0):
             raise ValueError(f"peak_quantile must be a number in [0.5, 1], got {q!r}")
+        rise = tuple(self.rise_quantiles)
+        if not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0
+            for v in rise
+        ) or list(rise) != sorted(set(rise)):
+            raise ValueError(
+                "rise_quantiles must be distinct increasing numbers in [0, 1] (none: no "
+                f"current_rise feature), got {self.rise_quantiles!r}"
+            )
+        object.__setattr__(self, "rise_quantiles", tuple(float(v) for v in rise))
         if self.peak_sensitivity is not None:
             values = tuple(self.peak_sensitivity)
             if len(values) != N_JOINTS or not all(
@@ -105,6 +130,7 @@ class FeatureConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         d = asdict(self)
+        d["rise_quantiles"] = list(self.rise_quantiles)
         if self.peak_sensitivity is not None:
             d["peak_sensitivity"] = list(self.peak_sensitivity)
         return d
@@ -119,6 +145,8 @@ class FeatureConfig:
         data = dict(data)
         if data.get("peak_sensitivity") is not None:
             data["peak_sensitivity"] = tuple(data["peak_sensitivity"])
+        if "rise_quantiles" in data:
+            data["rise_quantiles"] = tuple(data["rise_quantiles"])
         return cls(**data)
 
 
@@ -156,45 +184,56 @@ class _LevelTracker:
         return level, ratio, np.log((np.sqrt(fast) + LEVEL_FLOOR_A) / reference)
 
 
-class _PeakTracker:
-    """Per speed, each joint's ``peak_quantile`` of the absolute filtered currents pooled over
-    the last ``ema_steps`` and ``fast_ema_steps`` periods (rounded), and their log-ratios to
-    the same quantile pooled over the first ``reference_steps`` periods since the last
-    maintenance (0 until then), without the periods :func:`usual_periods` leaves out."""
+class _QuantileTracker:
+    """Per speed, quantiles of each joint's absolute filtered currents pooled over the last
+    ``ema_steps`` and ``fast_ema_steps`` periods (rounded), and the same quantiles pooled over
+    the reference periods: the ``reference_steps`` periods at this speed since the last
+    maintenance after its first ``reference_skip`` (the robot starts from rest, which lowers
+    the low quantiles), without the periods :func:`usual_periods` leaves out."""
 
-    def __init__(self, config: FeatureConfig) -> None:
-        self.quantile = config.peak_quantile
+    def __init__(self, config: FeatureConfig, quantiles: tuple[float, ...]) -> None:
+        self.quantiles = np.asarray(quantiles, dtype=np.float64)
         self.fast_steps = max(1, round(config.fast_ema_steps))
         self.reference_steps = config.reference_steps
+        self.reference_skip = config.reference_skip
         self._recent: dict[float, deque[np.ndarray]] = {}
         self._window = max(self.fast_steps, round(config.ema_steps))
+        self._seen: dict[float, int] = {}
         self._first: dict[float, list[np.ndarray]] = {}
         self._reference: dict[float, np.ndarray] = {}
 
-    def _peak(self, periods: list[np.ndarray]) -> np.ndarray:
-        return np.quantile(np.concatenate(periods, axis=1), self.quantile, axis=1)
+    def _pooled(self, periods: list[np.ndarray]) -> np.ndarray:
+        return np.quantile(np.concatenate(periods, axis=1), self.quantiles, axis=1).T
 
-    def update(self, samples: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray]:
-        """Feed one operating period's samples (joints, n) [A]; returns (ratio, fast ratio)."""
+    def update(
+        self, samples: np.ndarray, speed: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Feed one operating period's samples (joints, n) [A]; returns the (joints,
+        quantiles) pooled quantiles (slow, fast, reference) [A], None until the reference is
+        complete."""
         key, magnitude = speed_key(speed), np.abs(samples)
         recent = self._recent.setdefault(key, deque(maxlen=self._window))
         recent.append(magnitude)
         if key not in self._reference:
+            self._seen[key] = self._seen.get(key, 0) + 1
+            if self._seen[key] <= self.reference_skip:
+                return None
             first = self._first.setdefault(key, [])
             first.append(magnitude)
             if len(first) < self.reference_steps:
-                zeros = np.zeros(magnitude.shape[0])
-                return zeros, zeros
+                return None
             stacked = np.stack(first)  # (periods, joints, n)
             keep = usual_periods(np.stack([channel_levels(period.T) for period in first]))
-            self._reference[key] = LEVEL_FLOOR_A + np.array(
-                [np.quantile(stacked[keep[:, j], j], self.quantile) for j in range(keep.shape[1])]
+            self._reference[key] = np.stack(
+                [np.quantile(stacked[keep[:, j], j], self.quantiles) for j in range(keep.shape[1])]
             )
             del self._first[key]
-        reference, periods = self._reference[key], list(recent)
-        slow = self._peak(periods) + LEVEL_FLOOR_A
-        fast = self._peak(periods[-self.fast_steps :]) + LEVEL_FLOOR_A
-        return np.log(slow / reference), np.log(fast / reference)
+        periods = list(recent)
+        return (
+            self._pooled(periods),
+            self._pooled(periods[-self.fast_steps :]),
+            self._reference[key],
+        )
 
 
 def wear_index(
@@ -245,12 +284,14 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self.alpha = _alpha(self.config.ema_steps)
         bound = float(np.max(space["currents"].high))
         log_lo, log_hi = math.log(LEVEL_FLOOR_A), math.log(bound + LEVEL_FLOOR_A)
+        n_rise = len(self.config.rise_quantiles)
         entries: dict[str, spaces.Space] = {
             "level": _box(N_JOINTS, log_lo, log_hi),
             "level_ratio": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
             "level_ratio_fast": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
             "peak_ratio": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
             "peak_ratio_fast": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
+            **({"current_rise": _box(N_JOINTS * n_rise, -bound, bound)} if n_rise else {}),
             **({"wear_index": _box(2)} if self.config.peak_sensitivity else {}),
             "operating": _box(2, 0.0),
             "speed": _box(1, 0.0, 1.0 / self.nominal_speed),
@@ -275,7 +316,9 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
 
     def _since_maintenance(self) -> None:
         self._rms = _LevelTracker(self.config)
-        self._peak = _PeakTracker(self.config)
+        self._quantiles = _QuantileTracker(
+            self.config, (self.config.peak_quantile, *self.config.rise_quantiles)
+        )
         self._operating = np.zeros(2)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -294,16 +337,25 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._probs_ema = None
             self._anomaly_ema = None
         ratio = ratio_fast = peak_ratio = peak_fast = np.zeros(N_JOINTS)
+        rise = np.zeros((N_JOINTS, len(self.config.rise_quantiles)))
         if speed > 0.0 and downtime <= 0.0:
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
             level, ratio, ratio_fast = self._rms.update(level, speed)
-            peak_ratio, peak_fast = self._peak.update(samples, speed)
+            pooled = self._quantiles.update(samples, speed)
+            if pooled is not None:
+                slow, fast, reference = pooled
+                peak_ratio = np.log(
+                    (slow[:, 0] + LEVEL_FLOOR_A) / (reference[:, 0] + LEVEL_FLOOR_A)
+                )
+                peak_fast = np.log((fast[:, 0] + LEVEL_FLOOR_A) / (reference[:, 0] + LEVEL_FLOOR_A))
+                rise = slow[:, 1:] - reference[:, 1:]
         out = {
             "level": np.log(level + LEVEL_FLOOR_A).astype(np.float32),
             "level_ratio": ratio.astype(np.float32),
             "level_ratio_fast": ratio_fast.astype(np.float32),
             "peak_ratio": peak_ratio.astype(np.float32),
             "peak_ratio_fast": peak_fast.astype(np.float32),
+            **({"current_rise": rise.reshape(-1).astype(np.float32)} if rise.size else {}),
             **(
                 {"wear_index": wear_index(peak_ratio, peak_fast, self.config.peak_sensitivity)}
                 if self.config.peak_sensitivity
