@@ -7,12 +7,19 @@ two statistics of its EMI-filtered currents over the same robot's with new parts
 ``level_ratio`` read) and the ``--quantile`` of the absolute current (``peak_ratio``). A
 statistic whose ratio spreads less over robots at the same wear tells wear apart better.
 
-The last rows repeat the peak for the same robots with the worn joint demagnetised (as
-``WearConfig.demag_probability`` draws it for some joints: Psi_f falls with the wear), which
-raises every current of the joint by the same factor: a self-calibrated ratio cannot tell that
-from a higher wear.
+The ``peak, demag`` rows repeat the peak for the same robots with the worn joint demagnetised
+(as ``WearConfig.demag_probability`` draws it for some joints: Psi_f falls with the wear),
+which raises every current of the joint by the same factor: a self-calibrated ratio cannot tell
+that from a higher wear.
+
+The ``rise`` rows give the ``--rise-quantile`` of the absolute current minus the same robot's
+with new parts [A], a difference, not a ratio (what ``current_rise`` reads): friction and a
+bearing defect's ripple (an absolute share of the rated torque) add current at the dwells and
+slow stretches, while demagnetisation scales every current of the joint, so a low quantile's
+rise moves unlike the peak's, on the shoulder even the other way.
 
     python benchmarks/wear_signatures.py [--robots 12] [--periods 10] [--quantile 0.95]
+        [--rise-quantile 0.5]
 """
 
 from __future__ import annotations
@@ -29,8 +36,11 @@ JOINTS = ("J1", "J2", "J3", "J4")
 WEARS = (0.5, 0.9)
 
 
-def pooled_statistics(env, seed: int, wear: dict[str, float], periods: int, quantile: float):
-    """(RMS, quantile of |i|) per joint [A], pooled over ``periods`` periods after one."""
+def pooled_statistics(
+    env, seed: int, wear: dict[str, float], periods: int, quantiles: tuple[float, float]
+):
+    """(RMS, each of ``quantiles`` of |i|) per joint [A], pooled over ``periods`` periods
+    after one."""
     from agents.baselines import joint_samples
     from predictors.reference import channel_levels
 
@@ -38,7 +48,7 @@ def pooled_statistics(env, seed: int, wear: dict[str, float], periods: int, quan
     env.step(0)  # the first period starts from rest
     periods_seen = [joint_samples(env.step(0)[0]["currents"]) for _ in range(periods)]
     samples = np.concatenate(periods_seen, axis=1)
-    return channel_levels(samples.T), np.quantile(np.abs(samples), quantile, axis=1)
+    return channel_levels(samples.T), *np.quantile(np.abs(samples), quantiles, axis=1)
 
 
 def main() -> int:
@@ -46,10 +56,14 @@ def main() -> int:
     parser.add_argument("--robots", type=int, default=12)
     parser.add_argument("--periods", type=int, default=10)
     parser.add_argument("--quantile", type=float, default=0.95)
+    parser.add_argument("--rise-quantile", type=float, default=0.5)
     parser.add_argument("--first-seed", type=int, default=100)
     args = parser.parse_args()
     if args.robots < 2 or args.periods < 1 or not 0.5 <= args.quantile <= 1.0:
         parser.error("--robots must be >= 2, --periods >= 1 and --quantile in [0.5, 1]")
+    if not 0.0 <= args.rise_quantile <= 1.0:
+        parser.error(f"--rise-quantile must be in [0, 1], got {args.rise_quantile}")
+    quantiles = (args.quantile, args.rise_quantile)
 
     import gymnasium as gym
 
@@ -63,25 +77,28 @@ def main() -> int:
         return gym.make("ScaraCurrent-v0", randomize=True, faults=faults)
 
     env, demag_env = frozen_env(0.0), frozen_env(1.0)
-    kinds = ("rms", "peak", "peak, demag")
+    kinds = ("rms", "peak", "peak, demag", "rise [A]", "rise, demag")
     ratios = {(k, w): np.zeros((args.robots, 4)) for k in kinds for w in WEARS}
     try:
         for r in range(args.robots):
             seed = args.first_seed + r
-            new = pooled_statistics(env, seed, {}, args.periods, args.quantile)
+            new = pooled_statistics(env, seed, {}, args.periods, quantiles)
             for j, joint in enumerate(JOINTS):
                 for w in WEARS:
-                    worn = pooled_statistics(env, seed, {joint: w}, args.periods, args.quantile)
-                    demag = pooled_statistics(
-                        demag_env, seed, {joint: w}, args.periods, args.quantile
-                    )
+                    worn = pooled_statistics(env, seed, {joint: w}, args.periods, quantiles)
+                    demag = pooled_statistics(demag_env, seed, {joint: w}, args.periods, quantiles)
                     pairs = ((worn[0], new[0]), (worn[1], new[1]), (demag[1], new[1]))
-                    for k, (a, b) in zip(kinds, pairs, strict=True):
+                    for k, (a, b) in zip(kinds[:3], pairs, strict=True):
                         ratios[(k, w)][r, j] = np.log(a[j] / b[j])
+                    ratios[("rise [A]", w)][r, j] = worn[2][j] - new[2][j]
+                    ratios[("rise, demag", w)][r, j] = demag[2][j] - new[2][j]
     finally:
         env.close()
         demag_env.close()
-    print(f"log-ratio to the same robot with new parts, {args.robots} randomised robots:")
+    print(
+        f"log-ratio to the same robot with new parts (rise: difference [A] of the "
+        f"{args.rise_quantile} quantile), {args.robots} randomised robots:"
+    )
     print("statistic    wear   " + "  ".join(f"{j:>22}" for j in JOINTS))
     for k in kinds:
         for w in WEARS:
@@ -96,11 +113,13 @@ def main() -> int:
         "spread of the peak ratio over the RMS ratio's at wear 0.9: "
         + ", ".join(f"{j} {s:.2f}" for j, s in zip(JOINTS, spread, strict=True))
     )
-    reads = ratios[("peak, demag", 0.9)].mean(0) / ratios[("peak", 0.9)].mean(0)
-    print(
-        "peak ratio of a demagnetised joint over a sound one's at wear 0.9: "
-        + ", ".join(f"{j} {x:.2f}" for j, x in zip(JOINTS, reads, strict=True))
-    )
+    for k in ("peak", "rise"):
+        sound = ratios[(k if k == "peak" else "rise [A]", 0.9)].mean(0)
+        reads = ratios[(f"{k}, demag", 0.9)].mean(0) / sound
+        print(
+            f"{k} of a demagnetised joint over a sound one's at wear 0.9: "
+            + ", ".join(f"{j} {x:.2f}" for j, x in zip(JOINTS, reads, strict=True))
+        )
     return 0
 
 

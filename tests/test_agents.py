@@ -112,7 +112,14 @@ def test_configs_load_and_validate(tmp_path):
         FeatureConfig(peak_sensitivity=(0.1, 0.2, -0.1, 1.0))
     with pytest.raises(ValueError, match="peak_sensitivity must be 4 finite numbers"):
         FeatureConfig(peak_sensitivity=(0.1, 0.2))
-    fitted = FeatureConfig(peak_sensitivity=[0.2, 0.1, 0.0, 1.5])
+    with pytest.raises(ValueError, match="rise_quantiles must be distinct increasing numbers"):
+        FeatureConfig(rise_quantiles=(0.5, 0.25))
+    with pytest.raises(ValueError, match=r"rise_quantiles .* in \[0, 1\]"):
+        FeatureConfig(rise_quantiles=(0.5, 1.5))
+    with pytest.raises(ValueError, match=r"reference_skip must be an integer in \[0, 100\]"):
+        FeatureConfig(reference_skip=-1)
+    fitted = FeatureConfig(peak_sensitivity=[0.2, 0.1, 0.0, 1.5], rise_quantiles=[0.1, 0.5])
+    assert fitted.rise_quantiles == (0.1, 0.5)
     assert FeatureConfig.from_dict(json.loads(json.dumps(fitted.to_dict()))) == fitted
 
 
@@ -176,6 +183,53 @@ def test_peak_ratio_follows_the_moves_while_the_rms_ratio_dilutes(make_env):
     assert np.all(out["level_ratio"] < np.log(2.0) - 0.2)
 
 
+def _run_features(features: PolicyFeatures, periods) -> dict[str, np.ndarray]:
+    speed, running = np.array([1.0], np.float32), np.array([0.0], np.float32)
+    features.reset_state()
+    for currents in periods:
+        out = features.observation({"currents": currents, "speed": speed, "maintenance": running})
+    return out
+
+
+def test_current_rise_reads_the_dwells_in_amps_where_the_peak_ratio_does_not(make_env):
+    """A dwell current that grows by 0.3 A (ripple, friction) rises the low quantiles by 0.3 A
+    and leaves the moves' peak ratio at 0; a joint whose every current doubles (a weaker
+    magnet) reads log 2 in the peak ratio and its dwell and move currents in the rises."""
+    config = FeatureConfig(reference_steps=4, rise_quantiles=(0.05, 0.5, 0.75))
+    features = PolicyFeatures(make_env(), config)
+    assert features.observation_space["current_rise"].shape == (4 * 3,)
+    new = [_move_and_dwell(1.0, 0.1)] * 10
+    rippled = _run_features(features, new + [_move_and_dwell(1.0, 0.4)] * 20)
+    rise = rippled["current_rise"].reshape(4, 3)
+    np.testing.assert_allclose(rise[:, :2], 0.3, atol=1e-5)  # the dwells: 70 % of the period
+    np.testing.assert_allclose(rise[:, 2], 0.0, atol=1e-5)  # the top 30 %: the moves
+    np.testing.assert_allclose(rippled["peak_ratio"], 0.0, atol=1e-5)
+    scaled = _run_features(features, new + [_move_and_dwell(2.0, 0.2)] * 20)
+    np.testing.assert_allclose(scaled["peak_ratio"], np.log(2.0), atol=0.01)
+    np.testing.assert_allclose(
+        scaled["current_rise"].reshape(4, 3), [[0.1, 0.1, 1.0]] * 4, atol=1e-5
+    )
+    unused = PolicyFeatures(make_env(), FeatureConfig(rise_quantiles=()))
+    assert "current_rise" not in unused.observation_space.spaces
+
+
+@pytest.mark.parametrize("skip", [0, 1])
+def test_the_reference_leaves_out_the_first_period_from_rest(make_env, skip):
+    """The first period after a reset starts from rest (here: a tenth of the current): with
+    ``reference_skip=1`` it stays out of the reference, and an unchanged robot reads 0."""
+    config = FeatureConfig(reference_steps=4, reference_skip=skip)
+    out = _run_features(
+        PolicyFeatures(make_env(), config),
+        [_move_and_dwell(0.1, 0.01)] + [_move_and_dwell(1.0, 0.1)] * 12,
+    )
+    low_rise = out["current_rise"].reshape(4, -1)[:, 0]
+    if skip:
+        np.testing.assert_allclose(low_rise, 0.0, atol=1e-6)
+        np.testing.assert_allclose(out["peak_ratio"], 0.0, atol=1e-6)
+    else:
+        assert np.all(low_rise > 0.05)
+
+
 def test_wear_index_is_the_largest_ratio_per_unit_of_wear():
     from agents.features import wear_index
 
@@ -219,9 +273,9 @@ def test_policy_features_are_in_their_space(make_env, classifier_file):
     from gymnasium.utils.env_checker import check_env
 
     features = FeatureConfig(peak_sensitivity=(0.2, 0.15, 0.0, 1.7))
-    env = observation_wrappers(
-        make_env(randomize=True), {"classifier": classifier_file}, features
-    )[-1]
+    env = observation_wrappers(make_env(randomize=True), {"classifier": classifier_file}, features)[
+        -1
+    ]
     assert isinstance(env, PolicyFeatures)
     assert {
         "level",
@@ -229,6 +283,7 @@ def test_policy_features_are_in_their_space(make_env, classifier_file):
         "level_ratio_fast",
         "peak_ratio",
         "peak_ratio_fast",
+        "current_rise",
         "wear_index",
         "operating",
         "state_probs",
@@ -333,9 +388,10 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
     fitted = read_agent_meta(outcome.pretrained)["features"]["peak_sensitivity"]
     assert len(fitted) == 4 and min(fitted) >= 0.0  # calibrated on the teacher's runs (too
     # short here for a joint to be worn for 10 periods: test_peak_sensitivity_is_fitted...)
-    assert json.loads((tmp_path / "config.json").read_text())["config"]["features"][
-        "peak_sensitivity"
-    ] == fitted
+    assert (
+        json.loads((tmp_path / "config.json").read_text())["config"]["features"]["peak_sensitivity"]
+        == fitted
+    )
     report = json.loads((tmp_path / "pretrain.json").read_text())
     assert report["seeds"] == [2_000_500, 2_000_501]
     assert 0.0 < report["maintain_share"] < 1.0
