@@ -23,6 +23,9 @@ and reported on the check cycles (tuning seed block):
   start fits them, :func:`agents.pretrain.fit_peak_sensitivity`, unless the agent has its own);
 * ``wear_index, demag known``: the same with separate sensitivities for demagnetised and sound
   joints, read with each joint's true state: what a demagnetisation-aware index could reach;
+* ``fitted wear``: per joint, a ridge regression of its true wear on its own features (the
+  peak, level and their fast ratios, its ``current_rise``), fitted on the fit cycles; the
+  largest over the joints: what a linear read-out of all the features tells;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
   ``--offsets`` value (0: as it acts); where it would slow down, the records run on at
   nominal speed.
@@ -49,6 +52,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 THRESHOLDS = tuple(np.round(np.arange(0.30, 1.301, 0.025), 3))
 #: Monte Carlo episodes of the renewal estimate.
 RENEWAL_EPISODES = 4000
+#: The per-joint features the ``fitted wear`` rule reads (those the stack has).
+JOINT_FEATURES = (
+    "peak_ratio",
+    "peak_ratio_fast",
+    "level_ratio",
+    "level_ratio_fast",
+    "current_rise",
+)
+#: Ridge penalty of the ``fitted wear`` regression, relative to its columns' mean square.
+RIDGE = 1e-3
 #: Where the fit cycles start in the training seed block and the check cycles in the tuning
 #: block: after what the warm start and the baselines' search use.
 FIT_START, CHECK_START = 900, 300
@@ -166,6 +179,32 @@ def demag_aware_index(records: Records, sound: np.ndarray, demag: np.ndarray) ->
     return per_joint.max(axis=1)
 
 
+def joint_features(records: Records, joint: int) -> np.ndarray:
+    """(periods, columns) of one joint's :data:`JOINT_FEATURES` and a constant."""
+    columns = []
+    for key in JOINT_FEATURES:
+        if key in records.features:
+            x = records.features[key]
+            columns.append(x.reshape(len(x), 4, -1)[:, joint])
+    columns.append(np.ones((len(records.wear), 1)))
+    return np.concatenate(columns, axis=1).astype(np.float64)
+
+
+def fitted_wear(fit: Records, records: Records) -> np.ndarray:
+    """Per period of ``records``, the largest over the joints of each joint's wear as a ridge
+    regression on its :func:`joint_features` fitted on ``fit`` predicts it (0 while a joint's
+    references are not complete: all its features read 0)."""
+    out = np.zeros(records.wear.shape)
+    for j in range(records.wear.shape[1]):
+        a, x = joint_features(fit, j), joint_features(records, j)
+        ready = np.any(a[:, :-1] != 0, axis=1)
+        a, y = a[ready], fit.wear[ready, j]
+        penalty = RIDGE * np.mean(a * a, axis=0).sum() * np.eye(a.shape[1])
+        coef = np.linalg.solve(a.T @ a + penalty, a.T @ y)
+        out[:, j] = np.where(np.any(x[:, :-1] != 0, axis=1), x @ coef, 0.0)
+    return out.max(axis=1)
+
+
 def agent_margins(model: Any, records: Records) -> np.ndarray:
     """Per period, the agent's maintain logit (Q-value) over its best other action's."""
     import torch
@@ -261,6 +300,7 @@ def main() -> int:
             "oracle": records.wear.max(axis=1),
             "wear_index": wear_index(peak, peak, sensitivity)[:, 0],
             "wear_index, demag known": demag_aware_index(records, sound, demag),
+            "fitted wear": fitted_wear(fit, records),
         }
 
     rows = []
@@ -294,7 +334,7 @@ def main() -> int:
     oracle = rows[0][1]["return"]
     print(f"wear_index_over_oracle: {rows[1][1]['return'] / oracle:.3f}")
     if model is not None:
-        print(f"agent_over_oracle: {rows[3][1]['return'] / oracle:.3f}")
+        print(f"agent_over_oracle: {rows[len(fit_indices)][1]['return'] / oracle:.3f}")
     return 0
 
 
