@@ -84,8 +84,8 @@ class FeatureConfig:
     reference_steps: int = 5
     horizon_steps: int = 600
     peak_quantile: float = 0.95
-    rise_quantiles: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75)
-    reference_skip: int = 1
+    rise_quantiles: tuple[float, ...] = ()
+    reference_skip: int = 0
     peak_sensitivity: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:

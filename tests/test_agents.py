@@ -217,7 +217,7 @@ def test_current_rise_reads_the_dwells_in_amps_where_the_peak_ratio_does_not(mak
 def test_the_reference_leaves_out_the_first_period_from_rest(make_env, skip):
     """The first period after a reset starts from rest (here: a tenth of the current): with
     ``reference_skip=1`` it stays out of the reference, and an unchanged robot reads 0."""
-    config = FeatureConfig(reference_steps=4, reference_skip=skip)
+    config = FeatureConfig(reference_steps=4, reference_skip=skip, rise_quantiles=(0.05,))
     out = _run_features(
         PolicyFeatures(make_env(), config),
         [_move_and_dwell(0.1, 0.01)] + [_move_and_dwell(1.0, 0.1)] * 12,
@@ -272,7 +272,7 @@ def test_peak_reference_leaves_out_an_obstructed_period(make_env):
 def test_policy_features_are_in_their_space(make_env, classifier_file):
     from gymnasium.utils.env_checker import check_env
 
-    features = FeatureConfig(peak_sensitivity=(0.2, 0.15, 0.0, 1.7))
+    features = FeatureConfig(peak_sensitivity=(0.2, 0.15, 0.0, 1.7), rise_quantiles=(0.25, 0.5))
     env = observation_wrappers(make_env(randomize=True), {"classifier": classifier_file}, features)[
         -1
     ]
