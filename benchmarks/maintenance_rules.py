@@ -24,8 +24,8 @@ and reported on the check cycles (tuning seed block):
 * ``wear_index, demag known``: the same with separate sensitivities for demagnetised and sound
   joints, read with each joint's true state: what a demagnetisation-aware index could reach;
 * ``fitted wear``: per joint, a ridge regression of its true wear on its own features (the
-  peak, level and their fast ratios, its ``current_rise``), fitted on the fit cycles; the
-  largest over the joints: what a linear read-out of all the features tells;
+  peak, level and their fast ratios, its ``current_rise`` where the features have it), fitted
+  on the fit cycles; the largest over the joints: what a linear read-out of the features tells;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
   ``--offsets`` value (0: as it acts); where it would slow down, the records run on at
   nominal speed.
