@@ -100,8 +100,8 @@ class FeatureConfig:
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
         v = self.reference_skip
-        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 100:
-            raise ValueError(f"reference_skip must be an integer in [0, 100] periods, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"reference_skip must be an integer >= 0 (periods), got {v!r}")
         q = self.peak_quantile
         if isinstance(q, bool) or not (isinstance(q, (int, float)) and 0.5 <= q <= 1.0):
             raise ValueError(f"peak_quantile must be a number in [0.5, 1], got {q!r}")

@@ -116,7 +116,7 @@ def test_configs_load_and_validate(tmp_path):
         FeatureConfig(rise_quantiles=(0.5, 0.25))
     with pytest.raises(ValueError, match=r"rise_quantiles .* in \[0, 1\]"):
         FeatureConfig(rise_quantiles=(0.5, 1.5))
-    with pytest.raises(ValueError, match=r"reference_skip must be an integer in \[0, 100\]"):
+    with pytest.raises(ValueError, match="reference_skip must be an integer >= 0"):
         FeatureConfig(reference_skip=-1)
     fitted = FeatureConfig(peak_sensitivity=[0.2, 0.1, 0.0, 1.5], rise_quantiles=[0.1, 0.5])
     assert fitted.rise_quantiles == (0.1, 0.5)
