@@ -344,10 +344,9 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             pooled = self._quantiles.update(samples, speed)
             if pooled is not None:
                 slow, fast, reference = pooled
-                peak_ratio = np.log(
-                    (slow[:, 0] + LEVEL_FLOOR_A) / (reference[:, 0] + LEVEL_FLOOR_A)
-                )
-                peak_fast = np.log((fast[:, 0] + LEVEL_FLOOR_A) / (reference[:, 0] + LEVEL_FLOOR_A))
+                peak_reference = reference[:, 0] + LEVEL_FLOOR_A
+                peak_ratio = np.log((slow[:, 0] + LEVEL_FLOOR_A) / peak_reference)
+                peak_fast = np.log((fast[:, 0] + LEVEL_FLOOR_A) / peak_reference)
                 rise = slow[:, 1:] - reference[:, 1:]
         out = {
             "level": np.log(level + LEVEL_FLOOR_A).astype(np.float32),

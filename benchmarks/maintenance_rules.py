@@ -185,7 +185,7 @@ def joint_features(records: Records, joint: int) -> np.ndarray:
     for key in JOINT_FEATURES:
         if key in records.features:
             x = records.features[key]
-            columns.append(x.reshape(len(x), 4, -1)[:, joint])
+            columns.append(x.reshape(len(x), records.wear.shape[1], -1)[:, joint])
     columns.append(np.ones((len(records.wear), 1)))
     return np.concatenate(columns, axis=1).astype(np.float64)
 

@@ -77,7 +77,7 @@ def main() -> int:
         return gym.make("ScaraCurrent-v0", randomize=True, faults=faults)
 
     env, demag_env = frozen_env(0.0), frozen_env(1.0)
-    kinds = ("rms", "peak", "peak, demag", "rise [A]", "rise, demag")
+    kinds = ("rms", "peak", "peak, demag", "rise", "rise, demag")
     ratios = {(k, w): np.zeros((args.robots, 4)) for k in kinds for w in WEARS}
     try:
         for r in range(args.robots):
@@ -90,7 +90,7 @@ def main() -> int:
                     pairs = ((worn[0], new[0]), (worn[1], new[1]), (demag[1], new[1]))
                     for k, (a, b) in zip(kinds[:3], pairs, strict=True):
                         ratios[(k, w)][r, j] = np.log(a[j] / b[j])
-                    ratios[("rise [A]", w)][r, j] = worn[2][j] - new[2][j]
+                    ratios[("rise", w)][r, j] = worn[2][j] - new[2][j]
                     ratios[("rise, demag", w)][r, j] = demag[2][j] - new[2][j]
     finally:
         env.close()
@@ -114,8 +114,7 @@ def main() -> int:
         + ", ".join(f"{j} {s:.2f}" for j, s in zip(JOINTS, spread, strict=True))
     )
     for k in ("peak", "rise"):
-        sound = ratios[(k if k == "peak" else "rise [A]", 0.9)].mean(0)
-        reads = ratios[(f"{k}, demag", 0.9)].mean(0) / sound
+        reads = ratios[(f"{k}, demag", 0.9)].mean(0) / ratios[(k, 0.9)].mean(0)
         print(
             f"{k} of a demagnetised joint over a sound one's at wear 0.9: "
             + ", ".join(f"{j} {x:.2f}" for j, x in zip(JOINTS, reads, strict=True))

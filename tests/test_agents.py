@@ -273,9 +273,9 @@ def test_policy_features_are_in_their_space(make_env, classifier_file):
     from gymnasium.utils.env_checker import check_env
 
     features = FeatureConfig(peak_sensitivity=(0.2, 0.15, 0.0, 1.7), rise_quantiles=(0.25, 0.5))
-    env = observation_wrappers(make_env(randomize=True), {"classifier": classifier_file}, features)[
-        -1
-    ]
+    env = observation_wrappers(
+        make_env(randomize=True), {"classifier": classifier_file}, features
+    )[-1]
     assert isinstance(env, PolicyFeatures)
     assert {
         "level",
@@ -388,10 +388,9 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
     fitted = read_agent_meta(outcome.pretrained)["features"]["peak_sensitivity"]
     assert len(fitted) == 4 and min(fitted) >= 0.0  # calibrated on the teacher's runs (too
     # short here for a joint to be worn for 10 periods: test_peak_sensitivity_is_fitted...)
-    assert (
-        json.loads((tmp_path / "config.json").read_text())["config"]["features"]["peak_sensitivity"]
-        == fitted
-    )
+    assert json.loads((tmp_path / "config.json").read_text())["config"]["features"][
+        "peak_sensitivity"
+    ] == fitted
     report = json.loads((tmp_path / "pretrain.json").read_text())
     assert report["seeds"] == [2_000_500, 2_000_501]
     assert 0.0 < report["maintain_share"] < 1.0
