@@ -39,6 +39,13 @@ the observation alone (never from ``info``):
   peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
   of the most worn joint. One threshold then serves all four joints, and a policy learns it
   from every joint's maintenances, though the shoulder rarely wears out first;
+* ``fitted_wear`` (1,), with ``readout_coefficients`` set (the warm start fits them on its
+  teacher's runs when ``readout_quantiles`` is set, :func:`agents.pretrain.fit_wear_readout`):
+  the largest over the joints of each joint's wear as a linear read-out of its own features
+  predicts it (:func:`wear_readout`): its peak and level ratios, slow and fast, and the rise of
+  each ``readout_quantiles`` quantile as ``current_rise`` defines it, whether or not the
+  policy sees ``current_rise``. The rise tells friction from demagnetisation, which the peak
+  ratio alone cannot; one number keeps the policy's inputs few;
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the
@@ -73,6 +80,8 @@ from predictors.reference import (
 )
 
 N_JOINTS = 4
+#: The ratio features a joint's wear read-out reads first, in this order (:func:`wear_readout`).
+READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_fast")
 
 
 @dataclass(frozen=True)
@@ -88,6 +97,15 @@ class FeatureConfig:
     rise_quantiles: tuple[float, ...] = ()
     reference_skip: int = 0
     peak_sensitivity: tuple[float, ...] | None = None
+    readout_quantiles: tuple[float, ...] | None = None
+    readout_coefficients: tuple[tuple[float, ...], ...] | None = None
+
+    @property
+    def readout_columns(self) -> int:
+        """Columns of a joint's read-out (:func:`wear_readout`); 0 without a read-out."""
+        if self.readout_quantiles is None:
+            return 0
+        return len(READOUT_RATIOS) + len(self.readout_quantiles) + 1
 
     def __post_init__(self) -> None:
         validate_filter_n(self.filter_n)
@@ -105,16 +123,36 @@ class FeatureConfig:
         q = self.peak_quantile
         if isinstance(q, bool) or not (isinstance(q, (int, float)) and 0.5 <= q <= 1.0):
             raise ValueError(f"peak_quantile must be a number in [0.5, 1], got {q!r}")
-        rise = tuple(self.rise_quantiles)
-        if not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0
-            for v in rise
-        ) or list(rise) != sorted(set(rise)):
-            raise ValueError(
-                "rise_quantiles must be distinct increasing numbers in [0, 1] (none: no "
-                f"current_rise feature), got {self.rise_quantiles!r}"
+        object.__setattr__(
+            self,
+            "rise_quantiles",
+            _quantiles("rise_quantiles", self.rise_quantiles, "none: no current_rise feature"),
+        )
+        if self.readout_quantiles is not None:
+            object.__setattr__(
+                self,
+                "readout_quantiles",
+                _quantiles("readout_quantiles", self.readout_quantiles, "none: the ratios only"),
             )
-        object.__setattr__(self, "rise_quantiles", tuple(float(v) for v in rise))
+        if self.readout_coefficients is not None:
+            rows = tuple(tuple(row) for row in self.readout_coefficients)
+            n = self.readout_columns
+            if not n or len(rows) != N_JOINTS or not all(
+                len(row) == n
+                and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in row
+                )
+                for row in rows
+            ):
+                raise ValueError(
+                    f"readout_coefficients must be {N_JOINTS} rows of {n or 'readout_columns'} "
+                    "finite numbers (set readout_quantiles first: a list, [] for the ratios "
+                    f"only), got {self.readout_coefficients!r}"
+                )
+            object.__setattr__(
+                self, "readout_coefficients", tuple(tuple(float(v) for v in r) for r in rows)
+            )
         if self.peak_sensitivity is not None:
             values = tuple(self.peak_sensitivity)
             if len(values) != N_JOINTS or not all(
@@ -133,6 +171,10 @@ class FeatureConfig:
         d["rise_quantiles"] = list(self.rise_quantiles)
         if self.peak_sensitivity is not None:
             d["peak_sensitivity"] = list(self.peak_sensitivity)
+        if self.readout_quantiles is not None:
+            d["readout_quantiles"] = list(self.readout_quantiles)
+        if self.readout_coefficients is not None:
+            d["readout_coefficients"] = [list(row) for row in self.readout_coefficients]
         return d
 
     @classmethod
@@ -145,9 +187,24 @@ class FeatureConfig:
         data = dict(data)
         if data.get("peak_sensitivity") is not None:
             data["peak_sensitivity"] = tuple(data["peak_sensitivity"])
-        if "rise_quantiles" in data:
-            data["rise_quantiles"] = tuple(data["rise_quantiles"])
+        for key in ("rise_quantiles", "readout_quantiles"):
+            if data.get(key) is not None:
+                data[key] = tuple(data[key])
+        if data.get("readout_coefficients") is not None:
+            data["readout_coefficients"] = tuple(tuple(r) for r in data["readout_coefficients"])
         return cls(**data)
+
+
+def _quantiles(name: str, values: Any, empty: str) -> tuple[float, ...]:
+    """``values`` as a tuple of floats, checked distinct, increasing and in [0, 1]."""
+    q = tuple(values)
+    if not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0 for v in q
+    ) or list(q) != sorted(set(q)):
+        raise ValueError(
+            f"{name} must be distinct increasing numbers in [0, 1] ({empty}), got {values!r}"
+        )
+    return tuple(float(v) for v in q)
 
 
 def _box(n: int, low: float = -np.inf, high: float = np.inf) -> spaces.Box:
@@ -250,6 +307,16 @@ def wear_index(
     return np.stack([slow, fast], axis=-1).astype(np.float32)
 
 
+def wear_readout(columns: np.ndarray, coefficients: tuple[tuple[float, ...], ...]) -> np.ndarray:
+    """The ``fitted_wear`` feature from the read-out ``columns`` (..., joints, n): per joint
+    its columns times its coefficients, the largest over the joints (1,); a joint whose
+    columns are all 0 but the constant (its references not complete) reads 0."""
+    x = np.asarray(columns, dtype=np.float64)
+    per_joint = np.einsum("...jn,jn->...j", x, np.asarray(coefficients, dtype=np.float64))
+    ready = np.any(x[..., :-1] != 0.0, axis=-1)
+    return np.max(np.where(ready, per_joint, 0.0), axis=-1, keepdims=True).astype(np.float32)
+
+
 def _ema(previous: Any, value: Any, alpha: float) -> Any:
     return value if previous is None else previous + alpha * (value - previous)
 
@@ -293,6 +360,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             "peak_ratio_fast": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
             **({"current_rise": _box(N_JOINTS * n_rise, -bound, bound)} if n_rise else {}),
             **({"wear_index": _box(2)} if self.config.peak_sensitivity else {}),
+            **({"fitted_wear": _box(1)} if self.config.readout_coefficients else {}),
             "operating": _box(2, 0.0),
             "speed": _box(1, 0.0, 1.0 / self.nominal_speed),
             "maintenance": _box(1, 0.0, 1.0),
@@ -309,7 +377,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self.reset_state()
 
     def reset_state(self) -> None:
-        """Forget the episode: references, smoothed values and operating time."""
+        """Forget the episode: references, smoothed values and operating time.
+
+        ``joint_columns`` (joints, ``config.readout_columns``) holds the last observation's
+        read-out columns (:func:`wear_readout`), which the warm start fits the read-out on."""
+        self.joint_columns = np.zeros((N_JOINTS, self.config.readout_columns))
         self._since_maintenance()
         self._probs_ema: np.ndarray | None = None
         self._anomaly_ema: float | None = None
@@ -317,7 +389,12 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     def _since_maintenance(self) -> None:
         self._rms = _LevelTracker(self.config)
         self._quantiles = _QuantileTracker(
-            self.config, (self.config.peak_quantile, *self.config.rise_quantiles)
+            self.config,
+            (
+                self.config.peak_quantile,
+                *self.config.rise_quantiles,
+                *(self.config.readout_quantiles or ()),
+            ),
         )
         self._operating = np.zeros(2)
 
@@ -337,7 +414,9 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._probs_ema = None
             self._anomaly_ema = None
         ratio = ratio_fast = peak_ratio = peak_fast = np.zeros(N_JOINTS)
-        rise = np.zeros((N_JOINTS, len(self.config.rise_quantiles)))
+        n_rise = len(self.config.rise_quantiles)
+        rise = np.zeros((N_JOINTS, n_rise))
+        readout_rise = np.zeros((N_JOINTS, len(self.config.readout_quantiles or ())))
         if speed > 0.0 and downtime <= 0.0:
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
             level, ratio, ratio_fast = self._rms.update(level, speed)
@@ -347,7 +426,28 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 peak_reference = reference[:, 0] + LEVEL_FLOOR_A
                 peak_ratio = np.log((slow[:, 0] + LEVEL_FLOOR_A) / peak_reference)
                 peak_fast = np.log((fast[:, 0] + LEVEL_FLOOR_A) / peak_reference)
-                rise = slow[:, 1:] - reference[:, 1:]
+                rise = slow[:, 1 : 1 + n_rise] - reference[:, 1 : 1 + n_rise]
+                readout_rise = slow[:, 1 + n_rise :] - reference[:, 1 + n_rise :]
+        if self.config.readout_quantiles is not None:
+            self.joint_columns = np.concatenate(
+                [
+                    np.stack(
+                        [
+                            {
+                                "peak_ratio": peak_ratio,
+                                "peak_ratio_fast": peak_fast,
+                                "level_ratio": ratio,
+                                "level_ratio_fast": ratio_fast,
+                            }[key]
+                            for key in READOUT_RATIOS
+                        ],
+                        axis=1,
+                    ),
+                    readout_rise,
+                    np.ones((N_JOINTS, 1)),
+                ],
+                axis=1,
+            )
         out = {
             "level": np.log(level + LEVEL_FLOOR_A).astype(np.float32),
             "level_ratio": ratio.astype(np.float32),
@@ -358,6 +458,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             **(
                 {"wear_index": wear_index(peak_ratio, peak_fast, self.config.peak_sensitivity)}
                 if self.config.peak_sensitivity
+                else {}
+            ),
+            **(
+                {"fitted_wear": wear_readout(self.joint_columns, self.config.readout_coefficients)}
+                if self.config.readout_coefficients
                 else {}
             ),
             "operating": (self._operating / self.config.horizon_steps).astype(np.float32),
@@ -438,4 +543,5 @@ __all__ = [
     "PolicyFeatures",
     "observation_wrappers",
     "wear_index",
+    "wear_readout",
 ]

@@ -14,7 +14,9 @@ estimator gets its labels: from ground truth at training time only.
 * Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
   joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
   carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
-  joints.
+  joints. Where the features ask for it (``readout_quantiles``), :func:`fit_wear_readout`
+  fits a linear read-out of each joint's wear from its own features, which the agent then
+  sees as ``fitted_wear``.
 * Learning: cross-entropy of the policy on the labels, classes weighted by their frequency to
   the power ``-class_weight_power`` (0: unweighted, the policy maintains once it is more than
   half sure; 1: inverse frequency, it maintains on the slightest doubt; 0.5 between), and a
@@ -110,8 +112,10 @@ def collect(
     progress: bool = False,
 ) -> dict[str, Any]:
     """Teacher-labelled runs in ``env`` (the agent's observation stack): observations stacked
-    per key, the teacher's actions, the discounted returns of the scaled rewards, and the true
-    per-joint wear that came with each observation (``wear``, for calibration only)."""
+    per key, the teacher's actions, the discounted returns of the scaled rewards, the true
+    per-joint wear that came with each observation (``wear``, for calibration only) and, where
+    the features have a wear read-out (:class:`agents.features.PolicyFeatures`
+    ``joint_columns``), its columns (``columns``, (periods, joints, n))."""
     from tqdm.auto import tqdm
 
     rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
@@ -119,6 +123,8 @@ def collect(
     actions: list[int] = []
     returns: list[float] = []
     wear_rows: list[np.ndarray] = []
+    column_rows: list[np.ndarray] = []
+    readout = np.size(getattr(env, "joint_columns", ())) > 0
     limit = getattr(env.spec, "max_episode_steps", None) or 600
     bar = tqdm(total=len(seeds) * limit, unit="step", desc="teacher runs", disable=not progress)
     with bar:
@@ -137,6 +143,8 @@ def collect(
                     obs_rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
                 actions.append(label)
                 wear_rows.append(np.asarray(info["health"], dtype=np.float32))
+                if readout:
+                    column_rows.append(np.array(env.joint_columns))
                 obs, reward, terminated, truncated, info = env.step(act)
                 rewards.append(reward * reward_scale)
                 bar.update(1)
@@ -152,6 +160,7 @@ def collect(
         "actions": np.asarray(actions, dtype=np.int64),
         "returns": np.asarray(returns, dtype=np.float32),
         "wear": np.stack(wear_rows),
+        **({"columns": np.stack(column_rows)} if readout else {}),
     }
 
 
@@ -178,6 +187,34 @@ def fit_peak_sensitivity(peak_ratio: np.ndarray, wear: np.ndarray) -> tuple[floa
         use = (w[:, j] >= SENSITIVITY_MIN_WEAR) & (ratio[:, j] != 0.0)
         slope = float(np.median(ratio[use, j] / w[use, j])) if use.sum() else 0.0
         out.append(slope if use.sum() >= SENSITIVITY_MIN_PERIODS and slope > 0.0 else 0.0)
+    return tuple(out)
+
+
+#: Ridge penalty of :func:`fit_wear_readout`, relative to the columns' summed mean square.
+READOUT_RIDGE = 1e-3
+
+
+def fit_wear_readout(columns: np.ndarray, wear: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    """Per joint, the ridge regression of its true wear on its read-out ``columns``
+    ((periods, joints, n), the constant last; :func:`agents.features.wear_readout`) over the
+    periods whose references are complete: the coefficients of the ``fitted_wear`` feature."""
+    x = np.asarray(columns, dtype=np.float64)
+    w = np.asarray(wear, dtype=np.float64)
+    if x.ndim != 3 or w.shape != x.shape[:2]:
+        raise ValueError(
+            f"columns must be (periods, joints, n) and wear (periods, joints), got {x.shape} "
+            f"and {w.shape}"
+        )
+    out = []
+    for j in range(x.shape[1]):
+        a = x[:, j]
+        ready = np.any(a[:, :-1] != 0.0, axis=1)
+        a, y = a[ready], w[ready, j]
+        if not len(a):
+            out.append((0.0,) * x.shape[2])
+            continue
+        penalty = READOUT_RIDGE * np.mean(a * a, axis=0).sum() * np.eye(a.shape[1])
+        out.append(tuple(float(v) for v in np.linalg.solve(a.T @ a + penalty, a.T @ y)))
     return tuple(out)
 
 
@@ -236,4 +273,11 @@ def clone(
     }
 
 
-__all__ = ["TEACHERS", "PretrainConfig", "clone", "collect", "fit_peak_sensitivity"]
+__all__ = [
+    "TEACHERS",
+    "PretrainConfig",
+    "clone",
+    "collect",
+    "fit_peak_sensitivity",
+    "fit_wear_readout",
+]

@@ -132,6 +132,13 @@ class AgentConfig:
             raise ValueError("pretrain must be a PretrainConfig")
         if self.pretrain.enabled and self.algorithm != "ppo":
             raise ValueError("the [pretrain] warm start applies to PPO only")
+        f = self.features
+        if f.readout_quantiles is not None and not f.readout_coefficients:
+            if not self.pretrain.enabled:
+                raise ValueError(
+                    "features.readout_quantiles needs the [pretrain] warm start (teacher = "
+                    "'oracle'), which fits the wear read-out, or readout_coefficients"
+                )
         if self.initial_action_probs is not None:
             p = tuple(float(v) for v in self.initial_action_probs)
             if len(p) != 3 or min(p) <= 0 or abs(sum(p) - 1.0) > 1e-6:
@@ -386,10 +393,11 @@ def _teacher_runs(
     config: AgentConfig, files: dict[str, str], progress: bool
 ) -> tuple[AgentConfig, dict[str, Any]]:
     """The warm start's teacher-labelled episodes (:func:`agents.pretrain.collect`, training
-    seed block, offset 500), and the config with the wear index's ``peak_sensitivity`` fitted
-    on them (unless the config sets one); the runs' observations get the index too."""
+    seed block, offset 500), and the config with the wear index's ``peak_sensitivity`` and,
+    with ``readout_quantiles`` set, the wear read-out's ``readout_coefficients`` fitted on them
+    (unless the config sets them); the runs' observations get those features too."""
     from agents import pretrain
-    from agents.features import wear_index
+    from agents.features import wear_index, wear_readout
 
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
     first = seed_blocks.training_seed(config.seed) + 500
@@ -404,11 +412,15 @@ def _teacher_runs(
     sensitivity = config.features.peak_sensitivity or pretrain.fit_peak_sensitivity(
         obs["peak_ratio"], data["wear"]
     )
-    config = config.replace(
-        features=dataclasses.replace(config.features, peak_sensitivity=sensitivity)
-    )
+    features = dataclasses.replace(config.features, peak_sensitivity=sensitivity)
     obs["wear_index"] = wear_index(obs["peak_ratio"], obs["peak_ratio_fast"], sensitivity)
-    return config, data
+    if "columns" in data:
+        coefficients = features.readout_coefficients or pretrain.fit_wear_readout(
+            data["columns"], data["wear"]
+        )
+        features = dataclasses.replace(features, readout_coefficients=coefficients)
+        obs["fitted_wear"] = wear_readout(data.pop("columns"), coefficients)
+    return config.replace(features=features), data
 
 
 def _warm_start(
@@ -424,6 +436,8 @@ def _warm_start(
 
     report = pretrain.clone(model, data, config.pretrain, seed=config.seed)
     report["peak_sensitivity"] = list(config.features.peak_sensitivity or ())
+    if config.features.readout_coefficients:
+        report["readout_coefficients"] = [list(r) for r in config.features.readout_coefficients]
     _write_json(out / "pretrain.json", {"seeds": data["seeds"], **report})
     return save(model, out / "pretrained.zip")
 

@@ -24,8 +24,12 @@ and reported on the check cycles (tuning seed block):
 * ``wear_index, demag known``: the same with separate sensitivities for demagnetised and sound
   joints, read with each joint's true state: what a demagnetisation-aware index could reach;
 * ``fitted wear``: per joint, a ridge regression of its true wear on its own features (the
-  peak, level and their fast ratios, its ``current_rise`` where the features have it), fitted
-  on the fit cycles; the largest over the joints: what a linear read-out of the features tells;
+  peak, level and their fast ratios, the rise of each of the features' ``readout_quantiles``,
+  by default the median's), fitted on the fit cycles as the warm start fits the agent's
+  ``fitted_wear`` (:func:`agents.pretrain.fit_wear_readout`); the largest over the joints: what
+  a linear read-out of the features tells;
+* ``fitted_wear feature``, where the agent's features have one: that feature itself, with the
+  coefficients its warm start fitted on the teacher's runs;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
   ``--offsets`` value (0: as it acts); where it would slow down, the records run on at
   nominal speed.
@@ -39,6 +43,7 @@ default) over the oracle's: ``wear_index_over_oracle: X``, ``agent_over_oracle: 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,16 +57,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 THRESHOLDS = tuple(np.round(np.arange(0.30, 1.301, 0.025), 3))
 #: Monte Carlo episodes of the renewal estimate.
 RENEWAL_EPISODES = 4000
-#: The per-joint features the ``fitted wear`` rule reads (those the stack has).
-JOINT_FEATURES = (
-    "peak_ratio",
-    "peak_ratio_fast",
-    "level_ratio",
-    "level_ratio_fast",
-    "current_rise",
-)
-#: Ridge penalty of the ``fitted wear`` regression, relative to its columns' mean square.
-RIDGE = 1e-3
+#: The quantiles whose rise the ``fitted wear`` rule reads where the features set none.
+READOUT_QUANTILES = (0.5,)
 #: Where the fit cycles start in the training seed block and the check cycles in the tuning
 #: block: after what the warm start and the baselines' search use.
 FIT_START, CHECK_START = 900, 300
@@ -69,11 +66,13 @@ FIT_START, CHECK_START = 900, 300
 
 @dataclass
 class Records:
-    """Per period of the recorded cycles: features (key -> (periods, n)), true wear (periods,
-    4), demagnetising joints (periods, 4) and the cycle each period belongs to; per cycle its
-    length [periods] and whether it ended in a failure (else it reached the horizon)."""
+    """Per period of the recorded cycles: features (key -> (periods, n)), the wear read-out's
+    columns (periods, 4, n), true wear (periods, 4), demagnetising joints (periods, 4) and the
+    cycle each period belongs to; per cycle its length [periods] and whether it ended in a
+    failure (else it reached the horizon)."""
 
     features: dict[str, np.ndarray]
+    columns: np.ndarray
     wear: np.ndarray
     demag: np.ndarray
     cycle: np.ndarray
@@ -89,13 +88,14 @@ class Records:
 
 def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
     """Each seed's first cycle, run to failure at nominal speed in ``env`` (the top of an
-    observation stack), its true wear read from ``info``."""
+    observation stack, :class:`agents.features.PolicyFeatures` with a read-out), its true wear
+    read from ``info``."""
     from tqdm.auto import tqdm
 
     from scara_gym.envs.maintenance import ACTION_NOMINAL
 
     rows: dict[str, list[np.ndarray]] = {}
-    wear, demag, cycle, length, failed = [], [], [], [], []
+    columns, wear, demag, cycle, length, failed = [], [], [], [], [], []
     throughput, periods = 0.0, 0
     for i, seed in enumerate(tqdm(seeds, desc=label, unit="cycle", disable=not progress)):
         obs, info = env.reset(seed=int(seed))
@@ -104,6 +104,7 @@ def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
         while True:
             for key, value in obs.items():
                 rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
+            columns.append(np.array(env.joint_columns))
             wear.append(np.asarray(info["health"], dtype=np.float32))
             demag.append(flags)
             cycle.append(i)
@@ -117,6 +118,7 @@ def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
         failed.append(bool(terminated))
     return Records(
         features={k: np.stack(v) for k, v in rows.items()},
+        columns=np.stack(columns),
         wear=np.stack(wear),
         demag=np.stack(demag),
         cycle=np.asarray(cycle),
@@ -179,32 +181,6 @@ def demag_aware_index(records: Records, sound: np.ndarray, demag: np.ndarray) ->
     return per_joint.max(axis=1)
 
 
-def joint_features(records: Records, joint: int) -> np.ndarray:
-    """(periods, columns) of one joint's :data:`JOINT_FEATURES` and a constant."""
-    columns = []
-    for key in JOINT_FEATURES:
-        if key in records.features:
-            x = records.features[key]
-            columns.append(x.reshape(len(x), records.wear.shape[1], -1)[:, joint])
-    columns.append(np.ones((len(records.wear), 1)))
-    return np.concatenate(columns, axis=1).astype(np.float64)
-
-
-def fitted_wear(fit: Records, records: Records) -> np.ndarray:
-    """Per period of ``records``, the largest over the joints of each joint's wear as a ridge
-    regression on its :func:`joint_features` fitted on ``fit`` predicts it (0 while a joint's
-    references are not complete: all its features read 0)."""
-    out = np.zeros(records.wear.shape)
-    for j in range(records.wear.shape[1]):
-        a, x = joint_features(fit, j), joint_features(records, j)
-        ready = np.any(a[:, :-1] != 0, axis=1)
-        a, y = a[ready], fit.wear[ready, j]
-        penalty = RIDGE * np.mean(a * a, axis=0).sum() * np.eye(a.shape[1])
-        coef = np.linalg.solve(a.T @ a + penalty, a.T @ y)
-        out[:, j] = np.where(np.any(x[:, :-1] != 0, axis=1), x @ coef, 0.0)
-    return out.max(axis=1)
-
-
 def agent_margins(model: Any, records: Records) -> np.ndarray:
     """Per period, the agent's maintain logit (Q-value) over its best other action's."""
     import torch
@@ -240,8 +216,8 @@ def main() -> int:
     import torch
 
     from agents import seeds as seed_blocks
-    from agents.features import observation_wrappers, wear_index
-    from agents.pretrain import fit_peak_sensitivity
+    from agents.features import observation_wrappers, wear_index, wear_readout
+    from agents.pretrain import fit_peak_sensitivity, fit_wear_readout
     from agents.training import load_config, make_env
 
     torch.set_num_threads(1)
@@ -255,6 +231,8 @@ def main() -> int:
         policy = load_policy(args.agent, env)
         estimators, model = policy.estimators or None, policy.model
         features = policy.pipeline.wrappers[-1].config
+    if features.readout_quantiles is None:  # the read-out's columns for the fitted wear
+        features = dataclasses.replace(features, readout_quantiles=READOUT_QUANTILES)
     stack = observation_wrappers(env, estimators, features)[-1]
     progress = not args.no_progress
     fit_seeds = seed_blocks.seeds(seed_blocks.TRAINING, args.cycles, start=FIT_START)
@@ -267,6 +245,7 @@ def main() -> int:
     # a joint's wear set to 0 leaves its periods out of the fit
     sound = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag == 0)))
     demag = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag > 0)))
+    readout = fit_wear_readout(fit.columns, fit.wear)
     mc = base.maintenance_config
     weights = base.reward_weights
     horizon = int(env.spec.max_episode_steps or config.max_episode_steps)
@@ -300,7 +279,12 @@ def main() -> int:
             "oracle": records.wear.max(axis=1),
             "wear_index": wear_index(peak, peak, sensitivity)[:, 0],
             "wear_index, demag known": demag_aware_index(records, sound, demag),
-            "fitted wear": fitted_wear(fit, records),
+            "fitted wear": wear_readout(records.columns, readout)[:, 0],
+            **(
+                {"fitted_wear feature": records.features["fitted_wear"][:, 0]}
+                if "fitted_wear" in records.features
+                else {}
+            ),
         }
 
     rows = []

@@ -257,6 +257,36 @@ def test_peak_sensitivity_is_fitted_robustly_per_joint():
         fit_peak_sensitivity(ratio[:, :3], wear)
 
 
+def test_wear_readout_reads_each_joint_from_its_own_columns():
+    """A joint whose median rise tracks its wear is read back from it; another joint's columns
+    do not leak in, and periods whose references are still forming read 0."""
+    from agents.features import wear_readout
+    from agents.pretrain import fit_wear_readout
+
+    rng = np.random.default_rng(0)
+    n = 400
+    wear = np.zeros((n, 4))
+    wear[:, 2] = rng.uniform(0.0, 1.0, n)
+    columns = rng.normal(0.0, 0.01, (n, 4, 6))  # 4 ratios, one rise, the constant
+    columns[:, 2, 4] += 0.15 * wear[:, 2]
+    columns[:, 0, 0] += 0.5 * wear[:, 2]  # another joint's ratio that follows joint 2's wear
+    columns[:10] = 0.0
+    columns[..., -1] = 1.0
+    coefficients = fit_wear_readout(columns, wear)
+    assert len(coefficients) == 4 and all(len(row) == 6 for row in coefficients)
+    got = wear_readout(columns, coefficients)
+    assert got.shape == (n, 1)
+    np.testing.assert_allclose(got[:10], 0.0)
+    assert np.abs(got[10:, 0] - wear[10:, 2]).max() < 0.25
+    assert np.corrcoef(got[10:, 0], wear[10:, 2])[0, 1] > 0.95
+    # joint 0 reads about 0 though its peak ratio follows joint 2's wear: its own wear is 0
+    alone = np.zeros_like(columns)
+    alone[:, 0] = columns[:, 0]
+    assert np.abs(wear_readout(alone, coefficients)[10:]).max() < 0.1
+    with pytest.raises(ValueError, match="periods, joints, n"):
+        fit_wear_readout(columns[:, :, 0], wear)
+
+
 def test_peak_reference_leaves_out_an_obstructed_period(make_env):
     """A period ten times as loud among the reference periods (a brief obstruction) does not
     move the peak reference: a robot as after maintenance reads 0."""

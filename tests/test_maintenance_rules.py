@@ -29,6 +29,7 @@ def _records(rules, lengths, failed, throughput=0.5):
     wear = np.concatenate([np.linspace(0.0, 1.0, n) for n in lengths])[:, None] * np.ones(4)
     return rules.Records(
         features={},
+        columns=np.zeros((len(wear), 4, 6)),
         wear=wear.astype(np.float32),
         demag=np.zeros_like(wear),
         cycle=cycle,
@@ -65,31 +66,3 @@ def test_renewal_return_counts_throughput_downtime_and_costs(rules):
     # a life beyond the horizon earns the horizon's throughput
     got = rules.renewal_return(np.array([50]), np.array([True]), records, 30, 5, 10.0, 200.0, rng)
     assert got == pytest.approx(30.0)
-
-
-def test_fitted_wear_reads_each_joint_from_its_own_features(rules):
-    """A joint whose rise tracks its wear is read back from it; another joint's features do not
-    leak in, and periods whose references are still forming read 0."""
-    rng = np.random.default_rng(0)
-    n = 400
-    wear = np.zeros((n, 4))
-    wear[:, 2] = rng.uniform(0.0, 1.0, n)
-    rise = rng.normal(0.0, 0.01, (n, 4, 2))
-    rise[:, 2, 1] += 0.15 * wear[:, 2]
-    peak = rng.normal(0.0, 0.01, (n, 4))
-    peak[:, 0] += 0.5 * wear[:, 2]  # another joint's ratio that happens to follow joint 2's wear
-    rise[:10], peak[:10] = 0.0, 0.0
-    records = rules.Records(
-        features={"current_rise": rise.reshape(n, 8), "peak_ratio": peak},
-        wear=wear,
-        demag=np.zeros_like(wear),
-        cycle=np.zeros(n, dtype=int),
-        length=np.array([n]),
-        failed=np.array([True]),
-        throughput_per_period=0.5,
-    )
-    np.testing.assert_array_equal(rules.joint_features(records, 2)[:, -1], 1.0)
-    got = rules.fitted_wear(records, records)
-    np.testing.assert_allclose(got[:10], 0.0)
-    assert np.abs(got[10:] - wear[10:, 2]).max() < 0.25
-    assert np.corrcoef(got[10:], wear[10:, 2])[0, 1] > 0.95
