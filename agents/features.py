@@ -137,7 +137,12 @@ class FeatureConfig:
         if self.readout_coefficients is not None:
             rows = tuple(tuple(row) for row in self.readout_coefficients)
             n = self.readout_columns
-            if not n or len(rows) != N_JOINTS or not all(
+            if not n:
+                raise ValueError(
+                    "readout_coefficients need readout_quantiles (a list of quantiles whose "
+                    "rise the read-out reads, [] for the ratios only)"
+                )
+            if len(rows) != N_JOINTS or not all(
                 len(row) == n
                 and all(
                     isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
@@ -146,9 +151,9 @@ class FeatureConfig:
                 for row in rows
             ):
                 raise ValueError(
-                    f"readout_coefficients must be {N_JOINTS} rows of {n or 'readout_columns'} "
-                    "finite numbers (set readout_quantiles first: a list, [] for the ratios "
-                    f"only), got {self.readout_coefficients!r}"
+                    f"readout_coefficients must be {N_JOINTS} rows of {n} finite numbers (the "
+                    "ratios, the rise of each readout_quantiles quantile, a constant), got "
+                    f"{self.readout_coefficients!r}"
                 )
             object.__setattr__(
                 self, "readout_coefficients", tuple(tuple(float(v) for v in r) for r in rows)

@@ -4,7 +4,9 @@ evaluation.json, and the command line."""
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
+import math
 import os
 import signal
 import subprocess
@@ -118,9 +120,25 @@ def test_configs_load_and_validate(tmp_path):
         FeatureConfig(rise_quantiles=(0.5, 1.5))
     with pytest.raises(ValueError, match="reference_skip must be an integer >= 0"):
         FeatureConfig(reference_skip=-1)
-    fitted = FeatureConfig(peak_sensitivity=[0.2, 0.1, 0.0, 1.5], rise_quantiles=[0.1, 0.5])
-    assert fitted.rise_quantiles == (0.1, 0.5)
+    with pytest.raises(ValueError, match="readout_quantiles must be distinct increasing"):
+        FeatureConfig(readout_quantiles=(0.5, 0.5))
+    with pytest.raises(ValueError, match="readout_coefficients need readout_quantiles"):
+        FeatureConfig(readout_coefficients=((0.0,) * 5,) * 4)
+    with pytest.raises(ValueError, match="readout_coefficients must be 4 rows of 6 finite"):
+        FeatureConfig(readout_quantiles=(0.5,), readout_coefficients=((0.0,) * 5,) * 4)
+    with pytest.raises(ValueError, match="readout_coefficients must be 4 rows of 5 finite"):
+        FeatureConfig(readout_quantiles=(), readout_coefficients=((math.nan,) * 5,) * 4)
+    with pytest.raises(ValueError, match="readout_quantiles needs the \\[pretrain\\] warm start"):
+        AgentConfig(features=FeatureConfig(readout_quantiles=(0.5,)))
+    fitted = FeatureConfig(
+        peak_sensitivity=[0.2, 0.1, 0.0, 1.5],
+        rise_quantiles=[0.1, 0.5],
+        readout_quantiles=[0.5],
+        readout_coefficients=[[0.1, 0.2, 0.3, 0.4, 0.5, 0.0]] * 4,
+    )
+    assert fitted.rise_quantiles == (0.1, 0.5) and fitted.readout_columns == 6
     assert FeatureConfig.from_dict(json.loads(json.dumps(fitted.to_dict()))) == fitted
+    assert FeatureConfig.from_dict(FeatureConfig().to_dict()) == FeatureConfig()
 
 
 def test_feature_level_is_the_rms_over_periods(make_env):
@@ -213,6 +231,38 @@ def test_current_rise_reads_the_dwells_in_amps_where_the_peak_ratio_does_not(mak
     assert "current_rise" not in unused.observation_space.spaces
 
 
+def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
+    """A joint's read-out columns are its four ratio features, the rise of each read-out
+    quantile as ``current_rise`` gives it, and a constant; ``fitted_wear`` reads them."""
+    from agents.features import READOUT_RATIOS, wear_readout
+
+    coefficients = ((0.0, 0.0, 0.0, 0.0, 2.0, 0.1),) * 4
+    config = FeatureConfig(
+        reference_steps=4,
+        rise_quantiles=(0.5,),
+        readout_quantiles=(0.5,),
+        readout_coefficients=coefficients,
+    )
+    features = PolicyFeatures(make_env(), config)
+    assert features.observation_space["fitted_wear"].shape == (1,)
+    np.testing.assert_array_equal(features.joint_columns, np.zeros((4, 6)))
+    out = _run_features(
+        features, [_move_and_dwell(1.0, 0.1)] * 10 + [_move_and_dwell(1.5, 0.4)] * 12
+    )
+    columns = features.joint_columns
+    for i, key in enumerate(READOUT_RATIOS):
+        np.testing.assert_allclose(columns[:, i], out[key], atol=1e-6)
+    np.testing.assert_allclose(columns[:, 4], out["current_rise"], atol=1e-6)
+    np.testing.assert_array_equal(columns[:, 5], 1.0)
+    np.testing.assert_allclose(out["fitted_wear"], 2.0 * 0.3 + 0.1, atol=1e-5)
+    np.testing.assert_allclose(out["fitted_wear"], wear_readout(columns, coefficients))
+    first = _run_features(features, [_move_and_dwell(1.0, 0.1)])  # references still forming
+    np.testing.assert_array_equal(first["fitted_wear"], 0.0)
+    plain = PolicyFeatures(make_env(), FeatureConfig(readout_quantiles=(0.5,)))
+    assert "fitted_wear" not in plain.observation_space.spaces  # until a warm start fits it
+    assert plain.joint_columns.shape == (4, 6)
+
+
 @pytest.mark.parametrize("skip", [0, 1])
 def test_the_reference_leaves_out_the_first_period_from_rest(make_env, skip):
     """The first period after a reset starts from rest (here: a tenth of the current): with
@@ -302,7 +352,12 @@ def test_peak_reference_leaves_out_an_obstructed_period(make_env):
 def test_policy_features_are_in_their_space(make_env, classifier_file):
     from gymnasium.utils.env_checker import check_env
 
-    features = FeatureConfig(peak_sensitivity=(0.2, 0.15, 0.0, 1.7), rise_quantiles=(0.25, 0.5))
+    features = FeatureConfig(
+        peak_sensitivity=(0.2, 0.15, 0.0, 1.7),
+        rise_quantiles=(0.25, 0.5),
+        readout_quantiles=(0.5,),
+        readout_coefficients=((0.1, 0.1, 0.0, 0.0, 1.0, 0.05),) * 4,
+    )
     env = observation_wrappers(
         make_env(randomize=True), {"classifier": classifier_file}, features
     )[-1]
@@ -315,6 +370,7 @@ def test_policy_features_are_in_their_space(make_env, classifier_file):
         "peak_ratio_fast",
         "current_rise",
         "wear_index",
+        "fitted_wear",
         "operating",
         "state_probs",
         "state_probs_ema",
@@ -412,6 +468,7 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
     )  # a tenth of the default lives: several wear cycles in 30 periods
     env = {"faults": fast_wear, "maintenance": MaintenanceConfig(downtime_s=2.0)}
     cfg = tiny_config(total_timesteps=128, pretrain=pre, env=env, eval_freq=128, eval_episodes=1)
+    cfg = cfg.replace(features=dataclasses.replace(cfg.features, readout_quantiles=(0.5,)))
     outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
     assert outcome.pretrained == tmp_path / "pretrained.zip"
     assert [h["timesteps"] for h in outcome.validation] == [0, 128]  # the warm start competes
@@ -422,11 +479,15 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
         "peak_sensitivity"
     ] == fitted
     report = json.loads((tmp_path / "pretrain.json").read_text())
+    readout = read_agent_meta(outcome.pretrained)["features"]["readout_coefficients"]
+    assert np.shape(readout) == (4, 6) and np.all(np.isfinite(readout))  # fitted on the runs
+    assert report["readout_coefficients"] == readout
     assert report["seeds"] == [2_000_500, 2_000_501]
     assert 0.0 < report["maintain_share"] < 1.0
     assert set(report["agreement"]) == {"nominal", "maintain"}
     assert min(report["agreement"].values()) > 0.5
-    load_policy(outcome.pretrained, make_env(max_episode_steps=SHORT))
+    policy = load_policy(outcome.pretrained, make_env(max_episode_steps=SHORT))
+    assert "fitted_wear" in policy.pipeline.observation_space.spaces
     with pytest.raises(ValueError, match="PPO only"):
         AgentConfig(algorithm="dqn", pretrain=pre)
     with pytest.raises(ValueError, match="pretrain threshold"):
