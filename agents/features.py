@@ -44,7 +44,8 @@ the observation alone (never from ``info``):
   the largest over the joints of each joint's wear as a linear read-out of its own features
   predicts it (:func:`wear_readout`): its peak and level ratios, slow and fast, and the rise of
   each ``readout_quantiles`` quantile as ``current_rise`` defines it, whether or not the
-  policy sees ``current_rise``. The rise tells friction from demagnetisation, which the peak
+  policy sees ``current_rise``, each floored (:data:`READOUT_RATIO_FLOOR`: a sensor fault is
+  no evidence of wear). The rise tells friction from demagnetisation, which the peak
   ratio alone cannot; one number keeps the policy's inputs few;
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
@@ -82,6 +83,10 @@ from predictors.reference import (
 N_JOINTS = 4
 #: The ratio features a joint's wear read-out reads first, in this order (:func:`wear_readout`).
 READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_fast")
+#: The read-out's floor of the ratios [log-ratio] and rises [A]. Wear only adds current
+#: (friction, ripple, a weaker magnet); a joint far below its reference has a sensor fault (a
+#: dropout reads a log-ratio near -4), which a linear fit would take for evidence.
+READOUT_RATIO_FLOOR, READOUT_RISE_FLOOR_A = -0.5, -0.5
 
 
 @dataclass(frozen=True)
@@ -385,7 +390,8 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         """Forget the episode: references, smoothed values and operating time.
 
         ``joint_columns`` (joints, ``config.readout_columns``) holds the last observation's
-        read-out columns (:func:`wear_readout`), which the warm start fits the read-out on."""
+        read-out columns (:func:`wear_readout`; floored, see the module), which the warm start
+        fits the read-out on."""
         self.joint_columns = np.zeros((N_JOINTS, self.config.readout_columns))
         self._since_maintenance()
         self._probs_ema: np.ndarray | None = None
@@ -434,24 +440,18 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 rise = slow[:, 1 : 1 + n_rise] - reference[:, 1 : 1 + n_rise]
                 readout_rise = slow[:, 1 + n_rise :] - reference[:, 1 + n_rise :]
         if self.config.readout_quantiles is not None:
-            self.joint_columns = np.concatenate(
+            ratios = {
+                "peak_ratio": peak_ratio,
+                "peak_ratio_fast": peak_fast,
+                "level_ratio": ratio,
+                "level_ratio_fast": ratio_fast,
+            }
+            self.joint_columns = np.column_stack(
                 [
-                    np.stack(
-                        [
-                            {
-                                "peak_ratio": peak_ratio,
-                                "peak_ratio_fast": peak_fast,
-                                "level_ratio": ratio,
-                                "level_ratio_fast": ratio_fast,
-                            }[key]
-                            for key in READOUT_RATIOS
-                        ],
-                        axis=1,
-                    ),
-                    readout_rise,
-                    np.ones((N_JOINTS, 1)),
-                ],
-                axis=1,
+                    *(np.maximum(ratios[key], READOUT_RATIO_FLOOR) for key in READOUT_RATIOS),
+                    np.maximum(readout_rise, READOUT_RISE_FLOOR_A),
+                    np.ones(N_JOINTS),
+                ]
             )
         out = {
             "level": np.log(level + LEVEL_FLOOR_A).astype(np.float32),

@@ -234,7 +234,7 @@ def test_current_rise_reads_the_dwells_in_amps_where_the_peak_ratio_does_not(mak
 def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
     """A joint's read-out columns are its four ratio features, the rise of each read-out
     quantile as ``current_rise`` gives it, and a constant; ``fitted_wear`` reads them."""
-    from agents.features import READOUT_RATIOS, wear_readout
+    from agents.features import READOUT_RATIO_FLOOR, READOUT_RATIOS, wear_readout
 
     coefficients = ((0.0, 0.0, 0.0, 0.0, 2.0, 0.1),) * 4
     config = FeatureConfig(
@@ -258,6 +258,14 @@ def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
     np.testing.assert_allclose(out["fitted_wear"], wear_readout(columns, coefficients))
     first = _run_features(features, [_move_and_dwell(1.0, 0.1)])  # references still forming
     np.testing.assert_array_equal(first["fitted_wear"], 0.0)
+    # a sensor dropout reads far below the reference: the read-out's columns stop at the floor
+    dropout = _run_features(
+        features, [_move_and_dwell(1.0, 0.1)] * 10 + [_move_and_dwell(0.0, 0.0)] * 12
+    )
+    assert np.all(dropout["peak_ratio"] < READOUT_RATIO_FLOOR)
+    np.testing.assert_array_equal(features.joint_columns[:, :4], READOUT_RATIO_FLOOR)
+    np.testing.assert_allclose(features.joint_columns[:, 4], -0.1, atol=1e-6)  # the dwells'
+    # 0.1 A gone: the median falls by 0.1 A, above the rise's floor
     plain = PolicyFeatures(make_env(), FeatureConfig(readout_quantiles=(0.5,)))
     assert "fitted_wear" not in plain.observation_space.spaces  # until a warm start fits it
     assert plain.joint_columns.shape == (4, 6)
