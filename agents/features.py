@@ -40,7 +40,8 @@ the observation alone (never from ``info``):
   of the most worn joint. One threshold then serves all four joints, and a policy learns it
   from every joint's maintenances, though the shoulder rarely wears out first;
 * ``fitted_wear`` (1,), with ``readout_coefficients`` set (the warm start fits them on its
-  teacher's runs when ``readout_quantiles`` is set, :func:`agents.pretrain.fit_wear_readout`):
+  teacher's runs when ``readout_quantiles`` is set, :func:`agents.pretrain.fit_wear_readout`;
+  without a warm start there is no read-out, as there is no wear index):
   the largest over the joints of each joint's wear as a linear read-out of its own features
   predicts it (:func:`wear_readout`): its peak and level ratios, slow and fast, and the rise of
   each ``readout_quantiles`` quantile as ``current_rise`` defines it, whether or not the

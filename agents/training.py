@@ -132,13 +132,6 @@ class AgentConfig:
             raise ValueError("pretrain must be a PretrainConfig")
         if self.pretrain.enabled and self.algorithm != "ppo":
             raise ValueError("the [pretrain] warm start applies to PPO only")
-        f = self.features
-        if f.readout_quantiles is not None and not f.readout_coefficients:
-            if not self.pretrain.enabled:
-                raise ValueError(
-                    "features.readout_quantiles needs the [pretrain] warm start (teacher = "
-                    "'oracle'), which fits the wear read-out, or readout_coefficients"
-                )
         if self.initial_action_probs is not None:
             p = tuple(float(v) for v in self.initial_action_probs)
             if len(p) != 3 or min(p) <= 0 or abs(sum(p) - 1.0) > 1e-6:

@@ -128,8 +128,6 @@ def test_configs_load_and_validate(tmp_path):
         FeatureConfig(readout_quantiles=(0.5,), readout_coefficients=((0.0,) * 5,) * 4)
     with pytest.raises(ValueError, match="readout_coefficients must be 4 rows of 5 finite"):
         FeatureConfig(readout_quantiles=(), readout_coefficients=((math.nan,) * 5,) * 4)
-    with pytest.raises(ValueError, match="readout_quantiles needs the \\[pretrain\\] warm start"):
-        AgentConfig(features=FeatureConfig(readout_quantiles=(0.5,)))
     fitted = FeatureConfig(
         peak_sensitivity=[0.2, 0.1, 0.0, 1.5],
         rise_quantiles=[0.1, 0.5],
