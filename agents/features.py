@@ -149,12 +149,7 @@ class FeatureConfig:
                     "rise the read-out reads, [] for the ratios only)"
                 )
             if len(rows) != N_JOINTS or not all(
-                len(row) == n
-                and all(
-                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                    for v in row
-                )
-                for row in rows
+                len(row) == n and all(_is_number(v) for v in row) for row in rows
             ):
                 raise ValueError(
                     f"readout_coefficients must be {N_JOINTS} rows of {n} finite numbers (the "
@@ -166,10 +161,7 @@ class FeatureConfig:
             )
         if self.peak_sensitivity is not None:
             values = tuple(self.peak_sensitivity)
-            if len(values) != N_JOINTS or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v < math.inf
-                for v in values
-            ):
+            if len(values) != N_JOINTS or not all(_is_number(v) and v >= 0.0 for v in values):
                 raise ValueError(
                     f"peak_sensitivity must be {N_JOINTS} finite numbers >= 0 (log-ratio per "
                     f"unit of wear; 0 leaves a joint out), got {self.peak_sensitivity!r}"
@@ -206,12 +198,15 @@ class FeatureConfig:
         return cls(**data)
 
 
+def _is_number(v: Any) -> bool:
+    """Whether ``v`` is a finite int or float (not a bool)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _quantiles(name: str, values: Any, empty: str) -> tuple[float, ...]:
     """``values`` as a tuple of floats, checked distinct, increasing and in [0, 1]."""
     q = tuple(values)
-    if not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0 for v in q
-    ) or list(q) != sorted(set(q)):
+    if not all(_is_number(v) and 0.0 <= v <= 1.0 for v in q) or list(q) != sorted(set(q)):
         raise ValueError(
             f"{name} must be distinct increasing numbers in [0, 1] ({empty}), got {values!r}"
         )
@@ -324,8 +319,14 @@ def wear_readout(columns: np.ndarray, coefficients: tuple[tuple[float, ...], ...
     columns are all 0 but the constant (its references not complete) reads 0."""
     x = np.asarray(columns, dtype=np.float64)
     per_joint = np.einsum("...jn,jn->...j", x, np.asarray(coefficients, dtype=np.float64))
-    ready = np.any(x[..., :-1] != 0.0, axis=-1)
+    ready = readout_ready(x)
     return np.max(np.where(ready, per_joint, 0.0), axis=-1, keepdims=True).astype(np.float32)
+
+
+def readout_ready(columns: np.ndarray) -> np.ndarray:
+    """Per joint of the read-out ``columns`` (..., joints, n), whether its references are
+    complete: some column but the constant is set."""
+    return np.any(np.asarray(columns)[..., :-1] != 0.0, axis=-1)
 
 
 def _ema(previous: Any, value: Any, alpha: float) -> Any:
@@ -548,6 +549,7 @@ __all__ = [
     "ObservationPipeline",
     "PolicyFeatures",
     "observation_wrappers",
+    "readout_ready",
     "wear_index",
     "wear_readout",
 ]

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.features import readout_ready
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 
 TEACHERS = ("none", "oracle")
@@ -207,9 +208,8 @@ def fit_wear_readout(columns: np.ndarray, wear: np.ndarray) -> tuple[tuple[float
         )
     out = []
     for j in range(x.shape[1]):
-        a = x[:, j]
-        ready = np.any(a[:, :-1] != 0.0, axis=1)
-        a, y = a[ready], w[ready, j]
+        ready = readout_ready(x[:, j])
+        a, y = x[ready, j], w[ready, j]
         if not len(a):
             out.append((0.0,) * x.shape[2])
             continue

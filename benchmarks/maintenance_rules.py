@@ -43,9 +43,8 @@ default) over the oracle's: ``wear_index_over_oracle: X``, ``agent_over_oracle: 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -232,7 +231,7 @@ def main() -> int:
         estimators, model = policy.estimators or None, policy.model
         features = policy.pipeline.wrappers[-1].config
     if features.readout_quantiles is None:  # the read-out's columns for the fitted wear
-        features = dataclasses.replace(features, readout_quantiles=READOUT_QUANTILES)
+        features = replace(features, readout_quantiles=READOUT_QUANTILES)
     stack = observation_wrappers(env, estimators, features)[-1]
     progress = not args.no_progress
     fit_seeds = seed_blocks.seeds(seed_blocks.TRAINING, args.cycles, start=FIT_START)
