@@ -34,13 +34,13 @@ the observation alone (never from ``info``):
   peak, which tells the two apart. At a wear of 0.9 the wrist's median rises by 0.14 ± 0.02 A
   over robots of the class; a shoulder's median falls by 0.04 A when its motor is sound and
   rises by 0.18 A when it demagnetises (``benchmarks/wear_signatures.py``);
-* ``wear_index`` (2,), with ``peak_sensitivity`` set (the warm start fits it on its
-  calibration cycles, :func:`agents.pretrain.fit_peak_sensitivity`): the largest over the joints of each
+* ``wear_index`` (2,), with ``peak_sensitivity`` set (the warm start fits it on its teacher's
+  runs, :func:`agents.pretrain.fit_peak_sensitivity`): the largest over the joints of each
   peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
   of the most worn joint. One threshold then serves all four joints, and a policy learns it
   from every joint's maintenances, though the shoulder rarely wears out first;
 * ``fitted_wear`` (1,), with ``readout_coefficients`` set (the warm start fits them on its
-  calibration cycles when ``readout_quantiles`` is set, :func:`agents.pretrain.fit_wear_readout`;
+  teacher's runs when ``readout_quantiles`` is set, :func:`agents.pretrain.fit_wear_readout`;
   without a warm start there is no read-out, as there is no wear index):
   the largest over the joints of each joint's wear as a linear read-out of its own features
   predicts it (:func:`wear_readout`): its peak and level ratios, slow and fast, and the rise of

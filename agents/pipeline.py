@@ -26,9 +26,8 @@ class PipelinePreset:
 
     ``dataset_*``: the estimator's recording; ``bo_*``: the Optuna study (``bo_space``
     overrides bounds of the maintenance search space); ``timesteps`` and ``ppo``: the agents'
-    training (``ppo`` overrides the ``[ppo]`` table of the config); ``pretrain_episodes`` and
-    ``calibration_cycles``: the teacher-labelled episodes and the run-to-failure cycles of the
-    warm start (when the config has one); ``ablation`` also
+    training (``ppo`` overrides the ``[ppo]`` table of the config); ``pretrain_episodes``: the
+    teacher-labelled episodes of the warm start (when the config has one); ``ablation`` also
     trains the agent without the estimator; ``eval_*``: held-out and tuning episodes;
     ``grids``: candidate parameters of the tuned baselines; ``record_steps``: length of the
     recorded episode.
@@ -47,7 +46,6 @@ class PipelinePreset:
     grids: dict[str, tuple[float, ...]] | None = None
     ppo: dict[str, Any] = field(default_factory=dict)
     pretrain_episodes: int = 30
-    calibration_cycles: int = 120
     eval_freq: int = 0
     validation_episodes: int = 2
     checkpoint_freq: int = 0
@@ -81,7 +79,6 @@ PRESETS: dict[str, PipelinePreset] = {
             "oracle": (0.8, 0.9),
         },
         pretrain_episodes=6,
-        calibration_cycles=20,
         eval_freq=6_144,
         validation_episodes=2,
         record_steps=200,
@@ -101,7 +98,6 @@ PRESETS: dict[str, PipelinePreset] = {
         eval_episodes=50,
         tuning_episodes=10,
         pretrain_episodes=30,
-        calibration_cycles=120,
         eval_freq=20_480,
         validation_episodes=6,
         checkpoint_freq=20_480,
@@ -120,7 +116,6 @@ PRESETS: dict[str, PipelinePreset] = {
         eval_episodes=100,
         tuning_episodes=20,
         pretrain_episodes=60,
-        calibration_cycles=240,
         eval_freq=25_600,
         validation_episodes=6,
         checkpoint_freq=51_200,
@@ -282,10 +277,7 @@ def run_pipeline(
     if p.ppo and cfg.algorithm == "ppo":
         cfg = cfg.replace(hyperparams={**cfg.hyperparams, **p.ppo})
     if cfg.pretrain.enabled:
-        pretrain = dataclasses.replace(
-            cfg.pretrain, episodes=p.pretrain_episodes, calibration_cycles=p.calibration_cycles
-        )
-        cfg = cfg.replace(pretrain=pretrain)
+        cfg = cfg.replace(pretrain=dataclasses.replace(cfg.pretrain, episodes=p.pretrain_episodes))
     agents: dict[str, str] = {}
 
     warm_starts: dict[str, str] = {}

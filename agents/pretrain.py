@@ -11,17 +11,12 @@ estimator gets its labels: from ground truth at training time only.
   worn and failing robots are visited.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
   at least ``threshold`` (and the robot is not stopped), else run at nominal speed.
-* Calibration, before the teacher's runs: on ``calibration_cycles`` robots of the class, each
-  run from new parts to a failure at nominal speed (:func:`run_to_failure`), with their true
-  wear, :func:`fit_peak_sensitivity` measures how far each joint's peak ratio rises per unit
-  of wear; the agent's features then carry a wear index (:func:`agents.features.wear_index`)
-  that one threshold reads for all joints. Where the features ask for it
-  (``readout_quantiles``), :func:`fit_wear_readout` fits a linear read-out of each joint's
-  wear from its own features, which the agent then sees as ``fitted_wear``. Whole lives
-  from new parts cover every wear alike, unlike the teacher's runs: as a threshold rule on
-  the check cycles of ``benchmarks/maintenance_rules.py``, a read-out fitted on 60 such
-  cycles returned 253.9 (no failure), one fitted on 30 teacher runs 243.8 (one failure).
-  The calibration runs the features alone: neither fit reads the estimator.
+* Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
+  joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
+  carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
+  joints. Where the features ask for it (``readout_quantiles``), :func:`fit_wear_readout`
+  fits a linear read-out of each joint's wear from its own features, which the agent then
+  sees as ``fitted_wear``.
 * Learning: cross-entropy of the policy on the labels, classes weighted by their frequency to
   the power ``-class_weight_power`` (0: unweighted, the policy maintains once it is more than
   half sure; 1: inverse frequency, it maintains on the slightest doubt; 0.5 between), and a
@@ -44,24 +39,17 @@ from agents.features import readout_ready
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 
 TEACHERS = ("none", "oracle")
-#: Where the calibration cycles start in a run's training seed block: after the training
-#: environments' own seeds (at most 64), before the teacher's runs.
-CALIBRATION_OFFSET = 100
-#: Where the teacher's runs start in a run's training seed block.
-TEACHER_OFFSET = 500
 
 
 @dataclass(frozen=True)
 class PretrainConfig:
     """Settings of the warm start (``threshold`` is a wear in (0, 1]; ``overshoot`` its range
-    above it; counts are episodes, run-to-failure cycles and epochs; ``learning_rate`` per
-    step)."""
+    above it; counts are episodes and epochs; ``learning_rate`` per step)."""
 
     teacher: str = "none"
     threshold: float = 0.6
     overshoot: tuple[float, float] = (0.25, 0.45)
     episodes: int = 12
-    calibration_cycles: int = 60
     epochs: int = 40
     batch_size: int = 256
     learning_rate: float = 1e-3
@@ -79,12 +67,7 @@ class PretrainConfig:
                 f"pretrain overshoot must satisfy 0 <= low <= high, got {self.overshoot}"
             )
         object.__setattr__(self, "overshoot", (float(lo), float(hi)))
-        for name, hi in (
-            ("episodes", 500),
-            ("calibration_cycles", TEACHER_OFFSET - CALIBRATION_OFFSET),
-            ("epochs", 10_000),
-            ("batch_size", 1 << 20),
-        ):
+        for name, hi in (("episodes", 500), ("epochs", 10_000), ("batch_size", 1 << 20)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
                 raise ValueError(f"pretrain {name} must be an integer in 1..{hi}, got {v!r}")
@@ -131,7 +114,9 @@ def collect(
 ) -> dict[str, Any]:
     """Teacher-labelled runs in ``env`` (the agent's observation stack): observations stacked
     per key, the teacher's actions, the discounted returns of the scaled rewards, the true
-    per-joint wear that came with each observation (``wear``)."""
+    per-joint wear that came with each observation (``wear``, for calibration only) and, where
+    the features have a wear read-out (:class:`agents.features.PolicyFeatures`
+    ``joint_columns``), its columns (``columns``, (periods, joints, n))."""
     from tqdm.auto import tqdm
 
     rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
@@ -139,6 +124,8 @@ def collect(
     actions: list[int] = []
     returns: list[float] = []
     wear_rows: list[np.ndarray] = []
+    column_rows: list[np.ndarray] = []
+    readout = np.size(getattr(env, "joint_columns", ())) > 0
     limit = getattr(env.spec, "max_episode_steps", None) or 600
     bar = tqdm(total=len(seeds) * limit, unit="step", desc="teacher runs", disable=not progress)
     with bar:
@@ -157,6 +144,8 @@ def collect(
                     obs_rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
                 actions.append(label)
                 wear_rows.append(np.asarray(info["health"], dtype=np.float32))
+                if readout:
+                    column_rows.append(np.array(env.joint_columns))
                 obs, reward, terminated, truncated, info = env.step(act)
                 rewards.append(reward * reward_scale)
                 bar.update(1)
@@ -172,52 +161,7 @@ def collect(
         "actions": np.asarray(actions, dtype=np.int64),
         "returns": np.asarray(returns, dtype=np.float32),
         "wear": np.stack(wear_rows),
-    }
-
-
-def run_to_failure(
-    env: Any, seeds: list[int], progress: bool = False, desc: str = "calibration cycles"
-) -> dict[str, Any]:
-    """Each seed's first maintenance cycle in ``env`` (the top of an observation stack,
-    :class:`agents.features.PolicyFeatures`), run at nominal speed from new parts until a
-    failure or the horizon. Per period: the observations stacked per key (``obs``), the
-    read-out's columns (``columns``, (periods, joints, n): ``joint_columns``, empty without a
-    read-out), the true wear (``wear``), the joints that demagnetise (``demag``) and the
-    cycle's index (``cycle``); per cycle its ``length`` [periods] and whether it ``failed``
-    (else it reached the horizon); and the mean ``throughput_per_period``."""
-    from tqdm.auto import tqdm
-
-    rows: dict[str, list[np.ndarray]] = {}
-    columns, wear, demag, cycle, length, failed = [], [], [], [], [], []
-    throughput, periods = 0.0, 0
-    for i, seed in enumerate(tqdm(seeds, desc=desc, unit="cycle", disable=not progress)):
-        obs, info = env.reset(seed=int(seed))
-        flags = env.unwrapped.wear.demag.astype(np.float32)
-        n = 0
-        while True:
-            for key, value in obs.items():
-                rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
-            columns.append(np.array(env.joint_columns))
-            wear.append(np.asarray(info["health"], dtype=np.float32))
-            demag.append(flags)
-            cycle.append(i)
-            obs, _, terminated, truncated, info = env.step(ACTION_NOMINAL)
-            throughput += float(info["reward_terms"]["throughput"])
-            n += 1
-            if terminated or truncated:
-                break
-        periods += n
-        length.append(n)
-        failed.append(bool(terminated))
-    return {
-        "obs": {k: np.stack(v) for k, v in rows.items()},
-        "columns": np.stack(columns),
-        "wear": np.stack(wear),
-        "demag": np.stack(demag),
-        "cycle": np.asarray(cycle),
-        "length": np.asarray(length),
-        "failed": np.asarray(failed),
-        "throughput_per_period": throughput / max(periods, 1),
+        **({"columns": np.stack(column_rows)} if readout else {}),
     }
 
 
@@ -330,13 +274,10 @@ def clone(
 
 
 __all__ = [
-    "CALIBRATION_OFFSET",
     "TEACHERS",
-    "TEACHER_OFFSET",
     "PretrainConfig",
     "clone",
     "collect",
     "fit_peak_sensitivity",
     "fit_wear_readout",
-    "run_to_failure",
 ]

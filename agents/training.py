@@ -382,45 +382,18 @@ class TrainOutcome:
         return self.best if self.best is not None and self.best.is_file() else self.final
 
 
-def _calibrated(config: AgentConfig, progress: bool) -> tuple[AgentConfig, list[int]]:
-    """The config with the wear index's ``peak_sensitivity`` and, with ``readout_quantiles``
-    set, the wear read-out's ``readout_coefficients`` fitted on ``calibration_cycles``
-    run-to-failure cycles (:func:`agents.pretrain.run_to_failure`, training seed block from
-    :data:`~agents.pretrain.CALIBRATION_OFFSET`) in the features alone, unless the config
-    sets them; and the cycles' seeds (none where nothing was fitted)."""
-    from agents import pretrain
-
-    features = config.features
-    wants_readout = features.readout_quantiles is not None and not features.readout_coefficients
-    if features.peak_sensitivity and not wants_readout:
-        return config, []
-    env = observation_wrappers(make_env(config), None, features)[-1]
-    first = seed_blocks.training_seed(config.seed) + pretrain.CALIBRATION_OFFSET
-    seeds = list(range(first, first + config.pretrain.calibration_cycles))
-    try:
-        cycles = pretrain.run_to_failure(env, seeds, progress)
-    finally:
-        env.close()
-    if not features.peak_sensitivity:
-        sensitivity = pretrain.fit_peak_sensitivity(cycles["obs"]["peak_ratio"], cycles["wear"])
-        features = dataclasses.replace(features, peak_sensitivity=sensitivity)
-    if wants_readout:
-        coefficients = pretrain.fit_wear_readout(cycles["columns"], cycles["wear"])
-        features = dataclasses.replace(features, readout_coefficients=coefficients)
-    return config.replace(features=features), seeds
-
-
 def _teacher_runs(
     config: AgentConfig, files: dict[str, str], progress: bool
 ) -> tuple[AgentConfig, dict[str, Any]]:
-    """The config calibrated (:func:`_calibrated`) and the warm start's teacher-labelled
-    episodes in its features (:func:`agents.pretrain.collect`, training seed block from
-    :data:`~agents.pretrain.TEACHER_OFFSET`)."""
+    """The warm start's teacher-labelled episodes (:func:`agents.pretrain.collect`, training
+    seed block, offset 500), and the config with the wear index's ``peak_sensitivity`` and,
+    with ``readout_quantiles`` set, the wear read-out's ``readout_coefficients`` fitted on them
+    (unless the config sets them); the runs' observations get those features too."""
     from agents import pretrain
+    from agents.features import wear_index, wear_readout
 
-    config, calibration_seeds = _calibrated(config, progress)
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
-    first = seed_blocks.training_seed(config.seed) + pretrain.TEACHER_OFFSET
+    first = seed_blocks.training_seed(config.seed) + 500
     seeds = list(range(first, first + config.pretrain.episodes))
     gamma = float(config.hyperparams.get("gamma", 0.99))
     try:
@@ -428,8 +401,19 @@ def _teacher_runs(
     finally:
         env.close()
     data["seeds"] = seeds
-    data["calibration_seeds"] = calibration_seeds
-    return config, data
+    obs = data["obs"]
+    sensitivity = config.features.peak_sensitivity or pretrain.fit_peak_sensitivity(
+        obs["peak_ratio"], data["wear"]
+    )
+    features = dataclasses.replace(config.features, peak_sensitivity=sensitivity)
+    obs["wear_index"] = wear_index(obs["peak_ratio"], obs["peak_ratio_fast"], sensitivity)
+    if "columns" in data:
+        coefficients = features.readout_coefficients or pretrain.fit_wear_readout(
+            data["columns"], data["wear"]
+        )
+        features = dataclasses.replace(features, readout_coefficients=coefficients)
+        obs["fitted_wear"] = wear_readout(data.pop("columns"), coefficients)
+    return config.replace(features=features), data
 
 
 def _warm_start(
@@ -447,8 +431,7 @@ def _warm_start(
     report["peak_sensitivity"] = list(config.features.peak_sensitivity or ())
     if config.features.readout_coefficients:
         report["readout_coefficients"] = [list(r) for r in config.features.readout_coefficients]
-    seeds = {"seeds": data["seeds"], "calibration_seeds": data["calibration_seeds"]}
-    _write_json(out / "pretrain.json", {**seeds, **report})
+    _write_json(out / "pretrain.json", {"seeds": data["seeds"], **report})
     return save(model, out / "pretrained.zip")
 
 

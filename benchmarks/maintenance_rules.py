@@ -29,7 +29,7 @@ and reported on the check cycles (tuning seed block):
   ``fitted_wear`` (:func:`agents.pretrain.fit_wear_readout`); the largest over the joints: what
   a linear read-out of the features tells;
 * ``fitted_wear feature``, where the agent's features have one: that feature itself, with the
-  coefficients its warm start fitted on its own calibration cycles;
+  coefficients its warm start fitted on the teacher's runs;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
   ``--offsets`` value (0: as it acts); where it would slow down, the records run on at
   nominal speed.
@@ -87,12 +87,44 @@ class Records:
 
 def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
     """Each seed's first cycle, run to failure at nominal speed in ``env`` (the top of an
-    observation stack, :class:`agents.features.PolicyFeatures` with a read-out), as the warm
-    start's calibration runs them (:func:`agents.pretrain.run_to_failure`)."""
-    from agents.pretrain import run_to_failure
+    observation stack, :class:`agents.features.PolicyFeatures` with a read-out), its true wear
+    read from ``info``."""
+    from tqdm.auto import tqdm
 
-    cycles = run_to_failure(env, seeds, progress, label)
-    return Records(features=cycles.pop("obs"), **cycles)
+    from scara_gym.envs.maintenance import ACTION_NOMINAL
+
+    rows: dict[str, list[np.ndarray]] = {}
+    columns, wear, demag, cycle, length, failed = [], [], [], [], [], []
+    throughput, periods = 0.0, 0
+    for i, seed in enumerate(tqdm(seeds, desc=label, unit="cycle", disable=not progress)):
+        obs, info = env.reset(seed=int(seed))
+        flags = env.unwrapped.wear.demag.astype(np.float32)
+        n = 0
+        while True:
+            for key, value in obs.items():
+                rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
+            columns.append(np.array(env.joint_columns))
+            wear.append(np.asarray(info["health"], dtype=np.float32))
+            demag.append(flags)
+            cycle.append(i)
+            obs, _, terminated, truncated, info = env.step(ACTION_NOMINAL)
+            throughput += float(info["reward_terms"]["throughput"])
+            n += 1
+            if terminated or truncated:
+                break
+        periods += n
+        length.append(n)
+        failed.append(bool(terminated))
+    return Records(
+        features={k: np.stack(v) for k, v in rows.items()},
+        columns=np.stack(columns),
+        wear=np.stack(wear),
+        demag=np.stack(demag),
+        cycle=np.asarray(cycle),
+        length=np.asarray(length),
+        failed=np.asarray(failed),
+        throughput_per_period=throughput / max(periods, 1),
+    )
 
 
 def first_maintain(records: Records, fire: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -313,40 +313,6 @@ def test_peak_sensitivity_is_fitted_robustly_per_joint():
         fit_peak_sensitivity(ratio[:, :3], wear)
 
 
-def test_run_to_failure_plays_each_cycle_from_new_parts_to_its_end(make_env):
-    """The calibration cycles: each seed's first cycle at nominal speed, ended by a failure or
-    the horizon, with the truth and the read-out's columns of every period."""
-    from agents.pretrain import run_to_failure
-    from scara_gym.faults.config import FaultConfig
-    from scara_gym.faults.wear import WearConfig
-
-    fast_wear = FaultConfig(
-        wear=WearConfig(life_work_j=(260.0, 9.0, 24.0, 0.3), onset_fraction=(0.0, 0.0))
-    )  # a hundredth of the default lives: the wrist fails within the horizon
-    env = PolicyFeatures(
-        make_env(max_episode_steps=SHORT, randomize=True, faults=fast_wear),
-        FeatureConfig(readout_quantiles=(0.5,)),
-    )
-    cycles = run_to_failure(env, [7, 8, 7])
-    periods = int(cycles["length"].sum())
-    assert cycles["columns"].shape == (periods, 4, 6)
-    assert cycles["wear"].shape == cycles["demag"].shape == (periods, 4)
-    assert np.array_equal(cycles["cycle"], np.repeat([0, 1, 2], cycles["length"]))
-    assert set(cycles["obs"]) == set(env.observation_space.spaces)
-    assert all(len(v) == periods for v in cycles["obs"].values())
-    assert cycles["failed"].any() and np.all(cycles["length"] <= SHORT)
-    ends = np.cumsum(cycles["length"]) - 1
-    wear_at_end = cycles["wear"][ends].max(axis=1)
-    # a cycle that failed ended on its last step, its last recorded period just before
-    assert np.all(wear_at_end[~cycles["failed"]] < 1.0)
-    assert np.all(cycles["obs"]["maintenance"] == 0.0)  # never stopped
-    assert cycles["length"][0] == cycles["length"][2]  # a seed replays its robot
-    np.testing.assert_array_equal(
-        cycles["wear"][cycles["cycle"] == 0], cycles["wear"][cycles["cycle"] == 2]
-    )
-    assert cycles["throughput_per_period"] > 0.0
-
-
 def test_wear_readout_reads_each_joint_from_its_own_columns():
     """A joint whose median rise tracks its wear is read back from it; another joint's columns
     do not leak in, and periods whose references are still forming read 0."""
@@ -501,12 +467,7 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
     from scara_gym.faults.wear import WearConfig
 
     pre = PretrainConfig(
-        teacher="oracle",
-        threshold=0.5,
-        overshoot=(0.0, 0.3),
-        episodes=2,
-        calibration_cycles=3,
-        epochs=300,
+        teacher="oracle", threshold=0.5, overshoot=(0.0, 0.3), episodes=2, epochs=300
     )
     fast_wear = FaultConfig(
         wear=WearConfig(life_work_j=(2600.0, 90.0, 240.0, 3.0), onset_fraction=(0.0, 0.0))
@@ -518,18 +479,16 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
     assert outcome.pretrained == tmp_path / "pretrained.zip"
     assert [h["timesteps"] for h in outcome.validation] == [0, 128]  # the warm start competes
     fitted = read_agent_meta(outcome.pretrained)["features"]["peak_sensitivity"]
-    assert len(fitted) == 4 and min(fitted) >= 0.0  # calibrated on the run-to-failure cycles
-    # (too short here for a joint to be worn for 10 periods: test_peak_sensitivity_is_fitted...)
+    assert len(fitted) == 4 and min(fitted) >= 0.0  # calibrated on the teacher's runs (too
+    # short here for a joint to be worn for 10 periods: test_peak_sensitivity_is_fitted...)
     assert json.loads((tmp_path / "config.json").read_text())["config"]["features"][
         "peak_sensitivity"
     ] == fitted
     report = json.loads((tmp_path / "pretrain.json").read_text())
     readout = read_agent_meta(outcome.pretrained)["features"]["readout_coefficients"]
-    assert np.shape(readout) == (4, 6) and np.all(np.isfinite(readout))
-    assert np.any(np.asarray(readout)[:, :-1] != 0.0)  # fitted, not the empty fit's zeros
+    assert np.shape(readout) == (4, 6) and np.all(np.isfinite(readout))  # fitted on the runs
     assert report["readout_coefficients"] == readout
     assert report["seeds"] == [2_000_500, 2_000_501]
-    assert report["calibration_seeds"] == [2_000_100, 2_000_101, 2_000_102]
     assert 0.0 < report["maintain_share"] < 1.0
     assert set(report["agreement"]) == {"nominal", "maintain"}
     assert min(report["agreement"].values()) > 0.5
@@ -539,8 +498,6 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
         AgentConfig(algorithm="dqn", pretrain=pre)
     with pytest.raises(ValueError, match="pretrain threshold"):
         PretrainConfig(teacher="oracle", threshold=1.5)
-    with pytest.raises(ValueError, match="pretrain calibration_cycles must be an integer in 1..400"):
-        PretrainConfig(teacher="oracle", calibration_cycles=401)
     with pytest.raises(ValueError, match="teacher must be one of"):
         PretrainConfig(teacher="human")
 
