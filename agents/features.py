@@ -313,14 +313,22 @@ def wear_index(
     return np.stack([slow, fast], axis=-1).astype(np.float32)
 
 
-def wear_readout(columns: np.ndarray, coefficients: tuple[tuple[float, ...], ...]) -> np.ndarray:
-    """The ``fitted_wear`` feature from the read-out ``columns`` (..., joints, n): per joint
-    its columns times its coefficients, the largest over the joints (1,); a joint whose
-    columns are all 0 but the constant (its references not complete) reads 0."""
+def joint_wear_readout(
+    columns: np.ndarray, coefficients: tuple[tuple[float, ...], ...]
+) -> np.ndarray:
+    """Each joint's read-out wear from the read-out ``columns`` (..., joints, n): its columns
+    times its coefficients (..., joints); a joint whose columns are all 0 but the constant
+    (its references not complete) reads 0."""
     x = np.asarray(columns, dtype=np.float64)
     per_joint = np.einsum("...jn,jn->...j", x, np.asarray(coefficients, dtype=np.float64))
-    ready = readout_ready(x)
-    return np.max(np.where(ready, per_joint, 0.0), axis=-1, keepdims=True).astype(np.float32)
+    return np.where(readout_ready(x), per_joint, 0.0)
+
+
+def wear_readout(columns: np.ndarray, coefficients: tuple[tuple[float, ...], ...]) -> np.ndarray:
+    """The ``fitted_wear`` feature: the largest over the joints of
+    :func:`joint_wear_readout` (1,)."""
+    per_joint = joint_wear_readout(columns, coefficients)
+    return np.max(per_joint, axis=-1, keepdims=True).astype(np.float32)
 
 
 def readout_ready(columns: np.ndarray) -> np.ndarray:
@@ -548,6 +556,7 @@ __all__ = [
     "FeatureConfig",
     "ObservationPipeline",
     "PolicyFeatures",
+    "joint_wear_readout",
     "observation_wrappers",
     "readout_ready",
     "wear_index",

@@ -34,6 +34,10 @@ and reported on the check cycles (tuning seed block):
   ``--offsets`` value (0: as it acts); where it would slow down, the records run on at
   nominal speed.
 
+Then, per joint and magnet state, the fitted wear's error on the check cycles where the joint
+is worn (:func:`readout_errors`): its bias, its spread between robots (a cycle's mean error,
+which a threshold cannot undo) and within a cycle (what smoothing over time could undo).
+
 The last lines give the returns of the wear index and of the agent (at the first offset, 0 by
 default) over the oracle's: ``wear_index_over_oracle: X``, ``agent_over_oracle: Y``.
 
@@ -180,6 +184,42 @@ def demag_aware_index(records: Records, sound: np.ndarray, demag: np.ndarray) ->
     return per_joint.max(axis=1)
 
 
+#: The wear from which :func:`readout_errors` splits the read-out's error.
+ERROR_MIN_WEAR = 0.85
+
+
+def readout_errors(
+    records: Records, per_joint: np.ndarray, min_wear: float = ERROR_MIN_WEAR
+) -> list[dict[str, Any]]:
+    """Per joint and magnet state (sound, demagnetising), the error of a per-joint wear
+    estimate ``per_joint`` (periods, joints) over the periods whose true wear of that joint is
+    at least ``min_wear``: its mean (``bias``), its spread over the cycles' means
+    (``between_sd``: robot to robot, which no threshold can undo) and within the cycles
+    (``within_sd``: what smoothing could), and the ``cycles`` and ``periods`` it rests on."""
+    rows = []
+    for j in range(per_joint.shape[1]):
+        for demag in (False, True):
+            use = (records.wear[:, j] >= min_wear) & ((records.demag[:, j] > 0) == demag)
+            if not use.any():
+                continue
+            error = per_joint[use, j] - records.wear[use, j]
+            cycles = records.cycle[use]
+            ids, at = np.unique(cycles, return_inverse=True)
+            means = np.bincount(at, weights=error) / np.bincount(at)
+            rows.append(
+                {
+                    "joint": f"J{j + 1}",
+                    "demag": demag,
+                    "bias": float(error.mean()),
+                    "between_sd": float(means.std()),
+                    "within_sd": float(np.sqrt(np.mean((error - means[at]) ** 2))),
+                    "cycles": len(ids),
+                    "periods": int(use.sum()),
+                }
+            )
+    return rows
+
+
 def agent_margins(model: Any, records: Records) -> np.ndarray:
     """Per period, the agent's maintain logit (Q-value) over its best other action's."""
     import torch
@@ -215,7 +255,12 @@ def main() -> int:
     import torch
 
     from agents import seeds as seed_blocks
-    from agents.features import observation_wrappers, wear_index, wear_readout
+    from agents.features import (
+        joint_wear_readout,
+        observation_wrappers,
+        wear_index,
+        wear_readout,
+    )
     from agents.pretrain import fit_peak_sensitivity, fit_wear_readout
     from agents.training import load_config, make_env
 
@@ -313,6 +358,19 @@ def main() -> int:
         print(
             f"{name:36} {v['return']:8.1f} {v['failed']:7d} {v['life_used']:10.3f} "
             f"{v['wear_at_maintain']:17.3f}"
+        )
+    print(
+        f"\nthe fitted wear's error on the check cycles where a joint's wear is at least "
+        f"{ERROR_MIN_WEAR}: between robots and within a robot's cycle"
+    )
+    print(
+        f"{'joint':6} {'magnet':>8} {'bias':>7} {'between sd':>11} {'within sd':>10} {'cycles':>7}"
+    )
+    for e in readout_errors(check, joint_wear_readout(check.columns, readout)):
+        magnet = "demag" if e["demag"] else "sound"
+        print(
+            f"{e['joint']:6} {magnet:>8} {e['bias']:+7.3f} {e['between_sd']:11.3f} "
+            f"{e['within_sd']:10.3f} {e['cycles']:7d}"
         )
     oracle = rows[0][1]["return"]
     print(f"wear_index_over_oracle: {rows[1][1]['return'] / oracle:.3f}")

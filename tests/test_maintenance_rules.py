@@ -66,3 +66,24 @@ def test_renewal_return_counts_throughput_downtime_and_costs(rules):
     # a life beyond the horizon earns the horizon's throughput
     got = rules.renewal_return(np.array([50]), np.array([True]), records, 30, 5, 10.0, 200.0, rng)
     assert got == pytest.approx(30.0)
+
+
+def test_readout_errors_split_robot_to_robot_from_within_a_cycle(rules):
+    """An estimate off by a constant per cycle has spread between cycles only; noise within a
+    cycle shows within; periods below the wear, or of the other magnet state, are left out."""
+    records = _records(rules, [40, 40, 40], [True, True, True])
+    records.demag[:, 1] = 1.0  # J2 demagnetises in every cycle
+    offsets = np.array([-0.1, 0.0, 0.1])[records.cycle]
+    noise = np.tile([0.05, -0.05], 60)
+    estimate = records.wear + offsets[:, None] + noise[:, None] * np.array([0, 0, 1, 0])
+    rows = rules.readout_errors(records, estimate, min_wear=0.5)
+    by = {(r["joint"], r["demag"]): r for r in rows}
+    assert set(by) == {("J1", False), ("J2", True), ("J3", False), ("J4", False)}
+    j1 = by[("J1", False)]
+    assert j1["bias"] == pytest.approx(0.0, abs=1e-6)
+    assert j1["between_sd"] == pytest.approx(np.std([-0.1, 0.0, 0.1]), abs=1e-6)
+    assert j1["within_sd"] == pytest.approx(0.0, abs=1e-6)
+    assert j1["cycles"] == 3 and j1["periods"] == int(np.sum(records.wear[:, 0] >= 0.5))
+    j3 = by[("J3", False)]
+    assert j3["within_sd"] == pytest.approx(0.05, abs=2e-3)
+    assert j3["between_sd"] == pytest.approx(j1["between_sd"], abs=2e-3)
