@@ -39,15 +39,15 @@ the observation alone (never from ``info``):
   peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
   of the most worn joint. One threshold then serves all four joints, and a policy learns it
   from every joint's maintenances, though the shoulder rarely wears out first;
-* ``fitted_wear`` (1,), with ``readout_coefficients`` set (the warm start fits them on its
-  teacher's runs when ``readout_quantiles`` is set, :func:`agents.pretrain.fit_wear_readout`;
-  without a warm start there is no read-out, as there is no wear index):
-  the largest over the joints of each joint's wear as a linear read-out of its own features
-  predicts it (:func:`wear_readout`): its peak and level ratios, slow and fast, and the rise of
-  each ``readout_quantiles`` quantile as ``current_rise`` defines it, whether or not the
-  policy sees ``current_rise``, each floored (:data:`READOUT_RATIO_FLOOR`: a sensor fault is
-  no evidence of wear). The rise tells friction from demagnetisation, which the peak
-  ratio alone cannot; one number keeps the policy's inputs few;
+* ``fitted_wear`` (1,), with a ``readout`` (the warm start fits it on its teacher's runs
+  when ``readout_quantiles`` is set, :func:`agents.wear_readout.fit_wear_readout`; without a
+  warm start there is no read-out, as there is no wear index): the largest over the joints of
+  each joint's wear as boosted trees read it from the joint's own columns
+  (:func:`wear_readout`): its peak and level ratios, slow and fast, and the rise of each
+  ``readout_quantiles`` quantile as ``current_rise`` defines it, whether or not the policy
+  sees ``current_rise``, each floored (:data:`READOUT_RATIO_FLOOR`: a sensor fault is no
+  evidence of wear). The rise tells friction from demagnetisation, which the peak ratio alone
+  cannot; one number keeps the policy's inputs few;
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the
@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -72,6 +72,7 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.baselines import joint_samples
+from agents.wear_readout import WearReadout
 from predictors.filters import validate_filter_n
 from predictors.reference import (
     LEVEL_FLOOR_A,
@@ -104,7 +105,7 @@ class FeatureConfig:
     reference_skip: int = 0
     peak_sensitivity: tuple[float, ...] | None = None
     readout_quantiles: tuple[float, ...] | None = None
-    readout_coefficients: tuple[tuple[float, ...], ...] | None = None
+    readout: WearReadout | None = None
 
     @property
     def readout_columns(self) -> int:
@@ -140,25 +141,21 @@ class FeatureConfig:
                 "readout_quantiles",
                 _quantiles("readout_quantiles", self.readout_quantiles, "none: the ratios only"),
             )
-        if self.readout_coefficients is not None:
-            rows = tuple(tuple(row) for row in self.readout_coefficients)
+        if self.readout is not None:
             n = self.readout_columns
             if not n:
                 raise ValueError(
-                    "readout_coefficients need readout_quantiles (a list of quantiles whose "
-                    "rise the read-out reads, [] for the ratios only)"
+                    "a readout needs readout_quantiles (a list of quantiles whose rise the "
+                    "read-out reads, [] for the ratios only)"
                 )
-            if len(rows) != N_JOINTS or not all(
-                len(row) == n and all(_is_number(v) for v in row) for row in rows
-            ):
+            readout = WearReadout.from_dict(self.readout, N_JOINTS)
+            if readout.n_columns != n:
                 raise ValueError(
-                    f"readout_coefficients must be {N_JOINTS} rows of {n} finite numbers (the "
-                    "ratios, the rise of each readout_quantiles quantile, a constant), got "
-                    f"{self.readout_coefficients!r}"
+                    f"the readout reads {readout.n_columns} columns per joint, but "
+                    f"readout_quantiles={list(self.readout_quantiles or ())} give {n} (the "
+                    "ratios, the rise of each quantile, a constant)"
                 )
-            object.__setattr__(
-                self, "readout_coefficients", tuple(tuple(float(v) for v in r) for r in rows)
-            )
+            object.__setattr__(self, "readout", readout)
         if self.peak_sensitivity is not None:
             values = tuple(self.peak_sensitivity)
             if len(values) != N_JOINTS or not all(_is_number(v) and v >= 0.0 for v in values):
@@ -170,14 +167,14 @@ class FeatureConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
-        d = asdict(self)
+        d = asdict(replace(self, readout=None))
         d["rise_quantiles"] = list(self.rise_quantiles)
         if self.peak_sensitivity is not None:
             d["peak_sensitivity"] = list(self.peak_sensitivity)
         if self.readout_quantiles is not None:
             d["readout_quantiles"] = list(self.readout_quantiles)
-        if self.readout_coefficients is not None:
-            d["readout_coefficients"] = [list(row) for row in self.readout_coefficients]
+        if self.readout is not None:
+            d["readout"] = self.readout.to_dict()
         return d
 
     @classmethod
@@ -193,8 +190,6 @@ class FeatureConfig:
         for key in ("rise_quantiles", "readout_quantiles"):
             if data.get(key) is not None:
                 data[key] = tuple(data[key])
-        if data.get("readout_coefficients") is not None:
-            data["readout_coefficients"] = tuple(tuple(r) for r in data["readout_coefficients"])
         return cls(**data)
 
 
@@ -313,28 +308,10 @@ def wear_index(
     return np.stack([slow, fast], axis=-1).astype(np.float32)
 
 
-def joint_wear_readout(
-    columns: np.ndarray, coefficients: tuple[tuple[float, ...], ...]
-) -> np.ndarray:
-    """Each joint's read-out wear from the read-out ``columns`` (..., joints, n): its columns
-    times its coefficients (..., joints); a joint whose columns are all 0 but the constant
-    (its references not complete) reads 0."""
-    x = np.asarray(columns, dtype=np.float64)
-    per_joint = np.einsum("...jn,jn->...j", x, np.asarray(coefficients, dtype=np.float64))
-    return np.where(readout_ready(x), per_joint, 0.0)
-
-
-def wear_readout(columns: np.ndarray, coefficients: tuple[tuple[float, ...], ...]) -> np.ndarray:
-    """The ``fitted_wear`` feature: the largest over the joints of
-    :func:`joint_wear_readout` (1,)."""
-    per_joint = joint_wear_readout(columns, coefficients)
-    return np.max(per_joint, axis=-1, keepdims=True).astype(np.float32)
-
-
-def readout_ready(columns: np.ndarray) -> np.ndarray:
-    """Per joint of the read-out ``columns`` (..., joints, n), whether its references are
-    complete: some column but the constant is set."""
-    return np.any(np.asarray(columns)[..., :-1] != 0.0, axis=-1)
+def wear_readout(columns: np.ndarray, readout: WearReadout) -> np.ndarray:
+    """The ``fitted_wear`` feature: the largest over the joints of the ``readout`` of the
+    read-out ``columns`` (..., joints, n) (..., 1)."""
+    return np.max(readout.predict(columns), axis=-1, keepdims=True).astype(np.float32)
 
 
 def _ema(previous: Any, value: Any, alpha: float) -> Any:
@@ -380,7 +357,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             "peak_ratio_fast": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
             **({"current_rise": _box(N_JOINTS * n_rise, -bound, bound)} if n_rise else {}),
             **({"wear_index": _box(2)} if self.config.peak_sensitivity else {}),
-            **({"fitted_wear": _box(1)} if self.config.readout_coefficients else {}),
+            **({"fitted_wear": _box(1)} if self.config.readout is not None else {}),
             "operating": _box(2, 0.0),
             "speed": _box(1, 0.0, 1.0 / self.nominal_speed),
             "maintenance": _box(1, 0.0, 1.0),
@@ -476,8 +453,8 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 else {}
             ),
             **(
-                {"fitted_wear": wear_readout(self.joint_columns, self.config.readout_coefficients)}
-                if self.config.readout_coefficients
+                {"fitted_wear": wear_readout(self.joint_columns, self.config.readout)}
+                if self.config.readout is not None
                 else {}
             ),
             "operating": (self._operating / self.config.horizon_steps).astype(np.float32),
@@ -556,9 +533,7 @@ __all__ = [
     "FeatureConfig",
     "ObservationPipeline",
     "PolicyFeatures",
-    "joint_wear_readout",
     "observation_wrappers",
-    "readout_ready",
     "wear_index",
     "wear_readout",
 ]

@@ -14,9 +14,9 @@ estimator gets its labels: from ground truth at training time only.
 * Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
   joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
   carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
-  joints. Where the features ask for it (``readout_quantiles``), :func:`fit_wear_readout`
-  fits a linear read-out of each joint's wear from its own features, which the agent then
-  sees as ``fitted_wear``.
+  joints. Where the features ask for it (``readout_quantiles``),
+  :func:`agents.wear_readout.fit_wear_readout` fits boosted trees that read each joint's wear
+  from its own features, which the agent then sees as ``fitted_wear``.
 * Learning: cross-entropy of the policy on the labels, classes weighted by their frequency to
   the power ``-class_weight_power`` (0: unweighted, the policy maintains once it is more than
   half sure; 1: inverse frequency, it maintains on the slightest doubt; 0.5 between), and a
@@ -35,7 +35,6 @@ from typing import Any
 
 import numpy as np
 
-from agents.features import readout_ready
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 
 TEACHERS = ("none", "oracle")
@@ -191,33 +190,6 @@ def fit_peak_sensitivity(peak_ratio: np.ndarray, wear: np.ndarray) -> tuple[floa
     return tuple(out)
 
 
-#: Ridge penalty of :func:`fit_wear_readout`, relative to the columns' summed mean square.
-READOUT_RIDGE = 1e-3
-
-
-def fit_wear_readout(columns: np.ndarray, wear: np.ndarray) -> tuple[tuple[float, ...], ...]:
-    """Per joint, the ridge regression of its true wear on its read-out ``columns``
-    ((periods, joints, n), the constant last; :func:`agents.features.wear_readout`) over the
-    periods whose references are complete: the coefficients of the ``fitted_wear`` feature."""
-    x = np.asarray(columns, dtype=np.float64)
-    w = np.asarray(wear, dtype=np.float64)
-    if x.ndim != 3 or w.shape != x.shape[:2]:
-        raise ValueError(
-            f"columns must be (periods, joints, n) and wear (periods, joints), got {x.shape} "
-            f"and {w.shape}"
-        )
-    out = []
-    for j in range(x.shape[1]):
-        ready = readout_ready(x[:, j])
-        a, y = x[ready, j], w[ready, j]
-        if not len(a):
-            out.append((0.0,) * x.shape[2])
-            continue
-        penalty = READOUT_RIDGE * np.mean(a * a, axis=0).sum() * np.eye(a.shape[1])
-        out.append(tuple(float(v) for v in np.linalg.solve(a.T @ a + penalty, a.T @ y)))
-    return tuple(out)
-
-
 def clone(
     model: Any, data: dict[str, Any], config: PretrainConfig, seed: int = 0
 ) -> dict[str, Any]:
@@ -279,5 +251,4 @@ __all__ = [
     "clone",
     "collect",
     "fit_peak_sensitivity",
-    "fit_wear_readout",
 ]

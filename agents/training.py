@@ -387,10 +387,11 @@ def _teacher_runs(
 ) -> tuple[AgentConfig, dict[str, Any]]:
     """The warm start's teacher-labelled episodes (:func:`agents.pretrain.collect`, training
     seed block, offset 500), and the config with the wear index's ``peak_sensitivity`` and,
-    with ``readout_quantiles`` set, the wear read-out's ``readout_coefficients`` fitted on them
-    (unless the config sets them); the runs' observations get those features too."""
+    with ``readout_quantiles`` set, the wear ``readout`` fitted on them (unless the config sets
+    one); the runs' observations get those features too."""
     from agents import pretrain
     from agents.features import wear_index, wear_readout
+    from agents.wear_readout import fit_wear_readout
 
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
     first = seed_blocks.training_seed(config.seed) + 500
@@ -408,11 +409,11 @@ def _teacher_runs(
     features = dataclasses.replace(config.features, peak_sensitivity=sensitivity)
     obs["wear_index"] = wear_index(obs["peak_ratio"], obs["peak_ratio_fast"], sensitivity)
     if "columns" in data:
-        coefficients = features.readout_coefficients or pretrain.fit_wear_readout(
-            data["columns"], data["wear"]
+        readout = features.readout or fit_wear_readout(
+            data["columns"], data["wear"], seed=config.seed
         )
-        features = dataclasses.replace(features, readout_coefficients=coefficients)
-        obs["fitted_wear"] = wear_readout(data.pop("columns"), coefficients)
+        features = dataclasses.replace(features, readout=readout)
+        obs["fitted_wear"] = wear_readout(data.pop("columns"), readout)
     return config.replace(features=features), data
 
 
@@ -429,8 +430,8 @@ def _warm_start(
 
     report = pretrain.clone(model, data, config.pretrain, seed=config.seed)
     report["peak_sensitivity"] = list(config.features.peak_sensitivity or ())
-    if config.features.readout_coefficients:
-        report["readout_coefficients"] = [list(r) for r in config.features.readout_coefficients]
+    if config.features.readout is not None:
+        report["readout_trees"] = [len(t.roots) for t in config.features.readout.joints]
     _write_json(out / "pretrain.json", {"seeds": data["seeds"], **report})
     return save(model, out / "pretrained.zip")
 

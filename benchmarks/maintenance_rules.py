@@ -23,11 +23,11 @@ and reported on the check cycles (tuning seed block):
   start fits them, :func:`agents.pretrain.fit_peak_sensitivity`, unless the agent has its own);
 * ``wear_index, demag known``: the same with separate sensitivities for demagnetised and sound
   joints, read with each joint's true state: what a demagnetisation-aware index could reach;
-* ``fitted wear``: per joint, a ridge regression of its true wear on its own features (the
-  peak, level and their fast ratios, the rise of each of the features' ``readout_quantiles``,
-  by default the median's), fitted on the fit cycles as the warm start fits the agent's
-  ``fitted_wear`` (:func:`agents.pretrain.fit_wear_readout`); the largest over the joints: what
-  a linear read-out of the features tells;
+* ``fitted wear``: per joint, boosted trees of its true wear on its own features (the peak,
+  level and their fast ratios, the rise of each of the features' ``readout_quantiles``, by
+  default the median's), fitted on the fit cycles as the warm start fits the agent's
+  ``fitted_wear`` (:func:`agents.wear_readout.fit_wear_readout`); the largest over the joints:
+  what a read-out of the features tells;
 * ``fitted_wear feature``, where the agent's features have one: that feature itself, with the
   coefficients its warm start fitted on the teacher's runs;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
@@ -255,14 +255,10 @@ def main() -> int:
     import torch
 
     from agents import seeds as seed_blocks
-    from agents.features import (
-        joint_wear_readout,
-        observation_wrappers,
-        wear_index,
-        wear_readout,
-    )
-    from agents.pretrain import fit_peak_sensitivity, fit_wear_readout
+    from agents.features import observation_wrappers, wear_index, wear_readout
+    from agents.pretrain import fit_peak_sensitivity
     from agents.training import load_config, make_env
+    from agents.wear_readout import fit_wear_readout
 
     torch.set_num_threads(1)
     config = load_config("ppo")
@@ -366,7 +362,7 @@ def main() -> int:
     print(
         f"{'joint':6} {'magnet':>8} {'bias':>7} {'between sd':>11} {'within sd':>10} {'cycles':>7}"
     )
-    for e in readout_errors(check, joint_wear_readout(check.columns, readout)):
+    for e in readout_errors(check, readout.predict(check.columns)):
         magnet = "demag" if e["demag"] else "sound"
         print(
             f"{e['joint']:6} {magnet:>8} {e['bias']:+7.3f} {e['between_sd']:11.3f} "

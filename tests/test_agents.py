@@ -6,7 +6,6 @@ from __future__ import annotations
 import base64
 import dataclasses
 import json
-import math
 import os
 import signal
 import subprocess
@@ -31,9 +30,28 @@ from agents.evaluate import (
 from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
 from agents.pretrain import PretrainConfig
 from agents.training import AgentConfig, load_config, train_agent
+from agents.wear_readout import WearReadout
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHORT = 30  # periods per episode in these tests
+
+
+def stump_readout(
+    column: int = 4, threshold: float = 0.2, low: float = 0.0, high: float = 1.0
+) -> WearReadout:
+    """A read-out of six columns that reads ``high`` on every joint whose ``column`` exceeds
+    ``threshold``, else ``low``: one tree of one split."""
+    tree = {
+        "baseline": low,
+        "roots": [0],
+        "feature": [column, 0, 0],
+        "threshold": [threshold, None, None],
+        "left": [1, 1, 2],
+        "right": [2, 1, 2],
+        "value": [0.0, 0.0, high - low],
+        "depth": 1,
+    }
+    return WearReadout.from_dict({"n_columns": 6, "joints": [tree] * 4}, 4)
 
 
 def tiny_config(**changes) -> AgentConfig:
@@ -122,20 +140,25 @@ def test_configs_load_and_validate(tmp_path):
         FeatureConfig(reference_skip=-1)
     with pytest.raises(ValueError, match="readout_quantiles must be distinct increasing"):
         FeatureConfig(readout_quantiles=(0.5, 0.5))
-    with pytest.raises(ValueError, match="readout_coefficients need readout_quantiles"):
-        FeatureConfig(readout_coefficients=((0.0,) * 5,) * 4)
-    with pytest.raises(ValueError, match="readout_coefficients must be 4 rows of 6 finite"):
-        FeatureConfig(readout_quantiles=(0.5,), readout_coefficients=((0.0,) * 5,) * 4)
-    with pytest.raises(ValueError, match="readout_coefficients must be 4 rows of 5 finite"):
-        FeatureConfig(readout_quantiles=(), readout_coefficients=((math.nan,) * 5,) * 4)
+    with pytest.raises(ValueError, match="a readout needs readout_quantiles"):
+        FeatureConfig(readout=stump_readout())
+    with pytest.raises(ValueError, match=r"reads 6 columns per joint, but readout_quantiles=\[\]"):
+        FeatureConfig(readout_quantiles=(), readout=stump_readout())
+    with pytest.raises(ValueError, match="must be a dict with 'n_columns' and 'joints'"):
+        FeatureConfig(readout_quantiles=(0.5,), readout=[[0.1] * 6] * 4)
+    broken = stump_readout().to_dict()
+    broken["joints"][1]["left"][0] = 7
+    with pytest.raises(ValueError, match="link outside their 3 nodes"):
+        FeatureConfig(readout_quantiles=(0.5,), readout=broken)
     fitted = FeatureConfig(
         peak_sensitivity=[0.2, 0.1, 0.0, 1.5],
         rise_quantiles=[0.1, 0.5],
         readout_quantiles=[0.5],
-        readout_coefficients=[[0.1, 0.2, 0.3, 0.4, 0.5, 0.0]] * 4,
+        readout=stump_readout().to_dict(),
     )
     assert fitted.rise_quantiles == (0.1, 0.5) and fitted.readout_columns == 6
-    assert FeatureConfig.from_dict(json.loads(json.dumps(fitted.to_dict()))) == fitted
+    again = FeatureConfig.from_dict(json.loads(json.dumps(fitted.to_dict(), allow_nan=False)))
+    assert again.to_dict() == fitted.to_dict()
     assert FeatureConfig.from_dict(FeatureConfig().to_dict()) == FeatureConfig()
 
 
@@ -234,12 +257,12 @@ def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
     quantile as ``current_rise`` gives it, and a constant; ``fitted_wear`` reads them."""
     from agents.features import READOUT_RATIO_FLOOR, READOUT_RATIOS, wear_readout
 
-    coefficients = ((0.0, 0.0, 0.0, 0.0, 2.0, 0.1),) * 4
+    readout = stump_readout(column=4, threshold=0.2, low=0.1, high=0.7)
     config = FeatureConfig(
         reference_steps=4,
         rise_quantiles=(0.5,),
         readout_quantiles=(0.5,),
-        readout_coefficients=coefficients,
+        readout=readout,
     )
     features = PolicyFeatures(make_env(), config)
     assert features.observation_space["fitted_wear"].shape == (1,)
@@ -252,8 +275,8 @@ def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
         np.testing.assert_allclose(columns[:, i], out[key], atol=1e-6)
     np.testing.assert_allclose(columns[:, 4], out["current_rise"], atol=1e-6)
     np.testing.assert_array_equal(columns[:, 5], 1.0)
-    np.testing.assert_allclose(out["fitted_wear"], 2.0 * 0.3 + 0.1, atol=1e-5)
-    np.testing.assert_allclose(out["fitted_wear"], wear_readout(columns, coefficients))
+    np.testing.assert_allclose(out["fitted_wear"], 0.7)  # the median's rise, 0.3 A, is > 0.2
+    np.testing.assert_allclose(out["fitted_wear"], wear_readout(columns, readout))
     first = _run_features(features, [_move_and_dwell(1.0, 0.1)])  # references still forming
     np.testing.assert_array_equal(first["fitted_wear"], 0.0)
     # a sensor dropout reads far below the reference: the read-out's columns stop at the floor
@@ -317,7 +340,7 @@ def test_wear_readout_reads_each_joint_from_its_own_columns():
     """A joint whose median rise tracks its wear is read back from it; another joint's columns
     do not leak in, and periods whose references are still forming read 0."""
     from agents.features import wear_readout
-    from agents.pretrain import fit_wear_readout
+    from agents.wear_readout import fit_wear_readout
 
     rng = np.random.default_rng(0)
     n = 400
@@ -328,9 +351,9 @@ def test_wear_readout_reads_each_joint_from_its_own_columns():
     columns[:, 0, 0] += 0.5 * wear[:, 2]  # another joint's ratio that follows joint 2's wear
     columns[:10] = 0.0
     columns[..., -1] = 1.0
-    coefficients = fit_wear_readout(columns, wear)
-    assert len(coefficients) == 4 and all(len(row) == 6 for row in coefficients)
-    got = wear_readout(columns, coefficients)
+    readout = fit_wear_readout(columns, wear)
+    assert len(readout.joints) == 4 and readout.n_columns == 6
+    got = wear_readout(columns, readout)
     assert got.shape == (n, 1)
     np.testing.assert_allclose(got[:10], 0.0)
     assert np.abs(got[10:, 0] - wear[10:, 2]).max() < 0.25
@@ -338,7 +361,7 @@ def test_wear_readout_reads_each_joint_from_its_own_columns():
     # joint 0 reads about 0 though its peak ratio follows joint 2's wear: its own wear is 0
     alone = np.zeros_like(columns)
     alone[:, 0] = columns[:, 0]
-    assert np.abs(wear_readout(alone, coefficients)[10:]).max() < 0.1
+    assert np.abs(wear_readout(alone, readout)[10:]).max() < 0.1
     with pytest.raises(ValueError, match="periods, joints, n"):
         fit_wear_readout(columns[:, :, 0], wear)
 
@@ -362,7 +385,7 @@ def test_policy_features_are_in_their_space(make_env, classifier_file):
         peak_sensitivity=(0.2, 0.15, 0.0, 1.7),
         rise_quantiles=(0.25, 0.5),
         readout_quantiles=(0.5,),
-        readout_coefficients=((0.1, 0.1, 0.0, 0.0, 1.0, 0.05),) * 4,
+        readout=stump_readout(),
     )
     env = observation_wrappers(
         make_env(randomize=True), {"classifier": classifier_file}, features
@@ -485,9 +508,11 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
         "peak_sensitivity"
     ] == fitted
     report = json.loads((tmp_path / "pretrain.json").read_text())
-    readout = read_agent_meta(outcome.pretrained)["features"]["readout_coefficients"]
-    assert np.shape(readout) == (4, 6) and np.all(np.isfinite(readout))  # fitted on the runs
-    assert report["readout_coefficients"] == readout
+    readout = WearReadout.from_dict(
+        read_agent_meta(outcome.pretrained)["features"]["readout"], 4
+    )  # fitted on the runs
+    assert readout.n_columns == 6
+    assert report["readout_trees"] == [len(t.roots) for t in readout.joints]
     assert report["seeds"] == [2_000_500, 2_000_501]
     assert 0.0 < report["maintain_share"] < 1.0
     assert set(report["agreement"]) == {"nominal", "maintain"}

@@ -1,0 +1,98 @@
+"""The boosted-tree wear read-out: numpy evaluation, plain-JSON storage, checks."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.wear_readout import (
+    TreeSettings,
+    WearReadout,
+    _joint_trees,
+    fit_wear_readout,
+    readout_ready,
+)
+
+
+def _columns(n: int = 600, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Read-out columns (n, 4 joints, 6) whose joint wear follows its first and fifth column
+    jointly (a weaker magnet raises the first, friction the fifth), and the wear."""
+    rng = np.random.default_rng(seed)
+    wear = rng.uniform(0.0, 1.0, (n, 4))
+    demag = rng.random((n, 4)) < 0.3
+    columns = rng.normal(0.0, 0.01, (n, 4, 6))
+    columns[..., 0] += np.where(demag, 0.45, 0.2) * wear
+    columns[..., 4] += np.where(demag, 0.05, 0.15) * wear
+    columns[..., -1] = 1.0
+    return columns, wear
+
+
+def test_numpy_trees_predict_what_scikit_learn_predicts():
+    """The flat arrays give the fitted model's own predictions, to float precision."""
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    columns, wear = _columns()
+    model = HistGradientBoostingRegressor(max_iter=30, max_leaf_nodes=7, random_state=0)
+    model.fit(columns[:, 0], wear[:, 0])
+    trees = _joint_trees(model)
+    probe = np.random.default_rng(1).normal(0.1, 0.2, (5000, 6))  # beyond the data too
+    np.testing.assert_allclose(trees.predict(probe), model.predict(probe), atol=1e-12)
+
+
+def test_readout_reads_the_wear_and_survives_json():
+    columns, wear = _columns()
+    readout = fit_wear_readout(columns, wear, TreeSettings(trees=60))
+    held_out, truth = _columns(seed=2)
+    got = readout.predict(held_out)
+    assert got.shape == (600, 4)
+    rmse = np.sqrt(np.mean((got - truth) ** 2))
+    assert rmse < 0.12  # a linear fit on the same columns errs by about 0.2
+    text = json.dumps(readout.to_dict(), allow_nan=False)
+    again = WearReadout.from_dict(json.loads(text), 4)
+    np.testing.assert_array_equal(again.predict(held_out), got)
+    # periods whose references are not complete read 0, in any leading shape
+    held_out[:5, 2, :-1] = 0.0
+    stacked = again.predict(held_out.reshape(2, 300, 4, 6)).reshape(600, 4)
+    np.testing.assert_array_equal(stacked[:5, 2], 0.0)
+    assert not readout_ready(held_out[:5, 2]).any()
+
+
+def test_a_joint_without_enough_periods_reads_a_constant():
+    columns, wear = _columns(n=300)
+    columns[:, 3, :-1] = 0.0  # the wrist's references never completed
+    columns[:80, 1, :-1] = 0.0
+    settings = TreeSettings(trees=10, min_leaf_periods=120)  # joint 1: 220 < 2 x 120 periods
+    readout = fit_wear_readout(columns, wear, settings)
+    assert len(readout.joints[0].roots) == 10 and len(readout.joints[1].roots) == 1
+    got = readout.predict(columns)
+    np.testing.assert_allclose(got[80:, 1], wear[80:, 1].mean())
+    np.testing.assert_array_equal(got[:, 3], 0.0)
+
+
+def test_bad_input_is_named():
+    columns, wear = _columns(n=200)
+    with pytest.raises(ValueError, match="periods, joints, n >= 2"):
+        fit_wear_readout(columns[:, :, 0], wear)
+    bad = columns.copy()
+    bad[3, 1, 2] = np.nan
+    with pytest.raises(ValueError, match="must be finite"):
+        fit_wear_readout(bad, wear)
+    with pytest.raises(ValueError, match=r"trees must be an integer in 1\.\.10000"):
+        TreeSettings(trees=0)
+    with pytest.raises(ValueError, match=r"learning_rate must lie in \(0, 1\]"):
+        TreeSettings(learning_rate=2.0)
+    readout = fit_wear_readout(columns, wear, TreeSettings(trees=5))
+    with pytest.raises(ValueError, match=r"must end in \(4, 6\)"):
+        readout.predict(columns[:, :, :5])
+    data = readout.to_dict()
+    data["joints"][0]["feature"][0] = 9
+    with pytest.raises(ValueError, match=r"read columns outside 0\.\.5"):
+        WearReadout.from_dict(data, 4)
+    data = readout.to_dict()
+    del data["joints"][2]["value"]
+    with pytest.raises(ValueError, match="malformed"):
+        WearReadout.from_dict(data, 4)
+    with pytest.raises(ValueError, match="must hold 3 joints' trees"):
+        WearReadout.from_dict(readout.to_dict(), 3)
