@@ -28,11 +28,17 @@ and reported on the check cycles (tuning seed block):
   default the median's), fitted on the fit cycles as the warm start fits the agent's
   ``fitted_wear`` (:func:`agents.wear_readout.fit_wear_readout`); the largest over the joints:
   what a read-out of the features tells;
+* ``linear read-out``: the same with a least-squares line per joint instead of the trees
+  (:func:`linear_readout`, what ``fitted_wear`` was before): a line over all wears splits the
+  difference between magnet states, so its rule holds only in a narrow band of thresholds;
 * ``fitted_wear feature``, where the agent's features have one: that feature itself, with the
   coefficients its warm start fitted on the teacher's runs;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
   ``--offsets`` value (0: as it acts); where it would slow down, the records run on at
   nominal speed.
+
+Each threshold rule's row also gives its return with the threshold ``BAND`` lower and higher:
+how much a policy that puts its threshold a little off loses.
 
 Then, per joint and magnet state, the fitted wear's error on the check cycles where the joint
 is worn (:func:`readout_errors`): its bias, its spread between robots (a cycle's mean error,
@@ -58,6 +64,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 #: Thresholds searched for the wear-based rules (largest joint wear or wear index).
 THRESHOLDS = tuple(np.round(np.arange(0.30, 1.301, 0.025), 3))
+#: How far off a rule's threshold is moved for the returns beside it.
+BAND = 0.05
 #: Monte Carlo episodes of the renewal estimate.
 RENEWAL_EPISODES = 4000
 #: The quantiles whose rise the ``fitted wear`` rule reads where the features set none.
@@ -220,6 +228,20 @@ def readout_errors(
     return rows
 
 
+def linear_readout(columns: np.ndarray, wear: np.ndarray) -> np.ndarray:
+    """Per joint, the least-squares coefficients (joints, n) of its true wear on its read-out
+    ``columns`` (periods, joints, n; the constant last) over the periods whose references are
+    complete."""
+    from agents.wear_readout import readout_ready
+
+    out = np.zeros(columns.shape[1:])
+    for j in range(columns.shape[1]):
+        ready = readout_ready(columns[:, j])
+        if ready.any():
+            out[j] = np.linalg.lstsq(columns[ready, j], wear[ready, j], rcond=None)[0]
+    return out
+
+
 def agent_margins(model: Any, records: Records) -> np.ndarray:
     """Per period, the agent's maintain logit (Q-value) over its best other action's."""
     import torch
@@ -258,7 +280,7 @@ def main() -> int:
     from agents.features import observation_wrappers, wear_index, wear_readout
     from agents.pretrain import fit_peak_sensitivity
     from agents.training import load_config, make_env
-    from agents.wear_readout import fit_wear_readout
+    from agents.wear_readout import fit_wear_readout, readout_ready
 
     torch.set_num_threads(1)
     config = load_config("ppo")
@@ -286,6 +308,7 @@ def main() -> int:
     sound = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag == 0)))
     demag = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag > 0)))
     readout = fit_wear_readout(fit.columns, fit.wear)
+    line = linear_readout(fit.columns, fit.wear)
     mc = base.maintenance_config
     weights = base.reward_weights
     horizon = int(env.spec.max_episode_steps or config.max_episode_steps)
@@ -320,6 +343,14 @@ def main() -> int:
             "wear_index": wear_index(peak, peak, sensitivity)[:, 0],
             "wear_index, demag known": demag_aware_index(records, sound, demag),
             "fitted wear": wear_readout(records.columns, readout)[:, 0],
+            "linear read-out": np.max(
+                np.where(
+                    readout_ready(records.columns),
+                    np.einsum("pjn,jn->pj", records.columns, line),
+                    0.0,
+                ),
+                axis=1,
+            ),
             **(
                 {"fitted_wear feature": records.features["fitted_wear"][:, 0]}
                 if "fitted_wear" in records.features
@@ -334,7 +365,10 @@ def main() -> int:
         # with its neighbours: a threshold on the edge of a failure is not chosen by luck
         smooth = np.convolve(np.pad(returns, 1, mode="edge"), np.ones(3) / 3, mode="valid")
         best = THRESHOLDS[int(np.argmax(smooth))]
-        rows.append((f"{name} >= {best:.3f}", value(check, check_indices[name] >= best)))
+        row = value(check, check_indices[name] >= best)
+        for side in (-BAND, BAND):
+            row[f"{side:+g}"] = value(check, check_indices[name] >= best + side)["return"]
+        rows.append((f"{name} >= {best:.3f}", row))
     if model is not None:
         margins = agent_margins(model, check)
         for b in offsets:
@@ -349,11 +383,17 @@ def main() -> int:
         f"sensitivities: all {np.round(sensitivity, 3).tolist()}, sound joints "
         f"{np.round(sound, 3).tolist()}, demagnetised {np.round(demag, 3).tolist()}"
     )
-    print(f"{'rule':36} {'return':>8} {'failed':>7} {'life used':>10} {'wear at maintain':>17}")
+    print(
+        f"{'rule':36} {'return':>8} {'failed':>7} {'life used':>10} {'wear at maintain':>17} "
+        f"{f'at {-BAND:+g}':>9} {f'at {BAND:+g}':>9}"
+    )
     for name, v in rows:
+        beside = "".join(
+            f" {v[k]:9.1f}" if k in v else " " * 10 for k in (f"{-BAND:+g}", f"{BAND:+g}")
+        )
         print(
             f"{name:36} {v['return']:8.1f} {v['failed']:7d} {v['life_used']:10.3f} "
-            f"{v['wear_at_maintain']:17.3f}"
+            f"{v['wear_at_maintain']:17.3f}{beside}"
         )
     print(
         f"\nthe fitted wear's error on the check cycles where a joint's wear is at least "

@@ -87,3 +87,16 @@ def test_readout_errors_split_robot_to_robot_from_within_a_cycle(rules):
     j3 = by[("J3", False)]
     assert j3["within_sd"] == pytest.approx(0.05, abs=2e-3)
     assert j3["between_sd"] == pytest.approx(j1["between_sd"], abs=2e-3)
+
+
+def test_linear_readout_fits_each_joint_on_its_ready_periods(rules):
+    """Exactly linear columns give their coefficients back; periods whose references are not
+    complete (all columns but the constant 0) stay out of the fit."""
+    rng = np.random.default_rng(0)
+    columns = rng.normal(size=(200, 4, 3))
+    columns[..., -1] = 1.0
+    truth = np.array([[0.5, -0.2, 0.1], [1.0, 0.0, 0.0], [0.0, 2.0, -0.3], [0.3, 0.3, 0.3]])
+    wear = np.einsum("pjn,jn->pj", columns, truth)
+    columns[:20, :, :-1] = 0.0
+    wear[:20] = 9.0  # would pull the fit if those periods counted
+    np.testing.assert_allclose(rules.linear_readout(columns, wear), truth, atol=1e-9)

@@ -17,14 +17,15 @@ from agents.wear_readout import (
 
 
 def _columns(n: int = 600, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Read-out columns (n, 4 joints, 6) whose joint wear follows its first and fifth column
-    jointly (a weaker magnet raises the first, friction the fifth), and the wear."""
+    """Read-out columns (n, 4 joints, 6) and the wear: a joint's first column rises with its
+    wear three times as fast when its magnet weakens, which its fifth column tells (as the
+    median's rise tells a shoulder's magnet state): no linear read-out serves both."""
     rng = np.random.default_rng(seed)
     wear = rng.uniform(0.0, 1.0, (n, 4))
     demag = rng.random((n, 4)) < 0.3
     columns = rng.normal(0.0, 0.01, (n, 4, 6))
-    columns[..., 0] += np.where(demag, 0.45, 0.2) * wear
-    columns[..., 4] += np.where(demag, 0.05, 0.15) * wear
+    columns[..., 0] += np.where(demag, 0.45, 0.15) * wear
+    columns[..., 4] += np.where(demag, 0.1, 0.0)
     columns[..., -1] = 1.0
     return columns, wear
 
@@ -48,7 +49,11 @@ def test_readout_reads_the_wear_and_survives_json():
     got = readout.predict(held_out)
     assert got.shape == (600, 4)
     rmse = np.sqrt(np.mean((got - truth) ** 2))
-    assert rmse < 0.12  # a linear fit on the same columns errs by about 0.2
+    linear = [np.linalg.lstsq(columns[:, j], wear[:, j], rcond=None)[0] for j in range(4)]
+    linear_rmse = np.sqrt(
+        np.mean((np.stack([held_out[:, j] @ linear[j] for j in range(4)], 1) - truth) ** 2)
+    )
+    assert rmse < 0.1 < linear_rmse
     text = json.dumps(readout.to_dict(), allow_nan=False)
     again = WearReadout.from_dict(json.loads(text), 4)
     np.testing.assert_array_equal(again.predict(held_out), got)
