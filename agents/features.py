@@ -10,7 +10,8 @@ the observation alone (never from ``info``):
   it falls, while the RMS over several cycles does not);
 * ``level_ratio`` (4,): log of that level over the joint's own reference, its RMS over the
   first ``reference_steps`` periods at this speed after the last maintenance (0 until then):
-  a self-calibration across robots of the class, as the RMS-threshold baseline does;
+  a self-calibration across robots of the class, as the RMS-threshold baseline does; floored
+  at :data:`RATIO_FLOOR`, as are all the ratios below (a dead sensor is no evidence);
 * ``level_ratio_fast`` (4,): the same ratio over the last ``fast_ema_steps`` periods: a worn
   joint's wear speeds up as its friction grows (the last 15 % of a wrist's life can pass in
   a few periods), which a level averaged over ``ema_steps`` shows too late; the two ratios
@@ -45,8 +46,8 @@ the observation alone (never from ``info``):
   each joint's wear as boosted trees read it from the joint's own columns
   (:func:`wear_readout`): its peak and level ratios, slow and fast, and the rise of each
   ``readout_quantiles`` quantile as ``current_rise`` defines it, whether or not the policy
-  sees ``current_rise``, each floored (:data:`READOUT_RATIO_FLOOR`: a sensor fault is no
-  evidence of wear). The rise tells friction from demagnetisation, which the peak ratio alone
+  sees ``current_rise``, each floored (:data:`RATIO_FLOOR`, :data:`READOUT_RISE_FLOOR_A`: a
+  sensor fault is no evidence of wear). The rise tells friction from demagnetisation, which the peak ratio alone
   cannot; one number keeps the policy's inputs few;
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
@@ -85,10 +86,13 @@ from predictors.reference import (
 N_JOINTS = 4
 #: The ratio features a joint's wear read-out reads first, in this order (:func:`wear_readout`).
 READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_fast")
-#: The read-out's floor of the ratios [log-ratio] and rises [A]. Wear only adds current
-#: (friction, ripple, a weaker magnet); a joint far below its reference has a sensor fault (a
-#: dropout reads a log-ratio near -4), which a linear fit would take for evidence.
-READOUT_RATIO_FLOOR, READOUT_RISE_FLOOR_A = -0.5, -0.5
+#: The floor of the ratio features [log-ratio] (the policy's and the read-out's) and of the
+#: read-out's rises [A]. Wear only adds current (friction, ripple, a weaker magnet); a joint
+#: far below its reference has a sensor fault (a dropout reads a log-ratio near -4). Unfloored,
+#: a fit takes that for evidence, and a policy cloned from runs that rarely had one met inputs
+#: it had never seen and stopped maintaining the other joints (a held-out episode whose elbow
+#: sensor dropped out ran its wrist to failure; floored, it maintained three times).
+RATIO_FLOOR, READOUT_RISE_FLOOR_A = -0.5, -0.5
 
 
 @dataclass(frozen=True)
@@ -418,12 +422,16 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         if speed > 0.0 and downtime <= 0.0:
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
             level, ratio, ratio_fast = self._rms.update(level, speed)
+            ratio, ratio_fast = (np.maximum(r, RATIO_FLOOR) for r in (ratio, ratio_fast))
             pooled = self._quantiles.update(samples, speed)
             if pooled is not None:
                 slow, fast, reference = pooled
                 peak_reference = reference[:, 0] + LEVEL_FLOOR_A
                 peak_ratio = np.log((slow[:, 0] + LEVEL_FLOOR_A) / peak_reference)
                 peak_fast = np.log((fast[:, 0] + LEVEL_FLOOR_A) / peak_reference)
+                peak_ratio, peak_fast = (
+                    np.maximum(r, RATIO_FLOOR) for r in (peak_ratio, peak_fast)
+                )
                 rise = slow[:, 1 : 1 + n_rise] - reference[:, 1 : 1 + n_rise]
                 readout_rise = slow[:, 1 + n_rise :] - reference[:, 1 + n_rise :]
         if self.config.readout_quantiles is not None:
@@ -435,7 +443,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             }
             self.joint_columns = np.column_stack(
                 [
-                    *(np.maximum(ratios[key], READOUT_RATIO_FLOOR) for key in READOUT_RATIOS),
+                    *(ratios[key] for key in READOUT_RATIOS),
                     np.maximum(readout_rise, READOUT_RISE_FLOOR_A),
                     np.ones(N_JOINTS),
                 ]

@@ -255,7 +255,7 @@ def test_current_rise_reads_the_dwells_in_amps_where_the_peak_ratio_does_not(mak
 def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
     """A joint's read-out columns are its four ratio features, the rise of each read-out
     quantile as ``current_rise`` gives it, and a constant; ``fitted_wear`` reads them."""
-    from agents.features import READOUT_RATIO_FLOOR, READOUT_RATIOS, wear_readout
+    from agents.features import RATIO_FLOOR, READOUT_RATIOS, wear_readout
 
     readout = stump_readout(column=4, threshold=0.2, low=0.1, high=0.7)
     config = FeatureConfig(
@@ -283,8 +283,9 @@ def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
     dropout = _run_features(
         features, [_move_and_dwell(1.0, 0.1)] * 10 + [_move_and_dwell(0.0, 0.0)] * 12
     )
-    assert np.all(dropout["peak_ratio"] < READOUT_RATIO_FLOOR)
-    np.testing.assert_array_equal(features.joint_columns[:, :4], READOUT_RATIO_FLOOR)
+    for key in READOUT_RATIOS:  # the policy's ratios stop at the floor too
+        np.testing.assert_array_equal(dropout[key], RATIO_FLOOR)
+    np.testing.assert_array_equal(features.joint_columns[:, :4], RATIO_FLOOR)
     np.testing.assert_allclose(features.joint_columns[:, 4], -0.1, atol=1e-6)  # the dwells'
     # 0.1 A gone: the median falls by 0.1 A, above the rise's floor
     plain = PolicyFeatures(make_env(), FeatureConfig(readout_quantiles=(0.5,)))
