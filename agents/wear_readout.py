@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-#: Rows per block of :meth:`JointTrees.predict` (bounds the (rows, trees) index arrays).
+#: Rows per block of :meth:`WearReadout.predict` (bounds the (rows, trees) index arrays).
 PREDICT_BLOCK_ROWS = 4096
 
 
@@ -75,16 +75,6 @@ class JointTrees:
             go_left = x[rows, self.feature[node]] <= self.threshold[node]
             node = np.where(go_left, self.left[node], self.right[node])
         return self.value[node]
-
-    def predict(self, x: np.ndarray) -> np.ndarray:
-        """The read-out of rows ``x`` (rows, columns)."""
-        x = np.asarray(x, dtype=np.float64)
-        out = np.empty(len(x))
-        for lo in range(0, len(x), PREDICT_BLOCK_ROWS):
-            out[lo : lo + PREDICT_BLOCK_ROWS] = self.baseline + self.leaf_values(
-                x[lo : lo + PREDICT_BLOCK_ROWS]
-            ).sum(axis=1)
-        return out
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""

@@ -37,9 +37,10 @@ def test_numpy_trees_predict_what_scikit_learn_predicts():
     columns, wear = _columns()
     model = HistGradientBoostingRegressor(max_iter=30, max_leaf_nodes=7, random_state=0)
     model.fit(columns[:, 0], wear[:, 0])
-    trees = _joint_trees(model)
+    readout = WearReadout(joints=(_joint_trees(model),), n_columns=6)
     probe = np.random.default_rng(1).normal(0.1, 0.2, (5000, 6))  # beyond the data too
-    np.testing.assert_allclose(trees.predict(probe), model.predict(probe), atol=1e-12)
+    got = readout.predict(probe[:, None, :])[:, 0]
+    np.testing.assert_allclose(got, model.predict(probe), atol=1e-12)
 
 
 def test_readout_reads_the_wear_and_survives_json():
