@@ -32,7 +32,7 @@ and reported on the check cycles (tuning seed block):
   (:func:`linear_readout`, what ``fitted_wear`` was before): a line over all wears splits the
   difference between magnet states, so its rule holds only in a narrow band of thresholds;
 * ``fitted_wear feature``, where the agent's features have one: that feature itself, with the
-  coefficients its warm start fitted on the teacher's runs;
+  trees its warm start fitted on the teacher's runs;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
   ``--offsets`` value (0: as it acts); where it would slow down, the records run on at
   nominal speed.
