@@ -93,6 +93,17 @@ READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_f
 #: it had never seen and stopped maintaining the other joints (a held-out episode whose elbow
 #: sensor dropped out ran its wrist to failure; floored, it maintained three times).
 RATIO_FLOOR, READOUT_RISE_FLOOR_A = -0.5, -0.5
+#: A joint whose periods read below this log-ratio to its reference, in the median of the last
+#: :data:`DEAD_CHANNEL_PERIODS`, has a dead channel [log of 0.4]. Wear only adds current, and a
+#: dropout reads the sensor's noise floor: a shoulder's log-ratio near -4.8, a wrist's (a few
+#: ADC steps when sound) between -1.5 and -1.0. A sound joint's single period reads at least
+#: -1.2 and one in a thousand below -0.62 (80 randomised episodes, 165,000 joint periods); the
+#: median over three periods also passes over an EMI spike through the dead channel.
+DEAD_CHANNEL_RATIO = math.log(0.4)
+DEAD_CHANNEL_PERIODS = 3
+#: ``fitted_wear`` of a joint with a dead channel: its wear cannot be seen, so it counts as worn
+#: out, and a maintenance (which clears the fault) is due.
+UNSEEN_WEAR = 1.0
 
 
 @dataclass(frozen=True)
@@ -232,8 +243,11 @@ class _LevelTracker:
         self._slow: dict[float, np.ndarray] = {}
         self._fast: dict[float, np.ndarray] = {}
 
-    def update(self, value: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Feed one operating period's ``value`` [A]; returns (level, ratio, fast ratio)."""
+    def update(
+        self, value: np.ndarray, speed: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Feed one operating period's ``value`` [A]; returns (level, ratio, fast ratio, this
+        period's ratio)."""
         key, square = speed_key(speed), value * value
         slow = _ema(self._slow.get(key), square, self.alpha)
         fast = _ema(self._fast.get(key), square, self.alpha_fast)
@@ -241,9 +255,14 @@ class _LevelTracker:
         level = np.sqrt(slow)
         reference = self._reference.update(value, speed, 0.0)
         if reference is None:
-            return level, np.zeros_like(level), np.zeros_like(level)
-        ratio = np.log((level + LEVEL_FLOOR_A) / reference)
-        return level, ratio, np.log((np.sqrt(fast) + LEVEL_FLOOR_A) / reference)
+            zero = np.zeros_like(level)
+            return level, zero, zero, zero
+        return (
+            level,
+            np.log((level + LEVEL_FLOOR_A) / reference),
+            np.log((np.sqrt(fast) + LEVEL_FLOOR_A) / reference),
+            np.log((value + LEVEL_FLOOR_A) / reference),
+        )
 
 
 class _QuantileTracker:
@@ -312,10 +331,16 @@ def wear_index(
     return np.stack([slow, fast], axis=-1).astype(np.float32)
 
 
-def wear_readout(columns: np.ndarray, readout: WearReadout) -> np.ndarray:
+def wear_readout(
+    columns: np.ndarray, readout: WearReadout, dead: np.ndarray | None = None
+) -> np.ndarray:
     """The ``fitted_wear`` feature: the largest over the joints of the ``readout`` of the
-    read-out ``columns`` (..., joints, n) (..., 1)."""
-    return np.max(readout.predict(columns), axis=-1, keepdims=True).astype(np.float32)
+    read-out ``columns`` (..., joints, n) (..., 1); joints whose channel is ``dead`` (...,
+    joints) read :data:`UNSEEN_WEAR`."""
+    wear = readout.predict(columns)
+    if dead is not None:
+        wear = np.where(dead, UNSEEN_WEAR, wear)
+    return np.max(wear, axis=-1, keepdims=True).astype(np.float32)
 
 
 def _ema(previous: Any, value: Any, alpha: float) -> Any:
@@ -382,8 +407,10 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
 
         ``joint_columns`` (joints, ``config.readout_columns``) holds the last observation's
         read-out columns (:func:`wear_readout`; floored, see the module), which the warm start
-        fits the read-out on."""
+        fits the read-out on; ``dead_channels`` (joints,) which joints' channels read dead
+        (:data:`DEAD_CHANNEL_RATIO`)."""
         self.joint_columns = np.zeros((N_JOINTS, self.config.readout_columns))
+        self.dead_channels = np.zeros(N_JOINTS, dtype=bool)
         self._since_maintenance()
         self._probs_ema: np.ndarray | None = None
         self._anomaly_ema: float | None = None
@@ -399,6 +426,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             ),
         )
         self._operating = np.zeros(2)
+        self._period_ratios: deque[np.ndarray] = deque(maxlen=DEAD_CHANNEL_PERIODS)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset the environment and the features' memory."""
@@ -416,12 +444,18 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._probs_ema = None
             self._anomaly_ema = None
         ratio = ratio_fast = peak_ratio = peak_fast = np.zeros(N_JOINTS)
+        self.dead_channels = np.zeros(N_JOINTS, dtype=bool)
         n_rise = len(self.config.rise_quantiles)
         rise = np.zeros((N_JOINTS, n_rise))
         readout_rise = np.zeros((N_JOINTS, len(self.config.readout_quantiles or ())))
         if speed > 0.0 and downtime <= 0.0:
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
-            level, ratio, ratio_fast = self._rms.update(level, speed)
+            level, ratio, ratio_fast, period_ratio = self._rms.update(level, speed)
+            if period_ratio.any():  # the reference is complete
+                self._period_ratios.append(period_ratio)
+            if len(self._period_ratios) == DEAD_CHANNEL_PERIODS:
+                recent = np.median(np.stack(self._period_ratios), axis=0)
+                self.dead_channels = recent < DEAD_CHANNEL_RATIO
             ratio, ratio_fast = (np.maximum(r, RATIO_FLOOR) for r in (ratio, ratio_fast))
             pooled = self._quantiles.update(samples, speed)
             if pooled is not None:
@@ -461,7 +495,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 else {}
             ),
             **(
-                {"fitted_wear": wear_readout(self.joint_columns, self.config.readout)}
+                {
+                    "fitted_wear": wear_readout(
+                        self.joint_columns, self.config.readout, self.dead_channels
+                    )
+                }
                 if self.config.readout is not None
                 else {}
             ),

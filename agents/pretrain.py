@@ -10,7 +10,9 @@ estimator gets its labels: from ground truth at training time only.
   overshoot drawn per maintenance cycle from ``overshoot`` (some cycles run to failure), so
   worn and failing robots are visited.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
-  at least ``threshold`` (and the robot is not stopped), else run at nominal speed.
+  at least ``threshold`` or a sensor channel has dropped out (a joint that cannot be seen; the
+  features read it as worn out, :data:`agents.features.UNSEEN_WEAR`), unless the robot is
+  stopped; else run at nominal speed.
 * Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
   joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
   carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
@@ -103,6 +105,13 @@ class PretrainConfig:
         return cls(**data)
 
 
+def sensor_dropout(info: dict[str, Any]) -> bool:
+    """Whether a channel has dropped out (``info["sensor_fault"]``): a joint whose wear cannot be
+    seen, and a fault that a maintenance clears."""
+    fault = info.get("sensor_fault")
+    return bool(fault) and fault.get("kind") == "dropout"
+
+
 def collect(
     env: Any,
     config: PretrainConfig,
@@ -135,7 +144,8 @@ def collect(
             while True:
                 stopped = float(obs["maintenance"][0]) > 0.0
                 wear = float(np.max(info["health"]))
-                label = ACTION_MAINTAIN if not stopped and wear >= config.threshold else 0
+                due = wear >= config.threshold or sensor_dropout(info)
+                label = ACTION_MAINTAIN if not stopped and due else ACTION_NOMINAL
                 act = ACTION_MAINTAIN if not stopped and wear >= at else ACTION_NOMINAL
                 if act == ACTION_MAINTAIN:
                     at = config.threshold + rng.uniform(*config.overshoot)
@@ -251,4 +261,5 @@ __all__ = [
     "clone",
     "collect",
     "fit_peak_sensitivity",
+    "sensor_dropout",
 ]
