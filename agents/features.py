@@ -48,7 +48,10 @@ the observation alone (never from ``info``):
   ``readout_quantiles`` quantile as ``current_rise`` defines it, whether or not the policy
   sees ``current_rise``, each floored (:data:`RATIO_FLOOR`, :data:`READOUT_RISE_FLOOR_A`: a
   sensor fault is no evidence of wear). The rise tells friction from demagnetisation, which the peak ratio alone
-  cannot; one number keeps the policy's inputs few;
+  cannot; one number keeps the policy's inputs few. A joint whose channel has dropped out (its
+  recent periods read far below its reference, :data:`DEAD_CHANNEL_RATIO`) reads
+  :data:`UNSEEN_WEAR`: its wear cannot be seen, and a maintenance clears the fault (the warm
+  start's teacher maintains on a dropout too);
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the

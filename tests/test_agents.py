@@ -31,6 +31,7 @@ from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
 from agents.pretrain import PretrainConfig
 from agents.training import AgentConfig, load_config, train_agent
 from agents.wear_readout import WearReadout
+from scara_gym.envs.maintenance import ACTION_MAINTAIN
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHORT = 30  # periods per episode in these tests
@@ -291,6 +292,58 @@ def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
     plain = PolicyFeatures(make_env(), FeatureConfig(readout_quantiles=(0.5,)))
     assert "fitted_wear" not in plain.observation_space.spaces  # until a warm start fits it
     assert plain.joint_columns.shape == (4, 6)
+
+
+def test_a_dead_channel_reads_as_worn_out(make_env):
+    """A joint whose channel reads the noise floor for ``DEAD_CHANNEL_PERIODS`` periods counts
+    as worn out in ``fitted_wear`` (its wear cannot be seen, and a maintenance clears the fault);
+    fewer dead periods, a single one among sound ones, or a joint at 0.6 of its reference do not."""
+    from agents.features import DEAD_CHANNEL_PERIODS, UNSEEN_WEAR
+
+    config = FeatureConfig(
+        reference_steps=4, readout_quantiles=(0.5,), readout=stump_readout(low=0.1, high=0.7)
+    )
+    features = PolicyFeatures(make_env(), config)
+    reference = [_move_and_dwell(1.0, 0.1)] * 6
+    sound = _move_and_dwell(1.05, 0.1)  # a little louder: the read-out's columns are set
+    dead = sound.copy()
+    dead[:, 1] = 0.0  # the elbow's channel drops out
+    for periods, fitted, elbow_dead in (
+        (reference + [sound], 0.1, False),
+        (reference + [dead] * (DEAD_CHANNEL_PERIODS - 1), 0.1, False),
+        (reference + [dead] * DEAD_CHANNEL_PERIODS, UNSEEN_WEAR, True),
+        (reference + [dead] + [sound] * (DEAD_CHANNEL_PERIODS - 1), 0.1, False),
+        (reference + [0.6 * sound] * 8, 0.1, False),
+        ([dead] * 10, 0.0, False),  # dead from the start: the reference is the noise floor
+    ):
+        out = _run_features(features, periods)
+        np.testing.assert_allclose(out["fitted_wear"], fitted)
+        np.testing.assert_array_equal(features.dead_channels, [False, elbow_dead, False, False])
+    features.reset_state()
+    assert not features.dead_channels.any()
+
+
+def test_the_teacher_maintains_on_a_sensor_dropout(make_env):
+    """The warm start's labels say "maintain" from the period a channel drops out on, whatever
+    the wear; a drifting channel (read as wear) does not by itself."""
+    from agents.pretrain import collect, sensor_dropout
+
+    assert sensor_dropout({"sensor_fault": {"kind": "dropout", "joint": "J2"}})
+    assert not sensor_dropout({"sensor_fault": {"kind": "drift", "joint": "J2"}})
+    assert not sensor_dropout({"sensor_fault": None}) and not sensor_dropout({})
+
+    class Dropout(gym.Wrapper):
+        def reset(self, *, seed=None, options=None):
+            fault = {"kind": "dropout", "joint": "J2", "onset_s": 10.0}
+            return self.env.reset(seed=seed, options={"sensor_fault": fault})
+
+    env = PolicyFeatures(Dropout(make_env(max_episode_steps=30)), FeatureConfig())
+    config = PretrainConfig(teacher="oracle", threshold=1.0, overshoot=(0.5, 0.5))
+    data = collect(env, config, seeds=[3], gamma=0.99, reward_scale=0.02)
+    labels = data["actions"]
+    assert labels.shape == (30,)
+    assert not labels[:10].any() and (labels[11:] == ACTION_MAINTAIN).all()
+    assert data["wear"].max() < 1.0
 
 
 @pytest.mark.parametrize("skip", [0, 1])
