@@ -51,7 +51,8 @@ the observation alone (never from ``info``):
   cannot; one number keeps the policy's inputs few. A joint whose channel has dropped out (its
   recent periods read far below its reference, :data:`DEAD_CHANNEL_RATIO`) reads
   :data:`UNSEEN_WEAR`: its wear cannot be seen, and a maintenance clears the fault (the warm
-  start's teacher maintains on a dropout too);
+  start's teacher maintains on a dropout too); its level and ratio features hold their last
+  live values meanwhile (:data:`HELD_WHEN_DEAD`);
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the
@@ -104,6 +105,10 @@ RATIO_FLOOR, READOUT_RISE_FLOOR_A = -0.5, -0.5
 #: median over three periods also passes over an EMI spike through the dead channel.
 DEAD_CHANNEL_RATIO = math.log(0.4)
 DEAD_CHANNEL_PERIODS = 3
+#: The per-joint features that hold a joint's last live values while its channel is dead: a
+#: dropout's level (a log-ratio of -5 on a shoulder) is far outside what a policy learns from,
+#: and an agent that met it ran another joint to failure with ``fitted_wear`` at 1.
+HELD_WHEN_DEAD = ("level", "level_ratio", "level_ratio_fast", "peak_ratio", "peak_ratio_fast")
 #: ``fitted_wear`` of a joint with a dead channel: its wear cannot be seen, so it counts as worn
 #: out, and a maintenance (which clears the fault) is due.
 UNSEEN_WEAR = 1.0
@@ -430,6 +435,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         )
         self._operating = np.zeros(2)
         self._period_ratios: deque[np.ndarray] = deque(maxlen=DEAD_CHANNEL_PERIODS)
+        self._held: dict[str, np.ndarray] = {}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset the environment and the features' memory."""
@@ -510,6 +516,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             "speed": np.array([speed / self.nominal_speed], dtype=np.float32),
             "maintenance": np.array([min(downtime / self.downtime_s, 1.0)], dtype=np.float32),
         }
+        self._hold_dead_channels(out)
         if self.has_probs:
             p = np.asarray(observation["state_probs"], dtype=np.float64)
             self._probs_ema = _ema(self._probs_ema, p, self.alpha)
@@ -520,6 +527,16 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._anomaly_ema = _ema(self._anomaly_ema, a, self.alpha)
             out["anomaly"] = np.array([a, self._anomaly_ema], dtype=np.float32)
         return out
+
+
+    def _hold_dead_channels(self, out: dict[str, np.ndarray]) -> None:
+        """Dead joints' :data:`HELD_WHEN_DEAD` features take their last live values (in
+        place); live joints' values are kept as the last live ones."""
+        dead = self.dead_channels
+        for key in HELD_WHEN_DEAD:
+            held = self._held.setdefault(key, out[key].copy())
+            out[key][dead] = held[dead]
+            held[~dead] = out[key][~dead]
 
 
 class ObservationPipeline:

@@ -280,12 +280,15 @@ def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
     np.testing.assert_allclose(out["fitted_wear"], wear_readout(columns, readout))
     first = _run_features(features, [_move_and_dwell(1.0, 0.1)])  # references still forming
     np.testing.assert_array_equal(first["fitted_wear"], 0.0)
-    # a sensor dropout reads far below the reference: the read-out's columns stop at the floor
-    dropout = _run_features(
-        features, [_move_and_dwell(1.0, 0.1)] * 10 + [_move_and_dwell(0.0, 0.0)] * 12
+    # currents at 0.45 of the reference (a log-ratio of -0.8): the policy's ratios stop at the floor
+    quiet = _run_features(
+        features, [_move_and_dwell(1.0, 0.1)] * 10 + [_move_and_dwell(0.45, 0.045)] * 30
     )
-    for key in READOUT_RATIOS:  # the policy's ratios stop at the floor too
-        np.testing.assert_array_equal(dropout[key], RATIO_FLOOR)
+    for key in READOUT_RATIOS:
+        np.testing.assert_array_equal(quiet[key], RATIO_FLOOR)
+    np.testing.assert_array_equal(features.joint_columns[:, :4], RATIO_FLOOR)
+    # a sensor dropout reads far below the reference: the read-out's columns stop at the floor
+    _run_features(features, [_move_and_dwell(1.0, 0.1)] * 10 + [_move_and_dwell(0.0, 0.0)] * 12)
     np.testing.assert_array_equal(features.joint_columns[:, :4], RATIO_FLOOR)
     np.testing.assert_allclose(features.joint_columns[:, 4], -0.1, atol=1e-6)  # the dwells'
     # 0.1 A gone: the median falls by 0.1 A, above the rise's floor
@@ -298,7 +301,7 @@ def test_a_dead_channel_reads_as_worn_out(make_env):
     """A joint whose channel reads the noise floor for ``DEAD_CHANNEL_PERIODS`` periods counts
     as worn out in ``fitted_wear`` (its wear cannot be seen, and a maintenance clears the fault);
     fewer dead periods, a single one among sound ones, or a joint at 0.6 of its reference do not."""
-    from agents.features import DEAD_CHANNEL_PERIODS, UNSEEN_WEAR
+    from agents.features import DEAD_CHANNEL_PERIODS, HELD_WHEN_DEAD, UNSEEN_WEAR
 
     config = FeatureConfig(
         reference_steps=4, readout_quantiles=(0.5,), readout=stump_readout(low=0.1, high=0.7)
@@ -321,6 +324,15 @@ def test_a_dead_channel_reads_as_worn_out(make_env):
         np.testing.assert_array_equal(features.dead_channels, [False, elbow_dead, False, False])
     features.reset_state()
     assert not features.dead_channels.any()
+    # while the elbow is dead, its level and ratios hold their last live values; the others run on
+    live = _run_features(features, reference + [sound] + [dead] * (DEAD_CHANNEL_PERIODS - 1))
+    held = _run_features(features, reference + [sound] + [dead] * 12)
+    louder = _run_features(features, reference + [sound] + [dead] * 12 + [1.2 * dead] * 4)
+    for key in HELD_WHEN_DEAD:
+        np.testing.assert_array_equal(held[key][1], live[key][1])
+        np.testing.assert_array_equal(louder[key][1], live[key][1])
+    assert live["level"][1] > np.log(0.5)  # near the elbow's level of 1 A, not the dropout's
+    assert np.all(louder["level"][[0, 2, 3]] > held["level"][[0, 2, 3]])
 
 
 def test_the_teacher_maintains_on_a_sensor_dropout(make_env):
