@@ -528,7 +528,6 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             out["anomaly"] = np.array([a, self._anomaly_ema], dtype=np.float32)
         return out
 
-
     def _hold_dead_channels(self, out: dict[str, np.ndarray]) -> None:
         """Dead joints' :data:`HELD_WHEN_DEAD` features take their last live values (in
         place); live joints' values are kept as the last live ones."""
