@@ -52,7 +52,10 @@ the observation alone (never from ``info``):
   recent periods read far below its reference, :data:`DEAD_CHANNEL_RATIO`) reads
   :data:`UNSEEN_WEAR`: its wear cannot be seen, and a maintenance clears the fault (the warm
   start's teacher maintains on a dropout too); its level and ratio features hold their last
-  live values meanwhile (:data:`HELD_WHEN_DEAD`);
+  live values meanwhile (:data:`HELD_WHEN_DEAD`). So does a joint whose reference, taken at the
+  nominal speed, lies above ``reference_bound`` (the warm start fits it on its teacher's runs,
+  :func:`agents.pretrain.fit_reference_bound`): an obstruction acted through its reference
+  periods (:func:`tainted_references`);
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the
@@ -129,6 +132,7 @@ class FeatureConfig:
     peak_sensitivity: tuple[float, ...] | None = None
     readout_quantiles: tuple[float, ...] | None = None
     readout: WearReadout | None = None
+    reference_bound: tuple[float, ...] | None = None
 
     @property
     def readout_columns(self) -> int:
@@ -187,13 +191,22 @@ class FeatureConfig:
                     f"unit of wear; 0 leaves a joint out), got {self.peak_sensitivity!r}"
                 )
             object.__setattr__(self, "peak_sensitivity", tuple(float(v) for v in values))
+        if self.reference_bound is not None:
+            values = tuple(self.reference_bound)
+            if len(values) != N_JOINTS or not all(_is_number(v) for v in values):
+                raise ValueError(
+                    f"reference_bound must be {N_JOINTS} finite numbers (the log of a sound "
+                    f"joint's largest reference RMS [log A]), got {self.reference_bound!r}"
+                )
+            object.__setattr__(self, "reference_bound", tuple(float(v) for v in values))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
         d = asdict(replace(self, readout=None))
         d["rise_quantiles"] = list(self.rise_quantiles)
-        if self.peak_sensitivity is not None:
-            d["peak_sensitivity"] = list(self.peak_sensitivity)
+        for key in ("peak_sensitivity", "reference_bound"):
+            if getattr(self, key) is not None:
+                d[key] = list(getattr(self, key))
         if self.readout_quantiles is not None:
             d["readout_quantiles"] = list(self.readout_quantiles)
         if self.readout is not None:
@@ -208,9 +221,7 @@ class FeatureConfig:
         if unknown:
             raise ValueError(f"unknown feature settings {unknown}; known: {sorted(known)}")
         data = dict(data)
-        if data.get("peak_sensitivity") is not None:
-            data["peak_sensitivity"] = tuple(data["peak_sensitivity"])
-        for key in ("rise_quantiles", "readout_quantiles"):
+        for key in ("peak_sensitivity", "reference_bound", "rise_quantiles", "readout_quantiles"):
             if data.get(key) is not None:
                 data[key] = tuple(data[key])
         return cls(**data)
@@ -351,6 +362,22 @@ def wear_readout(
     return np.max(wear, axis=-1, keepdims=True).astype(np.float32)
 
 
+def tainted_references(features: dict[str, np.ndarray], bound: tuple[float, ...]) -> np.ndarray:
+    """Which joints' references lie above ``bound`` (joints,) [log A] in the policy
+    ``features`` (``level``, ``level_ratio``, ``speed``; (..., n) arrays): (..., joints).
+
+    The log of a joint's reference RMS is its ``level`` less its ``level_ratio``, where that
+    ratio is set (exactly 0 until the reference is complete) and the robot runs at the nominal
+    speed, which the bound is fitted at (:func:`agents.pretrain.fit_reference_bound`). A
+    reference above every sound joint's of the class was taken under an obstruction: the
+    obstruction's current hides the wear's rise, and the work it adds wears the joint fast (a
+    wrist can go from new to worn out within the obstruction)."""
+    ratio = np.asarray(features["level_ratio"], dtype=np.float64)
+    reference = np.asarray(features["level"], dtype=np.float64) - ratio
+    nominal = np.asarray(features["speed"], dtype=np.float64)[..., :1] >= 1.0
+    return (ratio != 0.0) & nominal & (reference > np.asarray(bound, dtype=np.float64))
+
+
 def _ema(previous: Any, value: Any, alpha: float) -> Any:
     return value if previous is None else previous + alpha * (value - previous)
 
@@ -416,9 +443,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         ``joint_columns`` (joints, ``config.readout_columns``) holds the last observation's
         read-out columns (:func:`wear_readout`; floored, see the module), which the warm start
         fits the read-out on; ``dead_channels`` (joints,) which joints' channels read dead
-        (:data:`DEAD_CHANNEL_RATIO`)."""
+        (:data:`DEAD_CHANNEL_RATIO`); ``tainted_references`` (joints,) which joints' references
+        lie above the config's ``reference_bound`` (:func:`tainted_references`)."""
         self.joint_columns = np.zeros((N_JOINTS, self.config.readout_columns))
         self.dead_channels = np.zeros(N_JOINTS, dtype=bool)
+        self.tainted_references = np.zeros(N_JOINTS, dtype=bool)
         self._since_maintenance()
         self._probs_ema: np.ndarray | None = None
         self._anomaly_ema: float | None = None
@@ -454,6 +483,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._anomaly_ema = None
         ratio = ratio_fast = peak_ratio = peak_fast = np.zeros(N_JOINTS)
         self.dead_channels = np.zeros(N_JOINTS, dtype=bool)
+        self.tainted_references = np.zeros(N_JOINTS, dtype=bool)
         n_rise = len(self.config.rise_quantiles)
         rise = np.zeros((N_JOINTS, n_rise))
         readout_rise = np.zeros((N_JOINTS, len(self.config.readout_quantiles or ())))
@@ -503,20 +533,17 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 if self.config.peak_sensitivity
                 else {}
             ),
-            **(
-                {
-                    "fitted_wear": wear_readout(
-                        self.joint_columns, self.config.readout, self.dead_channels
-                    )
-                }
-                if self.config.readout is not None
-                else {}
-            ),
             "operating": (self._operating / self.config.horizon_steps).astype(np.float32),
             "speed": np.array([speed / self.nominal_speed], dtype=np.float32),
             "maintenance": np.array([min(downtime / self.downtime_s, 1.0)], dtype=np.float32),
         }
         self._hold_dead_channels(out)
+        if self.config.reference_bound is not None:
+            self.tainted_references = tainted_references(out, self.config.reference_bound)
+        if self.config.readout is not None:
+            out["fitted_wear"] = wear_readout(
+                self.joint_columns, self.config.readout, self.unseen_joints
+            )
         if self.has_probs:
             p = np.asarray(observation["state_probs"], dtype=np.float64)
             self._probs_ema = _ema(self._probs_ema, p, self.alpha)
@@ -527,6 +554,12 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._anomaly_ema = _ema(self._anomaly_ema, a, self.alpha)
             out["anomaly"] = np.array([a, self._anomaly_ema], dtype=np.float32)
         return out
+
+    @property
+    def unseen_joints(self) -> np.ndarray:
+        """Joints (joints,) whose wear the currents cannot show: a dead channel or a tainted
+        reference; their ``fitted_wear`` reads :data:`UNSEEN_WEAR`."""
+        return self.dead_channels | self.tainted_references
 
     def _hold_dead_channels(self, out: dict[str, np.ndarray]) -> None:
         """Dead joints' :data:`HELD_WHEN_DEAD` features take their last live values (in

@@ -12,7 +12,10 @@ estimator gets its labels: from ground truth at training time only.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
   at least ``threshold`` or a sensor channel has dropped out (a joint that cannot be seen; the
   features read it as worn out, :data:`agents.features.UNSEEN_WEAR`), unless the robot is
-  stopped; else run at nominal speed.
+  stopped; else run at nominal speed. Once the read-out is fitted, the labels also say
+  "maintain" wherever the features cannot see a joint (:func:`relabel_unseen`): its channel
+  reads dead, or its reference lies above the class's (:func:`fit_reference_bound`), which an
+  obstruction through the reference periods causes.
 * Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
   joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
   carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
@@ -124,7 +127,8 @@ def collect(
     per key, the teacher's actions, the discounted returns of the scaled rewards, the true
     per-joint wear that came with each observation (``wear``, for calibration only) and, where
     the features have a wear read-out (:class:`agents.features.PolicyFeatures`
-    ``joint_columns``), its columns (``columns``, (periods, joints, n))."""
+    ``joint_columns``), its columns (``columns``, (periods, joints, n)) and which joints'
+    channels read dead (``dead``, (periods, joints))."""
     from tqdm.auto import tqdm
 
     rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
@@ -133,6 +137,7 @@ def collect(
     returns: list[float] = []
     wear_rows: list[np.ndarray] = []
     column_rows: list[np.ndarray] = []
+    dead_rows: list[np.ndarray] = []
     readout = np.size(getattr(env, "joint_columns", ())) > 0
     limit = getattr(env.spec, "max_episode_steps", None) or 600
     bar = tqdm(total=len(seeds) * limit, unit="step", desc="teacher runs", disable=not progress)
@@ -155,6 +160,7 @@ def collect(
                 wear_rows.append(np.asarray(info["health"], dtype=np.float32))
                 if readout:
                     column_rows.append(np.array(env.joint_columns))
+                    dead_rows.append(np.array(env.dead_channels))
                 obs, reward, terminated, truncated, info = env.step(act)
                 rewards.append(reward * reward_scale)
                 bar.update(1)
@@ -170,7 +176,7 @@ def collect(
         "actions": np.asarray(actions, dtype=np.int64),
         "returns": np.asarray(returns, dtype=np.float32),
         "wear": np.stack(wear_rows),
-        **({"columns": np.stack(column_rows)} if readout else {}),
+        **({"columns": np.stack(column_rows), "dead": np.stack(dead_rows)} if readout else {}),
     }
 
 
@@ -198,6 +204,53 @@ def fit_peak_sensitivity(peak_ratio: np.ndarray, wear: np.ndarray) -> tuple[floa
         slope = float(np.median(ratio[use, j] / w[use, j])) if use.sum() else 0.0
         out.append(slope if use.sum() >= SENSITIVITY_MIN_PERIODS and slope > 0.0 else 0.0)
     return tuple(out)
+
+
+#: A sound joint's reference lies at most this many robust standard deviations (1.4826 times
+#: the median absolute deviation) above the median of the teacher's runs, in log A. Over 40
+#: robots of the class the wrist's log reference spans -4.1 to -3.2 (robust sd 0.2, bound near
+#: -2.8), while under the weakest obstruction (15 % of its rated torque) it reads -2.0 or more;
+#: on the shoulder and elbow an obstruction that weak stays within the spread of robots.
+REFERENCE_BOUND_SPREADS = 4.0
+
+
+def fit_reference_bound(features: dict[str, np.ndarray]) -> tuple[float, ...] | None:
+    """Per joint, the largest log reference RMS [log A] of a sound joint of the class: the
+    median plus :data:`REFERENCE_BOUND_SPREADS` robust standard deviations of the log
+    references in the policy ``features`` of the teacher's runs (``level`` less
+    ``level_ratio``, over the periods at the nominal speed whose ratio is set and above the
+    floor). The median and the deviation pass over the few runs whose reference an obstruction
+    tainted; :func:`agents.features.tainted_references` reads the bound. None (no bound) where
+    a joint has fewer than :data:`SENSITIVITY_MIN_PERIODS` such periods."""
+    from agents.features import RATIO_FLOOR
+
+    level = np.asarray(features["level"], dtype=np.float64)
+    ratio = np.asarray(features["level_ratio"], dtype=np.float64)
+    nominal = np.asarray(features["speed"], dtype=np.float64)[:, :1] >= 1.0
+    if level.shape != ratio.shape or level.ndim != 2:
+        raise ValueError(
+            f"level and level_ratio must be (periods, joints) arrays of one shape, got "
+            f"{level.shape} and {ratio.shape}"
+        )
+    use = nominal & (ratio != 0.0) & (ratio > RATIO_FLOOR)
+    out = []
+    for j in range(level.shape[1]):
+        reference = (level - ratio)[use[:, j], j]
+        if reference.size < SENSITIVITY_MIN_PERIODS:
+            return None
+        median = float(np.median(reference))
+        spread = 1.4826 * float(np.median(np.abs(reference - median)))
+        out.append(median + REFERENCE_BOUND_SPREADS * spread)
+    return tuple(out)
+
+
+def relabel_unseen(
+    actions: np.ndarray, features: dict[str, np.ndarray], unseen: np.ndarray
+) -> np.ndarray:
+    """The teacher's labels (periods,) with "maintain" wherever a joint is ``unseen``
+    (periods, joints) and the robot is not stopped (``features["maintenance"]``)."""
+    stopped = np.asarray(features["maintenance"])[:, 0] > 0.0
+    return np.where(np.any(unseen, axis=1) & ~stopped, ACTION_MAINTAIN, actions)
 
 
 def clone(
@@ -261,5 +314,7 @@ __all__ = [
     "clone",
     "collect",
     "fit_peak_sensitivity",
+    "fit_reference_bound",
+    "relabel_unseen",
     "sensor_dropout",
 ]

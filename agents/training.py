@@ -387,10 +387,11 @@ def _teacher_runs(
 ) -> tuple[AgentConfig, dict[str, Any]]:
     """The warm start's teacher-labelled episodes (:func:`agents.pretrain.collect`, training
     seed block, offset 500), and the config with the wear index's ``peak_sensitivity`` and,
-    with ``readout_quantiles`` set, the wear ``readout`` fitted on them (unless the config sets
-    one); the runs' observations get those features too."""
+    with ``readout_quantiles`` set, the wear ``readout`` and the ``reference_bound`` fitted on
+    them (unless the config sets them); the runs' observations get those features too, and
+    their labels say "maintain" where a joint is unseen."""
     from agents import pretrain
-    from agents.features import wear_index, wear_readout
+    from agents.features import tainted_references, wear_index, wear_readout
     from agents.wear_readout import fit_wear_readout
 
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
@@ -412,8 +413,13 @@ def _teacher_runs(
         readout = features.readout or fit_wear_readout(
             data["columns"], data["wear"], seed=config.seed
         )
-        features = dataclasses.replace(features, readout=readout)
-        obs["fitted_wear"] = wear_readout(data.pop("columns"), readout)
+        bound = features.reference_bound or pretrain.fit_reference_bound(obs)
+        features = dataclasses.replace(features, readout=readout, reference_bound=bound)
+        unseen = data.pop("dead")
+        if bound is not None:
+            unseen = unseen | tainted_references(obs, bound)
+        obs["fitted_wear"] = wear_readout(data.pop("columns"), readout, unseen)
+        data["actions"] = pretrain.relabel_unseen(data["actions"], obs, unseen)
     return config.replace(features=features), data
 
 
@@ -430,6 +436,7 @@ def _warm_start(
 
     report = pretrain.clone(model, data, config.pretrain, seed=config.seed)
     report["peak_sensitivity"] = list(config.features.peak_sensitivity or ())
+    report["reference_bound"] = list(config.features.reference_bound or ())
     if config.features.readout is not None:
         report["readout_trees"] = [len(t.roots) for t in config.features.readout.joints]
     _write_json(out / "pretrain.json", {"seeds": data["seeds"], **report})
