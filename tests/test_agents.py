@@ -335,6 +335,99 @@ def test_a_dead_channel_reads_as_worn_out(make_env):
     assert np.all(louder["level"][[0, 2, 3]] > held["level"][[0, 2, 3]])
 
 
+def test_a_reference_above_the_class_bound_reads_as_unseen(make_env):
+    """A joint whose reference at the nominal speed lies above ``reference_bound`` (taken under
+    an obstruction) reads ``UNSEEN_WEAR`` in ``fitted_wear``; a reference below it, one not yet
+    complete, or one at the slow speed does not."""
+    from agents.baselines import joint_rms_levels
+    from agents.features import UNSEEN_WEAR, tainted_references
+    from predictors.reference import LEVEL_FLOOR_A
+
+    readout = stump_readout(low=0.1, high=0.7)
+    plain = FeatureConfig(reference_steps=4, readout_quantiles=(0.5,), readout=readout)
+    reference = [_move_and_dwell(1.0, 0.1)] * 6
+    sound = _move_and_dwell(1.05, 0.1)
+    out = _run_features(PolicyFeatures(make_env(), plain), reference + [sound])
+    log_reference = out["level"] - out["level_ratio"]
+    expected = np.log(joint_rms_levels(reference[0]) + LEVEL_FLOOR_A)
+    np.testing.assert_allclose(log_reference, expected, atol=1e-5)
+    wrist_above = dataclasses.replace(plain, reference_bound=tuple((log_reference + [1, 1, 1, -0.1]).tolist()))
+    all_below = dataclasses.replace(plain, reference_bound=tuple((log_reference + 0.1).tolist()))
+    for config, periods, fitted, wrist in (
+        (wrist_above, reference + [sound], UNSEEN_WEAR, True),
+        (wrist_above, reference[:3], 0.0, False),  # no reference yet
+        (all_below, reference + [sound], 0.1, False),
+        (plain, reference + [sound], 0.1, False),  # no bound: nothing is tainted
+    ):
+        features = PolicyFeatures(make_env(), config)
+        out = _run_features(features, periods)
+        np.testing.assert_allclose(out["fitted_wear"], fitted)
+        np.testing.assert_array_equal(features.tainted_references, [False] * 3 + [wrist])
+        np.testing.assert_array_equal(features.unseen_joints, features.tainted_references)
+    slow = dict(out, speed=np.array([0.5], np.float32))
+    assert not tainted_references(slow, wrist_above.reference_bound).any()
+    with pytest.raises(ValueError, match="reference_bound must be 4 finite numbers"):
+        FeatureConfig(reference_bound=(0.0, 0.0, float("nan"), 0.0))
+    saved = FeatureConfig.from_dict(json.loads(json.dumps(wrist_above.to_dict())))
+    assert saved.reference_bound == wrist_above.reference_bound
+
+
+def test_the_reference_bound_passes_over_tainted_runs():
+    """The bound is the median plus four robust deviations of the log references at the nominal
+    speed: a few tainted references, periods without a reference, floored ratios and the slow
+    speed's periods leave it where the sound robots put it."""
+    from agents.pretrain import REFERENCE_BOUND_SPREADS, fit_reference_bound
+
+    rng = np.random.default_rng(0)
+    periods = 2000
+    reference = np.array([0.0, -1.0, -1.5, -3.7]) + rng.normal(0.0, 0.2, (periods, 4))
+    reference[:60, 3] += 1.7  # 3 % of the wrist's periods were taken under an obstruction
+    ratio = rng.uniform(-0.3, 1.0, (periods, 4))
+    speed = np.ones((periods, 1), np.float32)
+    ratio[100:200] = 0.0  # references not complete yet
+    ratio[200:300] = -0.5  # floored
+    speed[300:400] = 0.5  # slow: another reference
+    level = reference + ratio
+    level[100:400] += 5.0  # what those periods would say, were they counted
+    bound = fit_reference_bound({"level": level, "level_ratio": ratio, "speed": speed})
+    expected = np.array([0.0, -1.0, -1.5, -3.7]) + REFERENCE_BOUND_SPREADS * 0.2
+    np.testing.assert_allclose(bound, expected, atol=0.08)
+    few = {"level": level[:5], "level_ratio": ratio[:5], "speed": speed[:5]}
+    assert fit_reference_bound(few) is None
+
+
+def test_an_obstruction_through_the_reference_is_caught_on_a_real_robot(make_env):
+    """On ScaraCurrent-v0, the weakest obstruction of the class (15 % of the wrist's rated
+    torque) acting from the start puts the wrist's reference above the bound fitted on sound
+    robots; sound robots of the class stay below it, and the teacher's labels say "maintain"
+    from then on."""
+    from agents.features import tainted_references
+    from agents.pretrain import fit_reference_bound, relabel_unseen
+
+    env = PolicyFeatures(make_env(randomize=True, faults=False), FeatureConfig())
+    base = env.unwrapped
+
+    def run(seed: int, options: dict | None = None) -> dict[str, np.ndarray]:
+        rows: dict[str, list[np.ndarray]] = {}
+        obs, _ = env.reset(seed=seed, options=options)
+        for _ in range(10):
+            obs, *_ = env.step(0)
+            for key in ("level", "level_ratio", "speed", "maintenance"):
+                rows.setdefault(key, []).append(obs[key])
+        return {k: np.stack(v) for k, v in rows.items()}
+
+    sound = [run(seed) for seed in range(12)]
+    bound = fit_reference_bound({k: np.concatenate([r[k] for r in sound]) for k in sound[0]})
+    assert bound is not None
+    assert not any(tainted_references(r, bound).any() for r in sound[8:])
+    wrist = {"joint": "J4", "magnitude": 0.15 * float(base.rated_joint_force[3]), "onset_s": 0.0}
+    obstructed = run(100, {"obstruction": wrist})
+    tainted = tainted_references(obstructed, bound)
+    assert tainted[-1].tolist() == [False, False, False, True]
+    labels = relabel_unseen(np.zeros(10, dtype=np.int64), obstructed, tainted)
+    np.testing.assert_array_equal(labels[tainted[:, 3]], ACTION_MAINTAIN)
+
+
 def test_the_teacher_maintains_on_a_sensor_dropout(make_env):
     """The warm start's labels say "maintain" from the period a channel drops out on, whatever
     the wear; a drifting channel (read as wear) does not by itself."""
