@@ -206,12 +206,14 @@ def fit_peak_sensitivity(peak_ratio: np.ndarray, wear: np.ndarray) -> tuple[floa
     return tuple(out)
 
 
-#: A sound joint's reference lies at most this many robust standard deviations (1.4826 times
-#: the median absolute deviation) above the median of the teacher's runs, in log A. Over 40
-#: robots of the class the wrist's log reference spans -4.1 to -3.2 (robust sd 0.2, bound near
+#: A sound joint's reference lies at most this many robust standard deviations above the
+#: median of the teacher's runs, in log A. Over 40 robots of the class the wrist's log
+#: reference spans -4.1 to -3.3 (the warm starts of seeds 0 and 1 fitted bounds of -2.4 and
 #: -2.8), while under the weakest obstruction (15 % of its rated torque) it reads -2.0 or more;
-#: on the shoulder and elbow an obstruction that weak stays within the spread of robots.
+#: on J1-J3 an obstruction that weak stays within the spread of robots.
 REFERENCE_BOUND_SPREADS = 4.0
+#: The standard deviation of a normal distribution over its median absolute deviation.
+MAD_TO_SD = 1.4826
 
 
 def fit_reference_bound(features: dict[str, np.ndarray]) -> tuple[float, ...] | None:
@@ -239,7 +241,7 @@ def fit_reference_bound(features: dict[str, np.ndarray]) -> tuple[float, ...] | 
         if reference.size < SENSITIVITY_MIN_PERIODS:
             return None
         median = float(np.median(reference))
-        spread = 1.4826 * float(np.median(np.abs(reference - median)))
+        spread = MAD_TO_SD * float(np.median(np.abs(reference - median)))
         out.append(median + REFERENCE_BOUND_SPREADS * spread)
     return tuple(out)
 
