@@ -362,20 +362,28 @@ def wear_readout(
     return np.max(wear, axis=-1, keepdims=True).astype(np.float32)
 
 
-def tainted_references(features: dict[str, np.ndarray], bound: tuple[float, ...]) -> np.ndarray:
-    """Which joints' references lie above ``bound`` (joints,) [log A] in the policy
-    ``features`` (``level``, ``level_ratio``, ``speed``; (..., n) arrays): (..., joints).
+def nominal_references(features: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Each joint's log reference RMS [log A] read from the policy ``features`` (``level``,
+    ``level_ratio``, ``speed``; (..., n) arrays), and where it is read: (..., joints) each.
 
-    The log of a joint's reference RMS is its ``level`` less its ``level_ratio``, where that
+    The log reference is the joint's ``level`` less its ``level_ratio``; it is read where that
     ratio is set (exactly 0 until the reference is complete) and the robot runs at the nominal
-    speed, which the bound is fitted at (:func:`agents.pretrain.fit_reference_bound`). A
-    reference above every sound joint's of the class was taken under an obstruction: the
-    obstruction's current hides the wear's rise, and the work it adds wears the joint fast (a
-    wrist can go from new to worn out within the obstruction)."""
+    speed, which the reference bound is fitted at and applies to."""
     ratio = np.asarray(features["level_ratio"], dtype=np.float64)
     reference = np.asarray(features["level"], dtype=np.float64) - ratio
     nominal = np.asarray(features["speed"], dtype=np.float64)[..., :1] >= 1.0
-    return (ratio != 0.0) & nominal & (reference > np.asarray(bound, dtype=np.float64))
+    return reference, (ratio != 0.0) & nominal
+
+
+def tainted_references(features: dict[str, np.ndarray], bound: tuple[float, ...]) -> np.ndarray:
+    """Which joints' references (:func:`nominal_references`) lie above ``bound`` (joints,)
+    [log A] (:func:`agents.pretrain.fit_reference_bound`): (..., joints).
+
+    A reference above every sound joint's of the class was taken under an obstruction: the
+    obstruction's current hides the wear's rise, and the work it adds wears the joint fast (a
+    wrist can go from new to worn out within the obstruction)."""
+    reference, read = nominal_references(features)
+    return read & (reference > np.asarray(bound, dtype=np.float64))
 
 
 def _ema(previous: Any, value: Any, alpha: float) -> Any:

@@ -224,20 +224,19 @@ def fit_reference_bound(features: dict[str, np.ndarray]) -> tuple[float, ...] | 
     floor). The median and the deviation pass over the few runs whose reference an obstruction
     tainted; :func:`agents.features.tainted_references` reads the bound. None (no bound) where
     a joint has fewer than :data:`SENSITIVITY_MIN_PERIODS` such periods."""
-    from agents.features import RATIO_FLOOR
+    from agents.features import RATIO_FLOOR, nominal_references
 
-    level = np.asarray(features["level"], dtype=np.float64)
-    ratio = np.asarray(features["level_ratio"], dtype=np.float64)
-    nominal = np.asarray(features["speed"], dtype=np.float64)[:, :1] >= 1.0
-    if level.shape != ratio.shape or level.ndim != 2:
+    level, ratio = np.shape(features["level"]), np.shape(features["level_ratio"])
+    if level != ratio or len(level) != 2:
         raise ValueError(
             f"level and level_ratio must be (periods, joints) arrays of one shape, got "
-            f"{level.shape} and {ratio.shape}"
+            f"{level} and {ratio}"
         )
-    use = nominal & (ratio != 0.0) & (ratio > RATIO_FLOOR)
+    references, read = nominal_references(features)
+    use = read & (np.asarray(features["level_ratio"]) > RATIO_FLOOR)
     out = []
-    for j in range(level.shape[1]):
-        reference = (level - ratio)[use[:, j], j]
+    for j in range(references.shape[1]):
+        reference = references[use[:, j], j]
         if reference.size < SENSITIVITY_MIN_PERIODS:
             return None
         median = float(np.median(reference))
