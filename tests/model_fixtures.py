@@ -155,13 +155,20 @@ def check_sigkill_worker(storage: str, study_name: str, data: Path, out: Path,
                 continue
             running = [t for t in trials if t.state == TrialState.RUNNING]
             complete = [t for t in trials if t.state == TrialState.COMPLETE]
-            done = {t.number for t in complete}
             # Kill only once the running trial has drawn all its parameters, i.e. it is training.
             if complete and running and set(running[0].params) >= set(complete[0].params):
-                os.kill(a.pid, signal.SIGKILL)
-                killed = running[0].number
-                completed_before = done
-                break
+                # Freeze the worker, then look again: the trial may have finished in between.
+                os.kill(a.pid, signal.SIGSTOP)
+                try:
+                    frozen = {t.number: t.state for t in load_trials(storage, study_name)}
+                except Exception:  # a write was under way when it froze
+                    frozen = {}
+                if frozen.get(running[0].number) == TrialState.RUNNING:
+                    os.kill(a.pid, signal.SIGKILL)
+                    killed = running[0].number
+                    completed_before = {n for n, s in frozen.items() if s == TrialState.COMPLETE}
+                    break
+                os.kill(a.pid, signal.SIGCONT)
     finally:
         if a.poll() is None and killed is None:
             a.kill()
@@ -169,8 +176,6 @@ def check_sigkill_worker(storage: str, study_name: str, data: Path, out: Path,
     assert killed is not None, "the worker never had a RUNNING trial after a completed one"
     assert a.returncode == -signal.SIGKILL
     trials = {t.number: t for t in load_trials(storage, study_name)}
-    if trials[killed].state == TrialState.COMPLETE:  # finished in the last instant: retry
-        raise AssertionError("the trial finished before SIGKILL arrived; rerun the test")
     assert trials[killed].state == TrialState.RUNNING  # nobody has noticed yet
     time.sleep(grace_period + 1.5)
     b = subprocess.run(tune_command(data, storage, study_name, out / "b", 1, *hb),
