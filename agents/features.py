@@ -264,9 +264,9 @@ class _LevelTracker:
 
     def update(
         self, value: np.ndarray, speed: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """Feed one operating period's ``value`` [A]; returns (level, ratio, fast ratio, this
-        period's ratio)."""
+        period's ratio), the ratios 0 and this period's None until the reference is complete."""
         key, square = speed_key(speed), value * value
         slow = _ema(self._slow.get(key), square, self.alpha)
         fast = _ema(self._fast.get(key), square, self.alpha_fast)
@@ -275,7 +275,7 @@ class _LevelTracker:
         reference = self._reference.update(value, speed, 0.0)
         if reference is None:
             zero = np.zeros_like(level)
-            return level, zero, zero, zero
+            return level, zero, zero, None
         return (
             level,
             np.log((level + LEVEL_FLOOR_A) / reference),
@@ -498,7 +498,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         if speed > 0.0 and downtime <= 0.0:
             self._operating[0 if speed >= self.nominal_speed else 1] += 1.0
             level, ratio, ratio_fast, period_ratio = self._rms.update(level, speed)
-            if period_ratio.any():  # the reference is complete
+            if period_ratio is not None:
                 self._period_ratios.append(period_ratio)
             if len(self._period_ratios) == DEAD_CHANNEL_PERIODS:
                 recent = np.median(np.stack(self._period_ratios), axis=0)

@@ -298,9 +298,10 @@ def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
 
 
 def test_a_dead_channel_reads_as_worn_out(make_env):
-    """A joint whose channel reads the noise floor for ``DEAD_CHANNEL_PERIODS`` periods counts
-    as worn out in ``fitted_wear`` (its wear cannot be seen, and a maintenance clears the fault);
-    fewer dead periods, a single one among sound ones, or a joint at 0.6 of its reference do not."""
+    """A joint whose channel reads the noise floor in most of its last ``DEAD_CHANNEL_PERIODS``
+    periods (their median) counts as worn out in ``fitted_wear`` (its wear cannot be seen, and a
+    maintenance clears the fault); one dead period, a channel dead from the start, a
+    single one among sound ones, or a joint at 0.6 of its reference do not."""
     from agents.features import DEAD_CHANNEL_PERIODS, HELD_WHEN_DEAD, UNSEEN_WEAR
 
     config = FeatureConfig(
@@ -313,7 +314,8 @@ def test_a_dead_channel_reads_as_worn_out(make_env):
     dead[:, 1] = 0.0  # the elbow's channel drops out
     for periods, fitted, elbow_dead in (
         (reference + [sound], 0.1, False),
-        (reference + [dead] * (DEAD_CHANNEL_PERIODS - 1), 0.1, False),
+        (reference + [dead], 0.1, False),
+        (reference + [dead] * (DEAD_CHANNEL_PERIODS // 2 + 1), UNSEEN_WEAR, True),
         (reference + [dead] * DEAD_CHANNEL_PERIODS, UNSEEN_WEAR, True),
         (reference + [dead] + [sound] * (DEAD_CHANNEL_PERIODS - 1), 0.1, False),
         (reference + [0.6 * sound] * 8, 0.1, False),
@@ -325,9 +327,9 @@ def test_a_dead_channel_reads_as_worn_out(make_env):
     features.reset_state()
     assert not features.dead_channels.any()
     # while the elbow is dead, its level and ratios hold their last live values; the others run on
-    live = _run_features(features, reference + [sound] + [dead] * (DEAD_CHANNEL_PERIODS - 1))
-    held = _run_features(features, reference + [sound] + [dead] * 12)
-    louder = _run_features(features, reference + [sound] + [dead] * 12 + [1.2 * dead] * 4)
+    live = _run_features(features, reference + [sound] * 2 + [dead] * (DEAD_CHANNEL_PERIODS // 2))
+    held = _run_features(features, reference + [sound] * 2 + [dead] * 12)
+    louder = _run_features(features, reference + [sound] * 2 + [dead] * 12 + [1.2 * dead] * 4)
     for key in HELD_WHEN_DEAD:
         np.testing.assert_array_equal(held[key][1], live[key][1])
         np.testing.assert_array_equal(louder[key][1], live[key][1])
