@@ -12,6 +12,20 @@ The ``peak, demag`` rows repeat the peak for the same robots with the worn joint
 which raises every current of the joint by the same factor: a self-calibrated ratio cannot tell
 that from a higher wear.
 
+The ``peak, motor`` rows give the same quantile of the motor's own q-axis current (from
+``info``: what a perfect sensor would read, without the RMS converter's lag, the offset and the
+ADC's steps). Where they spread as much as the ``peak`` rows, the spread is the robots'
+physics (the payload's and the arm's inertia against the friction that wear raises), which no
+better sensing of the amplitude undoes.
+
+The ``drag, motor`` rows give the mean of the motor's q-axis current along the motion
+(``i_q`` times the sign of the joint's velocity, where the joint moves faster than
+``MOVING_SHARE`` of its top speed): over a move from rest to rest the inertia's current
+cancels, and what stays is the current that drives against friction, which wear raises. Its
+spread bounds what an inertia-free statistic could read; reading it needs the currents' sign
+and the motion's direction, which the RMS transducer does not give. Demagnetisation scales it
+like every current of the joint (rows ``drag, motor, demag``).
+
 The ``rise`` rows give the ``--rise-quantile`` of the absolute current minus the same robot's
 with new parts [A], a difference, not a ratio (what ``current_rise`` reads): friction and a
 bearing defect's ripple (an absolute share of the rated torque) add current at the dwells and
@@ -34,21 +48,39 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 JOINTS = ("J1", "J2", "J3", "J4")
 WEARS = (0.5, 0.9)
+#: A joint moves where its speed exceeds this share of its top speed over the pooled periods.
+MOVING_SHARE = 0.05
 
 
 def pooled_statistics(
     env, seed: int, wear: dict[str, float], periods: int, quantiles: tuple[float, float]
 ):
-    """(RMS, each of ``quantiles`` of |i|) per joint [A], pooled over ``periods`` periods
-    after one."""
+    """(RMS, each of ``quantiles`` of |i|, the first of ``quantiles`` of the motor's |i_q|, the
+    motor's mean i_q along the motion) per joint [A], pooled over ``periods`` periods after
+    one."""
     from agents.baselines import joint_samples
     from predictors.reference import channel_levels
 
     env.reset(seed=seed, options={"wear": wear} if wear else None)
     env.step(0)  # the first period starts from rest
-    periods_seen = [joint_samples(env.step(0)[0]["currents"]) for _ in range(periods)]
+    periods_seen, motor, velocity = [], [], []
+    for _ in range(periods):
+        obs, _, _, _, info = env.step(0)
+        periods_seen.append(joint_samples(obs["currents"]))
+        motor.append(info["motor_current_q"])
+        velocity.append(info["joint_velocity"])
     samples = np.concatenate(periods_seen, axis=1)
-    return channel_levels(samples.T), *np.quantile(np.abs(samples), quantiles, axis=1)
+    motor, velocity = np.concatenate(motor), np.concatenate(velocity)
+    moving = np.abs(velocity) > MOVING_SHARE * np.abs(velocity).max(axis=0)
+    drag = np.array(
+        [np.mean(motor[moving[:, j], j] * np.sign(velocity[moving[:, j], j])) for j in range(4)]
+    )
+    return (
+        channel_levels(samples.T),
+        *np.quantile(np.abs(samples), quantiles, axis=1),
+        np.quantile(np.abs(motor), quantiles[0], axis=0),
+        drag,
+    )
 
 
 def main() -> int:
@@ -77,7 +109,16 @@ def main() -> int:
         return gym.make("ScaraCurrent-v0", randomize=True, faults=faults)
 
     env, demag_env = frozen_env(0.0), frozen_env(1.0)
-    kinds = ("rms", "peak", "peak, demag", "rise", "rise, demag")
+    kinds = (
+        "rms",
+        "peak",
+        "peak, demag",
+        "peak, motor",
+        "drag, motor",
+        "drag, motor, demag",
+        "rise",
+        "rise, demag",
+    )
     ratios = {(k, w): np.zeros((args.robots, 4)) for k in kinds for w in WEARS}
     try:
         for r in range(args.robots):
@@ -87,8 +128,15 @@ def main() -> int:
                 for w in WEARS:
                     worn = pooled_statistics(env, seed, {joint: w}, args.periods, quantiles)
                     demag = pooled_statistics(demag_env, seed, {joint: w}, args.periods, quantiles)
-                    pairs = ((worn[0], new[0]), (worn[1], new[1]), (demag[1], new[1]))
-                    for k, (a, b) in zip(kinds[:3], pairs, strict=True):
+                    pairs = (
+                        (worn[0], new[0]),
+                        (worn[1], new[1]),
+                        (demag[1], new[1]),
+                        (worn[3], new[3]),
+                        (worn[4], new[4]),
+                        (demag[4], new[4]),
+                    )
+                    for k, (a, b) in zip(kinds[:6], pairs, strict=True):
                         ratios[(k, w)][r, j] = np.log(a[j] / b[j])
                     ratios[("rise", w)][r, j] = worn[2][j] - new[2][j]
                     ratios[("rise, demag", w)][r, j] = demag[2][j] - new[2][j]
@@ -99,7 +147,7 @@ def main() -> int:
         f"log-ratio to the same robot with new parts (rise: difference [A] of the "
         f"{args.rise_quantile} quantile), {args.robots} randomised robots:"
     )
-    print("statistic    wear   " + "  ".join(f"{j:>22}" for j in JOINTS))
+    print(f"{'statistic':18}  wear   " + "  ".join(f"{j:>22}" for j in JOINTS))
     for k in kinds:
         for w in WEARS:
             x = ratios[(k, w)]
@@ -107,13 +155,21 @@ def main() -> int:
                 f"{m:5.2f} ± {s:4.2f} [{lo:5.2f},{hi:5.2f}]"
                 for m, s, lo, hi in zip(x.mean(0), x.std(0), x.min(0), x.max(0), strict=True)
             ]
-            print(f"{k:11}  {w:4.1f}   " + "  ".join(f"{c:>22}" for c in cells))
+            print(f"{k:18}  {w:4.1f}   " + "  ".join(f"{c:>22}" for c in cells))
     spread = ratios[("peak", 0.9)].std(0) / ratios[("rms", 0.9)].std(0)
     print(
         "spread of the peak ratio over the RMS ratio's at wear 0.9: "
         + ", ".join(f"{j} {s:.2f}" for j, s in zip(JOINTS, spread, strict=True))
     )
-    for k in ("peak", "rise"):
+    for k in ("peak", "peak, motor", "drag, motor"):
+        x = ratios[(k, 0.9)]
+        print(
+            f"{k} ratio at wear 0.9, spread over its mean (as a share of the wear it reads): "
+            + ", ".join(
+                f"{j} {s:.2f}" for j, s in zip(JOINTS, x.std(0) / np.abs(x.mean(0)), strict=True)
+            )
+        )
+    for k in ("peak", "drag, motor", "rise"):
         reads = ratios[(f"{k}, demag", 0.9)].mean(0) / ratios[(k, 0.9)].mean(0)
         print(
             f"{k} of a demagnetised joint over a sound one's at wear 0.9: "
