@@ -24,7 +24,10 @@ The ``drag, motor`` rows give the mean of the motor's q-axis current along the m
 cancels, and what stays is the current that drives against friction, which wear raises. Its
 spread bounds what an inertia-free statistic could read; reading it needs the currents' sign
 and the motion's direction, which the RMS transducer does not give. Demagnetisation scales it
-like every current of the joint (rows ``drag, motor, demag``).
+like every current of the joint (rows ``drag, motor, demag``). The ``drag, dq sensor`` rows
+read the same from the q channel of ``sensor_mode="dq"`` (EMI-filtered, with the sensor's
+errors), the direction taken from the joint's velocity, which the robot's controller knows
+from its program.
 
 The ``rise`` rows give the ``--rise-quantile`` of the absolute current minus the same robot's
 with new parts [A], a difference, not a ratio (what ``current_rise`` reads): friction and a
@@ -71,16 +74,38 @@ def pooled_statistics(
         velocity.append(info["joint_velocity"])
     samples = np.concatenate(periods_seen, axis=1)
     motor, velocity = np.concatenate(motor), np.concatenate(velocity)
-    moving = np.abs(velocity) > MOVING_SHARE * np.abs(velocity).max(axis=0)
-    drag = np.array(
-        [np.mean(motor[moving[:, j], j] * np.sign(velocity[moving[:, j], j])) for j in range(4)]
-    )
     return (
         channel_levels(samples.T),
         *np.quantile(np.abs(samples), quantiles, axis=1),
         np.quantile(np.abs(motor), quantiles[0], axis=0),
-        drag,
+        along_motion(motor, velocity),
     )
+
+
+def along_motion(current: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """Per joint, the mean of signed ``current`` (samples, joints) [A] times the sign of
+    ``velocity`` (samples, joints) where the joint moves (:data:`MOVING_SHARE`)."""
+    moving = np.abs(velocity) > MOVING_SHARE * np.abs(velocity).max(axis=0)
+    return np.array(
+        [np.mean(current[m, j] * np.sign(velocity[m, j])) for j, m in enumerate(moving.T)]
+    )
+
+
+def dq_sensor_drag(env, seed: int, wear: dict[str, float], periods: int) -> np.ndarray:
+    """:func:`along_motion` of the EMI-filtered q channels of a ``sensor_mode="dq"`` env [A],
+    pooled over ``periods`` periods after one."""
+    from agents.baselines import joint_samples
+
+    env.reset(seed=seed, options={"wear": wear} if wear else None)
+    env.step(0)
+    current, velocity = [], []
+    for _ in range(periods):
+        obs, _, _, _, info = env.step(0)
+        q = joint_samples(obs["currents"])[:, 1::2].T  # a joint's samples are (d, q) pairs
+        v = np.asarray(info["joint_velocity"])  # at the ADC's rate: averaged like the filter
+        current.append(q)
+        velocity.append(v.reshape(len(q), -1, v.shape[1]).mean(axis=1))
+    return along_motion(np.concatenate(current), np.concatenate(velocity))
 
 
 def main() -> int:
@@ -103,12 +128,14 @@ def main() -> int:
     from scara_gym.faults.config import FaultConfig
     from scara_gym.faults.wear import WearConfig
 
-    def frozen_env(demag_probability: float) -> gym.Env:
+    def frozen_env(demag_probability: float, sensor_mode: str = "rms") -> gym.Env:
         frozen = WearConfig(rate=(1e-9, 1e-9), demag_probability=demag_probability)
         faults = FaultConfig(None, frozen, None)  # wear stays where it is set
-        return gym.make("ScaraCurrent-v0", randomize=True, faults=faults)
+        return gym.make(
+            "ScaraCurrent-v0", randomize=True, faults=faults, sensor_mode=sensor_mode
+        )
 
-    env, demag_env = frozen_env(0.0), frozen_env(1.0)
+    env, demag_env, dq_env = frozen_env(0.0), frozen_env(1.0), frozen_env(0.0, "dq")
     kinds = (
         "rms",
         "peak",
@@ -116,6 +143,7 @@ def main() -> int:
         "peak, motor",
         "drag, motor",
         "drag, motor, demag",
+        "drag, dq sensor",
         "rise",
         "rise, demag",
     )
@@ -124,6 +152,7 @@ def main() -> int:
         for r in range(args.robots):
             seed = args.first_seed + r
             new = pooled_statistics(env, seed, {}, args.periods, quantiles)
+            dq_new = dq_sensor_drag(dq_env, seed, {}, args.periods)
             for j, joint in enumerate(JOINTS):
                 for w in WEARS:
                     worn = pooled_statistics(env, seed, {joint: w}, args.periods, quantiles)
@@ -138,11 +167,13 @@ def main() -> int:
                     )
                     for k, (a, b) in zip(kinds[:6], pairs, strict=True):
                         ratios[(k, w)][r, j] = np.log(a[j] / b[j])
+                    dq_worn = dq_sensor_drag(dq_env, seed, {joint: w}, args.periods)
+                    ratios[("drag, dq sensor", w)][r, j] = np.log(dq_worn[j] / dq_new[j])
                     ratios[("rise", w)][r, j] = worn[2][j] - new[2][j]
                     ratios[("rise, demag", w)][r, j] = demag[2][j] - new[2][j]
     finally:
-        env.close()
-        demag_env.close()
+        for e in (env, demag_env, dq_env):
+            e.close()
     print(
         f"log-ratio to the same robot with new parts (rise: difference [A] of the "
         f"{args.rise_quantile} quantile), {args.robots} randomised robots:"
@@ -161,7 +192,7 @@ def main() -> int:
         "spread of the peak ratio over the RMS ratio's at wear 0.9: "
         + ", ".join(f"{j} {s:.2f}" for j, s in zip(JOINTS, spread, strict=True))
     )
-    for k in ("peak", "peak, motor", "drag, motor"):
+    for k in ("peak", "peak, motor", "drag, motor", "drag, dq sensor"):
         x = ratios[(k, 0.9)]
         print(
             f"{k} ratio at wear 0.9, spread over its mean (as a share of the wear it reads): "
