@@ -26,8 +26,9 @@ spread bounds what an inertia-free statistic could read; reading it needs the cu
 and the motion's direction, which the RMS transducer does not give. Demagnetisation scales it
 like every current of the joint (rows ``drag, motor, demag``). The ``drag, dq sensor`` rows
 read the same from the q channel of ``sensor_mode="dq"`` (EMI-filtered, with the sensor's
-errors), the direction taken from the joint's velocity, which the robot's controller knows
-from its program.
+errors), the direction and the moving samples taken from the program's commanded velocity
+(``command_observation=True``: what the robot's controller knows from its program), filtered
+alike.
 
 The ``rise`` rows give the ``--rise-quantile`` of the absolute current minus the same robot's
 with new parts [A], a difference, not a ratio (what ``current_rise`` reads): friction and a
@@ -92,19 +93,21 @@ def along_motion(current: np.ndarray, velocity: np.ndarray) -> np.ndarray:
 
 
 def dq_sensor_drag(env, seed: int, wear: dict[str, float], periods: int) -> np.ndarray:
-    """:func:`along_motion` of the EMI-filtered q channels of a ``sensor_mode="dq"`` env [A],
-    pooled over ``periods`` periods after one."""
+    """:func:`along_motion` of the EMI-filtered q channels of a ``sensor_mode="dq"`` env made
+    with ``command_observation=True``, along its commanded velocity [A], pooled over
+    ``periods`` periods after one."""
     from agents.baselines import joint_samples
+    from predictors.filters import anti_pulse_average
 
     env.reset(seed=seed, options={"wear": wear} if wear else None)
     env.step(0)
     current, velocity = [], []
     for _ in range(periods):
-        obs, _, _, _, info = env.step(0)
+        obs = env.step(0)[0]
         q = joint_samples(obs["currents"])[:, 1::2].T  # a joint's samples are (d, q) pairs
-        v = np.asarray(info["joint_velocity"])  # at the ADC's rate: averaged like the filter
         current.append(q)
-        velocity.append(v.reshape(len(q), -1, v.shape[1]).mean(axis=1))
+        command = np.asarray(obs["command_velocity"], dtype=np.float64)
+        velocity.append(anti_pulse_average(command, len(command) // len(q)))
     return along_motion(np.concatenate(current), np.concatenate(velocity))
 
 
@@ -132,7 +135,11 @@ def main() -> int:
         frozen = WearConfig(rate=(1e-9, 1e-9), demag_probability=demag_probability)
         faults = FaultConfig(None, frozen, None)  # wear stays where it is set
         return gym.make(
-            "ScaraCurrent-v0", randomize=True, faults=faults, sensor_mode=sensor_mode
+            "ScaraCurrent-v0",
+            randomize=True,
+            faults=faults,
+            sensor_mode=sensor_mode,
+            command_observation=sensor_mode == "dq",
         )
 
     env, demag_env, dq_env = frozen_env(0.0), frozen_env(1.0), frozen_env(0.0, "dq")

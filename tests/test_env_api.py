@@ -30,6 +30,32 @@ def test_checkers_pass_in_every_sensor_mode(mode):
     env.close()
 
 
+def test_command_observation_is_the_programs_reference_velocity():
+    """``command_observation=True`` adds the commanded joint velocity per ADC sample: the
+    servo tracks it, it is zero during a maintenance stop and lower at the slow speed; the
+    default observation does not carry it."""
+    assert "command_velocity" not in gym.make("ScaraCurrent-v0").observation_space.spaces
+    env = gym.make("ScaraCurrent-v0", sensor_mode="dq", command_observation=True)
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=True)
+    env.reset(seed=2)
+    commands, velocities, tops = [], [], {}
+    for action in (0,) * 6 + (1,) * 6:
+        obs, _, _, _, info = env.step(action)
+        assert env.observation_space.contains(obs)
+        assert obs["command_velocity"].shape == (240, 4)
+        commands.append(obs["command_velocity"])
+        velocities.append(info["joint_velocity"])
+        tops[action] = np.abs(obs["command_velocity"]).max(axis=0)
+    command, velocity = np.concatenate(commands), np.concatenate(velocities)
+    for j in range(4):
+        assert np.corrcoef(command[:, j], velocity[:, j])[0, 1] > 0.95
+    assert np.all(tops[1] < tops[0])
+    obs, *_ = env.step(2)  # a maintenance stop: the robot stands still
+    assert not np.any(obs["command_velocity"])
+    env.close()
+
+
 def test_registration_and_metadata():
     env = gym.make("ScaraCurrent-v0")
     assert env.spec.max_episode_steps == MAX_EPISODE_STEPS
@@ -79,6 +105,7 @@ def test_different_seeds_differ():
         ({"payload_kg": -0.1}, "payload_kg"),
         ({"sensor": "fluxgate"}, "sensor"),
         ({"render_mode": "ansi"}, "render_mode"),
+        ({"command_observation": "yes"}, "command_observation"),
     ],
 )
 def test_bad_constructor_arguments_raise(kwargs, name):

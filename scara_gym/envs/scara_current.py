@@ -88,6 +88,10 @@ class ScaraCurrentEnv(gym.Env):
       12 (``J1_a, J1_b, J1_c, …``), ``"dq"`` 8 (``J1_d, J1_q, …``); see ``channel_names``.
     * ``"speed"``: float32 (1,), the speed setting (fraction of each joint's maximum speed).
     * ``"maintenance"``: float32 (1,), remaining downtime [s].
+    * with ``command_observation=True``: ``"command_velocity"``: float32 (samples, 4), the
+      program's reference joint velocity at each ADC sample [rad/s; m/s for J3], what the
+      controller commands its drives (known to it from its program, not measured). With a
+      signed current (``"dq"``), the direction of each move tells friction from inertia.
 
     ## Reward
     ``throughput_per_cycle`` * cycles completed this step, minus ``maintenance_cost`` when a
@@ -119,7 +123,8 @@ class ScaraCurrentEnv(gym.Env):
     error off), ``sensor`` (``"closed_loop"``, ``"open_loop"`` or a :class:`HallSensorParams`),
     ``faults`` (``True`` for the default :class:`FaultConfig`, ``False`` for none, or a config),
     ``maintenance`` (:class:`MaintenanceConfig`), ``reward`` (:class:`RewardWeights`),
-    ``program``, ``robot``, ``servo``, ``adc`` parameter dataclasses, ``render_mode``
+    ``program``, ``robot``, ``servo``, ``adc`` parameter dataclasses, ``command_observation``
+    (add ``"command_velocity"`` to the observation), ``render_mode``
     (``"rgb_array"`` or ``"human"``), ``width``, ``height``, ``camera_name``.
     """
 
@@ -143,6 +148,7 @@ class ScaraCurrentEnv(gym.Env):
         servo: ServoParams | None = None,
         adc: ADCParams | None = None,
         randomization: RandomizationRanges | None = None,
+        command_observation: bool = False,
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
@@ -171,6 +177,10 @@ class ScaraCurrentEnv(gym.Env):
             raise ValueError(
                 f"decision_period * adc_rate must be a whole number of samples (>= 1), got {samples}"
             )
+        if not isinstance(command_observation, (bool, np.bool_)):
+            raise ValueError(
+                f"command_observation must be true or false, got {command_observation!r}"
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
@@ -193,6 +203,7 @@ class ScaraCurrentEnv(gym.Env):
         self.physics_dt = 1.0 / self.physics_rate
         self._sample_rows = np.arange(self.decimation - 1, self.physics_steps, self.decimation)
         self.randomize = bool(randomize)
+        self.command_observation = bool(command_observation)
         self.fault_config = FaultConfig() if faults is True else (faults or None)
         self.maintenance_config = maintenance or MaintenanceConfig()
         self.reward_weights = reward or RewardWeights()
@@ -247,6 +258,17 @@ class ScaraCurrentEnv(gym.Env):
                 "speed": spaces.Box(0.0, 1.0, (1,), np.float32),
                 "maintenance": spaces.Box(
                     0.0, self.maintenance_config.downtime_s, (1,), np.float32
+                ),
+                **(
+                    {
+                        "command_velocity": spaces.Box(
+                            np.tile(-max_speed, (self.samples_per_step, 1)).astype(np.float32),
+                            np.tile(max_speed, (self.samples_per_step, 1)).astype(np.float32),
+                            dtype=np.float32,
+                        )
+                    }
+                    if self.command_observation
+                    else {}
                 ),
             }
         )
@@ -528,6 +550,8 @@ class ScaraCurrentEnv(gym.Env):
             "speed": np.array([target_speed], dtype=np.float32),
             "maintenance": np.array([self.downtime_left_s], dtype=np.float32),
         }
+        if self.command_observation:
+            obs["command_velocity"] = ref.qd.T.astype(np.float32)
         times = (
             self.time_s
             - self.decision_period
