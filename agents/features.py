@@ -56,6 +56,13 @@ the observation alone (never from ``info``):
   nominal speed, lies above ``reference_bound`` (the warm start fits it on its teacher's runs,
   :func:`agents.pretrain.fit_reference_bound`): an obstruction acted through its reference
   periods (:func:`tainted_references`);
+* with ``drag`` (a ``"dq"`` sensor and the environment's ``command_observation``):
+  ``drag_ratio`` (4,), the log-ratio of each joint's friction current
+  (:func:`friction_current`, fitted on its q current and the commanded motion over the last
+  ``ema_steps`` periods) to the same fitted on its reference periods, floored
+  (:data:`RATIO_FLOOR`); the read-out reads it too. The peak and the RMS weigh the inertia of
+  the arm and the payload, which differ from robot to robot, so on J1-J3 they read a joint's
+  wear less well than its friction does (``benchmarks/wear_signatures.py``);
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the
@@ -81,7 +88,7 @@ from gymnasium import spaces
 
 from agents.baselines import joint_samples
 from agents.wear_readout import WearReadout
-from predictors.filters import validate_filter_n
+from predictors.filters import anti_pulse_average, validate_filter_n
 from predictors.reference import (
     LEVEL_FLOOR_A,
     ReferenceLevels,
@@ -93,6 +100,15 @@ from predictors.reference import (
 N_JOINTS = 4
 #: The ratio features a joint's wear read-out reads first, in this order (:func:`wear_readout`).
 READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_fast")
+#: The drag feature (with ``FeatureConfig.drag``), read by the read-out after ``READOUT_RATIOS``.
+DRAG_RATIOS = ("drag_ratio",)
+#: A joint moves, for :func:`friction_current`, where its commanded speed exceeds this share
+#: of its top commanded speed over the fitted periods.
+MOVING_SHARE = 0.05
+#: Periods after a maintenance (or a start) before the drag's reference periods: the
+#: program's first cycles from rest differ (from the second period on, a sound elbow's drag
+#: ratio reads 0.13 high over 12 robots; from the fourth on, within 0.05; ad hoc).
+DRAG_REFERENCE_SKIP = 3
 #: The floor of the ratio features [log-ratio] (the policy's and the read-out's) and of the
 #: read-out's rises [A]. Wear only adds current (friction, ripple, a weaker magnet); a joint
 #: far below its reference has a sensor fault (a dropout reads a log-ratio near -4). Unfloored,
@@ -133,13 +149,19 @@ class FeatureConfig:
     readout_quantiles: tuple[float, ...] | None = None
     readout: WearReadout | None = None
     reference_bound: tuple[float, ...] | None = None
+    drag: bool = False
+
+    @property
+    def readout_ratios(self) -> tuple[str, ...]:
+        """The ratio features the read-out reads, in its column order."""
+        return READOUT_RATIOS + (DRAG_RATIOS if self.drag else ())
 
     @property
     def readout_columns(self) -> int:
         """Columns of a joint's read-out (:func:`wear_readout`); 0 without a read-out."""
         if self.readout_quantiles is None:
             return 0
-        return len(READOUT_RATIOS) + len(self.readout_quantiles) + 1
+        return len(self.readout_ratios) + len(self.readout_quantiles) + 1
 
     def __post_init__(self) -> None:
         validate_filter_n(self.filter_n)
@@ -151,6 +173,8 @@ class FeatureConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        if not isinstance(self.drag, bool):
+            raise ValueError(f"drag must be true or false, got {self.drag!r}")
         v = self.reference_skip
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"reference_skip must be an integer >= 0 (periods), got {v!r}")
@@ -225,6 +249,34 @@ class FeatureConfig:
             if data.get(key) is not None:
                 data[key] = tuple(data[key])
         return cls(**data)
+
+
+def friction_current(
+    current_q: np.ndarray, command_velocity: np.ndarray, typical_speed: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint, the q current that friction draws at the joint's typical speed [A], and that
+    speed: a least-squares fit of ``current_q`` (joints, n) [A] on the commanded motion
+    ``command_velocity`` (joints, n), sampled alike: a Coulomb term (the direction of motion,
+    where the joint moves, :data:`MOVING_SHARE`), a viscous term (the velocity), an inertia term
+    (its change per sample) and a constant (gravity, the sensor's offset). The friction
+    current is the Coulomb term plus the viscous one at ``typical_speed`` (joints,), by default
+    the mean commanded speed where the joint moves.
+
+    The inertia's current, which the payload and the arm make differ from robot to robot, goes
+    to its own term, so the friction that wear raises is read apart from it."""
+    current_q = np.asarray(current_q, dtype=np.float64)
+    command = np.asarray(command_velocity, dtype=np.float64)
+    friction, speeds = np.zeros(len(command)), np.zeros(len(command))
+    for j, (q, v) in enumerate(zip(current_q, command, strict=True)):
+        top = np.abs(v).max()
+        moving = np.abs(v) > MOVING_SHARE * top
+        if top <= 0.0 or moving.sum() < 4:
+            continue
+        x = np.column_stack([np.sign(v) * moving, v, np.gradient(v), np.ones_like(v)])
+        coef = np.linalg.lstsq(x, q, rcond=None)[0]
+        speeds[j] = np.abs(v[moving]).mean() if typical_speed is None else typical_speed[j]
+        friction[j] = coef[0] + coef[1] * speeds[j]
+    return friction, speeds
 
 
 def _is_number(v: Any) -> bool:
@@ -390,6 +442,48 @@ def _ema(previous: Any, value: Any, alpha: float) -> Any:
     return value if previous is None else previous + alpha * (value - previous)
 
 
+class _DragTracker:
+    """Per speed, each joint's :func:`friction_current` [A] fitted over the last ``ema_steps``
+    periods (rounded) and over its reference: the ``reference_steps`` periods at this speed
+    after the first :data:`DRAG_REFERENCE_SKIP` since the last maintenance."""
+
+    def __init__(self, config: FeatureConfig) -> None:
+        self.reference_steps = config.reference_steps
+        self._recent: dict[float, deque[tuple[np.ndarray, np.ndarray]]] = {}
+        self._window = max(1, round(config.ema_steps))
+        self._seen: dict[float, int] = {}
+        self._first: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._reference: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+    @staticmethod
+    def _fit(periods: list[tuple[np.ndarray, np.ndarray]], speed: np.ndarray | None = None):
+        q = np.concatenate([p[0] for p in periods], axis=1)
+        v = np.concatenate([p[1] for p in periods], axis=1)
+        return friction_current(q, v, speed)
+
+    def update(
+        self, current_q: np.ndarray, command: np.ndarray, speed: float
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Feed one operating period's filtered q currents and commanded velocities (joints,
+        n); returns the (joints,) friction currents (recent, reference) [A], None until the
+        reference is complete."""
+        key = speed_key(speed)
+        recent = self._recent.setdefault(key, deque(maxlen=self._window))
+        recent.append((current_q, command))
+        if key not in self._reference:
+            self._seen[key] = self._seen.get(key, 0) + 1
+            if self._seen[key] <= DRAG_REFERENCE_SKIP:
+                return None
+            first = self._first.setdefault(key, [])
+            first.append((current_q, command))
+            if len(first) < self.reference_steps:
+                return None
+            self._reference[key] = self._fit(first)
+            del self._first[key]
+        reference, typical = self._reference[key]
+        return self._fit(list(recent), typical)[0], reference
+
+
 class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Compact, self-calibrating features of a ScaraCurrent-v0 observation (see the module)."""
 
@@ -413,6 +507,15 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(
                 f"filter_n={self.config.filter_n} exceeds the {samples} samples of one period"
             )
+        if self.config.drag and (
+            channels != 2 * N_JOINTS or "command_velocity" not in space.spaces
+        ):
+            raise ValueError(
+                "drag=True needs a signed q current and the commanded motion: a "
+                f'sensor_mode="dq" environment ({2 * N_JOINTS} current channels) made with '
+                f"command_observation=True; this one has {channels} channels and the "
+                f"observation keys {sorted(space.spaces)}"
+            )
         base = env.unwrapped
         mc = getattr(base, "maintenance_config", None)
         self.nominal_speed = float(getattr(mc, "nominal_speed", 1.0))
@@ -429,6 +532,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             "peak_ratio_fast": _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo),
             **({"current_rise": _box(N_JOINTS * n_rise, -bound, bound)} if n_rise else {}),
             **({"wear_index": _box(2)} if self.config.peak_sensitivity else {}),
+            **(
+                {k: _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo) for k in DRAG_RATIOS}
+                if self.config.drag
+                else {}
+            ),
             **({"fitted_wear": _box(1)} if self.config.readout is not None else {}),
             "operating": _box(2, 0.0),
             "speed": _box(1, 0.0, 1.0 / self.nominal_speed),
@@ -470,6 +578,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 *(self.config.readout_quantiles or ()),
             ),
         )
+        self._drag = _DragTracker(self.config)
         self._operating = np.zeros(2)
         self._period_ratios: deque[np.ndarray] = deque(maxlen=DEAD_CHANNEL_PERIODS)
         self._held: dict[str, np.ndarray] = {}
@@ -489,7 +598,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._since_maintenance()
             self._probs_ema = None
             self._anomaly_ema = None
-        ratio = ratio_fast = peak_ratio = peak_fast = np.zeros(N_JOINTS)
+        ratio = ratio_fast = peak_ratio = peak_fast = drag_ratio = np.zeros(N_JOINTS)
         self.dead_channels = np.zeros(N_JOINTS, dtype=bool)
         self.tainted_references = np.zeros(N_JOINTS, dtype=bool)
         n_rise = len(self.config.rise_quantiles)
@@ -515,16 +624,28 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 )
                 rise = slow[:, 1 : 1 + n_rise] - reference[:, 1 : 1 + n_rise]
                 readout_rise = slow[:, 1 + n_rise :] - reference[:, 1 + n_rise :]
+            if self.config.drag:
+                command = anti_pulse_average(
+                    np.asarray(observation["command_velocity"], dtype=np.float64),
+                    self.config.filter_n,
+                )
+                # a joint's samples are (d, q) pairs
+                drags = self._drag.update(samples[:, 1::2], command.T, speed)
+                if drags is not None:
+                    floor = LEVEL_FLOOR_A
+                    drag, reference = (np.maximum(d, 0.0) + floor for d in drags)
+                    drag_ratio = np.maximum(np.log(drag / reference), RATIO_FLOOR)
         if self.config.readout_quantiles is not None:
             ratios = {
                 "peak_ratio": peak_ratio,
                 "peak_ratio_fast": peak_fast,
                 "level_ratio": ratio,
                 "level_ratio_fast": ratio_fast,
+                "drag_ratio": drag_ratio,
             }
             self.joint_columns = np.column_stack(
                 [
-                    *(ratios[key] for key in READOUT_RATIOS),
+                    *(ratios[key] for key in self.config.readout_ratios),
                     np.maximum(readout_rise, READOUT_RISE_FLOOR_A),
                     np.ones(N_JOINTS),
                 ]
@@ -535,6 +656,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             "level_ratio_fast": ratio_fast.astype(np.float32),
             "peak_ratio": peak_ratio.astype(np.float32),
             "peak_ratio_fast": peak_fast.astype(np.float32),
+            **({"drag_ratio": drag_ratio.astype(np.float32)} if self.config.drag else {}),
             **({"current_rise": rise.reshape(-1).astype(np.float32)} if rise.size else {}),
             **(
                 {"wear_index": wear_index(peak_ratio, peak_fast, self.config.peak_sensitivity)}
@@ -570,10 +692,10 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         return self.dead_channels | self.tainted_references
 
     def _hold_dead_channels(self, out: dict[str, np.ndarray]) -> None:
-        """Dead joints' :data:`HELD_WHEN_DEAD` features take their last live values (in
+        """Dead joints' :data:`HELD_WHEN_DEAD` and drag features take their last live values (in
         place); live joints' values are kept as the last live ones."""
         dead = self.dead_channels
-        for key in HELD_WHEN_DEAD:
+        for key in (k for k in HELD_WHEN_DEAD + DRAG_RATIOS if k in out):
             held = self._held.setdefault(key, out[key].copy())
             out[key][dead] = held[dead]
             held[~dead] = out[key][~dead]

@@ -157,7 +157,13 @@ class Stages:
 
 
 def _record_episode(
-    agent_path: Path, classifier_path: Path, out: Path, steps: int, seed: int, console: Any
+    agent_path: Path,
+    classifier_path: Path,
+    out: Path,
+    steps: int,
+    seed: int,
+    console: Any,
+    env_kwargs: dict[str, Any],
 ) -> Path | None:
     """One held-out episode of the agent as a Rerun recording, if the recorder is available."""
     try:
@@ -173,7 +179,7 @@ def _record_episode(
     from agents.evaluation import run_episode
     from predictors.wrappers import EstimatorObservation
 
-    env = gym.make("ScaraCurrent-v0", randomize=True, max_episode_steps=steps)
+    env = gym.make("ScaraCurrent-v0", max_episode_steps=steps, **env_kwargs)
     try:
         policy = load_policy(agent_path, env, name="ppo_estimator")
         # The estimator inside the recorder puts its probabilities into the recording too.
@@ -209,7 +215,11 @@ def run_pipeline(
     console: Any = None,
 ) -> dict[str, Any]:
     """Run every stage of ``preset`` into ``out_dir``; returns (and writes as
-    ``pipeline.json``) the paths, the evaluation summary and the stage times."""
+    ``pipeline.json``) the paths, the evaluation summary and the stage times.
+
+    ``config`` (a name in ``agents/configs`` or a path) sets the agents' training and, through
+    its ``[env]`` table, the environment of every stage: the estimator's data set, the agents,
+    the baselines and the evaluation."""
     from agents import seeds as seed_blocks
     from agents.evaluate import DEFAULT_GRIDS, EvaluationSettings, evaluate_all, print_evaluation
     from agents.training import load_config, train_agent
@@ -229,6 +239,15 @@ def run_pipeline(
     console.print(f"[bold]scara-pdm pipeline[/bold], preset {p.name!r}: {p.notes}")
     console.print(f"output folder: {out.resolve()}")
     paths: dict[str, str] = {}
+    cfg = load_config(
+        config,
+        total_timesteps=p.timesteps,
+        eval_freq=p.eval_freq,
+        eval_episodes=p.validation_episodes,
+        checkpoint_freq=p.checkpoint_freq,
+        seed=seed,
+    )
+    env_kwargs = {"randomize": True, **cfg.env}
 
     def dataset() -> tuple[Path, Any]:
         ds = record_maintenance_dataset(
@@ -236,6 +255,7 @@ def run_pipeline(
             first_seed=seed_blocks.DATASET,
             max_steps=p.dataset_max_steps,
             progress=progress,
+            env_kwargs=env_kwargs,
         )
         console.print(ds.summary())
         return ds.save(out / "dataset" / "maintenance.npz"), ds
@@ -266,14 +286,6 @@ def run_pipeline(
     classifier = stages.run(f"tune the estimator ({p.bo_trials} BO trials)", estimator)
     paths["classifier"] = str(classifier)
 
-    cfg = load_config(
-        config,
-        total_timesteps=p.timesteps,
-        eval_freq=p.eval_freq,
-        eval_episodes=p.validation_episodes,
-        checkpoint_freq=p.checkpoint_freq,
-        seed=seed,
-    )
     if p.ppo and cfg.algorithm == "ppo":
         cfg = cfg.replace(hyperparams={**cfg.hyperparams, **p.ppo})
     if cfg.pretrain.enabled:
@@ -322,6 +334,7 @@ def run_pipeline(
         tuning_episodes=p.tuning_episodes,
         workers=workers,
         grids=dict(p.grids or DEFAULT_GRIDS),
+        env=env_kwargs,
     )
     result = stages.run(
         f"evaluate on {p.eval_episodes} held-out episodes",
@@ -348,6 +361,7 @@ def run_pipeline(
                 p.record_steps,
                 seed_blocks.HELD_OUT,
                 console,
+                env_kwargs,
             ),
         )
         if rrd is not None:

@@ -12,6 +12,10 @@ evaluation table, the Markdown table for the README, and last the line
 with X = (PPO + estimator - best non-oracle baseline) / (oracle - best non-oracle baseline).
 
     python benchmarks/maintenance_agent.py [--out runs/bench_agent] [--preset small]
+        [--config ppo] [--seed 0]
+
+``--config ppo_drag`` runs every stage with a ``"dq"`` sensor and the friction feature
+(``agents/configs/ppo_drag.toml``).
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ def main() -> int:
     parser.add_argument("--out", default="runs/bench_agent")
     parser.add_argument("--preset", default="small", choices=("demo", "small", "full"))
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--config", default="ppo", help="agents/configs name or a TOML path")
+    parser.add_argument("--seed", type=int, default=0, help="estimator tuning and training seed")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
 
@@ -35,7 +41,13 @@ def main() -> int:
     from agents.pipeline import run_pipeline
 
     summary = run_pipeline(
-        args.preset, args.out, workers=args.workers, record=False, progress=not args.no_progress
+        args.preset,
+        args.out,
+        config=args.config,
+        workers=args.workers,
+        seed=args.seed,
+        record=False,
+        progress=not args.no_progress,
     )
     result = load_evaluation(summary["paths"]["evaluation"])
     print()
