@@ -96,6 +96,10 @@ def trained(tmp_path_factory, classifier_file):
 def test_configs_load_and_validate(tmp_path):
     ppo = load_config("ppo")
     assert ppo.algorithm == "ppo" and ppo.hyperparams["gamma"] == 0.995
+    drag = load_config("ppo_drag")
+    assert drag.env["sensor_mode"] == "dq" and drag.env["command_observation"] is True
+    assert drag.features.drag and not ppo.features.drag
+    assert drag.hyperparams == ppo.hyperparams
     dqn = load_config("dqn")
     assert dqn.algorithm == "dqn" and "exploration_fraction" in dqn.hyperparams
     assert load_config("ppo", algorithm="dqn").hyperparams == dqn.hyperparams
@@ -335,6 +339,63 @@ def test_a_dead_channel_reads_as_worn_out(make_env):
         np.testing.assert_array_equal(louder[key][1], live[key][1])
     assert live["level"][1] > np.log(0.5)  # near the elbow's level of 1 A, not the dropout's
     assert np.all(louder["level"][[0, 2, 3]] > held["level"][[0, 2, 3]])
+
+
+def test_friction_current_is_read_apart_from_the_inertia():
+    """On synthetic q currents (Coulomb + viscous friction + inertia + a constant), the fitted
+    friction current does not move with the inertia (a heavier payload) and doubles with the
+    friction, where the peak of |i| moves with both."""
+    from agents.features import friction_current
+
+    t = np.linspace(0.0, 8.0, 160)
+    command = np.stack([np.sin(2 * np.pi * t / 1.7) * (1 + 0.5 * j) for j in range(4)])
+
+    def currents(friction: float, inertia: float) -> np.ndarray:
+        return (
+            friction * (np.sign(command) + 0.2 * command)
+            + inertia * np.gradient(command, axis=1)
+            + 0.05
+        )
+
+    light, _ = friction_current(currents(0.3, 2.0), command)
+    heavy, _ = friction_current(currents(0.3, 6.0), command)
+    worn, speed = friction_current(currents(0.6, 2.0), command)
+    np.testing.assert_allclose(heavy, light, rtol=1e-6)
+    np.testing.assert_allclose(worn, 2 * light, rtol=1e-6)
+    np.testing.assert_allclose(light, 0.3 * (1 + 0.2 * speed), rtol=0.05)
+    assert np.all(np.abs(currents(0.3, 6.0)).max(1) > 1.5 * np.abs(currents(0.3, 2.0)).max(1))
+    still = command.copy()
+    still[2] = 0.0  # a joint that does not move: no fit, no friction read
+    assert friction_current(currents(0.3, 2.0), still)[0][2] == 0.0
+
+
+def test_drag_ratio_reads_a_worn_shoulder_on_a_real_robot(make_env):
+    """With ``drag=True`` on a ``"dq"`` robot with the commanded motion, a sound robot's drag
+    ratios stay near 0 and a shoulder worn after the reference raises its own drag ratio more
+    than its peak ratio; without a dq sensor and the command, ``drag=True`` raises."""
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.wear import WearConfig
+
+    frozen = FaultConfig(None, WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0), None)
+    config = FeatureConfig(drag=True, reference_skip=1)
+    env = PolicyFeatures(
+        make_env(sensor_mode="dq", command_observation=True, randomize=True, faults=frozen),
+        config,
+    )
+    assert env.observation_space["drag_ratio"].shape == (4,)
+    env.reset(seed=4)
+    for _ in range(20):
+        obs, *_ = env.step(0)
+        assert env.observation_space.contains(obs)
+    assert np.all(np.abs(obs["drag_ratio"][:3]) < 0.3)
+    env.unwrapped.wear.wear[0] = 0.9  # the shoulder wears out after its reference
+    for _ in range(10):
+        obs, *_ = env.step(0)
+    assert obs["drag_ratio"][0] > 0.3
+    assert obs["drag_ratio"][0] > 1.5 * obs["peak_ratio"][0]
+    for kwargs in ({"sensor_mode": "dq"}, {"command_observation": True}):
+        with pytest.raises(ValueError, match=r"drag=True needs .* this one has"):
+            PolicyFeatures(make_env(**kwargs), config)
 
 
 def test_a_reference_above_the_class_bound_reads_as_unseen(make_env):
