@@ -20,7 +20,7 @@ better sensing of the amplitude undoes.
 
 The ``drag, motor`` rows give the mean of the motor's q-axis current along the motion
 (``i_q`` times the sign of the joint's velocity, where the joint moves faster than
-``MOVING_SHARE`` of its top speed): over a move from rest to rest the inertia's current
+``agents.features.MOVING_SHARE`` of its top speed): over a move from rest to rest the inertia's current
 cancels, and what stays is the current that drives against friction, which wear raises. Its
 spread bounds what an inertia-free statistic could read; reading it needs the currents' sign
 and the motion's direction, which the RMS transducer does not give. Demagnetisation scales it
@@ -52,8 +52,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 JOINTS = ("J1", "J2", "J3", "J4")
 WEARS = (0.5, 0.9)
-#: A joint moves where its speed exceeds this share of its top speed over the pooled periods.
-MOVING_SHARE = 0.05
 
 
 def pooled_statistics(
@@ -85,7 +83,10 @@ def pooled_statistics(
 
 def along_motion(current: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     """Per joint, the mean of signed ``current`` (samples, joints) [A] times the sign of
-    ``velocity`` (samples, joints) where the joint moves (:data:`MOVING_SHARE`)."""
+    ``velocity`` (samples, joints) where the joint moves (faster than
+    :data:`agents.features.MOVING_SHARE` of its top speed over the pooled periods)."""
+    from agents.features import MOVING_SHARE
+
     moving = np.abs(velocity) > MOVING_SHARE * np.abs(velocity).max(axis=0)
     return np.array(
         [np.mean(current[m, j] * np.sign(velocity[m, j])) for j, m in enumerate(moving.T)]
