@@ -63,6 +63,11 @@ the observation alone (never from ``info``):
   (:data:`RATIO_FLOOR`); the read-out reads it too. The peak and the RMS weigh the inertia of
   the arm and the payload, which differ from robot to robot, so on J1-J3 they read a joint's
   wear less well than its friction does (``benchmarks/wear_signatures.py``);
+* with a ``"dq"`` sensor, every feature reads each joint's q channel alone: field-oriented
+  control holds the d current near 0, so it carries no torque, and pooled with the q samples
+  it would lower every quantile and dilute the RMS (at a wear of 0.9 the elbow's 95th
+  percentile of the pooled samples reads a log-ratio of 0.05 ± 0.22 over robots of the
+  class, that of the q channel alone 0.17 ± 0.13; ad hoc, 16 robots);
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the
@@ -516,6 +521,8 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 f"command_observation=True; this one has {channels} channels and the "
                 f"observation keys {sorted(space.spaces)}"
             )
+        #: a joint's channels are its (d, q) currents: the features read q alone (see the module)
+        self.q_only = channels == 2 * N_JOINTS
         base = env.unwrapped
         mc = getattr(base, "maintenance_config", None)
         self.nominal_speed = float(getattr(mc, "nominal_speed", 1.0))
@@ -593,6 +600,8 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         speed = float(observation["speed"][0])
         downtime = float(observation["maintenance"][0])
         samples = joint_samples(observation["currents"], self.config.filter_n)
+        if self.q_only:  # a joint's samples are (d, q) pairs
+            samples = samples[:, 1::2]
         level = channel_levels(samples.T)
         if downtime > 0.0:  # a maintenance stop: the robot's condition starts afresh
             self._since_maintenance()
@@ -629,8 +638,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                     np.asarray(observation["command_velocity"], dtype=np.float64),
                     self.config.filter_n,
                 )
-                # a joint's samples are (d, q) pairs
-                drags = self._drag.update(samples[:, 1::2], command.T, speed)
+                drags = self._drag.update(samples, command.T, speed)
                 if drags is not None:
                     floor = LEVEL_FLOOR_A
                     drag, reference = (np.maximum(d, 0.0) + floor for d in drags)

@@ -398,6 +398,44 @@ def test_drag_ratio_reads_a_worn_shoulder_on_a_real_robot(make_env):
             PolicyFeatures(make_env(**kwargs), config)
 
 
+def test_dq_features_read_the_q_channel_alone(make_env):
+    """On a ``"dq"`` robot every feature reads each joint's q channel: the d channels, which
+    carry no torque, can be anything without moving a feature, and the level is the RMS of
+    the filtered q channel."""
+    from agents.baselines import joint_samples
+    from agents.features import ObservationPipeline
+    from predictors.reference import LEVEL_FLOOR_A
+
+    env = make_env(sensor_mode="dq", command_observation=True, randomize=True)
+    config = FeatureConfig(reference_steps=3, drag=True, readout_quantiles=(0.5,))
+    plain, scrambled, doubled = (
+        ObservationPipeline([PolicyFeatures(env, config)]) for _ in range(3)
+    )
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=3)
+    squares = []
+    for _ in range(14):
+        obs = env.step(0)[0]
+        other, twice = dict(obs), dict(obs)
+        other["currents"] = obs["currents"].copy()
+        other["currents"][:, 0::2] = rng.normal(0.0, 3.0, other["currents"][:, 0::2].shape)
+        twice["currents"] = obs["currents"].copy()
+        twice["currents"][:, 1::2] *= 2.0
+        a, b, c = plain(obs), scrambled(other), doubled(twice)
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+        squares.append(np.mean(joint_samples(obs["currents"])[:, 1::2] ** 2, axis=1))
+    assert np.all(a["peak_ratio"] != 0.0) and np.all(a["drag_ratio"] != 0.0)
+    np.testing.assert_allclose(c["level"] - a["level"], np.log(2.0), atol=0.02)
+    mean_square = squares[0]
+    for square in squares[1:]:  # the level's exponential average over ema_steps periods
+        mean_square = mean_square + (1.0 - np.exp(-1.0 / config.ema_steps)) * (
+            square - mean_square
+        )
+    np.testing.assert_allclose(a["level"], np.log(np.sqrt(mean_square) + LEVEL_FLOOR_A), rtol=1e-4)
+
+
 def test_a_reference_above_the_class_bound_reads_as_unseen(make_env):
     """A joint whose reference at the nominal speed lies above ``reference_bound`` (taken under
     an obstruction) reads ``UNSEEN_WEAR`` in ``fitted_wear``; a reference below it, one not yet
