@@ -84,8 +84,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -103,6 +104,7 @@ from predictors.reference import (
 )
 
 N_JOINTS = 4
+Period, Reference = TypeVar("Period"), TypeVar("Reference")
 #: The ratio features a joint's wear read-out reads first, in this order (:func:`wear_readout`).
 READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_fast")
 #: The drag feature (with ``FeatureConfig.drag``), read by the read-out after ``READOUT_RATIOS``.
@@ -341,6 +343,42 @@ class _LevelTracker:
         )
 
 
+class _ReferencePeriods(Generic[Period, Reference]):
+    """Per speed, one statistic's last ``window`` periods and its reference: ``summarise`` of
+    the ``steps`` periods at this speed after the first ``skip`` since the last maintenance."""
+
+    def __init__(
+        self,
+        window: int,
+        steps: int,
+        skip: int,
+        summarise: Callable[[list[Period]], Reference],
+    ) -> None:
+        self.window, self.steps, self.skip, self.summarise = window, steps, skip, summarise
+        self._recent: dict[float, deque[Period]] = {}
+        self._seen: dict[float, int] = {}
+        self._first: dict[float, list[Period]] = {}
+        self._reference: dict[float, Reference] = {}
+
+    def update(self, period: Period, speed: float) -> tuple[list[Period], Reference] | None:
+        """Feed one operating period's statistic; returns (the recent periods at this speed,
+        oldest first, and the reference), None until the reference is complete."""
+        key = speed_key(speed)
+        recent = self._recent.setdefault(key, deque(maxlen=self.window))
+        recent.append(period)
+        if key not in self._reference:
+            self._seen[key] = self._seen.get(key, 0) + 1
+            if self._seen[key] <= self.skip:
+                return None
+            first = self._first.setdefault(key, [])
+            first.append(period)
+            if len(first) < self.steps:
+                return None
+            self._reference[key] = self.summarise(first)
+            del self._first[key]
+        return list(recent), self._reference[key]
+
+
 class _QuantileTracker:
     """Per speed, quantiles of each joint's absolute filtered currents pooled over the last
     ``ema_steps`` and ``fast_ema_steps`` periods (rounded), and the same quantiles pooled over
@@ -351,16 +389,20 @@ class _QuantileTracker:
     def __init__(self, config: FeatureConfig, quantiles: tuple[float, ...]) -> None:
         self.quantiles = np.asarray(quantiles, dtype=np.float64)
         self.fast_steps = max(1, round(config.fast_ema_steps))
-        self.reference_steps = config.reference_steps
-        self.reference_skip = config.reference_skip
-        self._recent: dict[float, deque[np.ndarray]] = {}
-        self._window = max(self.fast_steps, round(config.ema_steps))
-        self._seen: dict[float, int] = {}
-        self._first: dict[float, list[np.ndarray]] = {}
-        self._reference: dict[float, np.ndarray] = {}
+        window = max(self.fast_steps, round(config.ema_steps))
+        self._periods = _ReferencePeriods(
+            window, config.reference_steps, config.reference_skip, self._reference
+        )
 
     def _pooled(self, periods: list[np.ndarray]) -> np.ndarray:
         return np.quantile(np.concatenate(periods, axis=1), self.quantiles, axis=1).T
+
+    def _reference(self, first: list[np.ndarray]) -> np.ndarray:
+        stacked = np.stack(first)  # (periods, joints, n)
+        keep = usual_periods(np.stack([channel_levels(period.T) for period in first]))
+        return np.stack(
+            [np.quantile(stacked[keep[:, j], j], self.quantiles) for j in range(keep.shape[1])]
+        )
 
     def update(
         self, samples: np.ndarray, speed: float
@@ -368,29 +410,11 @@ class _QuantileTracker:
         """Feed one operating period's samples (joints, n) [A]; returns the (joints,
         quantiles) pooled quantiles (slow, fast, reference) [A], None until the reference is
         complete."""
-        key, magnitude = speed_key(speed), np.abs(samples)
-        recent = self._recent.setdefault(key, deque(maxlen=self._window))
-        recent.append(magnitude)
-        if key not in self._reference:
-            self._seen[key] = self._seen.get(key, 0) + 1
-            if self._seen[key] <= self.reference_skip:
-                return None
-            first = self._first.setdefault(key, [])
-            first.append(magnitude)
-            if len(first) < self.reference_steps:
-                return None
-            stacked = np.stack(first)  # (periods, joints, n)
-            keep = usual_periods(np.stack([channel_levels(period.T) for period in first]))
-            self._reference[key] = np.stack(
-                [np.quantile(stacked[keep[:, j], j], self.quantiles) for j in range(keep.shape[1])]
-            )
-            del self._first[key]
-        periods = list(recent)
-        return (
-            self._pooled(periods),
-            self._pooled(periods[-self.fast_steps :]),
-            self._reference[key],
-        )
+        got = self._periods.update(np.abs(samples), speed)
+        if got is None:
+            return None
+        periods, reference = got
+        return self._pooled(periods), self._pooled(periods[-self.fast_steps :]), reference
 
 
 def wear_index(
@@ -453,12 +477,9 @@ class _DragTracker:
     after the first :data:`DRAG_REFERENCE_SKIP` since the last maintenance."""
 
     def __init__(self, config: FeatureConfig) -> None:
-        self.reference_steps = config.reference_steps
-        self._recent: dict[float, deque[tuple[np.ndarray, np.ndarray]]] = {}
-        self._window = max(1, round(config.ema_steps))
-        self._seen: dict[float, int] = {}
-        self._first: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
-        self._reference: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._periods = _ReferencePeriods(
+            max(1, round(config.ema_steps)), config.reference_steps, DRAG_REFERENCE_SKIP, self._fit
+        )
 
     @staticmethod
     def _fit(periods: list[tuple[np.ndarray, np.ndarray]], speed: np.ndarray | None = None):
@@ -472,21 +493,11 @@ class _DragTracker:
         """Feed one operating period's filtered q currents and commanded velocities (joints,
         n); returns the (joints,) friction currents (recent, reference) [A], None until the
         reference is complete."""
-        key = speed_key(speed)
-        recent = self._recent.setdefault(key, deque(maxlen=self._window))
-        recent.append((current_q, command))
-        if key not in self._reference:
-            self._seen[key] = self._seen.get(key, 0) + 1
-            if self._seen[key] <= DRAG_REFERENCE_SKIP:
-                return None
-            first = self._first.setdefault(key, [])
-            first.append((current_q, command))
-            if len(first) < self.reference_steps:
-                return None
-            self._reference[key] = self._fit(first)
-            del self._first[key]
-        reference, typical = self._reference[key]
-        return self._fit(list(recent), typical)[0], reference
+        got = self._periods.update((current_q, command), speed)
+        if got is None:
+            return None
+        periods, (reference, typical) = got
+        return self._fit(periods, typical)[0], reference
 
 
 class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
