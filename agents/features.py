@@ -66,8 +66,9 @@ the observation alone (never from ``info``):
 * with a ``"dq"`` sensor, every feature reads each joint's q channel alone: field-oriented
   control holds the d current near 0, so it carries no torque, and pooled with the q samples
   it would lower every quantile and dilute the RMS (at a wear of 0.9 the elbow's 95th
-  percentile of the pooled samples reads a log-ratio of 0.05 ± 0.22 over robots of the
-  class, that of the q channel alone 0.17 ± 0.13; ad hoc, 16 robots);
+  percentile of the pooled samples reads a log-ratio of 0.02 ± 0.21 over robots of the
+  class, that of the q channel alone 0.15 ± 0.12: ``benchmarks/wear_signatures.py --robots
+  24``, rows ``peak, dq``);
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;
 * ``speed`` (1,): the speed setting over the nominal speed; ``maintenance`` (1,): the

@@ -28,7 +28,10 @@ like every current of the joint (rows ``drag, motor, demag``). The ``drag, dq se
 read the same from the q channel of ``sensor_mode="dq"`` (EMI-filtered, with the sensor's
 errors), the direction and the moving samples taken from the program's commanded velocity
 (``command_observation=True``: what the robot's controller knows from its program), filtered
-alike.
+alike. The ``peak, dq sensor`` rows give the peak of the q channel alone (what the features
+read with a dq sensor), the ``peak, dq, d+q`` rows that of the d and q channels pooled: the d
+current, which field-oriented control holds near 0, carries no torque and lowers the pooled
+quantile.
 
 The ``rise`` rows give the ``--rise-quantile`` of the absolute current minus the same robot's
 with new parts [A], a difference, not a ratio (what ``current_rise`` reads): friction and a
@@ -93,23 +96,33 @@ def along_motion(current: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     )
 
 
-def dq_sensor_drag(env, seed: int, wear: dict[str, float], periods: int) -> np.ndarray:
-    """:func:`along_motion` of the EMI-filtered q channels of a ``sensor_mode="dq"`` env made
-    with ``command_observation=True``, along its commanded velocity [A], pooled over
-    ``periods`` periods after one."""
+def dq_sensor_statistics(
+    env, seed: int, wear: dict[str, float], periods: int, quantile: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per joint, of the EMI-filtered currents of a ``sensor_mode="dq"`` env made with
+    ``command_observation=True``, pooled over ``periods`` periods after one: :func:`along_motion`
+    of the q channel along the commanded velocity [A], the ``quantile`` of the absolute q
+    channel, and the same of the d and q channels pooled [A]."""
     from agents.baselines import joint_samples
+    from agents.features import FeatureConfig
     from predictors.filters import anti_pulse_average
 
     env.reset(seed=seed, options={"wear": wear} if wear else None)
     env.step(0)
-    current, velocity = [], []
+    filter_n = FeatureConfig().filter_n  # the features' filter, for the currents and command
+    pooled, velocity = [], []
     for _ in range(periods):
         obs = env.step(0)[0]
-        q = joint_samples(obs["currents"])[:, 1::2].T  # a joint's samples are (d, q) pairs
-        current.append(q)
+        pooled.append(joint_samples(obs["currents"], filter_n))
         command = np.asarray(obs["command_velocity"], dtype=np.float64)
-        velocity.append(anti_pulse_average(command, len(command) // len(q)))
-    return along_motion(np.concatenate(current), np.concatenate(velocity))
+        velocity.append(anti_pulse_average(command, filter_n))
+    samples = np.concatenate(pooled, axis=1)
+    q = samples[:, 1::2]  # a joint's samples are (d, q) pairs
+    return (
+        along_motion(q.T, np.concatenate(velocity)),
+        np.quantile(np.abs(q), quantile, axis=1),
+        np.quantile(np.abs(samples), quantile, axis=1),
+    )
 
 
 def main() -> int:
@@ -152,6 +165,8 @@ def main() -> int:
         "drag, motor",
         "drag, motor, demag",
         "drag, dq sensor",
+        "peak, dq sensor",
+        "peak, dq, d+q",
         "rise",
         "rise, demag",
     )
@@ -160,7 +175,7 @@ def main() -> int:
         for r in range(args.robots):
             seed = args.first_seed + r
             new = pooled_statistics(env, seed, {}, args.periods, quantiles)
-            dq_new = dq_sensor_drag(dq_env, seed, {}, args.periods)
+            dq_new = dq_sensor_statistics(dq_env, seed, {}, args.periods, args.quantile)
             for j, joint in enumerate(JOINTS):
                 for w in WEARS:
                     worn = pooled_statistics(env, seed, {joint: w}, args.periods, quantiles)
@@ -175,8 +190,11 @@ def main() -> int:
                     )
                     for k, (a, b) in zip(kinds[:6], pairs, strict=True):
                         ratios[(k, w)][r, j] = np.log(a[j] / b[j])
-                    dq_worn = dq_sensor_drag(dq_env, seed, {joint: w}, args.periods)
-                    ratios[("drag, dq sensor", w)][r, j] = np.log(dq_worn[j] / dq_new[j])
+                    dq_worn = dq_sensor_statistics(
+                        dq_env, seed, {joint: w}, args.periods, args.quantile
+                    )
+                    for k, a, b in zip(kinds[6:9], dq_worn, dq_new, strict=True):
+                        ratios[(k, w)][r, j] = np.log(a[j] / b[j])
                     ratios[("rise", w)][r, j] = worn[2][j] - new[2][j]
                     ratios[("rise, demag", w)][r, j] = demag[2][j] - new[2][j]
     finally:
@@ -200,7 +218,7 @@ def main() -> int:
         "spread of the peak ratio over the RMS ratio's at wear 0.9: "
         + ", ".join(f"{j} {s:.2f}" for j, s in zip(JOINTS, spread, strict=True))
     )
-    for k in ("peak", "peak, motor", "drag, motor", "drag, dq sensor"):
+    for k in ("peak", "peak, motor", "drag, motor", "drag, dq sensor", "peak, dq sensor"):
         x = ratios[(k, 0.9)]
         print(
             f"{k} ratio at wear 0.9, spread over its mean (as a share of the wear it reads): "
