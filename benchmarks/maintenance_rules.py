@@ -2,7 +2,8 @@
 
 Plays the first maintenance cycle of each seed to failure at nominal speed, in the agent's
 observation stack (:func:`agents.features.observation_wrappers`: an agent file's estimator and
-features with ``--agent``, else the features of ``ppo.toml``), and records per period the
+features with ``--agent``, else the features of ``--config``, by default ``ppo.toml``, whose
+``[env]`` the cycles run in either way), and records per period the
 features, the true wear and which joints demagnetise. Nothing before a rule's first
 "maintain" depends on the rule, so that first maintain is exact on these records for every
 rule at once: rules are compared on the very same cycles, far more cheaply and with less noise
@@ -31,6 +32,11 @@ and reported on the check cycles (tuning seed block):
 * ``linear read-out``: the same with a least-squares line per joint instead of the trees
   (:func:`linear_readout`, what ``fitted_wear`` was before): a line over all wears splits the
   difference between magnet states, so its rule holds only in a narrow band of thresholds;
+* with the features' ``drag_ratio`` (``--config ppo_drag``): ``drag_index``, the wear index of
+  the drag ratios (each joint's over its drag per unit of wear, fitted alike), and
+  ``drag_index, J4 by its peak``, the same with the wrist's peak ratio over its sensitivity
+  instead (the wrist's drag spreads more between robots than its peak,
+  ``benchmarks/wear_signatures.py``);
 * ``fitted_wear feature``, where the agent's features have one: that feature itself, with the
   trees its warm start fitted on the teacher's runs;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
@@ -47,7 +53,7 @@ which a threshold cannot undo) and within a cycle (what smoothing over time coul
 The last lines give the returns of the wear index and of the agent (at the first offset, 0 by
 default) over the oracle's: ``wear_index_over_oracle: X``, ``agent_over_oracle: Y``.
 
-    python benchmarks/maintenance_rules.py [--cycles 60] [--agent runs/demo/agents/ppo_estimator/best.zip]
+    python benchmarks/maintenance_rules.py [--cycles 60] [--config ppo_drag] [--agent runs/demo/agents/ppo_estimator/best.zip]
 """
 
 from __future__ import annotations
@@ -263,6 +269,11 @@ def agent_margins(model: Any, records: Records) -> np.ndarray:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=60, help="fit and check cycles each")
+    parser.add_argument(
+        "--config",
+        default="ppo",
+        help="the agent config whose [env] and [features] the cycles are recorded in",
+    )
     parser.add_argument("--agent", default=None, help="an agent file (scara-pdm train)")
     parser.add_argument("--offsets", default="0,1,2,3", help="maintain-logit shifts of the agent")
     parser.add_argument("--no-progress", action="store_true")
@@ -283,7 +294,7 @@ def main() -> int:
     from agents.wear_readout import fit_wear_readout, readout_ready
 
     torch.set_num_threads(1)
-    config = load_config("ppo")
+    config = load_config(args.config)
     env = make_env(config)
     base = env.unwrapped
     estimators, features, model = None, config.features, None
@@ -336,6 +347,18 @@ def main() -> int:
             "wear_at_maintain": float(np.median(at)) if at.size else float("nan"),
         }
 
+    if "drag_ratio" in fit.features:
+        drag_sensitivity = fit_peak_sensitivity(fit.features["drag_ratio"], fit.wear)
+
+    def drag_indices(records: Records) -> dict[str, np.ndarray]:
+        drag, peak = records.features["drag_ratio"], records.features["peak_ratio"]
+        by_drag = drag / np.where(np.asarray(drag_sensitivity) > 0, drag_sensitivity, np.inf)
+        by_peak = peak / np.where(np.asarray(sensitivity) > 0, sensitivity, np.inf)
+        return {
+            "drag_index": by_drag.max(axis=1),
+            "drag_index, J4 by its peak": np.maximum(by_drag[:, :3].max(axis=1), by_peak[:, 3]),
+        }
+
     def indices(records: Records) -> dict[str, np.ndarray]:
         peak = records.features["peak_ratio"]
         return {
@@ -351,6 +374,7 @@ def main() -> int:
                 ),
                 axis=1,
             ),
+            **(drag_indices(records) if "drag_ratio" in records.features else {}),
             **(
                 {"fitted_wear feature": records.features["fitted_wear"][:, 0]}
                 if "fitted_wear" in records.features
