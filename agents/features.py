@@ -63,6 +63,17 @@ the observation alone (never from ``info``):
   (:data:`RATIO_FLOOR`); the read-out reads it too. The peak and the RMS weigh the inertia of
   the arm and the payload, which differ from robot to robot, so on J1-J3 they read a joint's
   wear less well than its friction does (``benchmarks/wear_signatures.py``);
+* with ``ripple`` (a ``"dq"`` sensor): ``ripple_rise`` and ``ripple_rise_fast`` (4,) each, how
+  much the median of each joint's absolute sample-to-sample change of its raw q current,
+  pooled over the last ``ema_steps`` (``fast_ema_steps``) periods at the same speed, exceeds
+  the same pooled over its reference periods [A]; the read-out reads them too. A bearing
+  defect's torque ripple (periodic in the motor angle, an absolute share of the rated torque
+  that grows with the wear) makes the q current jitter from sample to sample, which the EMI
+  filter of the other features averages away and the RMS transducer's averaging hides; the
+  median passes over EMI spikes. It reads the wear itself, not a ratio to the robot's own
+  friction or inertia: at a wear of 0.9 an elbow's rises by 0.09 ± 0.01 A and a wrist's by
+  0.030 ± 0.002 A over robots of the class (``benchmarks/wear_signatures.py``, rows
+  ``ripple``). The vertical axis's screw shows almost none;
 * with a ``"dq"`` sensor, every feature reads each joint's q channel alone: field-oriented
   control holds the d current near 0, so it carries no torque, and pooled with the q samples
   it would lower every quantile and dilute the RMS (at a wear of 0.9 the elbow's 95th
@@ -110,6 +121,8 @@ Period, Reference = TypeVar("Period"), TypeVar("Reference")
 READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_fast")
 #: The drag feature (with ``FeatureConfig.drag``), read by the read-out after ``READOUT_RATIOS``.
 DRAG_RATIOS = ("drag_ratio",)
+#: The ripple features (with ``FeatureConfig.ripple``), read by the read-out after the drag's.
+RIPPLE_RISES = ("ripple_rise", "ripple_rise_fast")
 #: A joint moves, for :func:`friction_current`, where its commanded speed exceeds this share
 #: of its top commanded speed over the fitted periods.
 MOVING_SHARE = 0.05
@@ -117,6 +130,9 @@ MOVING_SHARE = 0.05
 #: program's first cycles from rest differ (from the second period on, a sound elbow's drag
 #: ratio reads 0.13 high over 12 robots; from the fourth on, within 0.05; ad hoc).
 DRAG_REFERENCE_SKIP = 3
+#: The quantile of the absolute sample-to-sample change of the raw q current behind the
+#: ripple features: the median, which an EMI spike (two changes in a period) does not move.
+RIPPLE_QUANTILE = 0.5
 #: The floor of the ratio features [log-ratio] (the policy's and the read-out's) and of the
 #: read-out's rises [A]. Wear only adds current (friction, ripple, a weaker magnet); a joint
 #: far below its reference has a sensor fault (a dropout reads a log-ratio near -4). Unfloored,
@@ -158,11 +174,16 @@ class FeatureConfig:
     readout: WearReadout | None = None
     reference_bound: tuple[float, ...] | None = None
     drag: bool = False
+    ripple: bool = False
 
     @property
     def readout_ratios(self) -> tuple[str, ...]:
-        """The ratio features the read-out reads, in its column order."""
-        return READOUT_RATIOS + (DRAG_RATIOS if self.drag else ())
+        """The ratio (and ripple) features the read-out reads, in its column order."""
+        return (
+            READOUT_RATIOS
+            + (DRAG_RATIOS if self.drag else ())
+            + (RIPPLE_RISES if self.ripple else ())
+        )
 
     @property
     def readout_columns(self) -> int:
@@ -181,8 +202,9 @@ class FeatureConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        if not isinstance(self.drag, bool):
-            raise ValueError(f"drag must be true or false, got {self.drag!r}")
+        for name in ("drag", "ripple"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         v = self.reference_skip
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"reference_skip must be an integer >= 0 (periods), got {v!r}")
@@ -533,6 +555,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 f"command_observation=True; this one has {channels} channels and the "
                 f"observation keys {sorted(space.spaces)}"
             )
+        if self.config.ripple and channels != 2 * N_JOINTS:
+            raise ValueError(
+                'ripple=True needs a signed q current: a sensor_mode="dq" environment '
+                f"({2 * N_JOINTS} current channels); this one has {channels} channels"
+            )
         #: a joint's channels are its (d, q) currents: the features read q alone (see the module)
         self.q_only = channels == 2 * N_JOINTS
         base = env.unwrapped
@@ -554,6 +581,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             **(
                 {k: _box(N_JOINTS, log_lo - log_hi, log_hi - log_lo) for k in DRAG_RATIOS}
                 if self.config.drag
+                else {}
+            ),
+            **(
+                {k: _box(N_JOINTS, -2.0 * bound, 2.0 * bound) for k in RIPPLE_RISES}
+                if self.config.ripple
                 else {}
             ),
             **({"fitted_wear": _box(1)} if self.config.readout is not None else {}),
@@ -598,6 +630,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             ),
         )
         self._drag = _DragTracker(self.config)
+        self._ripple = _QuantileTracker(self.config, (RIPPLE_QUANTILE,))
         self._operating = np.zeros(2)
         self._period_ratios: deque[np.ndarray] = deque(maxlen=DEAD_CHANNEL_PERIODS)
         self._held: dict[str, np.ndarray] = {}
@@ -620,6 +653,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             self._probs_ema = None
             self._anomaly_ema = None
         ratio = ratio_fast = peak_ratio = peak_fast = drag_ratio = np.zeros(N_JOINTS)
+        ripple = ripple_fast = np.zeros(N_JOINTS)
         self.dead_channels = np.zeros(N_JOINTS, dtype=bool)
         self.tainted_references = np.zeros(N_JOINTS, dtype=bool)
         n_rise = len(self.config.rise_quantiles)
@@ -655,6 +689,14 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                     floor = LEVEL_FLOOR_A
                     drag, reference = (np.maximum(d, 0.0) + floor for d in drags)
                     drag_ratio = np.maximum(np.log(drag / reference), RATIO_FLOOR)
+            if self.config.ripple:
+                raw_q = np.asarray(observation["currents"], dtype=np.float64)[:, 1::2].T
+                jitter = self._ripple.update(np.diff(raw_q, axis=1), speed)
+                if jitter is not None:
+                    slow, fast, reference = (x[:, 0] for x in jitter)
+                    ripple, ripple_fast = (
+                        np.maximum(x - reference, READOUT_RISE_FLOOR_A) for x in (slow, fast)
+                    )
         if self.config.readout_quantiles is not None:
             ratios = {
                 "peak_ratio": peak_ratio,
@@ -662,6 +704,8 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 "level_ratio": ratio,
                 "level_ratio_fast": ratio_fast,
                 "drag_ratio": drag_ratio,
+                "ripple_rise": ripple,
+                "ripple_rise_fast": ripple_fast,
             }
             self.joint_columns = np.column_stack(
                 [
@@ -677,6 +721,14 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             "peak_ratio": peak_ratio.astype(np.float32),
             "peak_ratio_fast": peak_fast.astype(np.float32),
             **({"drag_ratio": drag_ratio.astype(np.float32)} if self.config.drag else {}),
+            **(
+                {
+                    "ripple_rise": ripple.astype(np.float32),
+                    "ripple_rise_fast": ripple_fast.astype(np.float32),
+                }
+                if self.config.ripple
+                else {}
+            ),
             **({"current_rise": rise.reshape(-1).astype(np.float32)} if rise.size else {}),
             **(
                 {"wear_index": wear_index(peak_ratio, peak_fast, self.config.peak_sensitivity)}
@@ -712,10 +764,10 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         return self.dead_channels | self.tainted_references
 
     def _hold_dead_channels(self, out: dict[str, np.ndarray]) -> None:
-        """Dead joints' :data:`HELD_WHEN_DEAD` and drag features take their last live values (in
-        place); live joints' values are kept as the last live ones."""
+        """Dead joints' :data:`HELD_WHEN_DEAD`, drag and ripple features take their last live
+        values (in place); live joints' values are kept as the last live ones."""
         dead = self.dead_channels
-        for key in (k for k in HELD_WHEN_DEAD + DRAG_RATIOS if k in out):
+        for key in (k for k in HELD_WHEN_DEAD + DRAG_RATIOS + RIPPLE_RISES if k in out):
             held = self._held.setdefault(key, out[key].copy())
             out[key][dead] = held[dead]
             held[~dead] = out[key][~dead]

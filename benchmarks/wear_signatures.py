@@ -31,7 +31,10 @@ errors), the direction and the moving samples taken from the program's commanded
 alike. The ``peak, dq sensor`` rows give the peak of the q channel alone (what the features
 read with a dq sensor), the ``peak, dq, d+q`` rows that of the d and q channels pooled: the d
 current, which field-oriented control holds near 0, carries no torque and lowers the pooled
-quantile.
+quantile. The ``ripple, dq sensor`` rows give the median of the absolute sample-to-sample
+change of the raw q channel minus the same robot's with new parts [A] (what ``ripple_rise``
+reads): a bearing defect's torque ripple, periodic in the motor angle and an absolute share of
+the rated torque, makes the current jitter, which the EMI filter averages away.
 
 The ``rise`` rows give the ``--rise-quantile`` of the absolute current minus the same robot's
 with new parts [A], a difference, not a ratio (what ``current_rise`` reads): friction and a
@@ -98,22 +101,26 @@ def along_motion(current: np.ndarray, velocity: np.ndarray) -> np.ndarray:
 
 def dq_sensor_statistics(
     env, seed: int, wear: dict[str, float], periods: int, quantile: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per joint, of the EMI-filtered currents of a ``sensor_mode="dq"`` env made with
     ``command_observation=True``, pooled over ``periods`` periods after one: :func:`along_motion`
     of the q channel along the commanded velocity [A], the ``quantile`` of the absolute q
-    channel, and the same of the d and q channels pooled [A]."""
+    channel, the same of the d and q channels pooled [A]; and the median of the raw q
+    channel's absolute sample-to-sample change [A]."""
     from agents.baselines import joint_samples
-    from agents.features import FeatureConfig
+    from agents.features import RIPPLE_QUANTILE, FeatureConfig
     from predictors.filters import anti_pulse_average
 
     env.reset(seed=seed, options={"wear": wear} if wear else None)
     env.step(0)
     filter_n = FeatureConfig().filter_n  # the features' filter, for the currents and command
-    pooled, velocity = [], []
+    pooled, velocity, jitter = [], [], []
     for _ in range(periods):
         obs = env.step(0)[0]
         pooled.append(joint_samples(obs["currents"], filter_n))
+        jitter.append(
+            np.abs(np.diff(np.asarray(obs["currents"], dtype=np.float64)[:, 1::2], axis=0))
+        )
         command = np.asarray(obs["command_velocity"], dtype=np.float64)
         velocity.append(anti_pulse_average(command, filter_n))
     samples = np.concatenate(pooled, axis=1)
@@ -122,6 +129,7 @@ def dq_sensor_statistics(
         along_motion(q.T, np.concatenate(velocity)),
         np.quantile(np.abs(q), quantile, axis=1),
         np.quantile(np.abs(samples), quantile, axis=1),
+        np.quantile(np.concatenate(jitter), RIPPLE_QUANTILE, axis=0),
     )
 
 
@@ -167,6 +175,7 @@ def main() -> int:
         "drag, dq sensor",
         "peak, dq sensor",
         "peak, dq, d+q",
+        "ripple, dq sensor",
         "rise",
         "rise, demag",
     )
@@ -195,6 +204,7 @@ def main() -> int:
                     )
                     for k, a, b in zip(kinds[6:9], dq_worn, dq_new, strict=True):
                         ratios[(k, w)][r, j] = np.log(a[j] / b[j])
+                    ratios[("ripple, dq sensor", w)][r, j] = dq_worn[3][j] - dq_new[3][j]
                     ratios[("rise", w)][r, j] = worn[2][j] - new[2][j]
                     ratios[("rise, demag", w)][r, j] = demag[2][j] - new[2][j]
     finally:
@@ -202,7 +212,7 @@ def main() -> int:
             e.close()
     print(
         f"log-ratio to the same robot with new parts (rise: difference [A] of the "
-        f"{args.rise_quantile} quantile), {args.robots} randomised robots:"
+        f"{args.rise_quantile} quantile; ripple: difference [A]), {args.robots} randomised robots:"
     )
     print(f"{'statistic':18}  wear   " + "  ".join(f"{j:>22}" for j in JOINTS))
     for k in kinds:
@@ -218,7 +228,8 @@ def main() -> int:
         "spread of the peak ratio over the RMS ratio's at wear 0.9: "
         + ", ".join(f"{j} {s:.2f}" for j, s in zip(JOINTS, spread, strict=True))
     )
-    for k in ("peak", "peak, motor", "drag, motor", "drag, dq sensor", "peak, dq sensor"):
+    read = ("peak", "peak, motor", "drag, motor", "drag, dq sensor", "peak, dq sensor")
+    for k in (*read, "ripple, dq sensor"):
         x = ratios[(k, 0.9)]
         print(
             f"{k} ratio at wear 0.9, spread over its mean (as a share of the wear it reads): "

@@ -398,6 +398,46 @@ def test_drag_ratio_reads_a_worn_shoulder_on_a_real_robot(make_env):
             PolicyFeatures(make_env(**kwargs), config)
 
 
+def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
+    """With ``ripple=True`` on a ``"dq"`` robot, a sound robot's ripple rises stay near 0 A and a
+    wrist worn after the reference raises its own by about what its bearing's torque ripple
+    adds, the other joints' staying put; an EMI spike does not move it; without a dq sensor
+    ``ripple=True`` raises."""
+    from agents.features import RIPPLE_RISES, ObservationPipeline
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.wear import WearConfig
+
+    frozen = FaultConfig(None, WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0), None)
+    config = FeatureConfig(ripple=True, reference_skip=1, readout_quantiles=(0.5,))
+    assert config.readout_ratios[-2:] == RIPPLE_RISES
+    base = make_env(sensor_mode="dq", randomize=True, faults=frozen)
+    env = PolicyFeatures(base, config)
+    assert env.observation_space["ripple_rise"].shape == (4,)
+    env.reset(seed=4)
+    for _ in range(12):
+        obs, *_ = env.step(0)
+        assert env.observation_space.contains(obs)
+    assert np.all(np.abs(obs["ripple_rise"]) < 0.01)
+    env.unwrapped.wear.wear[3] = 0.9  # the wrist wears out after its reference
+    for _ in range(10):
+        obs, *_ = env.step(0)
+    assert 0.008 < obs["ripple_rise"][3] < 0.05
+    assert obs["ripple_rise_fast"][3] > 0.008
+    assert np.all(np.abs(obs["ripple_rise"][:3]) < 0.01)
+    np.testing.assert_allclose(env.joint_columns[:, 4:6].T, [obs[k] for k in RIPPLE_RISES], rtol=1e-6)
+
+    plain, spiked = (ObservationPipeline([PolicyFeatures(base, config)]) for _ in range(2))
+    raw, _ = base.reset(seed=5)
+    for _ in range(10):
+        raw = base.step(0)[0]
+        hit = dict(raw, currents=raw["currents"].copy())
+        hit["currents"][100, 1::2] += 5.0  # an EMI spike on every q channel
+        a, b = plain(raw), spiked(hit)
+    np.testing.assert_allclose(a["ripple_rise"], b["ripple_rise"], atol=2e-3)
+    with pytest.raises(ValueError, match=r"ripple=True needs .* this one has 4 channels"):
+        PolicyFeatures(make_env(), config)
+
+
 def test_dq_features_read_the_q_channel_alone(make_env):
     """On a ``"dq"`` robot every feature reads each joint's q channel: the d channels, which
     carry no torque, can be anything without moving a feature, and the level is the RMS of
