@@ -63,17 +63,17 @@ the observation alone (never from ``info``):
   (:data:`RATIO_FLOOR`); the read-out reads it too. The peak and the RMS weigh the inertia of
   the arm and the payload, which differ from robot to robot, so on J1-J3 they read a joint's
   wear less well than its friction does (``benchmarks/wear_signatures.py``);
-* with ``ripple`` (a ``"dq"`` sensor): ``ripple_rise`` and ``ripple_rise_fast`` (4,) each, how
-  much the median of each joint's absolute sample-to-sample change of its raw q current,
-  pooled over the last ``ema_steps`` (``fast_ema_steps``) periods at the same speed, exceeds
-  the same pooled over its reference periods [A]; the read-out reads them too. A bearing
-  defect's torque ripple (periodic in the motor angle, an absolute share of the rated torque
-  that grows with the wear) makes the q current jitter from sample to sample, which the EMI
-  filter of the other features averages away and the RMS transducer's averaging hides; the
-  median passes over EMI spikes. It reads the wear itself, not a ratio to the robot's own
-  friction or inertia: at a wear of 0.9 an elbow's rises by 0.09 ± 0.01 A and a wrist's by
-  0.030 ± 0.002 A over robots of the class (``benchmarks/wear_signatures.py``, rows
-  ``ripple``). The vertical axis's screw shows almost none;
+* with ``ripple`` (as ``drag``): ``ripple_rise`` and ``ripple_rise_fast`` (4,) each, how much
+  the :data:`RIPPLE_QUANTILE` of each joint's absolute sample-to-sample change of its raw q
+  current where the joint moves (:func:`moving_changes`), pooled over the last ``ema_steps``
+  (``fast_ema_steps``) periods at the same speed, exceeds the same pooled over its reference
+  periods [A]; the read-out reads them too. A bearing defect's torque ripple (periodic in the
+  motor angle, an absolute share of the rated torque that grows with the wear) makes the q
+  current of a turning motor jitter from sample to sample, which the EMI filter of the other
+  features averages away and the RMS transducer's averaging hides. It reads the wear itself,
+  not a ratio to the robot's own friction or inertia: at a wear of 0.9 the rise spreads over
+  robots of the class by 0.02-0.04 of a unit of wear on J1-J4, where the drag ratio's spread
+  is 0.14-0.18 of its mean on J1-J2 (``benchmarks/wear_signatures.py``, rows ``ripple``);
 * with a ``"dq"`` sensor, every feature reads each joint's q channel alone: field-oriented
   control holds the d current near 0, so it carries no torque, and pooled with the q samples
   it would lower every quantile and dilute the RMS (at a wear of 0.9 the elbow's 95th
@@ -130,9 +130,12 @@ MOVING_SHARE = 0.05
 #: program's first cycles from rest differ (from the second period on, a sound elbow's drag
 #: ratio reads 0.13 high over 12 robots; from the fourth on, within 0.05; ad hoc).
 DRAG_REFERENCE_SKIP = 3
-#: The quantile of the absolute sample-to-sample change of the raw q current behind the
-#: ripple features: the median, which an EMI spike (two changes in a period) does not move.
-RIPPLE_QUANTILE = 0.5
+#: The quantile of the absolute sample-to-sample change of the raw q current where the joint
+#: moves, behind the ripple features: an EMI spike (two changes in a period) barely moves it.
+#: Over 16 randomised robots at a wear of 0.9 its rise spreads by 0.02-0.03 of a unit of wear
+#: on J1-J4 at 0.75, 0.03-0.04 at the median, 0.12-0.79 for the median over all samples,
+#: whose dwells hold it near the noise (ad hoc).
+RIPPLE_QUANTILE = 0.75
 #: The floor of the ratio features [log-ratio] (the policy's and the read-out's) and of the
 #: read-out's rises [A]. Wear only adds current (friction, ripple, a weaker magnet); a joint
 #: far below its reference has a sensor fault (a dropout reads a log-ratio near -4). Unfloored,
@@ -281,6 +284,24 @@ class FeatureConfig:
         return cls(**data)
 
 
+def moving_samples(command_velocity: np.ndarray) -> np.ndarray:
+    """Where each joint moves (joints, n): its commanded speed above :data:`MOVING_SHARE` of
+    its top commanded speed over ``command_velocity`` (joints, n); nowhere if it stands."""
+    speed = np.abs(np.asarray(command_velocity, dtype=np.float64))
+    top = speed.max(axis=-1, keepdims=True)
+    return (speed > MOVING_SHARE * top) & (top > 0.0)
+
+
+def moving_changes(current_q: np.ndarray, command_velocity: np.ndarray) -> list[np.ndarray]:
+    """Per joint, the absolute sample-to-sample changes of ``current_q`` (joints, n) [A] where
+    the joint moves at both samples (:func:`moving_samples` of ``command_velocity`` (joints,
+    n), sampled alike): what the ripple features take their quantile of."""
+    moving = moving_samples(command_velocity)
+    both = moving[:, 1:] & moving[:, :-1]
+    changes = np.abs(np.diff(np.asarray(current_q, dtype=np.float64), axis=1))
+    return [c[m] for c, m in zip(changes, both, strict=True)]
+
+
 def friction_current(
     current_q: np.ndarray, command_velocity: np.ndarray, typical_speed: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -297,10 +318,10 @@ def friction_current(
     current_q = np.asarray(current_q, dtype=np.float64)
     command = np.asarray(command_velocity, dtype=np.float64)
     friction, speeds = np.zeros(len(command)), np.zeros(len(command))
-    for j, (q, v) in enumerate(zip(current_q, command, strict=True)):
-        top = np.abs(v).max()
-        moving = np.abs(v) > MOVING_SHARE * top
-        if top <= 0.0 or moving.sum() < 4:
+    for j, (q, v, moving) in enumerate(
+        zip(current_q, command, moving_samples(command), strict=True)
+    ):
+        if moving.sum() < 4:
             continue
         x = np.column_stack([np.sign(v) * moving, v, np.gradient(v), np.ones_like(v)])
         coef = np.linalg.lstsq(x, q, rcond=None)[0]
@@ -440,6 +461,39 @@ class _QuantileTracker:
         return self._pooled(periods), self._pooled(periods[-self.fast_steps :]), reference
 
 
+def ripple_level(periods: list[list[np.ndarray]]) -> np.ndarray:
+    """(joints,) :data:`RIPPLE_QUANTILE` of each joint's :func:`moving_changes`, given per
+    period, pooled over ``periods`` [A]; 0 for a joint that did not move."""
+    pooled = [np.concatenate(changes) for changes in zip(*periods, strict=True)]
+    return np.array([np.quantile(x, RIPPLE_QUANTILE) if x.size else 0.0 for x in pooled])
+
+
+class _JitterTracker:
+    """Per speed, each joint's :func:`ripple_level` of its raw q current over the last
+    ``ema_steps`` and ``fast_ema_steps`` periods (rounded) and over its reference periods: the
+    ``reference_steps`` periods at this speed since the last maintenance after its first
+    ``reference_skip``."""
+
+    def __init__(self, config: FeatureConfig) -> None:
+        self.fast_steps = max(1, round(config.fast_ema_steps))
+        window = max(self.fast_steps, round(config.ema_steps))
+        self._periods = _ReferencePeriods(
+            window, config.reference_steps, config.reference_skip, ripple_level
+        )
+
+    def update(
+        self, current_q: np.ndarray, command: np.ndarray, speed: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Feed one operating period's raw q currents and commanded velocities (joints, n);
+        returns the (joints,) pooled quantiles (slow, fast, reference) [A], None until the
+        reference is complete."""
+        got = self._periods.update(moving_changes(current_q, command), speed)
+        if got is None:
+            return None
+        periods, reference = got
+        return ripple_level(periods), ripple_level(periods[-self.fast_steps :]), reference
+
+
 def wear_index(
     peak_ratio: np.ndarray, peak_ratio_fast: np.ndarray, sensitivity: tuple[float, ...]
 ) -> np.ndarray:
@@ -546,19 +600,15 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(
                 f"filter_n={self.config.filter_n} exceeds the {samples} samples of one period"
             )
-        if self.config.drag and (
+        if (self.config.drag or self.config.ripple) and (
             channels != 2 * N_JOINTS or "command_velocity" not in space.spaces
         ):
+            flags = " and ".join(f"{k}=True" for k in ("drag", "ripple") if getattr(self.config, k))
             raise ValueError(
-                "drag=True needs a signed q current and the commanded motion: a "
+                f"{flags} needs a signed q current and the commanded motion: a "
                 f'sensor_mode="dq" environment ({2 * N_JOINTS} current channels) made with '
                 f"command_observation=True; this one has {channels} channels and the "
                 f"observation keys {sorted(space.spaces)}"
-            )
-        if self.config.ripple and channels != 2 * N_JOINTS:
-            raise ValueError(
-                'ripple=True needs a signed q current: a sensor_mode="dq" environment '
-                f"({2 * N_JOINTS} current channels); this one has {channels} channels"
             )
         #: a joint's channels are its (d, q) currents: the features read q alone (see the module)
         self.q_only = channels == 2 * N_JOINTS
@@ -630,7 +680,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             ),
         )
         self._drag = _DragTracker(self.config)
-        self._ripple = _QuantileTracker(self.config, (RIPPLE_QUANTILE,))
+        self._ripple = _JitterTracker(self.config)
         self._operating = np.zeros(2)
         self._period_ratios: deque[np.ndarray] = deque(maxlen=DEAD_CHANNEL_PERIODS)
         self._held: dict[str, np.ndarray] = {}
@@ -690,10 +740,13 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                     drag, reference = (np.maximum(d, 0.0) + floor for d in drags)
                     drag_ratio = np.maximum(np.log(drag / reference), RATIO_FLOOR)
             if self.config.ripple:
-                raw_q = np.asarray(observation["currents"], dtype=np.float64)[:, 1::2].T
-                jitter = self._ripple.update(np.diff(raw_q, axis=1), speed)
+                jitter = self._ripple.update(
+                    np.asarray(observation["currents"], dtype=np.float64)[:, 1::2].T,
+                    np.asarray(observation["command_velocity"], dtype=np.float64).T,
+                    speed,
+                )
                 if jitter is not None:
-                    slow, fast, reference = (x[:, 0] for x in jitter)
+                    slow, fast, reference = jitter
                     ripple, ripple_fast = (
                         np.maximum(x - reference, READOUT_RISE_FLOOR_A) for x in (slow, fast)
                     )

@@ -36,7 +36,9 @@ and reported on the check cycles (tuning seed block):
   the drag ratios (each joint's over its drag per unit of wear, fitted alike), and
   ``drag_index, J4 by its peak``, the same with the wrist's peak ratio over its sensitivity
   instead (the wrist's drag spreads more between robots than its peak,
-  ``benchmarks/wear_signatures.py``);
+  ``benchmarks/wear_signatures.py``); with the ``ripple_rise`` too (``--config ppo_ripple``):
+  ``ripple_index, J3 by its drag``, the ripple rises over their rise per unit of wear, with the
+  vertical axis's drag ratio instead (its screw shows almost no ripple);
 * ``fitted_wear feature``, where the agent's features have one: that feature itself, with the
   trees its warm start fitted on the teacher's runs;
 * with ``--agent``: the agent's own decisions, with its maintain logit shifted by each
@@ -347,17 +349,35 @@ def main() -> int:
             "wear_at_maintain": float(np.median(at)) if at.size else float("nan"),
         }
 
-    if "drag_ratio" in fit.features:
-        drag_sensitivity = fit_peak_sensitivity(fit.features["drag_ratio"], fit.wear)
+    by_unit = {
+        "peak_ratio": sensitivity,
+        **{
+            key: fit_peak_sensitivity(fit.features[key], fit.wear)
+            for key in ("drag_ratio", "ripple_rise")
+            if key in fit.features
+        },
+    }
+
+    def per_unit_wear(records: Records, key: str) -> np.ndarray:
+        """Each joint's ``key`` feature over its rise per unit of wear (0 where it has none)."""
+        scale = np.asarray(by_unit[key])
+        return records.features[key] / np.where(scale > 0, scale, np.inf)
 
     def drag_indices(records: Records) -> dict[str, np.ndarray]:
-        drag, peak = records.features["drag_ratio"], records.features["peak_ratio"]
-        by_drag = drag / np.where(np.asarray(drag_sensitivity) > 0, drag_sensitivity, np.inf)
-        by_peak = peak / np.where(np.asarray(sensitivity) > 0, sensitivity, np.inf)
-        return {
+        by_drag, by_peak = (
+            per_unit_wear(records, "drag_ratio"),
+            per_unit_wear(records, "peak_ratio"),
+        )
+        rules = {
             "drag_index": by_drag.max(axis=1),
             "drag_index, J4 by its peak": np.maximum(by_drag[:, :3].max(axis=1), by_peak[:, 3]),
         }
+        if "ripple_rise" in by_unit:
+            by_ripple = per_unit_wear(records, "ripple_rise")
+            rules["ripple_index, J3 by its drag"] = np.maximum(
+                by_ripple[:, [0, 1, 3]].max(axis=1), by_drag[:, 2]
+            )
+        return rules
 
     def indices(records: Records) -> dict[str, np.ndarray]:
         peak = records.features["peak_ratio"]

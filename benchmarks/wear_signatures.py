@@ -31,10 +31,11 @@ errors), the direction and the moving samples taken from the program's commanded
 alike. The ``peak, dq sensor`` rows give the peak of the q channel alone (what the features
 read with a dq sensor), the ``peak, dq, d+q`` rows that of the d and q channels pooled: the d
 current, which field-oriented control holds near 0, carries no torque and lowers the pooled
-quantile. The ``ripple, dq sensor`` rows give the median of the absolute sample-to-sample
-change of the raw q channel minus the same robot's with new parts [A] (what ``ripple_rise``
-reads): a bearing defect's torque ripple, periodic in the motor angle and an absolute share of
-the rated torque, makes the current jitter, which the EMI filter averages away.
+quantile. The ``ripple, dq sensor`` rows give the 0.75 quantile of the absolute
+sample-to-sample change of the raw q channel where the joint moves, minus the same robot's
+with new parts [A] (what ``ripple_rise`` reads): a bearing defect's torque ripple, periodic in
+the motor angle and an absolute share of the rated torque, makes a turning motor's current
+jitter, which the EMI filter averages away.
 
 The ``rise`` rows give the ``--rise-quantile`` of the absolute current minus the same robot's
 with new parts [A], a difference, not a ratio (what ``current_rise`` reads): friction and a
@@ -105,10 +106,10 @@ def dq_sensor_statistics(
     """Per joint, of the EMI-filtered currents of a ``sensor_mode="dq"`` env made with
     ``command_observation=True``, pooled over ``periods`` periods after one: :func:`along_motion`
     of the q channel along the commanded velocity [A], the ``quantile`` of the absolute q
-    channel, the same of the d and q channels pooled [A]; and the median of the raw q
-    channel's absolute sample-to-sample change [A]."""
+    channel, the same of the d and q channels pooled [A]; and the
+    :func:`agents.features.ripple_level` of the raw q channel [A]."""
     from agents.baselines import joint_samples
-    from agents.features import RIPPLE_QUANTILE, FeatureConfig
+    from agents.features import FeatureConfig, moving_changes, ripple_level
     from predictors.filters import anti_pulse_average
 
     env.reset(seed=seed, options={"wear": wear} if wear else None)
@@ -118,10 +119,9 @@ def dq_sensor_statistics(
     for _ in range(periods):
         obs = env.step(0)[0]
         pooled.append(joint_samples(obs["currents"], filter_n))
-        jitter.append(
-            np.abs(np.diff(np.asarray(obs["currents"], dtype=np.float64)[:, 1::2], axis=0))
-        )
         command = np.asarray(obs["command_velocity"], dtype=np.float64)
+        raw_q = np.asarray(obs["currents"], dtype=np.float64)[:, 1::2].T
+        jitter.append(moving_changes(raw_q, command.T))
         velocity.append(anti_pulse_average(command, filter_n))
     samples = np.concatenate(pooled, axis=1)
     q = samples[:, 1::2]  # a joint's samples are (d, q) pairs
@@ -129,7 +129,7 @@ def dq_sensor_statistics(
         along_motion(q.T, np.concatenate(velocity)),
         np.quantile(np.abs(q), quantile, axis=1),
         np.quantile(np.abs(samples), quantile, axis=1),
-        np.quantile(np.concatenate(jitter), RIPPLE_QUANTILE, axis=0),
+        ripple_level(jitter),
     )
 
 
@@ -202,7 +202,7 @@ def main() -> int:
                     dq_worn = dq_sensor_statistics(
                         dq_env, seed, {joint: w}, args.periods, args.quantile
                     )
-                    for k, a, b in zip(kinds[6:9], dq_worn, dq_new, strict=True):
+                    for k, a, b in zip(kinds[6:9], dq_worn[:3], dq_new[:3], strict=True):
                         ratios[(k, w)][r, j] = np.log(a[j] / b[j])
                     ratios[("ripple, dq sensor", w)][r, j] = dq_worn[3][j] - dq_new[3][j]
                     ratios[("rise", w)][r, j] = worn[2][j] - new[2][j]
@@ -214,15 +214,16 @@ def main() -> int:
         f"log-ratio to the same robot with new parts (rise: difference [A] of the "
         f"{args.rise_quantile} quantile; ripple: difference [A]), {args.robots} randomised robots:"
     )
-    print(f"{'statistic':18}  wear   " + "  ".join(f"{j:>22}" for j in JOINTS))
+    print(f"{'statistic':18}  wear   " + "  ".join(f"{j:>25}" for j in JOINTS))
     for k in kinds:
         for w in WEARS:
             x = ratios[(k, w)]
+            d = 3 if k.startswith("ripple") else 2  # the ripple's rises are tens of mA
             cells = [
-                f"{m:5.2f} ± {s:4.2f} [{lo:5.2f},{hi:5.2f}]"
+                f"{m:5.{d}f} ± {s:4.{d}f} [{lo:5.{d}f},{hi:5.{d}f}]"
                 for m, s, lo, hi in zip(x.mean(0), x.std(0), x.min(0), x.max(0), strict=True)
             ]
-            print(f"{k:18}  {w:4.1f}   " + "  ".join(f"{c:>22}" for c in cells))
+            print(f"{k:18}  {w:4.1f}   " + "  ".join(f"{c:>25}" for c in cells))
     spread = ratios[("peak", 0.9)].std(0) / ratios[("rms", 0.9)].std(0)
     print(
         "spread of the peak ratio over the RMS ratio's at wear 0.9: "

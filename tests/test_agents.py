@@ -100,6 +100,9 @@ def test_configs_load_and_validate(tmp_path):
     assert drag.env["sensor_mode"] == "dq" and drag.env["command_observation"] is True
     assert drag.features.drag and not ppo.features.drag
     assert drag.hyperparams == ppo.hyperparams
+    ripple = load_config("ppo_ripple")
+    assert ripple.env == drag.env and ripple.features.drag and ripple.features.ripple
+    assert not drag.features.ripple and ripple.hyperparams == ppo.hyperparams
     dqn = load_config("dqn")
     assert dqn.algorithm == "dqn" and "exploration_fraction" in dqn.hyperparams
     assert load_config("ppo", algorithm="dqn").hyperparams == dqn.hyperparams
@@ -399,10 +402,10 @@ def test_drag_ratio_reads_a_worn_shoulder_on_a_real_robot(make_env):
 
 
 def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
-    """With ``ripple=True`` on a ``"dq"`` robot, a sound robot's ripple rises stay near 0 A and a
-    wrist worn after the reference raises its own by about what its bearing's torque ripple
-    adds, the other joints' staying put; an EMI spike does not move it; without a dq sensor
-    ``ripple=True`` raises."""
+    """With ``ripple=True`` on a ``"dq"`` robot with the commanded motion, a sound robot's
+    ripple rises stay near 0 A and a wrist worn after the reference raises its own by about
+    what its bearing's torque ripple adds, the other joints' staying put; an EMI spike does not
+    move it; without a dq sensor and the command ``ripple=True`` raises."""
     from agents.features import RIPPLE_RISES, ObservationPipeline
     from scara_gym.faults.config import FaultConfig
     from scara_gym.faults.wear import WearConfig
@@ -410,7 +413,7 @@ def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
     frozen = FaultConfig(None, WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0), None)
     config = FeatureConfig(ripple=True, reference_skip=1, readout_quantiles=(0.5,))
     assert config.readout_ratios[-2:] == RIPPLE_RISES
-    base = make_env(sensor_mode="dq", randomize=True, faults=frozen)
+    base = make_env(sensor_mode="dq", command_observation=True, randomize=True, faults=frozen)
     env = PolicyFeatures(base, config)
     assert env.observation_space["ripple_rise"].shape == (4,)
     env.reset(seed=4)
@@ -421,8 +424,8 @@ def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
     env.unwrapped.wear.wear[3] = 0.9  # the wrist wears out after its reference
     for _ in range(10):
         obs, *_ = env.step(0)
-    assert 0.008 < obs["ripple_rise"][3] < 0.05
-    assert obs["ripple_rise_fast"][3] > 0.008
+    assert 0.15 < obs["ripple_rise"][3] < 0.3  # 0.21 ± 0.004 A over robots of the class
+    assert obs["ripple_rise_fast"][3] > 0.15
     assert np.all(np.abs(obs["ripple_rise"][:3]) < 0.01)
     np.testing.assert_allclose(env.joint_columns[:, 4:6].T, [obs[k] for k in RIPPLE_RISES], rtol=1e-6)
 
@@ -434,8 +437,9 @@ def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
         hit["currents"][100, 1::2] += 5.0  # an EMI spike on every q channel
         a, b = plain(raw), spiked(hit)
     np.testing.assert_allclose(a["ripple_rise"], b["ripple_rise"], atol=2e-3)
-    with pytest.raises(ValueError, match=r"ripple=True needs .* this one has 4 channels"):
-        PolicyFeatures(make_env(), config)
+    for kwargs in ({"sensor_mode": "dq"}, {"command_observation": True}):
+        with pytest.raises(ValueError, match=r"^ripple=True needs .* this one has"):
+            PolicyFeatures(make_env(**kwargs), config)
 
 
 def test_dq_features_read_the_q_channel_alone(make_env):
