@@ -401,6 +401,29 @@ def test_drag_ratio_reads_a_worn_shoulder_on_a_real_robot(make_env):
             PolicyFeatures(make_env(**kwargs), config)
 
 
+def test_the_ripple_level_reads_the_changes_where_a_joint_moves():
+    """``moving_changes`` keeps a joint's absolute sample-to-sample changes where it moves at
+    both samples, and ``ripple_level`` pools them over periods into their 0.75 quantile: a
+    jitter during the moves counts, whatever the current does at the dwells, and a joint that
+    stands reads 0."""
+    from agents.features import RIPPLE_QUANTILE, moving_changes, ripple_level
+
+    n = 200
+    command = np.zeros((4, n))
+    command[:3, 50:150] = np.sin(np.linspace(0.0, np.pi, 100))  # J4 stands
+    jitter = np.where(np.arange(n) % 2, 0.1, -0.1)  # changes of 0.2 A
+    current = np.stack([jitter * (j + 1) for j in range(4)])
+    current[:, :50] += np.linspace(0.0, 5.0, 50)  # a ramp at a dwell does not count
+    changes = moving_changes(current, command)
+    moving = np.abs(command[0]) > 0.05
+    assert len(changes[0]) == np.sum(moving[1:] & moving[:-1])
+    np.testing.assert_allclose(changes[1], 0.4)
+    assert changes[3].size == 0
+    assert RIPPLE_QUANTILE > 0.5
+    level = ripple_level([changes, moving_changes(3.0 * current, command)])  # half 0.2 A, half 0.6 A
+    np.testing.assert_allclose(level, [0.6, 1.2, 1.8, 0.0])
+
+
 def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
     """With ``ripple=True`` on a ``"dq"`` robot with the commanded motion, a sound robot's
     ripple rises stay near 0 A and a wrist worn after the reference raises its own by about
