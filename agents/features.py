@@ -71,9 +71,9 @@ the observation alone (never from ``info``):
   motor angle, an absolute share of the rated torque that grows with the wear) makes the q
   current of a turning motor jitter from sample to sample, which the EMI filter of the other
   features averages away and the RMS transducer's averaging hides. It reads the wear itself,
-  not a ratio to the robot's own friction or inertia: at a wear of 0.9 the rise spreads over
-  robots of the class by 0.02-0.04 of a unit of wear on J1-J4, where the drag ratio's spread
-  is 0.14-0.18 of its mean on J1-J2 (``benchmarks/wear_signatures.py``, rows ``ripple``);
+  not a ratio to the robot's own friction or inertia: at a wear of 0.9 its rise spreads over
+  robots of the class by 0.02-0.03 of its mean on J1-J4, the drag ratio by 0.08-0.18 and the
+  RMS sensor's peak ratio by 0.13-0.39 (``benchmarks/wear_signatures.py``, rows ``ripple``);
 * with a ``"dq"`` sensor, every feature reads each joint's q channel alone: field-oriented
   control holds the d current near 0, so it carries no torque, and pooled with the q samples
   it would lower every quantile and dilute the RMS (at a wear of 0.9 the elbow's 95th
@@ -123,8 +123,8 @@ READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_f
 DRAG_RATIOS = ("drag_ratio",)
 #: The ripple features (with ``FeatureConfig.ripple``), read by the read-out after the drag's.
 RIPPLE_RISES = ("ripple_rise", "ripple_rise_fast")
-#: A joint moves, for :func:`friction_current`, where its commanded speed exceeds this share
-#: of its top commanded speed over the fitted periods.
+#: A joint moves (:func:`moving_samples`, for the drag and the ripple) where its commanded
+#: speed exceeds this share of its top commanded speed over the periods read.
 MOVING_SHARE = 0.05
 #: Periods after a maintenance (or a start) before the drag's reference periods: the
 #: program's first cycles from rest differ (from the second period on, a sound elbow's drag

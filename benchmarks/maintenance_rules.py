@@ -363,7 +363,7 @@ def main() -> int:
         scale = np.asarray(by_unit[key])
         return records.features[key] / np.where(scale > 0, scale, np.inf)
 
-    def drag_indices(records: Records) -> dict[str, np.ndarray]:
+    def dq_indices(records: Records) -> dict[str, np.ndarray]:
         by_drag, by_peak = (
             per_unit_wear(records, "drag_ratio"),
             per_unit_wear(records, "peak_ratio"),
@@ -394,7 +394,7 @@ def main() -> int:
                 ),
                 axis=1,
             ),
-            **(drag_indices(records) if "drag_ratio" in records.features else {}),
+            **(dq_indices(records) if "drag_ratio" in records.features else {}),
             **(
                 {"fitted_wear feature": records.features["fitted_wear"][:, 0]}
                 if "fitted_wear" in records.features
