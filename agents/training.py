@@ -79,6 +79,11 @@ class AgentConfig:
     table); ``env`` the arguments of ``ScaraCurrent-v0``; ``reward_scale`` multiplies the
     reward the learner sees; ``eval_freq``/``checkpoint_freq`` of 0 switch those off.
     ``pretrain`` (PPO only) is the behaviour-cloning warm start of :mod:`agents.pretrain`.
+    ``selection_margin``: a validated agent replaces ``best.zip`` only when its mean return
+    beats best.zip's, paired by validation seed, by more than this many standard errors of the
+    mean difference (0: any higher mean). A few validation episodes pick the best of several
+    checkpoints by chance as well as by merit; with a margin the incumbent (the warm start
+    first) stays unless the evidence is clear (2.0: about one-sided 95 % over 6 episodes).
     ``initial_action_probs`` (PPO only; nominal, slow, maintain) sets the untrained policy's
     action probabilities through the bias of its action layer (whose weights start near 0): a
     prior that rarely stops the robot, so that training meets worn robots and failures from
@@ -95,6 +100,7 @@ class AgentConfig:
     net_arch: tuple[int, ...] = (64, 64)
     eval_freq: int = 25_000
     eval_episodes: int = 4
+    selection_margin: float = 0.0
     checkpoint_freq: int = 50_000
     env: dict[str, Any] = field(default_factory=lambda: {"randomize": True})
     features: FeatureConfig = field(default_factory=FeatureConfig)
@@ -124,6 +130,9 @@ class AgentConfig:
         for name in ("eval_freq", "checkpoint_freq"):
             _positive_int(name, getattr(self, name), 0)
         _positive_int("eval_episodes", self.eval_episodes)
+        margin = self.selection_margin
+        if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin <= 10:
+            raise ValueError(f"selection_margin must be a number in [0, 10], got {margin!r}")
         if not isinstance(self.env, dict):
             raise ValueError(f"env must be a table of ScaraCurrent-v0 arguments, got {self.env!r}")
         if not isinstance(self.features, FeatureConfig):
@@ -320,7 +329,7 @@ def _callbacks(
         def __init__(self) -> None:
             super().__init__()
             self.next_at = config.eval_freq
-            self.best = -math.inf
+            self.best: np.ndarray | None = None  # best.zip's validation returns, by seed
             self.env = make_env(config)
             self.seeds = seed_blocks.seeds(seed_blocks.VALIDATION, config.eval_episodes)
 
@@ -337,19 +346,23 @@ def _callbacks(
         def validate(self) -> float:
             policy = policy_for(self.model, self.env)
             stats = evaluate(self.env, policy, self.seeds)
-            mean = float(np.mean([s.episode_return for s in stats]))
+            returns = np.array([s.episode_return for s in stats])
+            mean = float(np.mean(returns))
             self.logger.record("validation/mean_return", mean)
             self.logger.record("validation/failures", sum(s.failed for s in stats))
+            kept = self.best is None or beats(returns, self.best, config.selection_margin)
+            if kept:
+                self.best = returns
+                save(self.model, out / "best.zip")
             history.append(
                 {
                     "timesteps": int(self.num_timesteps),
                     "mean_return": mean,
                     "failures": int(sum(s.failed for s in stats)),
+                    "returns": [float(r) for r in returns],
+                    "best": bool(kept),
                 }
             )
-            if mean > self.best:
-                self.best = mean
-                save(self.model, out / "best.zip")
             _write_json(out / "validation.json", {"seeds": self.seeds, "history": history})
             return mean
 
@@ -359,6 +372,17 @@ def _callbacks(
             self.env.close()
 
     return [Checkpoints(), Validation()]
+
+
+def beats(returns: np.ndarray, incumbent: np.ndarray, margin: float) -> bool:
+    """Whether ``returns`` beat ``incumbent`` (both by the same seeds) by more than ``margin``
+    standard errors of their mean paired difference; with ``margin`` 0, any higher mean."""
+    diff = np.asarray(returns, dtype=np.float64) - np.asarray(incumbent, dtype=np.float64)
+    mean = float(np.mean(diff))
+    if mean <= 0.0:
+        return False
+    se = float(np.std(diff, ddof=1) / math.sqrt(diff.size)) if diff.size > 1 else 0.0
+    return mean > margin * se
 
 
 # --------------------------------------------------------------------------------------

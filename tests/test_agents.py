@@ -29,7 +29,7 @@ from agents.evaluate import (
 )
 from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
 from agents.pretrain import PretrainConfig
-from agents.training import AgentConfig, load_config, train_agent
+from agents.training import AgentConfig, beats, load_config, train_agent
 from agents.wear_readout import WearReadout
 from scara_gym.envs.maintenance import ACTION_MAINTAIN
 
@@ -103,6 +103,7 @@ def test_configs_load_and_validate(tmp_path):
     ripple = load_config("ppo_ripple")
     assert ripple.env == drag.env and ripple.features.drag and ripple.features.ripple
     assert not drag.features.ripple and ripple.hyperparams == ppo.hyperparams
+    assert ppo.selection_margin == 0.0 and ripple.selection_margin == 2.0
     dqn = load_config("dqn")
     assert dqn.algorithm == "dqn" and "exploration_fraction" in dqn.hyperparams
     assert load_config("ppo", algorithm="dqn").hyperparams == dqn.hyperparams
@@ -113,6 +114,8 @@ def test_configs_load_and_validate(tmp_path):
         load_config("ppo", reward_scale=-1.0)
     with pytest.raises(ValueError, match="seed must be an integer in 0..999"):
         load_config("ppo", seed=1000)
+    with pytest.raises(ValueError, match=r"selection_margin must be a number in \[0, 10\]"):
+        load_config("ppo", selection_margin=-1.0)
     bad = tmp_path / "bad.toml"
     bad.write_text('algorithm = "ppo"\n[ppo]\nnot_an_argument = 3\n')
     with pytest.raises(ValueError, match=r"unknown or reserved settings \['not_an_argument'\]"):
@@ -801,12 +804,24 @@ def test_training_writes_its_files(trained):
     assert [h["timesteps"] for h in trained.validation] == [128, 256]
     history = json.loads((out / "validation.json").read_text())["history"]
     assert history == trained.validation
+    assert [len(h["returns"]) for h in history] == [1, 1] and history[0]["best"]
     assert not [p for p in out.rglob(".*") if p.is_file()]  # no temporary files left
     meta = read_agent_meta(trained.final)
     assert meta["algorithm"] == "ppo" and meta["estimators"] == {
         "classifier": "estimator_classifier.safetensors"
     }
     assert meta["timesteps"] == 256
+
+
+def test_a_checkpoint_replaces_the_best_only_by_a_clear_margin():
+    incumbent = np.array([280.0, 270.0, 290.0, 260.0, 285.0, 275.0])
+    noisy = incumbent + np.array([20.0, -15.0, 10.0, -5.0, 12.0, 2.0])  # +4 on average
+    steady = incumbent + np.array([4.0, 5.0, 3.0, 4.0, 5.0, 3.0])
+    assert beats(noisy, incumbent, 0.0) and not beats(noisy, incumbent, 2.0)
+    assert beats(steady, incumbent, 2.0)
+    assert not beats(incumbent, incumbent, 0.0)  # a tie keeps the incumbent
+    assert not beats(incumbent - 1.0, incumbent, 0.0)
+    assert beats(incumbent[:1] + 1.0, incumbent[:1], 2.0)  # one episode: any gain
 
 
 def test_behaviour_cloning_warm_start(tmp_path, make_env):
