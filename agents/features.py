@@ -423,44 +423,6 @@ class _ReferencePeriods(Generic[Period, Reference]):
         return list(recent), self._reference[key]
 
 
-class _QuantileTracker:
-    """Per speed, quantiles of each joint's absolute filtered currents pooled over the last
-    ``ema_steps`` and ``fast_ema_steps`` periods (rounded), and the same quantiles pooled over
-    the reference periods: the ``reference_steps`` periods at this speed since the last
-    maintenance after its first ``reference_skip`` (the robot starts from rest, which lowers
-    the low quantiles), without the periods :func:`usual_periods` leaves out."""
-
-    def __init__(self, config: FeatureConfig, quantiles: tuple[float, ...]) -> None:
-        self.quantiles = np.asarray(quantiles, dtype=np.float64)
-        self.fast_steps = max(1, round(config.fast_ema_steps))
-        window = max(self.fast_steps, round(config.ema_steps))
-        self._periods = _ReferencePeriods(
-            window, config.reference_steps, config.reference_skip, self._reference
-        )
-
-    def _pooled(self, periods: list[np.ndarray]) -> np.ndarray:
-        return np.quantile(np.concatenate(periods, axis=1), self.quantiles, axis=1).T
-
-    def _reference(self, first: list[np.ndarray]) -> np.ndarray:
-        stacked = np.stack(first)  # (periods, joints, n)
-        keep = usual_periods(np.stack([channel_levels(period.T) for period in first]))
-        return np.stack(
-            [np.quantile(stacked[keep[:, j], j], self.quantiles) for j in range(keep.shape[1])]
-        )
-
-    def update(
-        self, samples: np.ndarray, speed: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Feed one operating period's samples (joints, n) [A]; returns the (joints,
-        quantiles) pooled quantiles (slow, fast, reference) [A], None until the reference is
-        complete."""
-        got = self._periods.update(np.abs(samples), speed)
-        if got is None:
-            return None
-        periods, reference = got
-        return self._pooled(periods), self._pooled(periods[-self.fast_steps :]), reference
-
-
 def ripple_level(periods: list[list[np.ndarray]]) -> np.ndarray:
     """(joints,) :data:`RIPPLE_QUANTILE` of each joint's :func:`moving_changes`, given per
     period, pooled over ``periods`` [A]; 0 for a joint that did not move."""
@@ -468,30 +430,52 @@ def ripple_level(periods: list[list[np.ndarray]]) -> np.ndarray:
     return np.array([np.quantile(x, RIPPLE_QUANTILE) if x.size else 0.0 for x in pooled])
 
 
-class _JitterTracker:
-    """Per speed, each joint's :func:`ripple_level` of its raw q current over the last
-    ``ema_steps`` and ``fast_ema_steps`` periods (rounded) and over its reference periods: the
+class _PooledTracker(Generic[Period]):
+    """Per speed, a statistic ``pool`` of the last ``ema_steps`` and ``fast_ema_steps`` periods
+    (rounded), and ``reference`` (``pool`` if not given) of the reference periods: the
     ``reference_steps`` periods at this speed since the last maintenance after its first
-    ``reference_skip``."""
+    ``reference_skip`` (the robot starts from rest, which lowers the low quantiles)."""
 
-    def __init__(self, config: FeatureConfig) -> None:
+    def __init__(
+        self,
+        config: FeatureConfig,
+        pool: Callable[[list[Period]], np.ndarray],
+        reference: Callable[[list[Period]], np.ndarray] | None = None,
+    ) -> None:
+        self.pool = pool
         self.fast_steps = max(1, round(config.fast_ema_steps))
         window = max(self.fast_steps, round(config.ema_steps))
         self._periods = _ReferencePeriods(
-            window, config.reference_steps, config.reference_skip, ripple_level
+            window, config.reference_steps, config.reference_skip, reference or pool
         )
 
     def update(
-        self, current_q: np.ndarray, command: np.ndarray, speed: float
+        self, period: Period, speed: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Feed one operating period's raw q currents and commanded velocities (joints, n);
-        returns the (joints,) pooled quantiles (slow, fast, reference) [A], None until the
-        reference is complete."""
-        got = self._periods.update(moving_changes(current_q, command), speed)
+        """Feed one operating period's data; returns the pooled statistic (slow, fast,
+        reference), None until the reference is complete."""
+        got = self._periods.update(period, speed)
         if got is None:
             return None
         periods, reference = got
-        return ripple_level(periods), ripple_level(periods[-self.fast_steps :]), reference
+        return self.pool(periods), self.pool(periods[-self.fast_steps :]), reference
+
+
+def _quantile_tracker(config: FeatureConfig, quantiles: tuple[float, ...]) -> _PooledTracker:
+    """A tracker of each joint's absolute filtered current (fed as (joints, n) [A]): its
+    (joints, quantiles) ``quantiles`` pooled over the periods [A]; the reference leaves out
+    the periods :func:`usual_periods` leaves out."""
+    q = np.asarray(quantiles, dtype=np.float64)
+
+    def pooled(periods: list[np.ndarray]) -> np.ndarray:
+        return np.quantile(np.concatenate(periods, axis=1), q, axis=1).T
+
+    def reference(first: list[np.ndarray]) -> np.ndarray:
+        stacked = np.stack(first)  # (periods, joints, n)
+        keep = usual_periods(np.stack([channel_levels(period.T) for period in first]))
+        return np.stack([np.quantile(stacked[keep[:, j], j], q) for j in range(keep.shape[1])])
+
+    return _PooledTracker(config, pooled, reference)
 
 
 def wear_index(
@@ -671,7 +655,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
 
     def _since_maintenance(self) -> None:
         self._rms = _LevelTracker(self.config)
-        self._quantiles = _QuantileTracker(
+        self._quantiles = _quantile_tracker(
             self.config,
             (
                 self.config.peak_quantile,
@@ -680,7 +664,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             ),
         )
         self._drag = _DragTracker(self.config)
-        self._ripple = _JitterTracker(self.config)
+        self._ripple = _PooledTracker(self.config, ripple_level)  # of moving_changes
         self._operating = np.zeros(2)
         self._period_ratios: deque[np.ndarray] = deque(maxlen=DEAD_CHANNEL_PERIODS)
         self._held: dict[str, np.ndarray] = {}
@@ -718,7 +702,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 recent = np.median(np.stack(self._period_ratios), axis=0)
                 self.dead_channels = recent < DEAD_CHANNEL_RATIO
             ratio, ratio_fast = (np.maximum(r, RATIO_FLOOR) for r in (ratio, ratio_fast))
-            pooled = self._quantiles.update(samples, speed)
+            pooled = self._quantiles.update(np.abs(samples), speed)
             if pooled is not None:
                 slow, fast, reference = pooled
                 peak_reference = reference[:, 0] + LEVEL_FLOOR_A
@@ -741,8 +725,10 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                     drag_ratio = np.maximum(np.log(drag / reference), RATIO_FLOOR)
             if self.config.ripple:
                 jitter = self._ripple.update(
-                    np.asarray(observation["currents"], dtype=np.float64)[:, 1::2].T,
-                    np.asarray(observation["command_velocity"], dtype=np.float64).T,
+                    moving_changes(
+                        np.asarray(observation["currents"], dtype=np.float64)[:, 1::2].T,
+                        np.asarray(observation["command_velocity"], dtype=np.float64).T,
+                    ),
                     speed,
                 )
                 if jitter is not None:
