@@ -242,7 +242,7 @@ def run_specs(
 # --------------------------------------------------------------------------------------
 # Statistics
 # --------------------------------------------------------------------------------------
-def _mean_ci95(values: np.ndarray) -> tuple[float, float, float]:
+def mean_ci95(values: np.ndarray) -> tuple[float, float, float]:
     """Mean, standard deviation and the half-width of a 95 % Student-t interval (inf for one
     value)."""
     from scipy import stats as st
@@ -260,7 +260,7 @@ def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
     n = returns.size
     if n == 0:
         raise ValueError("summarise needs at least one episode")
-    mean, sd, half = _mean_ci95(returns)
+    mean, sd, half = mean_ci95(returns)
     return {
         "episodes": n,
         "mean_return": mean,
@@ -302,7 +302,7 @@ def paired_difference(result: dict[str, Any], first: str, second: str) -> dict[s
     seeds = sorted(set(a) & set(b))
     if not seeds:
         return None
-    mean, _, half = _mean_ci95(np.array([a[s] - b[s] for s in seeds], dtype=np.float64))
+    mean, _, half = mean_ci95(np.array([a[s] - b[s] for s in seeds], dtype=np.float64))
     ci = [mean - half, mean + half] if math.isfinite(half) else None
     return {"difference": mean, "ci95": ci, "episodes": len(seeds)}
 
@@ -585,6 +585,7 @@ __all__ = [
     "gap_closed",
     "load_evaluation",
     "markdown_table",
+    "mean_ci95",
     "paired_difference",
     "plot_evaluation",
     "print_evaluation",

@@ -1130,6 +1130,38 @@ def test_same_seeds_give_the_same_episodes_in_workers():
     assert one == two
 
 
+def test_the_seed_summary_pools_the_runs(tmp_path, capsys):
+    """benchmarks/maintenance_agent_seeds.py on two runs' evaluation files."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "maintenance_agent_seeds", REPO_ROOT / "benchmarks" / "maintenance_agent_seeds.py"
+    )
+    seeds_script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(seeds_script)
+
+    def policy(returns):
+        detail = [{"seed": 7 + k, "episode_return": r} for k, r in enumerate(returns)]
+        return {"mean_return": float(np.mean(returns)), "episodes_detail": detail}
+
+    def run(name, gap, estimator, currents):
+        policies = {"ppo_estimator": policy(estimator), "ppo_currents": policy(currents)}
+        (tmp_path / name / "evaluation").mkdir(parents=True)
+        body = {"format": "scara-pdm-evaluation", "policies": policies, "gap_closed": gap}
+        (tmp_path / name / "evaluation" / "evaluation.json").write_text(json.dumps(body))
+        return str(tmp_path / name)
+
+    runs = [run("a", 0.9, [10.0, 12.0], [9.0, 11.0]), run("b", 0.7, [8.0, 8.0], [5.0, 8.0])]
+    assert seeds_script.main(runs) == 0
+    out = capsys.readouterr().out
+    assert "gap_closed >= 0.8: 1 of 2" in out
+    assert "over runs: +1.2 [-1.9, +4.4]" in out  # differences +1 and +1.5
+    assert "pooled over 4 episodes: +1.2" in out
+    assert out.strip().splitlines()[-1] == "mean gap_closed: 0.800 ± 0.141"
+    with pytest.raises(FileNotFoundError, match="runs: .* holds no evaluation"):
+        seeds_script.main([str(tmp_path / "missing")])
+
+
 def test_evaluation_bad_input(tmp_path):
     with pytest.raises(ValueError, match="episodes must be an integer >= 2"):
         EvaluationSettings(episodes=1)

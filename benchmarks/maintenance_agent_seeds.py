@@ -1,0 +1,91 @@
+"""The maintenance agent over training seeds: what several runs of
+``benchmarks/maintenance_agent.py`` (one per ``--seed``, same config) give together.
+
+One run's ``gap_closed`` and its paired difference between PPO + estimator and PPO on the
+currents alone hold for that run's trained agents; a new seed draws a new data set, estimator,
+warm start and PPO run. This prints one row per run, then over the runs: the mean
+``gap_closed`` with its spread, how many runs reach 0.8, and the mean difference between the
+two agents with a 95 % Student-t interval over the runs (each run one draw), and pooled over
+all their held-out episodes (conditional on the trained agents).
+
+    python benchmarks/maintenance_agent_seeds.py runs/bench_agent_s0 runs/bench_agent_s1 ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from agents.evaluate import load_evaluation, mean_ci95, paired_difference  # noqa: E402
+
+AGENT, ABLATION, WARM_START = "ppo_estimator", "ppo_currents", "warm_start_estimator"
+GOAL = 0.8  # the gap_closed the issue asks for
+
+
+def _seed(run: Path) -> str:
+    """The training seed of a run (its agent's config), or '?'."""
+    config = run / "agents" / AGENT / "config.json"
+    if not config.is_file():
+        return "?"
+    return str(json.loads(config.read_text())["config"].get("seed", "?"))
+
+
+def _interval(values: np.ndarray) -> str:
+    mean, _, half = mean_ci95(values)
+    return (
+        f"{mean:+.1f} [{mean - half:+.1f}, {mean + half:+.1f}]"
+        if math.isfinite(half)
+        else f"{mean:+.1f}"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="--out folders of maintenance_agent.py")
+    args = parser.parse_args(argv)
+
+    gaps, differences, pooled = [], [], []
+    print(f"| seed | gap_closed | {AGENT} | {ABLATION} | {WARM_START} | estimator - currents |")
+    print("|---|---|---|---|---|---|")
+    for run in args.runs:
+        path = run / "evaluation" / "evaluation.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"runs: {run} holds no evaluation/evaluation.json")
+        result = load_evaluation(path)
+        policies = result["policies"]
+        missing = [name for name in (AGENT, ABLATION) if name not in policies]
+        if missing or result.get("gap_closed") is None:
+            raise ValueError(f"runs: {run} has no gap_closed or lacks {missing} (ablation off?)")
+        delta = paired_difference(result, AGENT, ABLATION)
+        a, b = (
+            {r["seed"]: r["episode_return"] for r in policies[n]["episodes_detail"]}
+            for n in (AGENT, ABLATION)
+        )
+        pooled.extend(a[s] - b[s] for s in sorted(set(a) & set(b)))
+        gaps.append(result["gap_closed"])
+        differences.append(delta["difference"])
+        warm = policies.get(WARM_START, {}).get("mean_return", math.nan)
+        print(
+            f"| {_seed(run)} | {result['gap_closed']:.3f} | {policies[AGENT]['mean_return']:.1f} | "
+            f"{policies[ABLATION]['mean_return']:.1f} | {warm:.1f} | {delta['difference']:+.1f} |"
+        )
+    g = np.array(gaps)
+    spread = f" ± {g.std(ddof=1):.3f}" if g.size > 1 else ""
+    print(f"\nruns: {g.size}; gap_closed >= {GOAL}: {int(np.sum(g >= GOAL))} of {g.size}")
+    print(f"{AGENT} - {ABLATION}, over runs: {_interval(np.array(differences))}")
+    print(
+        f"{AGENT} - {ABLATION}, pooled over {len(pooled)} episodes: {_interval(np.array(pooled))}"
+    )
+    print(f"mean gap_closed: {g.mean():.3f}{spread}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
