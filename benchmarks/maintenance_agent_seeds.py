@@ -64,11 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         if missing or result.get("gap_closed") is None:
             raise ValueError(f"runs: {run} has no gap_closed or lacks {missing} (ablation off?)")
         delta = paired_difference(result, AGENT, ABLATION)
-        a, b = (
-            {r["seed"]: r["episode_return"] for r in policies[n]["episodes_detail"]}
-            for n in (AGENT, ABLATION)
-        )
-        pooled.extend(a[s] - b[s] for s in sorted(set(a) & set(b)))
+        pooled.extend(delta["differences"])
         gaps.append(result["gap_closed"])
         differences.append(delta["difference"])
         warm = policies.get(WARM_START, {}).get("mean_return", math.nan)

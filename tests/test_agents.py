@@ -1115,7 +1115,7 @@ def test_paired_difference_pairs_episodes_by_seed():
         }
     }
     got = paired_difference(result, "a", "b")
-    assert got["episodes"] == 3
+    assert got["episodes"] == 3 and got["differences"] == [3.0, 3.0, 4.0]
     assert got["difference"] == pytest.approx(10.0 / 3.0)
     lo, hi = got["ci95"]
     assert lo < got["difference"] < hi and hi - lo < 5.0  # unpaired, the spread would swamp it
