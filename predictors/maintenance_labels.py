@@ -4,7 +4,9 @@ The study's estimator classifies motion states; the maintenance agent needs one 
 robot's *condition* from its currents. Its labels come from the environment's ground truth
 (``info``), which only the recorder reads:
 
-* ``obstructed``: an obstruction (reaction force or contact) is active this period;
+* ``obstructed_J1`` .. ``obstructed_J4``: an obstruction (reaction force or contact) is active
+  this period, on that joint (``info["obstruction"]["joint"]``): where the current rises tells
+  an obstruction from wear, and which joint to look at;
 * otherwise a band of the largest joint wear ``max(info["health"])``: ``healthy`` below
   :attr:`WearBands.worn`, ``worn`` up to :attr:`WearBands.critical`, ``critical`` above.
 
@@ -27,9 +29,15 @@ import numpy as np
 from predictors.datasets.container import CurrentDataset, json_safe, package_version
 from predictors.filters import STUDY_FILTER_N, anti_pulse_average, validate_filter_n
 from predictors.reference import ReferenceLevels, self_calibrate
+from scara_gym.faults.obstruction import JOINT_NAMES
 
-#: Label names of the maintenance estimator, in output order.
-MAINTENANCE_LABELS: tuple[str, ...] = ("healthy", "worn", "critical", "obstructed")
+#: The joints an obstruction label names, in label order.
+OBSTRUCTION_JOINTS: tuple[str, ...] = JOINT_NAMES
+#: Label names of the maintenance estimator, in output order: the wear bands, then an
+#: obstruction per joint.
+MAINTENANCE_LABELS: tuple[str, ...] = ("healthy", "worn", "critical") + tuple(
+    f"obstructed_{joint}" for joint in OBSTRUCTION_JOINTS
+)
 #: The environment the data set is recorded from.
 DEFAULT_ENV_ID = "ScaraCurrent-v0"
 #: The first reset seed of the recording; the agents keep their seeds apart from this block.
@@ -55,7 +63,13 @@ def maintenance_label(info: dict[str, Any], bands: WearBands = WearBands()) -> i
     """The label index (into :data:`MAINTENANCE_LABELS`) of one step's ``info``."""
     obstruction = info.get("obstruction") or {}
     if obstruction.get("active"):
-        return MAINTENANCE_LABELS.index("obstructed")
+        joint = obstruction.get("joint")
+        if joint not in OBSTRUCTION_JOINTS:
+            raise ValueError(
+                f"an active obstruction's info must name its joint, one of {OBSTRUCTION_JOINTS}, "
+                f"got {joint!r}"
+            )
+        return MAINTENANCE_LABELS.index(f"obstructed_{joint}")
     health = info.get("health")
     if health is None:
         raise ValueError("info must hold 'health' (per-joint wear) to label a step")
@@ -383,6 +397,7 @@ __all__ = [
     "MAINTENANCE_LABELS",
     "MAINTENANCE_SPACE_BOUNDS",
     "MAINTENANCE_START_POINT",
+    "OBSTRUCTION_JOINTS",
     "BehaviourConfig",
     "WearBands",
     "maintenance_label",

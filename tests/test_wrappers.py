@@ -82,7 +82,7 @@ def test_check_env_passes_on_the_wrapped_env(make_env, estimator_files):
     env = EstimatorObservation(
         make_env(), estimator_files["classifier"], estimator_files["regressor"]
     )
-    assert env.observation_space["state_probs"].shape == (4,)
+    assert env.observation_space["state_probs"].shape == (len(MAINTENANCE_LABELS),)
     assert env.observation_space["anomaly_score"].shape == (1,)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # "wrapped env" and 2-D currents notes
@@ -192,8 +192,8 @@ def test_wrapper_bad_input(make_env, tmp_path):
 # --------------------------------------------------------------------------------------
 # Labels and the data set of the maintenance problem
 # --------------------------------------------------------------------------------------
-def _info(wear, active=False):
-    return {"health": np.asarray(wear), "obstruction": {"active": active}}
+def _info(wear, active=False, joint="J2"):
+    return {"health": np.asarray(wear), "obstruction": {"active": active, "joint": joint}}
 
 
 def test_maintenance_labels():
@@ -201,7 +201,13 @@ def test_maintenance_labels():
     assert names[maintenance_label(_info([0.1, 0.2, 0, 0]))] == "healthy"
     assert names[maintenance_label(_info([0.1, 0.3, 0, 0]))] == "worn"
     assert names[maintenance_label(_info([0.75, 0.3, 0, 0]))] == "critical"
-    assert names[maintenance_label(_info([0.75, 0, 0, 0], active=True))] == "obstructed"
+    assert names[maintenance_label(_info([0.75, 0, 0, 0], active=True))] == "obstructed_J2"
+    assert names[maintenance_label(_info([0, 0, 0, 0], active=True, joint="J4"))] == (
+        "obstructed_J4"
+    )
+    assert names[maintenance_label(_info([0.75, 0, 0, 0], joint="J4"))] == "critical"
+    with pytest.raises(ValueError, match="name its joint"):
+        maintenance_label(_info([0, 0, 0, 0], active=True, joint="none"))
     assert names[maintenance_label(_info([0.5, 0, 0, 0]), WearBands(0.6, 0.8))] == "healthy"
     with pytest.raises(ValueError, match="0 < worn < critical < 1"):
         WearBands(0.8, 0.7)
