@@ -203,15 +203,21 @@ def run_specs(
     progress: bool = True,
     desc: str = "episodes",
 ) -> list[list[EpisodeStats]]:
-    """Every spec on every seed, in ``workers`` processes; per spec its episodes, seed order."""
+    """Every spec on every seed, in ``workers`` processes; per spec its episodes, seed order.
+
+    Specs that build the same policy (kind, value and file alike, under other names) play
+    once: the policies are deterministic, so their episodes would be the same."""
     from tqdm.auto import tqdm
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     seeds = [int(s) for s in seeds]
-    tasks = [(i, part) for i in range(len(specs)) for part in _chunks(seeds, chunk)]
+    first: dict[tuple[Any, ...], int] = {}
+    played = [first.setdefault((s.kind, s.value, s.path), i) for i, s in enumerate(specs)]
+    unique = sorted(set(played))
+    tasks = [(i, part) for i in unique for part in _chunks(seeds, chunk)]
     results: list[dict[int, dict]] = [{} for _ in specs]
-    bar = tqdm(total=len(specs) * len(seeds), unit="ep", desc=desc, disable=not progress)
+    bar = tqdm(total=len(unique) * len(seeds), unit="ep", desc=desc, disable=not progress)
     with bar:
         if workers == 1:
             _worker_init()
@@ -236,7 +242,7 @@ def run_specs(
                     for row in fut.result():
                         results[i][row["seed"]] = row
                     bar.update(len(part))
-    return [[EpisodeStats(**results[i][s]) for s in seeds] for i in range(len(specs))]
+    return [[EpisodeStats(**results[played[i]][s]) for s in seeds] for i in range(len(specs))]
 
 
 # --------------------------------------------------------------------------------------

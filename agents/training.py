@@ -405,6 +405,12 @@ class TrainOutcome:
         """The file to use: the best validated agent when there is one, else the final one."""
         return self.best if self.best is not None and self.best.is_file() else self.final
 
+    @property
+    def kept_warm_start(self) -> bool:
+        """Whether :attr:`agent` is the warm start: no RL checkpoint beat it in validation."""
+        kept = [entry for entry in self.validation if entry.get("best")]
+        return self.pretrained is not None and bool(kept) and kept[-1]["timesteps"] == 0
+
 
 def _teacher_runs(
     config: AgentConfig, files: dict[str, str], progress: bool

@@ -843,6 +843,8 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
     outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
     assert outcome.pretrained == tmp_path / "pretrained.zip"
     assert [h["timesteps"] for h in outcome.validation] == [0, 128]  # the warm start competes
+    assert outcome.validation[0]["best"]
+    assert outcome.kept_warm_start == (not outcome.validation[1]["best"])
     fitted = read_agent_meta(outcome.pretrained)["features"]["peak_sensitivity"]
     assert len(fitted) == 4 and min(fitted) >= 0.0  # calibrated on the teacher's runs (too
     # short here for a joint to be worn for 10 periods: test_peak_sensitivity_is_fitted...)
@@ -1128,6 +1130,29 @@ def test_same_seeds_give_the_same_episodes_in_workers():
     one = run_specs([spec], seeds, {"randomize": True}, 12, workers=1, progress=False)
     two = run_specs([spec], seeds, {"randomize": True}, 12, workers=2, chunk=1, progress=False)
     assert one == two
+
+
+def test_a_policy_named_twice_plays_once(monkeypatch):
+    """Specs that build the same policy under two names share one set of episodes."""
+    import agents.evaluate as evaluate_module
+
+    played = []
+    run_task = evaluate_module._run_task
+
+    def counting(spec, *args):
+        played.append(spec.name)
+        return run_task(spec, *args)
+
+    monkeypatch.setattr(evaluate_module, "_run_task", counting)
+    specs = [
+        PolicySpec("fixed_interval", "fixed_interval", 7),
+        PolicySpec("also_every_7", "fixed_interval", 7),
+        PolicySpec("every_5", "fixed_interval", 5),
+    ]
+    seeds = [5_000_000, 5_000_001]
+    got = run_specs(specs, seeds, {"randomize": True}, 12, workers=1, progress=False)
+    assert played == ["fixed_interval", "every_5"]
+    assert got[1] == got[0] and got[2] != got[0]
 
 
 def test_the_seed_summary_pools_the_runs(tmp_path, capsys):
