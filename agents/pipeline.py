@@ -256,6 +256,7 @@ def run_pipeline(
             max_steps=p.dataset_max_steps,
             progress=progress,
             env_kwargs=env_kwargs,
+            jitter=cfg.estimator_jitter,
         )
         console.print(ds.summary())
         return ds.save(out / "dataset" / "maintenance.npz"), ds

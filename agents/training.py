@@ -88,6 +88,9 @@ class AgentConfig:
     action probabilities through the bias of its action layer (whose weights start near 0): a
     prior that rarely stops the robot, so that training meets worn robots and failures from
     the start instead of first unlearning a maintenance every third period.
+    ``estimator_jitter``: the pipeline's maintenance estimator (:mod:`agents.pipeline`) reads
+    each channel's sample-to-sample jitter within the filter's blocks besides the averaged
+    currents (:func:`predictors.filters.block_jitter`); the agents read what it outputs.
     """
 
     algorithm: str = "ppo"
@@ -107,6 +110,7 @@ class AgentConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     initial_action_probs: tuple[float, ...] | None = None
+    estimator_jitter: bool = False
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -133,6 +137,8 @@ class AgentConfig:
         margin = self.selection_margin
         if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin <= 10:
             raise ValueError(f"selection_margin must be a number in [0, 10], got {margin!r}")
+        if not isinstance(self.estimator_jitter, bool):
+            raise ValueError(f"estimator_jitter must be true or false, got {self.estimator_jitter!r}")
         if not isinstance(self.env, dict):
             raise ValueError(f"env must be a table of ScaraCurrent-v0 arguments, got {self.env!r}")
         if not isinstance(self.features, FeatureConfig):

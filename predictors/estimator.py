@@ -235,11 +235,13 @@ def overlap_gap(groups: np.ndarray, keys: np.ndarray, window: int) -> int:
     return math.ceil((window - 1) / step)
 
 
-def _dataset_facts(ds: CurrentDataset) -> tuple[int | None, str | None, int | None]:
-    """Filter block length, sensor mode and self-calibration reference steps of a data set."""
+def _dataset_facts(ds: CurrentDataset) -> tuple[int | None, str | None, int | None, bool]:
+    """Filter block length, sensor mode, self-calibration reference steps and whether the
+    filter's jitter channels follow the averaged ones, of a data set."""
     meta = ds.meta or {}
     filt = meta.get("filter")
     n = filt.get("n") if isinstance(filt, dict) else meta.get("filter_n")
+    jitter = bool(filt.get("jitter", False)) if isinstance(filt, dict) else False
     env = meta.get("env_config") if isinstance(meta.get("env_config"), dict) else {}
     mode = env.get("sensor_mode", meta.get("sensor_mode"))
     calibration = meta.get("self_calibration")
@@ -248,6 +250,7 @@ def _dataset_facts(ds: CurrentDataset) -> tuple[int | None, str | None, int | No
         int(n) if isinstance(n, int | np.integer) else None,
         str(mode) if mode is not None else None,
         int(steps) if isinstance(steps, int | np.integer) else None,
+        jitter,
     )
 
 
@@ -262,7 +265,9 @@ class EstimatorSpec:
     a log used as recorded); ``window`` [samples] the training window; ``sample_rate_hz`` the
     rate of the filtered samples [Hz]. ``reference_steps``, when set, says the inputs are
     self-calibrated (:func:`predictors.reference.self_calibrate` with that many reference
-    periods): each channel over its level after the robot's last maintenance.
+    periods): each channel over its level after the robot's last maintenance. ``jitter`` says
+    each raw channel's :func:`predictors.filters.block_jitter` follows the averaged channels
+    (:func:`predictors.filters.estimator_inputs`); ``channel_names`` name them all.
     """
 
     model: ModelConfig
@@ -275,9 +280,17 @@ class EstimatorSpec:
     sensor_mode: str | None = None
     info: dict[str, Any] = field(default_factory=dict)
     reference_steps: int | None = None
+    jitter: bool = False
 
     def __post_init__(self) -> None:
         c = len(self.channel_names)
+        if not isinstance(self.jitter, bool):
+            raise ValueError(f"jitter must be a bool, got {self.jitter!r}")
+        if self.jitter and (self.filter_n is None or c % 2):
+            raise ValueError(
+                "jitter channels need a filter (filter_n) and follow the averaged channels one "
+                f"for one (an even channel count), got filter_n={self.filter_n}, {c} channels"
+            )
         if self.model.n_inputs != c or len(self.scaling.mean) != c:
             raise ValueError(
                 f"model inputs ({self.model.n_inputs}), scaling ({len(self.scaling.mean)}) and "
@@ -325,6 +338,7 @@ class EstimatorSpec:
             "sample_rate_hz": float(self.sample_rate_hz),
             "sensor_mode": self.sensor_mode,
             "reference_steps": self.reference_steps,
+            "jitter": self.jitter,
             "package_version": package_version(),
             "info": self.info,
         }
@@ -366,6 +380,7 @@ class EstimatorSpec:
                 info=dict(d.get("info") or {}),
                 reference_steps=(None if d.get("reference_steps") is None
                                  else int(d["reference_steps"])),
+                jitter=d.get("jitter", False),
             )
         except (KeyError, TypeError) as err:
             raise ValueError(f"estimator metadata is incomplete or malformed: {err!r}") from err
@@ -648,7 +663,7 @@ def fit_estimator(
         model_cfg, Xs, ys, train_cfg, groups=groups, gap=overlap_gap(groups, keys, X.shape[1]),
         callback=callback, progress=progress, desc=desc or f"{layer} {task}",
     )
-    filter_n, sensor_mode, reference_steps = _dataset_facts(first)
+    filter_n, sensor_mode, reference_steps, jitter = _dataset_facts(first)
     spec = EstimatorSpec(
         model=model_cfg,
         hyperparams=hyperparams,
@@ -659,6 +674,7 @@ def fit_estimator(
         filter_n=filter_n,
         sensor_mode=sensor_mode,
         reference_steps=reference_steps,
+        jitter=jitter,
         info={
             "seed": seed,
             "best_epoch": result.best_epoch,

@@ -4,6 +4,10 @@ Each block of ``n`` consecutive ADC samples loses its smallest and its largest v
 remaining ``n - 2`` are averaged: a one-sample electromagnetic-interference spike is removed
 entirely while white noise is averaged down. The study filters 240 Hz samples with N = 12 to
 an output rate of 20 Hz.
+
+The average also removes what changes from sample to sample within a block: the torque ripple
+of a worn bearing. :func:`block_jitter` keeps that as channels of its own, and
+:func:`estimator_inputs` puts the two side by side, as an estimator with ``jitter`` reads them.
 """
 
 from __future__ import annotations
@@ -56,3 +60,34 @@ def anti_pulse_average(x: np.ndarray, n: int) -> np.ndarray:
     out = base + (inner - base[:, None]).mean(axis=1)
     out = np.clip(out, base, inner[:, -1])
     return out.astype(out_dtype, copy=False)
+
+
+#: The suffix of a jitter channel's name (:func:`estimator_channel_names`).
+JITTER_SUFFIX = "_jitter"
+
+
+def block_jitter(x: np.ndarray, n: int) -> np.ndarray:
+    """The mean absolute sample-to-sample change of each channel in blocks of ``n`` along axis 0
+    (the blocks of :func:`anti_pulse_average`): ``x`` (T, C) gives (T // n, C), float64."""
+    n = validate_filter_n(n)
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[0] < n:
+        raise ValueError(f"x must have shape (samples >= n = {n}, channels), got {arr.shape}")
+    n_blocks = arr.shape[0] // n
+    blocks = arr[: n_blocks * n].reshape(n_blocks, n, arr.shape[1])
+    return np.abs(np.diff(blocks, axis=1)).mean(axis=1)
+
+
+def estimator_inputs(x: np.ndarray, n: int, jitter: bool = False) -> np.ndarray:
+    """Raw samples ``x`` (T, C) as an estimator reads them: the anti-pulse average, and with
+    ``jitter`` each channel's :func:`block_jitter` after the C averaged channels (T // n, 2C)."""
+    filtered = anti_pulse_average(x, n)
+    if not jitter:
+        return filtered
+    return np.concatenate([filtered, block_jitter(x, n).astype(filtered.dtype)], axis=1)
+
+
+def estimator_channel_names(channels: tuple[str, ...], jitter: bool = False) -> tuple[str, ...]:
+    """The names of :func:`estimator_inputs`' columns for raw ``channels``."""
+    names = tuple(channels)
+    return names + tuple(f"{c}{JITTER_SUFFIX}" for c in names) if jitter else names

@@ -27,7 +27,12 @@ from typing import Any
 import numpy as np
 
 from predictors.datasets.container import CurrentDataset, json_safe, package_version
-from predictors.filters import STUDY_FILTER_N, anti_pulse_average, validate_filter_n
+from predictors.filters import (
+    STUDY_FILTER_N,
+    estimator_channel_names,
+    estimator_inputs,
+    validate_filter_n,
+)
 from predictors.reference import ReferenceLevels, self_calibrate
 from scara_gym.faults.obstruction import JOINT_NAMES
 
@@ -120,11 +125,11 @@ def _check_int(name: str, value: object, minimum: int) -> int:
 
 
 def _period_inputs(
-    obs: dict[str, np.ndarray], filter_n: int, levels: ReferenceLevels | None
+    obs: dict[str, np.ndarray], filter_n: int, levels: ReferenceLevels | None, jitter: bool
 ) -> np.ndarray:
-    """One period's filtered samples, self-calibrated when ``levels`` is given (as
-    :class:`predictors.wrappers.EstimatorObservation` does)."""
-    x = anti_pulse_average(obs["currents"], filter_n)
+    """One period's filtered samples (and their jitter), self-calibrated when ``levels`` is
+    given (as :class:`predictors.wrappers.EstimatorObservation` does)."""
+    x = estimator_inputs(obs["currents"], filter_n, jitter)
     if levels is None:
         return x
     return self_calibrate(x, float(obs["speed"][0]), float(obs["maintenance"][0]), levels)
@@ -143,6 +148,7 @@ def record_maintenance_dataset(
     env_id: str = DEFAULT_ENV_ID,
     env_kwargs: dict[str, Any] | None = None,
     reference_steps: int | None = None,
+    jitter: bool = False,
     progress: bool = True,
 ) -> CurrentDataset:
     """Record ``n_episodes`` episodes (reset seeds ``first_seed``, ``first_seed + 1``, ...) of
@@ -157,6 +163,9 @@ def record_maintenance_dataset(
     (:func:`predictors.reference.self_calibrate`): each channel over its level in the first
     that many periods after the last maintenance, so that the estimator learns wear as a
     change of the robot's own level rather than a level that payload and friction also move.
+    ``jitter`` adds each channel's sample-to-sample change within the filter's blocks
+    (:func:`predictors.filters.block_jitter`, channels ``<name>_jitter``): the ripple a worn
+    bearing puts on the current, which the average removes.
     """
     n_episodes = _check_int("n_episodes", n_episodes, 2)
     first_seed = _check_int("first_seed", first_seed, 0)
@@ -173,6 +182,8 @@ def record_maintenance_dataset(
         raise ValueError(
             f"test_fraction={test_fraction} leaves no training episode of {n_episodes}"
         )
+    if not isinstance(jitter, bool):
+        raise ValueError(f"jitter must be a bool, got {jitter!r}")
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         raise ValueError(f"env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
 
@@ -193,7 +204,7 @@ def record_maintenance_dataset(
             f"(decision_period * adc_rate) so that no filter block spans two periods"
         )
     per_step = samples // filter_n
-    channels = tuple(str(c) for c in base.channel_names)
+    channels = estimator_channel_names(tuple(str(c) for c in base.channel_names), jitter)
     limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or 600
     rng = np.random.default_rng(np.random.SeedSequence([first_seed, n_episodes, 7]))
     xs, ys, ts, segs, splits, episodes_meta = [], [], [], [], [], []
@@ -212,7 +223,7 @@ def record_maintenance_dataset(
                 maintain_at = rng.uniform(*behaviour.maintain_wear)
                 obs, info = env.reset(seed=seed)
                 levels = ReferenceLevels(reference_steps) if reference_steps else None
-                _period_inputs(obs, filter_n, levels)  # the wrappers see it too
+                _period_inputs(obs, filter_n, levels, jitter)  # the wrappers see it too
                 slow = False
                 steps, ended = 0, "time_limit"
                 labels: list[int] = []
@@ -226,7 +237,7 @@ def record_maintenance_dataset(
                     else:
                         action = 1 if slow else 0
                     obs, _r, terminated, truncated, info = env.step(action)
-                    chunks.append(_period_inputs(obs, filter_n, levels))
+                    chunks.append(_period_inputs(obs, filter_n, levels, jitter))
                     labels.append(maintenance_label(info, bands))
                     steps += 1
                     bar.update(1)
@@ -272,7 +283,7 @@ def record_maintenance_dataset(
         "package_version": package_version(),
         "raw_sample_rate_hz": adc_rate,
         "sample_rate_hz": adc_rate / filter_n,
-        "filter": {"name": "anti_pulse_average", "n": filter_n},
+        "filter": {"name": "anti_pulse_average", "n": filter_n, "jitter": jitter},
         "self_calibration": (
             None if reference_steps is None else {"reference_steps": reference_steps}
         ),

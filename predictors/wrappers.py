@@ -31,7 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from predictors.estimator import Estimator, StreamState, load_estimator
-from predictors.filters import anti_pulse_average
+from predictors.filters import estimator_channel_names, estimator_inputs
 from predictors.reference import ReferenceLevels, self_calibrate
 
 #: How a classifier's per-sample probabilities become one per step.
@@ -60,10 +60,11 @@ def check_compatible(estimator: Estimator, facts: dict[str, Any], role: str) -> 
     """Raise ValueError naming both sides if ``estimator`` cannot run on an environment with
     ``facts`` (see :func:`env_sensor_facts`); returns the filter block length (1: none)."""
     spec = estimator.spec
-    if tuple(spec.channel_names) != facts["channel_names"]:
+    expected = estimator_channel_names(facts["channel_names"], spec.jitter)
+    if tuple(spec.channel_names) != expected:
         raise ValueError(
             f"{role} channels {list(spec.channel_names)} do not match the environment's "
-            f"channels {list(facts['channel_names'])}"
+            f"channels {list(expected)}"
         )
     if (
         spec.sensor_mode is not None
@@ -183,16 +184,23 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
         return super().reset(seed=seed, options=options)
 
     def _inputs(
-        self, observation: dict[str, np.ndarray], role: str, n: int, cache: dict[int, np.ndarray]
+        self,
+        observation: dict[str, np.ndarray],
+        role: str,
+        n: int,
+        cache: dict[tuple[int, bool], np.ndarray],
     ) -> np.ndarray:
-        """This step's filtered (and, if the estimator wants it, self-calibrated) samples."""
-        if n not in cache:
+        """This step's filtered samples (with their jitter, and self-calibrated, if the
+        estimator wants them)."""
+        est = self.classifier if role == "classifier" else self.regressor
+        key = (n, est.spec.jitter)
+        if key not in cache:
             currents = np.asarray(observation["currents"], dtype=np.float32)
-            cache[n] = currents if n == 1 else anti_pulse_average(currents, n)
+            cache[key] = currents if n == 1 else estimator_inputs(currents, n, key[1])
         if role not in self._levels:
-            return cache[n]
+            return cache[key]
         return self_calibrate(
-            cache[n],
+            cache[key],
             float(observation["speed"][0]),
             float(observation["maintenance"][0]),
             self._levels[role],
@@ -201,7 +209,7 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation with the estimators' outputs for this step's currents."""
         out = dict(observation)
-        cache: dict[int, np.ndarray] = {}
+        cache: dict[tuple[int, bool], np.ndarray] = {}
         if self.classifier is not None:
             x = self._inputs(observation, "classifier", self._cls_n, cache)
             probs, self._cls_state = self.classifier.step(x, self._cls_state)

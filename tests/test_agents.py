@@ -104,6 +104,8 @@ def test_configs_load_and_validate(tmp_path):
     assert ripple.env == drag.env and ripple.features.drag and ripple.features.ripple
     assert not drag.features.ripple and ripple.hyperparams == ppo.hyperparams
     assert ppo.selection_margin == 0.0 and ripple.selection_margin == 2.0
+    assert not ppo.estimator_jitter and not ripple.estimator_jitter
+    assert load_config("ppo_ripple", estimator_jitter=True).estimator_jitter
     dqn = load_config("dqn")
     assert dqn.algorithm == "dqn" and "exploration_fraction" in dqn.hyperparams
     assert load_config("ppo", algorithm="dqn").hyperparams == dqn.hyperparams
@@ -116,6 +118,8 @@ def test_configs_load_and_validate(tmp_path):
         load_config("ppo", seed=1000)
     with pytest.raises(ValueError, match=r"selection_margin must be a number in \[0, 10\]"):
         load_config("ppo", selection_margin=-1.0)
+    with pytest.raises(ValueError, match="estimator_jitter must be true or false"):
+        load_config("ppo", estimator_jitter="yes")
     bad = tmp_path / "bad.toml"
     bad.write_text('algorithm = "ppo"\n[ppo]\nnot_an_argument = 3\n')
     with pytest.raises(ValueError, match=r"unknown or reserved settings \['not_an_argument'\]"):

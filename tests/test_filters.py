@@ -8,7 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from predictors.filters import anti_pulse_average
+from predictors.filters import (
+    anti_pulse_average,
+    block_jitter,
+    estimator_channel_names,
+    estimator_inputs,
+)
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 ns = st.integers(min_value=3, max_value=14)
@@ -123,3 +128,23 @@ def test_non_numeric_and_scalar_raise():
         anti_pulse_average(np.float64(1.0), 3)
     with pytest.raises(ValueError, match="real numbers"):
         anti_pulse_average(np.array(["a"] * 12), 3)
+
+
+def test_block_jitter_is_the_mean_change_within_each_block():
+    x = np.array([[0.0, 5.0], [1.0, 5.0], [3.0, 5.0], [10.0, 0.0], [10.0, 1.0], [10.0, 3.0]])
+    np.testing.assert_allclose(block_jitter(x, 3), [[1.5, 0.0], [0.0, 1.5]])
+    ripple = np.sin(np.arange(240) * 2.1)[:, None]  # what the average smooths away
+    assert np.abs(anti_pulse_average(ripple, 12)).max() < 0.5 < block_jitter(ripple, 12).min()
+    with pytest.raises(ValueError, match="shape"):
+        block_jitter(np.zeros(24), 12)
+
+
+def test_estimator_inputs_put_the_jitter_after_the_averages():
+    x = np.random.default_rng(0).normal(size=(240, 3)).astype(np.float32)
+    plain, both = estimator_inputs(x, 12), estimator_inputs(x, 12, jitter=True)
+    np.testing.assert_array_equal(plain, anti_pulse_average(x, 12))
+    assert both.shape == (20, 6) and both.dtype == np.float32
+    np.testing.assert_array_equal(both[:, :3], plain)
+    np.testing.assert_allclose(both[:, 3:], block_jitter(x, 12), rtol=1e-6)
+    assert estimator_channel_names(("a", "b"), jitter=True) == ("a", "b", "a_jitter", "b_jitter")
+    assert estimator_channel_names(("a", "b")) == ("a", "b")

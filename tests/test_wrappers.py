@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import gymnasium as gym
@@ -18,7 +19,7 @@ from predictors.estimator import (
     load_estimator,
     save_estimator,
 )
-from predictors.filters import anti_pulse_average
+from predictors.filters import anti_pulse_average, estimator_inputs
 from predictors.maintenance_labels import (
     MAINTENANCE_LABELS,
     BehaviourConfig,
@@ -224,7 +225,7 @@ def test_record_maintenance_dataset(tmp_path):
     assert ds.label_names == MAINTENANCE_LABELS
     assert ds.channel_names == RMS_CHANNELS
     assert ds.sample_rate_hz == 20.0
-    assert ds.meta["filter"] == {"name": "anti_pulse_average", "n": 12}
+    assert ds.meta["filter"] == {"name": "anti_pulse_average", "n": 12, "jitter": False}
     assert ds.meta["env_config"]["sensor_mode"] == "rms"
     assert len(ds) == 3 * 15 * 20
     assert set(np.unique(ds.split)) == {0, 1}
@@ -242,6 +243,48 @@ def test_record_maintenance_dataset(tmp_path):
             record_maintenance_dataset(
                 **{"n_episodes": 3, "max_steps": 2, "progress": False, **kwargs}
             )
+
+
+def test_a_jitter_estimator_reads_the_jitter_channels_end_to_end(tmp_path):
+    """Recorded with jitter, the estimator's file says so, the wrapper feeds it the same
+    columns, and streaming still equals the whole episode at once."""
+    ds = record_maintenance_dataset(
+        3, max_steps=12, segment_steps=12, jitter=True, progress=False
+    )
+    assert ds.channel_names == RMS_CHANNELS + tuple(f"{c}_jitter" for c in RMS_CHANNELS)
+    assert ds.meta["filter"]["jitter"] is True and ds.x.shape[1] == 8
+    assert np.all(ds.x[:, 4:] >= 0.0) and np.any(ds.x[:, 4:] > 0.0)
+    space = maintenance_search_space(hidden_size=(8, 8), epochs=(1, 1), window=(10, 12))
+    result = tune_maintenance_estimator(
+        ds, tmp_path, n_trials=1, max_windows=200, space=space, progress=False
+    )
+    est = load_estimator(result.estimator_path)
+    assert est.spec.jitter and est.spec.channel_names == ds.channel_names
+    with pytest.raises(ValueError, match="jitter channels need a filter"):
+        dataclasses.replace(est.spec, filter_n=None)
+    env = gym.make("ScaraCurrent-v0")
+    try:
+        wrapped = EstimatorObservation(env, result.estimator_path)
+        obs, _ = wrapped.reset(seed=1_000_000)
+        raw = [obs["currents"]]
+        streamed = []
+        for _ in range(3):
+            obs, *_ = wrapped.step(0)
+            raw.append(obs["currents"])
+            streamed.append(obs["state_probs"])
+        x = np.concatenate([estimator_inputs(c, 12, jitter=True) for c in raw])  # reset's too
+        whole, _ = est.step(x, est.init_state())
+        np.testing.assert_allclose(
+            np.stack(streamed), whole.reshape(4, -1, whole.shape[1]).mean(axis=1)[1:], atol=1e-5
+        )
+    finally:
+        env.close()
+    plain_env = gym.make("ScaraCurrent-v0", sensor_mode="dq")
+    try:
+        with pytest.raises(ValueError, match="J1_rms_jitter.*J1_d_jitter"):
+            EstimatorObservation(plain_env, result.estimator_path)
+    finally:
+        plain_env.close()
 
 
 def test_tune_maintenance_estimator_runs_the_bo_pipeline(tmp_path):
