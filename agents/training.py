@@ -89,8 +89,9 @@ class AgentConfig:
     prior that rarely stops the robot, so that training meets worn robots and failures from
     the start instead of first unlearning a maintenance every third period.
     ``estimator_jitter``: the pipeline's maintenance estimator (:mod:`agents.pipeline`) reads
-    each channel's sample-to-sample jitter within the filter's blocks besides the averaged
-    currents (:func:`predictors.filters.block_jitter`); the agents read what it outputs.
+    the sample-to-sample jitter within the filter's blocks of the channels that carry the
+    torque besides the averaged currents (:func:`predictors.maintenance_labels.jitter_channels`);
+    the agents read what it outputs.
     """
 
     algorithm: str = "ppo"

@@ -30,6 +30,7 @@ import torch
 from predictors.datasets import CurrentDataset, make_windows, run_ids, window_ends
 from predictors.datasets.atomic import atomic_write
 from predictors.datasets.container import package_version
+from predictors.filters import JITTER_SUFFIX
 from predictors.models import (
     LAYER_TYPES,
     HiddenState,
@@ -235,13 +236,15 @@ def overlap_gap(groups: np.ndarray, keys: np.ndarray, window: int) -> int:
     return math.ceil((window - 1) / step)
 
 
-def _dataset_facts(ds: CurrentDataset) -> tuple[int | None, str | None, int | None, bool]:
-    """Filter block length, sensor mode, self-calibration reference steps and whether the
-    filter's jitter channels follow the averaged ones, of a data set."""
+def _dataset_facts(
+    ds: CurrentDataset,
+) -> tuple[int | None, str | None, int | None, tuple[str, ...]]:
+    """Filter block length, sensor mode, self-calibration reference steps and the channels
+    whose jitter follows the averaged ones, of a data set."""
     meta = ds.meta or {}
     filt = meta.get("filter")
     n = filt.get("n") if isinstance(filt, dict) else meta.get("filter_n")
-    jitter = bool(filt.get("jitter", False)) if isinstance(filt, dict) else False
+    jitter = tuple(str(c) for c in filt.get("jitter") or ()) if isinstance(filt, dict) else ()
     env = meta.get("env_config") if isinstance(meta.get("env_config"), dict) else {}
     mode = env.get("sensor_mode", meta.get("sensor_mode"))
     calibration = meta.get("self_calibration")
@@ -265,9 +268,10 @@ class EstimatorSpec:
     a log used as recorded); ``window`` [samples] the training window; ``sample_rate_hz`` the
     rate of the filtered samples [Hz]. ``reference_steps``, when set, says the inputs are
     self-calibrated (:func:`predictors.reference.self_calibrate` with that many reference
-    periods): each channel over its level after the robot's last maintenance. ``jitter`` says
-    each raw channel's :func:`predictors.filters.block_jitter` follows the averaged channels
-    (:func:`predictors.filters.estimator_inputs`); ``channel_names`` name them all.
+    periods): each channel over its level after the robot's last maintenance. ``jitter`` names
+    the raw channels whose :func:`predictors.filters.block_jitter` follows the averaged
+    channels (:func:`predictors.filters.estimator_inputs`), as ``<name>_jitter`` at the end of
+    ``channel_names``.
     """
 
     model: ModelConfig
@@ -280,17 +284,23 @@ class EstimatorSpec:
     sensor_mode: str | None = None
     info: dict[str, Any] = field(default_factory=dict)
     reference_steps: int | None = None
-    jitter: bool = False
+    jitter: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         c = len(self.channel_names)
-        if not isinstance(self.jitter, bool):
-            raise ValueError(f"jitter must be a bool, got {self.jitter!r}")
-        if self.jitter and (self.filter_n is None or c % 2):
-            raise ValueError(
-                "jitter channels need a filter (filter_n) and follow the averaged channels one "
-                f"for one (an even channel count), got filter_n={self.filter_n}, {c} channels"
-            )
+        object.__setattr__(self, "jitter", tuple(str(j) for j in self.jitter))
+        if self.jitter:
+            base = self.channel_names[: c - len(self.jitter)]
+            named = tuple(f"{j}{JITTER_SUFFIX}" for j in self.jitter)
+            if self.filter_n is None or not set(self.jitter) <= set(base) or (
+                self.channel_names[len(base):] != named
+            ):
+                raise ValueError(
+                    "jitter channels need a filter (filter_n) and must be raw channels whose "
+                    f"'<name>{JITTER_SUFFIX}' columns end channel_names; got jitter="
+                    f"{list(self.jitter)}, filter_n={self.filter_n}, channels "
+                    f"{list(self.channel_names)}"
+                )
         if self.model.n_inputs != c or len(self.scaling.mean) != c:
             raise ValueError(
                 f"model inputs ({self.model.n_inputs}), scaling ({len(self.scaling.mean)}) and "
@@ -338,7 +348,7 @@ class EstimatorSpec:
             "sample_rate_hz": float(self.sample_rate_hz),
             "sensor_mode": self.sensor_mode,
             "reference_steps": self.reference_steps,
-            "jitter": self.jitter,
+            "jitter": list(self.jitter),
             "package_version": package_version(),
             "info": self.info,
         }
@@ -380,7 +390,7 @@ class EstimatorSpec:
                 info=dict(d.get("info") or {}),
                 reference_steps=(None if d.get("reference_steps") is None
                                  else int(d["reference_steps"])),
-                jitter=d.get("jitter", False),
+                jitter=tuple(d.get("jitter") or ()),
             )
         except (KeyError, TypeError) as err:
             raise ValueError(f"estimator metadata is incomplete or malformed: {err!r}") from err

@@ -78,16 +78,19 @@ def block_jitter(x: np.ndarray, n: int) -> np.ndarray:
     return np.abs(np.diff(blocks, axis=1)).mean(axis=1)
 
 
-def estimator_inputs(x: np.ndarray, n: int, jitter: bool = False) -> np.ndarray:
-    """Raw samples ``x`` (T, C) as an estimator reads them: the anti-pulse average, and with
-    ``jitter`` each channel's :func:`block_jitter` after the C averaged channels (T // n, 2C)."""
+def estimator_inputs(x: np.ndarray, n: int, jitter: tuple[int, ...] = ()) -> np.ndarray:
+    """Raw samples ``x`` (T, C) as an estimator reads them: the anti-pulse average, then the
+    :func:`block_jitter` of the channels at the indices ``jitter`` (T // n, C + len(jitter))."""
     filtered = anti_pulse_average(x, n)
     if not jitter:
         return filtered
-    return np.concatenate([filtered, block_jitter(x, n).astype(filtered.dtype)], axis=1)
+    spread = block_jitter(np.asarray(x)[:, list(jitter)], n)
+    return np.concatenate([filtered, spread.astype(filtered.dtype)], axis=1)
 
 
-def estimator_channel_names(channels: tuple[str, ...], jitter: bool = False) -> tuple[str, ...]:
+def estimator_channel_names(
+    channels: tuple[str, ...], jitter: tuple[int, ...] = ()
+) -> tuple[str, ...]:
     """The names of :func:`estimator_inputs`' columns for raw ``channels``."""
     names = tuple(channels)
-    return names + tuple(f"{c}{JITTER_SUFFIX}" for c in names) if jitter else names
+    return names + tuple(f"{names[i]}{JITTER_SUFFIX}" for i in jitter)

@@ -124,8 +124,19 @@ def _check_int(name: str, value: object, minimum: int) -> int:
     return int(value)
 
 
+def jitter_channels(channel_names: tuple[str, ...], sensor_mode: str) -> tuple[int, ...]:
+    """The channels whose jitter a bearing's torque ripple drives: in the ``"dq"`` mode the
+    q currents (the d current carries no torque and is held at 0), else every channel."""
+    if sensor_mode == "dq":
+        return tuple(i for i, c in enumerate(channel_names) if c.endswith("_q"))
+    return tuple(range(len(channel_names)))
+
+
 def _period_inputs(
-    obs: dict[str, np.ndarray], filter_n: int, levels: ReferenceLevels | None, jitter: bool
+    obs: dict[str, np.ndarray],
+    filter_n: int,
+    levels: ReferenceLevels | None,
+    jitter: tuple[int, ...],
 ) -> np.ndarray:
     """One period's filtered samples (and their jitter), self-calibrated when ``levels`` is
     given (as :class:`predictors.wrappers.EstimatorObservation` does)."""
@@ -163,9 +174,10 @@ def record_maintenance_dataset(
     (:func:`predictors.reference.self_calibrate`): each channel over its level in the first
     that many periods after the last maintenance, so that the estimator learns wear as a
     change of the robot's own level rather than a level that payload and friction also move.
-    ``jitter`` adds each channel's sample-to-sample change within the filter's blocks
-    (:func:`predictors.filters.block_jitter`, channels ``<name>_jitter``): the ripple a worn
-    bearing puts on the current, which the average removes.
+    ``jitter`` adds the sample-to-sample change within the filter's blocks of the channels
+    :func:`jitter_channels` picks (:func:`predictors.filters.block_jitter`, channels
+    ``<name>_jitter``): the ripple a worn bearing puts on the current, which the average
+    removes.
     """
     n_episodes = _check_int("n_episodes", n_episodes, 2)
     first_seed = _check_int("first_seed", first_seed, 0)
@@ -204,7 +216,9 @@ def record_maintenance_dataset(
             f"(decision_period * adc_rate) so that no filter block spans two periods"
         )
     per_step = samples // filter_n
-    channels = estimator_channel_names(tuple(str(c) for c in base.channel_names), jitter)
+    raw_channels = tuple(str(c) for c in base.channel_names)
+    spread = jitter_channels(raw_channels, str(base.sensor_mode)) if jitter else ()
+    channels = estimator_channel_names(raw_channels, spread)
     limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or 600
     rng = np.random.default_rng(np.random.SeedSequence([first_seed, n_episodes, 7]))
     xs, ys, ts, segs, splits, episodes_meta = [], [], [], [], [], []
@@ -223,7 +237,7 @@ def record_maintenance_dataset(
                 maintain_at = rng.uniform(*behaviour.maintain_wear)
                 obs, info = env.reset(seed=seed)
                 levels = ReferenceLevels(reference_steps) if reference_steps else None
-                _period_inputs(obs, filter_n, levels, jitter)  # the wrappers see it too
+                _period_inputs(obs, filter_n, levels, spread)  # the wrappers see it too
                 slow = False
                 steps, ended = 0, "time_limit"
                 labels: list[int] = []
@@ -237,7 +251,7 @@ def record_maintenance_dataset(
                     else:
                         action = 1 if slow else 0
                     obs, _r, terminated, truncated, info = env.step(action)
-                    chunks.append(_period_inputs(obs, filter_n, levels, jitter))
+                    chunks.append(_period_inputs(obs, filter_n, levels, spread))
                     labels.append(maintenance_label(info, bands))
                     steps += 1
                     bar.update(1)
@@ -283,7 +297,11 @@ def record_maintenance_dataset(
         "package_version": package_version(),
         "raw_sample_rate_hz": adc_rate,
         "sample_rate_hz": adc_rate / filter_n,
-        "filter": {"name": "anti_pulse_average", "n": filter_n, "jitter": jitter},
+        "filter": {
+            "name": "anti_pulse_average",
+            "n": filter_n,
+            "jitter": [raw_channels[i] for i in spread],
+        },
         "self_calibration": (
             None if reference_steps is None else {"reference_steps": reference_steps}
         ),
@@ -411,6 +429,7 @@ __all__ = [
     "OBSTRUCTION_JOINTS",
     "BehaviourConfig",
     "WearBands",
+    "jitter_channels",
     "maintenance_label",
     "maintenance_search_space",
     "record_maintenance_dataset",

@@ -10,9 +10,12 @@ anti-pulse filter and scaling each was trained with, and adds to the observation
   samples and channels of ``(x[t] - x_hat[t]) / std`` (std: the estimator's per-channel
   scaling), so 1 means "as far off as the training data vary".
 
-An estimator trained on self-calibrated currents (``spec.reference_steps`` set) gets them here
-the same way as in its data set: :func:`predictors.reference.self_calibrate`, with the
-reference kept from the observation's ``"speed"`` and ``"maintenance"`` entries.
+An estimator whose file says ``jitter`` reads each channel's sample-to-sample change within the
+filter's blocks after the averaged channels (:func:`predictors.filters.estimator_inputs`), as
+its data set was recorded. An estimator trained on self-calibrated currents
+(``spec.reference_steps`` set) gets them here the same way as in its data set:
+:func:`predictors.reference.self_calibrate`, with the reference kept from the observation's
+``"speed"`` and ``"maintenance"`` entries.
 
 Causal models (RNN, LSTM read at the last step) stream: the hidden state is carried from step
 to step (reset on ``reset()``), so each step costs only its own samples and streaming equals
@@ -60,7 +63,7 @@ def check_compatible(estimator: Estimator, facts: dict[str, Any], role: str) -> 
     """Raise ValueError naming both sides if ``estimator`` cannot run on an environment with
     ``facts`` (see :func:`env_sensor_facts`); returns the filter block length (1: none)."""
     spec = estimator.spec
-    expected = estimator_channel_names(facts["channel_names"], spec.jitter)
+    expected = estimator_channel_names(facts["channel_names"], jitter_indices(spec, facts))
     if tuple(spec.channel_names) != expected:
         raise ValueError(
             f"{role} channels {list(spec.channel_names)} do not match the environment's "
@@ -88,6 +91,19 @@ def check_compatible(estimator: Estimator, facts: dict[str, Any], role: str) -> 
             f"{facts['samples_per_step']} samples per step"
         )
     return n
+
+
+def jitter_indices(spec: Any, facts: dict[str, Any]) -> tuple[int, ...]:
+    """The indices of ``spec.jitter``'s channels among the environment's (``facts``), for
+    :func:`predictors.filters.estimator_inputs`; ValueError naming both if one is missing."""
+    channels = facts["channel_names"]
+    missing = [c for c in spec.jitter if c not in channels]
+    if missing:
+        raise ValueError(
+            f"the estimator reads the jitter of channels {missing}, which the environment's "
+            f"channels {list(channels)} lack"
+        )
+    return tuple(channels.index(c) for c in spec.jitter)
 
 
 def _load(source: Estimator | str | os.PathLike | None, task: str) -> Estimator | None:
@@ -156,6 +172,11 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
             std = np.asarray(self.regressor.spec.scaling.std, dtype=np.float32)
             self._inv_std = (1.0 / std).astype(np.float32)
         self.observation_space = spaces.Dict(entries)
+        self._jitter = {
+            role: jitter_indices(est.spec, self.facts)
+            for role, est in (("classifier", self.classifier), ("regressor", self.regressor))
+            if est is not None
+        }
         self.reset_state()
 
     @property
@@ -188,12 +209,11 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
         observation: dict[str, np.ndarray],
         role: str,
         n: int,
-        cache: dict[tuple[int, bool], np.ndarray],
+        cache: dict[tuple[int, tuple[int, ...]], np.ndarray],
     ) -> np.ndarray:
         """This step's filtered samples (with their jitter, and self-calibrated, if the
         estimator wants them)."""
-        est = self.classifier if role == "classifier" else self.regressor
-        key = (n, est.spec.jitter)
+        key = (n, self._jitter[role])
         if key not in cache:
             currents = np.asarray(observation["currents"], dtype=np.float32)
             cache[key] = currents if n == 1 else estimator_inputs(currents, n, key[1])
@@ -209,7 +229,7 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation with the estimators' outputs for this step's currents."""
         out = dict(observation)
-        cache: dict[tuple[int, bool], np.ndarray] = {}
+        cache: dict[tuple[int, tuple[int, ...]], np.ndarray] = {}
         if self.classifier is not None:
             x = self._inputs(observation, "classifier", self._cls_n, cache)
             probs, self._cls_state = self.classifier.step(x, self._cls_state)
@@ -236,4 +256,10 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
         return float(np.sqrt(np.mean(z * z)))
 
 
-__all__ = ["REDUCTIONS", "EstimatorObservation", "check_compatible", "env_sensor_facts"]
+__all__ = [
+    "REDUCTIONS",
+    "EstimatorObservation",
+    "check_compatible",
+    "env_sensor_facts",
+    "jitter_indices",
+]

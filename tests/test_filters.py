@@ -141,10 +141,10 @@ def test_block_jitter_is_the_mean_change_within_each_block():
 
 def test_estimator_inputs_put_the_jitter_after_the_averages():
     x = np.random.default_rng(0).normal(size=(240, 3)).astype(np.float32)
-    plain, both = estimator_inputs(x, 12), estimator_inputs(x, 12, jitter=True)
+    plain, both = estimator_inputs(x, 12), estimator_inputs(x, 12, jitter=(0, 2))
     np.testing.assert_array_equal(plain, anti_pulse_average(x, 12))
-    assert both.shape == (20, 6) and both.dtype == np.float32
+    assert both.shape == (20, 5) and both.dtype == np.float32
     np.testing.assert_array_equal(both[:, :3], plain)
-    np.testing.assert_allclose(both[:, 3:], block_jitter(x, 12), rtol=1e-6)
-    assert estimator_channel_names(("a", "b"), jitter=True) == ("a", "b", "a_jitter", "b_jitter")
+    np.testing.assert_allclose(both[:, 3:], block_jitter(x[:, [0, 2]], 12), rtol=1e-6)
+    assert estimator_channel_names(("a", "b", "c"), (0, 2)) == ("a", "b", "c", "a_jitter", "c_jitter")
     assert estimator_channel_names(("a", "b")) == ("a", "b")

@@ -24,6 +24,7 @@ from predictors.maintenance_labels import (
     MAINTENANCE_LABELS,
     BehaviourConfig,
     WearBands,
+    jitter_channels,
     maintenance_label,
     maintenance_search_space,
     record_maintenance_dataset,
@@ -225,7 +226,7 @@ def test_record_maintenance_dataset(tmp_path):
     assert ds.label_names == MAINTENANCE_LABELS
     assert ds.channel_names == RMS_CHANNELS
     assert ds.sample_rate_hz == 20.0
-    assert ds.meta["filter"] == {"name": "anti_pulse_average", "n": 12, "jitter": False}
+    assert ds.meta["filter"] == {"name": "anti_pulse_average", "n": 12, "jitter": []}
     assert ds.meta["env_config"]["sensor_mode"] == "rms"
     assert len(ds) == 3 * 15 * 20
     assert set(np.unique(ds.split)) == {0, 1}
@@ -246,23 +247,28 @@ def test_record_maintenance_dataset(tmp_path):
 
 
 def test_a_jitter_estimator_reads_the_jitter_channels_end_to_end(tmp_path):
-    """Recorded with jitter, the estimator's file says so, the wrapper feeds it the same
-    columns, and streaming still equals the whole episode at once."""
+    """Recorded with jitter (of the q currents in the dq mode), the estimator's file names
+    those channels, the wrapper feeds it the same columns, and streaming still equals the
+    whole episode at once."""
+    assert jitter_channels(("J1_d", "J1_q", "J2_d", "J2_q"), "dq") == (1, 3)
+    assert jitter_channels(RMS_CHANNELS, "rms") == (0, 1, 2, 3)
+    dq = {"sensor_mode": "dq"}
     ds = record_maintenance_dataset(
-        3, max_steps=12, segment_steps=12, jitter=True, progress=False
+        3, max_steps=12, segment_steps=12, jitter=True, env_kwargs=dq, progress=False
     )
-    assert ds.channel_names == RMS_CHANNELS + tuple(f"{c}_jitter" for c in RMS_CHANNELS)
-    assert ds.meta["filter"]["jitter"] is True and ds.x.shape[1] == 8
-    assert np.all(ds.x[:, 4:] >= 0.0) and np.any(ds.x[:, 4:] > 0.0)
+    q = tuple(f"J{j}_q" for j in range(1, 5))
+    assert ds.channel_names[8:] == tuple(f"{c}_jitter" for c in q) and ds.x.shape[1] == 12
+    assert ds.meta["filter"]["jitter"] == list(q)
+    assert np.all(ds.x[:, 8:] >= 0.0) and np.any(ds.x[:, 8:] > 0.0)
     space = maintenance_search_space(hidden_size=(8, 8), epochs=(1, 1), window=(10, 12))
     result = tune_maintenance_estimator(
         ds, tmp_path, n_trials=1, max_windows=200, space=space, progress=False
     )
     est = load_estimator(result.estimator_path)
-    assert est.spec.jitter and est.spec.channel_names == ds.channel_names
+    assert est.spec.jitter == q and est.spec.channel_names == ds.channel_names
     with pytest.raises(ValueError, match="jitter channels need a filter"):
         dataclasses.replace(est.spec, filter_n=None)
-    env = gym.make("ScaraCurrent-v0")
+    env = gym.make("ScaraCurrent-v0", **dq)
     try:
         wrapped = EstimatorObservation(env, result.estimator_path)
         obs, _ = wrapped.reset(seed=1_000_000)
@@ -272,19 +278,19 @@ def test_a_jitter_estimator_reads_the_jitter_channels_end_to_end(tmp_path):
             obs, *_ = wrapped.step(0)
             raw.append(obs["currents"])
             streamed.append(obs["state_probs"])
-        x = np.concatenate([estimator_inputs(c, 12, jitter=True) for c in raw])  # reset's too
+        x = np.concatenate([estimator_inputs(c, 12, (1, 3, 5, 7)) for c in raw])  # reset's too
         whole, _ = est.step(x, est.init_state())
         np.testing.assert_allclose(
             np.stack(streamed), whole.reshape(4, -1, whole.shape[1]).mean(axis=1)[1:], atol=1e-5
         )
     finally:
         env.close()
-    plain_env = gym.make("ScaraCurrent-v0", sensor_mode="dq")
+    rms_env = gym.make("ScaraCurrent-v0")
     try:
-        with pytest.raises(ValueError, match="J1_rms_jitter.*J1_d_jitter"):
-            EstimatorObservation(plain_env, result.estimator_path)
+        with pytest.raises(ValueError, match=r"jitter of channels \['J1_q'"):
+            EstimatorObservation(rms_env, result.estimator_path)
     finally:
-        plain_env.close()
+        rms_env.close()
 
 
 def test_tune_maintenance_estimator_runs_the_bo_pipeline(tmp_path):
