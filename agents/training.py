@@ -5,8 +5,8 @@ The policy is SB3's ``MultiInputPolicy`` on the Dict of :class:`agents.features.
 parallel (``SubprocVecEnv`` when there is more than one CPU and more than one environment),
 episodes come from their own seed block (:mod:`agents.seeds`), the reward is scaled by
 ``reward_scale`` for the learner only (returns are reported unscaled). Callbacks validate the
-agent on validation seeds (keeping the best as ``best.zip``) and write checkpoints; every file
-is written atomically. Hyper-parameters live in TOML files (``agents/configs/``).
+agent on validation seeds (in as many processes as the training environments; the best is
+kept as ``best.zip``) and write checkpoints; every file is written atomically. Hyper-parameters live in TOML files (``agents/configs/``).
 """
 
 from __future__ import annotations
@@ -312,9 +312,11 @@ def _callbacks(
     save: Callable[[Any, Path], Path],
     policy_for: Callable[[Any, gym.Env], AgentPolicy],
     history: list[dict[str, Any]],
+    label: str,
 ) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from agents.evaluate import PolicySpec, run_specs
     from agents.evaluation import evaluate
 
     class Checkpoints(BaseCallback):
@@ -337,7 +339,8 @@ def _callbacks(
             super().__init__()
             self.next_at = config.eval_freq
             self.best: np.ndarray | None = None  # best.zip's validation returns, by seed
-            self.env = make_env(config)
+            self.workers = validation_workers(config)
+            self.env = make_env(config) if self.workers == 1 else None
             self.seeds = seed_blocks.seeds(seed_blocks.VALIDATION, config.eval_episodes)
 
         def _on_training_start(self) -> None:
@@ -350,9 +353,26 @@ def _callbacks(
                 self.validate()
             return True
 
+        def play(self) -> tuple[list[Any], Path | None]:
+            """The agent's validation episodes, and the file they played (None in-process)."""
+            if self.env is not None:
+                return evaluate(self.env, policy_for(self.model, self.env), self.seeds), None
+            candidate = save(self.model, out / "validation_candidate.zip")
+            spec = PolicySpec(label, "agent", path=str(candidate))
+            chunk = math.ceil(len(self.seeds) / self.workers)
+            stats = run_specs(
+                [spec],
+                self.seeds,
+                config.env,
+                config.max_episode_steps,
+                workers=self.workers,
+                chunk=chunk,
+                progress=False,
+            )[0]
+            return stats, candidate
+
         def validate(self) -> float:
-            policy = policy_for(self.model, self.env)
-            stats = evaluate(self.env, policy, self.seeds)
+            stats, candidate = self.play()
             returns = np.array([s.episode_return for s in stats])
             mean = float(np.mean(returns))
             self.logger.record("validation/mean_return", mean)
@@ -360,7 +380,12 @@ def _callbacks(
             kept = self.best is None or beats(returns, self.best, config.selection_margin)
             if kept:
                 self.best = returns
-                save(self.model, out / "best.zip")
+                if candidate is None:
+                    save(self.model, out / "best.zip")
+                else:
+                    os.replace(candidate, out / "best.zip")
+            elif candidate is not None:
+                candidate.unlink()
             history.append(
                 {
                     "timesteps": int(self.num_timesteps),
@@ -376,9 +401,18 @@ def _callbacks(
         def _on_training_end(self) -> None:
             if config.eval_freq and (not history or history[-1]["timesteps"] != self.num_timesteps):
                 self.validate()  # the final agent competes for best.zip too
-            self.env.close()
+            if self.env is not None:
+                self.env.close()
 
     return [Checkpoints(), Validation()]
+
+
+def validation_workers(config: AgentConfig) -> int:
+    """Processes that play the validation episodes: as many as the training's environments
+    (at most one per episode) when those run in subprocesses, else one (in-process)."""
+    if resolve_vec_env(config) != "subproc":
+        return 1
+    return max(1, min(config.n_envs, config.eval_episodes))
 
 
 def beats(returns: np.ndarray, incumbent: np.ndarray, margin: float) -> bool:
@@ -581,7 +615,7 @@ def train_agent(
             pretrained = _warm_start(model, config, teacher, out, save)
         # SB3 seeded the environments with config.seed + i; move them to their own block.
         vec.seed(seed_blocks.training_seed(config.seed))
-        callbacks = _callbacks(config, out, save, policy_for, history)
+        callbacks = _callbacks(config, out, save, policy_for, history, label)
         model.learn(
             config.total_timesteps, callback=callbacks, progress_bar=progress, tb_log_name=label
         )
@@ -611,4 +645,5 @@ __all__ = [
     "make_vec_env",
     "resolve_vec_env",
     "train_agent",
+    "validation_workers",
 ]

@@ -27,9 +27,11 @@ from agents.evaluate import (
     paired_difference,
     run_specs,
 )
+from agents.evaluation import evaluate
 from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
 from agents.pretrain import PretrainConfig
-from agents.training import AgentConfig, beats, load_config, train_agent
+from agents.training import AgentConfig, beats, load_config, train_agent, validation_workers
+from agents.training import make_env as make_config_env
 from agents.wear_readout import WearReadout
 from scara_gym.envs.maintenance import ACTION_MAINTAIN
 
@@ -815,6 +817,24 @@ def test_training_writes_its_files(trained):
         "classifier": "estimator_classifier.safetensors"
     }
     assert meta["timesteps"] == 256
+
+
+def test_subprocess_validation_plays_what_the_saved_agent_plays(tmp_path):
+    """With environments in subprocesses the validation episodes play in worker processes,
+    from the saved agent: their returns are the file's in-process ones, and only complete
+    agent files are left behind."""
+    cfg = tiny_config(
+        n_envs=2, vec_env="subproc", eval_freq=256, eval_episodes=2, total_timesteps=256
+    )
+    assert validation_workers(cfg) == 2 and validation_workers(tiny_config()) == 1
+    outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
+    history = outcome.validation
+    assert [h["timesteps"] for h in history] == [256] and history[0]["best"]
+    assert sorted(p.name for p in tmp_path.glob("*.zip")) == ["agent.zip", "best.zip"]
+    env = make_config_env(cfg)
+    seeds = json.loads((tmp_path / "validation.json").read_text())["seeds"]
+    stats = evaluate(env, load_policy(outcome.best, env), seeds)
+    assert [s.episode_return for s in stats] == history[0]["returns"]
 
 
 def test_a_checkpoint_replaces_the_best_only_by_a_clear_margin():
