@@ -6,7 +6,8 @@ parallel (``SubprocVecEnv`` when there is more than one CPU and more than one en
 episodes come from their own seed block (:mod:`agents.seeds`), the reward is scaled by
 ``reward_scale`` for the learner only (returns are reported unscaled). Callbacks validate the
 agent on validation seeds (in as many processes as the training environments; the best is
-kept as ``best.zip``) and write checkpoints; every file is written atomically. Hyper-parameters live in TOML files (``agents/configs/``).
+kept as ``best.zip``) and write checkpoints; every file is written atomically.
+Hyper-parameters live in TOML files (``agents/configs/``).
 """
 
 from __future__ import annotations
