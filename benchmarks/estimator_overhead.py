@@ -11,8 +11,9 @@
 
     python benchmarks/estimator_overhead.py [--classifier FILE] [--steps 300]
 
-Without ``--classifier`` an untrained LSTM of hidden size 32 and window 40 stands in (the cost
-does not depend on the weights).
+Without ``--classifier`` an untrained LSTM of hidden size 32 and window 40 on the RMS channels
+stands in (the cost does not depend on the weights); the regressor is always a stand-in, on the
+classifier's inputs (channels, jitter, sensor mode), and the environment has its sensor mode.
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def _stand_in(task: str, hidden: int, window: int, seed: int):
+def _stand_in(task: str, hidden: int, window: int, seed: int, like=None):
+    """An untrained LSTM; with ``like`` (an estimator's spec) on its channels, filter, sensor
+    mode, jitter and self-calibration, else on the four RMS channels."""
     import torch
 
     from predictors.estimator import Estimator, EstimatorSpec, HyperParams, Scaling
@@ -33,18 +36,21 @@ def _stand_in(task: str, hidden: int, window: int, seed: int):
     from predictors.models import ModelConfig, build_model
 
     torch.manual_seed(seed)
-    channels = ("J1_rms", "J2_rms", "J3_rms", "J4_rms")
-    k = len(MAINTENANCE_LABELS) if task == "classification" else 4
-    cfg = ModelConfig(layer="lstm", task=task, n_inputs=4, n_outputs=k, hidden_size=hidden)
+    channels = tuple(like.channel_names) if like else ("J1_rms", "J2_rms", "J3_rms", "J4_rms")
+    c = len(channels)
+    k = len(MAINTENANCE_LABELS) if task == "classification" else c
+    cfg = ModelConfig(layer="lstm", task=task, n_inputs=c, n_outputs=k, hidden_size=hidden)
     spec = EstimatorSpec(
         model=cfg,
         hyperparams=HyperParams(hidden_size=hidden, window=window),
-        scaling=Scaling((0.5,) * 4, (0.4,) * 4),
+        scaling=Scaling((0.5,) * c, (0.4,) * c),
         channel_names=channels,
         label_names=MAINTENANCE_LABELS if task == "classification" else (),
-        sample_rate_hz=20.0,
-        filter_n=12,
-        sensor_mode="rms",
+        sample_rate_hz=like.sample_rate_hz if like else 20.0,
+        filter_n=like.filter_n if like else 12,
+        sensor_mode=like.sensor_mode if like else "rms",
+        reference_steps=like.reference_steps if like else None,
+        jitter=like.jitter if like else (),
     )
     return Estimator(build_model(cfg), spec)
 
@@ -62,8 +68,8 @@ def main() -> int:
 
     import scara_gym  # noqa: F401
     from predictors.estimator import load_estimator
-    from predictors.filters import anti_pulse_average
-    from predictors.wrappers import EstimatorObservation
+    from predictors.filters import estimator_inputs
+    from predictors.wrappers import EstimatorObservation, env_sensor_facts, jitter_indices
 
     torch.set_num_threads(1)
     classifier = (
@@ -71,11 +77,13 @@ def main() -> int:
         if args.classifier
         else _stand_in("classification", 32, 40, 0)
     )
-    regressor = _stand_in("regression", classifier.spec.model.hidden_size, classifier.window, 1)
-    bare = gym.make("ScaraCurrent-v0", randomize=True)
-    wrapped = EstimatorObservation(
-        gym.make("ScaraCurrent-v0", randomize=True), classifier, regressor
-    )
+    spec = classifier.spec
+    regressor = _stand_in("regression", spec.model.hidden_size, classifier.window, 1, spec)
+    env_kwargs = {"randomize": True, "sensor_mode": spec.sensor_mode or "rms"}
+    bare = gym.make("ScaraCurrent-v0", **env_kwargs)
+    wrapped = EstimatorObservation(gym.make("ScaraCurrent-v0", **env_kwargs), classifier, regressor)
+    n = spec.filter_n or 1
+    jitter = jitter_indices(spec, env_sensor_facts(bare))
     rng = np.random.default_rng(0)
     actions = rng.choice([0, 0, 0, 1], size=args.steps)
     times = {"bare": 0.0, "wrapped": 0.0}
@@ -89,11 +97,12 @@ def main() -> int:
                 if term or trunc:
                     env.reset()
             times[name] += time.perf_counter() - t0
-    n = args.steps
-    bare_ms, wrapped_ms = 1e3 * times["bare"] / n, 1e3 * times["wrapped"] / n
+    bare_ms, wrapped_ms = (1e3 * times[k] / args.steps for k in ("bare", "wrapped"))
     print(
-        f"estimator: LSTM hidden {classifier.spec.model.hidden_size}, window "
-        f"{classifier.window} samples (classifier + regressor), torch threads 1"
+        f"estimator: {spec.model.layer.upper()} hidden {spec.model.hidden_size}, window "
+        f"{classifier.window} samples, {len(spec.channel_names)} inputs "
+        f"({len(spec.jitter)} jitter), sensor mode {env_kwargs['sensor_mode']!r} "
+        "(classifier + regressor), torch threads 1"
     )
     print(f"{'bare step':<44} {bare_ms:8.3f} ms")
     print(f"{'wrapped step (classifier + regressor)':<44} {wrapped_ms:8.3f} ms")
@@ -101,14 +110,14 @@ def main() -> int:
 
     # streaming against re-running, on one recorded episode's filtered samples
     obs, _ = bare.reset(seed=5_900_001)
-    periods = [anti_pulse_average(obs["currents"], 12)]
+    periods = [estimator_inputs(obs["currents"], n, jitter)]
     for a in actions[:120]:
         obs, *_ = bare.step(int(a))
-        periods.append(anti_pulse_average(obs["currents"], 12))
+        periods.append(estimator_inputs(obs["currents"], n, jitter))
     w = classifier.window
     state = classifier.init_state()
     t_stream = t_window = t_history = 0.0
-    history = np.zeros((0, 4), np.float32)
+    history = np.zeros((0, len(spec.channel_names)), np.float32)
     for x in periods:
         t0 = time.perf_counter()
         _, state = classifier.step(x, state)

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -46,8 +49,11 @@ def make_estimator(
     filter_n: int | None = 12,
     window: int = 8,
     seed: int = 0,
+    jitter: tuple[str, ...] = (),
 ) -> Estimator:
-    """An untrained (seeded) estimator whose file facts are as given."""
+    """An untrained (seeded) estimator whose file facts are as given (``channels`` followed by
+    the ``<name>_jitter`` columns of ``jitter``)."""
+    channels = tuple(channels) + tuple(f"{j}_jitter" for j in jitter)
     torch.manual_seed(seed)
     c = len(channels)
     k = len(MAINTENANCE_LABELS) if task == "classification" else c
@@ -61,6 +67,7 @@ def make_estimator(
         sample_rate_hz=rate_hz,
         filter_n=filter_n,
         sensor_mode=sensor_mode,
+        jitter=jitter,
     )
     return Estimator(build_model(cfg), spec)
 
@@ -244,6 +251,25 @@ def test_record_maintenance_dataset(tmp_path):
             record_maintenance_dataset(
                 **{"n_episodes": 3, "max_steps": 2, "progress": False, **kwargs}
             )
+
+
+def test_the_overhead_benchmark_runs_a_dq_jitter_classifier(tmp_path):
+    """benchmarks/estimator_overhead.py with a classifier file of the dq mode with jitter
+    inputs: the environment takes its sensor mode, the regressor its inputs."""
+    dq_channels = tuple(f"J{j}_{p}" for j in range(1, 5) for p in "dq")
+    q = tuple(c for c in dq_channels if c.endswith("_q"))
+    est = make_estimator(channels=dq_channels, sensor_mode="dq", jitter=q)
+    path = save_estimator(tmp_path / "dq_jitter.safetensors", est)
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "estimator_overhead.py"
+    run = subprocess.run(
+        [sys.executable, str(script), "--classifier", str(path), "--steps", "20"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "12 inputs (4 jitter), sensor mode 'dq'" in run.stdout
+    assert "wrapped / bare:" in run.stdout and "streaming, carried hidden state" in run.stdout
 
 
 def test_a_jitter_estimator_reads_the_jitter_channels_end_to_end(tmp_path):
