@@ -106,8 +106,8 @@ def test_configs_load_and_validate(tmp_path):
     assert ripple.env == drag.env and ripple.features.drag and ripple.features.ripple
     assert not drag.features.ripple and ripple.hyperparams == ppo.hyperparams
     assert ppo.selection_margin == 0.0 and ripple.selection_margin == 2.0
-    assert not ppo.estimator_jitter and not ripple.estimator_jitter
-    assert load_config("ppo_ripple", estimator_jitter=True).estimator_jitter
+    assert not ppo.estimator_jitter and ripple.estimator_jitter
+    assert not load_config("ppo_ripple", estimator_jitter=False).estimator_jitter
     dqn = load_config("dqn")
     assert dqn.algorithm == "dqn" and "exploration_fraction" in dqn.hyperparams
     assert load_config("ppo", algorithm="dqn").hyperparams == dqn.hyperparams
