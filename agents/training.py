@@ -413,7 +413,7 @@ def validation_workers(config: AgentConfig) -> int:
     (at most one per episode) when those run in subprocesses, else one (in-process)."""
     if resolve_vec_env(config) != "subproc":
         return 1
-    return max(1, min(config.n_envs, config.eval_episodes))
+    return min(config.n_envs, config.eval_episodes)
 
 
 def beats(returns: np.ndarray, incumbent: np.ndarray, margin: float) -> bool:
