@@ -468,30 +468,30 @@ class Estimator:
             raise ValueError("windows must be finite (no NaN or inf)")
         return self.spec.scaling.apply(w)
 
-    def _outputs(self, raw: np.ndarray) -> np.ndarray:
+    def _outputs(self, raw: torch.Tensor) -> np.ndarray:
         if self.task == "classification":
-            return torch.softmax(torch.as_tensor(raw, dtype=torch.float32), dim=-1).numpy()
-        return self.spec.scaling.invert(raw)
+            return torch.softmax(raw, dim=-1).numpy()
+        return self.spec.scaling.invert(raw.numpy())
 
     def predict_proba(self, windows: np.ndarray) -> np.ndarray:
         """State probabilities (N, K) for filtered windows (N, T, C) [A]."""
         if self.task != "classification":
             raise ValueError("predict_proba needs a classification estimator")
-        return self._outputs(predict_batches(self.model, self._windows(windows)))
+        return self._outputs(torch.from_numpy(predict_batches(self.model, self._windows(windows))))
 
     def predict(self, windows: np.ndarray) -> np.ndarray:
         """State indices (N,) for a classifier; next filtered sample (N, C) [A] for a regressor."""
         raw = predict_batches(self.model, self._windows(windows))
         if self.task == "classification":
             return raw.argmax(axis=1).astype(np.int64)
-        return self._outputs(raw)
+        return self._outputs(torch.from_numpy(raw))
 
     # -- streaming -----------------------------------------------------------------------
     def init_state(self) -> StreamState:
         """The state before the first sample."""
         return StreamState()
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def step(self, samples: np.ndarray, state: StreamState) -> tuple[np.ndarray, StreamState]:
         """Outputs after each of the filtered ``samples`` (n, C) [A], and the state after them.
 
@@ -511,13 +511,12 @@ class Estimator:
             raise ValueError("samples must be finite (no NaN or inf)")
         z = self.spec.scaling.apply(s)
         if self.spec.model.causal:
-            x = torch.as_tensor(z[None], device=self.device)
+            x = torch.from_numpy(z[None]).to(self.device)
             previous = None
             if state.buffer is not None:
-                previous = torch.as_tensor(state.buffer[-1:], device=self.device)
+                previous = torch.from_numpy(state.buffer[-1:]).to(self.device)
             out, hidden = self.model.forward_sequence(x, state.hidden, previous)
-            raw = out[0].cpu().numpy()
-            return self._outputs(raw), StreamState(
+            return self._outputs(out[0].cpu()), StreamState(
                 hidden=hidden, buffer=z[-1:].copy(), n_seen=state.n_seen + s.shape[0]
             )
         # Not causal (BiLSTM, mean readout): each output comes from the last `window` samples.
@@ -535,7 +534,7 @@ class Estimator:
                 view = np.lib.stride_tricks.sliding_window_view(full, w, axis=0)
                 wins = view[first_full - w + 1 :].transpose(0, 2, 1)
                 raws.append(predict_batches(self.model, np.ascontiguousarray(wins)))
-        raw = np.concatenate(raws)
+        raw = torch.from_numpy(np.concatenate(raws))
         new_buffer = full[-(w - 1) :].copy() if w > 1 else np.zeros((0, c), np.float32)
         return self._outputs(raw), StreamState(buffer=new_buffer, n_seen=state.n_seen + s.shape[0])
 

@@ -178,7 +178,7 @@ class RecurrentEstimator(nn.Module):
         if not self.config.input_diff:
             return x
         before = x[:, :1] if previous is None else previous[:, None].to(x.dtype)
-        change = x - torch.cat([before, x[:, :-1]], dim=1)
+        change = torch.diff(x, dim=1, prepend=before)
         return torch.cat([x, DIFF_GAIN * change], dim=-1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
