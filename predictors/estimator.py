@@ -33,13 +33,13 @@ from predictors.datasets.container import package_version
 from predictors.filters import JITTER_SUFFIX
 from predictors.models import (
     LAYER_TYPES,
-    HiddenState,
     ModelConfig,
     RecurrentEstimator,
     build_model,
     validate_layer,
     validate_task,
 )
+from predictors.streaming import StreamingNetwork
 from predictors.training import (
     EpochCallback,
     TrainConfig,
@@ -398,11 +398,12 @@ class EstimatorSpec:
 
 @dataclass
 class StreamState:
-    """What :meth:`Estimator.step` carries: the recurrent state and the last scaled sample
-    (causal models), or the last ``window - 1`` scaled samples (models that are not causal),
-    and the number of samples seen."""
+    """What :meth:`Estimator.step` carries: the recurrent state
+    (:class:`~predictors.streaming.StreamingNetwork`'s) and the last scaled sample (causal
+    models), or the last ``window - 1`` scaled samples (models that are not causal), and the
+    number of samples seen."""
 
-    hidden: HiddenState | None = None
+    hidden: np.ndarray | None = None
     buffer: np.ndarray | None = None
     n_seen: int = 0
 
@@ -426,6 +427,8 @@ class Estimator:
         self.model = model.eval()
         self.spec = spec
         self.device = next(model.parameters()).device
+        # Causal models stream in numpy, on a copy of the weights as they are now.
+        self._streaming = StreamingNetwork(model) if spec.model.causal else None
 
     # -- facts ------------------------------------------------------------------------
     @property
@@ -468,30 +471,30 @@ class Estimator:
             raise ValueError("windows must be finite (no NaN or inf)")
         return self.spec.scaling.apply(w)
 
-    def _outputs(self, raw: torch.Tensor) -> np.ndarray:
+    def _outputs(self, raw: np.ndarray) -> np.ndarray:
         if self.task == "classification":
-            return torch.softmax(raw, dim=-1).numpy()
-        return self.spec.scaling.invert(raw.numpy())
+            e = np.exp(raw - raw.max(axis=-1, keepdims=True))
+            return (e / e.sum(axis=-1, keepdims=True)).astype(np.float32, copy=False)
+        return self.spec.scaling.invert(raw)
 
     def predict_proba(self, windows: np.ndarray) -> np.ndarray:
         """State probabilities (N, K) for filtered windows (N, T, C) [A]."""
         if self.task != "classification":
             raise ValueError("predict_proba needs a classification estimator")
-        return self._outputs(torch.from_numpy(predict_batches(self.model, self._windows(windows))))
+        return self._outputs(predict_batches(self.model, self._windows(windows)))
 
     def predict(self, windows: np.ndarray) -> np.ndarray:
         """State indices (N,) for a classifier; next filtered sample (N, C) [A] for a regressor."""
         raw = predict_batches(self.model, self._windows(windows))
         if self.task == "classification":
             return raw.argmax(axis=1).astype(np.int64)
-        return self._outputs(torch.from_numpy(raw))
+        return self._outputs(raw)
 
     # -- streaming -----------------------------------------------------------------------
     def init_state(self) -> StreamState:
         """The state before the first sample."""
         return StreamState()
 
-    @torch.inference_mode()
     def step(self, samples: np.ndarray, state: StreamState) -> tuple[np.ndarray, StreamState]:
         """Outputs after each of the filtered ``samples`` (n, C) [A], and the state after them.
 
@@ -511,12 +514,9 @@ class Estimator:
             raise ValueError("samples must be finite (no NaN or inf)")
         z = self.spec.scaling.apply(s)
         if self.spec.model.causal:
-            x = torch.from_numpy(z[None]).to(self.device)
-            previous = None
-            if state.buffer is not None:
-                previous = torch.from_numpy(state.buffer[-1:]).to(self.device)
-            out, hidden = self.model.forward_sequence(x, state.hidden, previous)
-            return self._outputs(out[0].cpu()), StreamState(
+            previous = state.buffer[-1] if state.buffer is not None else None
+            raw, hidden = self._streaming.run(z, state.hidden, previous)
+            return self._outputs(raw), StreamState(
                 hidden=hidden, buffer=z[-1:].copy(), n_seen=state.n_seen + s.shape[0]
             )
         # Not causal (BiLSTM, mean readout): each output comes from the last `window` samples.
@@ -534,7 +534,7 @@ class Estimator:
                 view = np.lib.stride_tricks.sliding_window_view(full, w, axis=0)
                 wins = view[first_full - w + 1 :].transpose(0, 2, 1)
                 raws.append(predict_batches(self.model, np.ascontiguousarray(wins)))
-        raw = torch.from_numpy(np.concatenate(raws))
+        raw = np.concatenate(raws)
         new_buffer = full[-(w - 1) :].copy() if w > 1 else np.zeros((0, c), np.float32)
         return self._outputs(raw), StreamState(buffer=new_buffer, n_seen=state.n_seen + s.shape[0])
 

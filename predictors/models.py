@@ -34,10 +34,6 @@ READOUTS: tuple[str, ...] = ("last", "last_mean")
 #: from one sample to the next, the gain brings those changes to the order of the samples.
 DIFF_GAIN = 5.0
 
-#: Recurrent state carried between calls: ``h`` for an RNN, ``(h, c)`` for an LSTM.
-HiddenState = torch.Tensor | tuple[torch.Tensor, torch.Tensor]
-
-
 def validate_layer(layer: object) -> str:
     """Return the lower-case layer name if it is one of :data:`LAYER_TYPES`, else raise."""
     name = str(layer).lower() if isinstance(layer, str) else layer
@@ -172,13 +168,12 @@ class RecurrentEstimator(nn.Module):
     def _readout(self, features: torch.Tensor) -> torch.Tensor:
         return self.head(self.drop(self.act(features)))
 
-    def layer_inputs(self, x: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:
+    def layer_inputs(self, x: torch.Tensor) -> torch.Tensor:
         """What the recurrent layer reads: ``x``, and with ``input_diff`` its change from the
-        sample before (``previous`` (B, C), the sample before the first; none: no change)."""
+        sample before (none at the first)."""
         if not self.config.input_diff:
             return x
-        before = x[:, :1] if previous is None else previous[:, None].to(x.dtype)
-        change = torch.diff(x, dim=1, prepend=before)
+        change = torch.diff(x, dim=1, prepend=x[:, :1])
         return torch.cat([x, DIFF_GAIN * change], dim=-1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -196,31 +191,6 @@ class RecurrentEstimator(nn.Module):
         if self.config.residual:
             y = y + x[:, -1]
         return y
-
-    def forward_sequence(
-        self,
-        x: torch.Tensor,
-        state: HiddenState | None = None,
-        previous: torch.Tensor | None = None,
-    ) -> tuple[torch.Tensor, HiddenState]:
-        """Causal models only (:attr:`ModelConfig.causal`): outputs at every step
-        ``(B, T, n_outputs)`` and the final recurrent state.
-
-        Running a long sequence in chunks, each time passing the returned state on (and, with
-        ``input_diff``, the chunk's last sample as ``previous``), gives the same outputs as
-        running it at once.
-        """
-        if not self.config.causal:
-            raise ValueError(
-                "forward_sequence needs a causal model (layer 'rnn' or 'lstm', readout 'last'), "
-                f"got layer {self.config.layer!r}, readout {self.config.readout!r}"
-            )
-        self._check_input(x)
-        out, new_state = self.layer(self.layer_inputs(x, previous), state)
-        y = self._readout(out)
-        if self.config.residual:
-            y = y + x
-        return y, new_state
 
 
 def build_model(config: ModelConfig) -> RecurrentEstimator:

@@ -1,4 +1,4 @@
-"""The Eq. 4 networks: shapes per layer type and task, validation, causal sequence outputs."""
+"""The Eq. 4 networks: shapes per layer type and task, readouts, input changes, validation."""
 
 from __future__ import annotations
 
@@ -42,17 +42,6 @@ def test_layers_are_what_they_say() -> None:
     assert isinstance(lstm.act, torch.nn.PReLU) and isinstance(lstm.drop, torch.nn.Dropout)
 
 
-@pytest.mark.parametrize("layer", ["rnn", "lstm"])
-def test_sequence_outputs_match_windowed_output(layer: str) -> None:
-    torch.manual_seed(1)
-    model = build_model(ModelConfig(layer=layer, n_inputs=3, n_outputs=2, hidden_size=6)).eval()
-    x = torch.randn(2, 15, 3)
-    seq, _ = model.forward_sequence(x)
-    assert seq.shape == (2, 15, 2)
-    torch.testing.assert_close(seq[:, -1], model(x))
-    torch.testing.assert_close(seq[:, 4], model(x[:, :5]))
-
-
 def test_residual_regression_adds_last_sample() -> None:
     torch.manual_seed(2)
     cfg = ModelConfig(layer="lstm", task="regression", n_inputs=3, n_outputs=3, hidden_size=4,
@@ -84,11 +73,9 @@ def test_last_mean_readout_joins_the_window_mean(layer: str) -> None:
     x2[:, 0] += 3.0
     assert not torch.allclose(model(x), model(x2))
     assert last.shape == (4, 2) and out.shape[1] == 11
-    with pytest.raises(ValueError, match="readout"):
-        model.forward_sequence(x)
 
 
-def test_input_diff_feeds_the_changes_and_streams_in_chunks() -> None:
+def test_input_diff_feeds_the_changes() -> None:
     torch.manual_seed(4)
     cfg = ModelConfig(layer="lstm", n_inputs=3, n_outputs=2, hidden_size=5, input_diff=True)
     model = build_model(cfg).eval()
@@ -97,17 +84,6 @@ def test_input_diff_feeds_the_changes_and_streams_in_chunks() -> None:
     inputs = model.layer_inputs(x)
     torch.testing.assert_close(inputs[:, 0, 3:], torch.zeros(2, 3))
     torch.testing.assert_close(inputs[:, 5, 3:], DIFF_GAIN * (x[:, 5] - x[:, 4]))
-    whole, _ = model.forward_sequence(x)
-    first, state = model.forward_sequence(x[:, :7])
-    second, _ = model.forward_sequence(x[:, 7:], state, previous=x[:, 6])
-    torch.testing.assert_close(torch.cat([first, second], dim=1), whole)
-    torch.testing.assert_close(whole[:, -1], model(x))
-
-
-def test_bilstm_has_no_streaming_sequence() -> None:
-    model = build_model(ModelConfig(layer="bilstm", hidden_size=4))
-    with pytest.raises(ValueError, match="causal"):
-        model.forward_sequence(torch.randn(1, 5, 4))
 
 
 @pytest.mark.parametrize(

@@ -119,12 +119,13 @@ def test_streaming_equals_the_whole_sequence(make_env, layer):
     rows = _episode_currents(env, 12, seed=11)
     filtered = [anti_pulse_average(r["currents"], 12) for r in rows]
     whole = np.concatenate(filtered)
+    # the torch networks after every sample, each on all the samples so far
     x = torch.as_tensor(est.spec.scaling.apply(whole)[None])
     with torch.no_grad():
-        logits, _ = est.model.forward_sequence(x)
-        probs = torch.softmax(logits[0], dim=-1).numpy()
-        pred, _ = reg.model.forward_sequence(x)
-    pred = reg.spec.scaling.invert(pred[0].numpy())
+        logits = torch.cat([est.model(x[:, : t + 1]) for t in range(x.shape[1])])
+        probs = torch.softmax(logits, dim=-1).numpy()
+        pred = torch.cat([reg.model(x[:, : t + 1]) for t in range(x.shape[1])])
+    pred = reg.spec.scaling.invert(pred.numpy())
     per_step = probs.reshape(len(rows), -1, probs.shape[-1]).mean(axis=1)
     streamed = np.stack([r["state_probs"] for r in rows])
     np.testing.assert_allclose(streamed, per_step, atol=1e-5)
