@@ -12,10 +12,14 @@ estimator gets its labels: from ground truth at training time only.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
   at least ``threshold`` or a sensor channel has dropped out (a joint that cannot be seen; the
   features read it as worn out, :data:`agents.features.UNSEEN_WEAR`), unless the robot is
-  stopped; else run at nominal speed. Once the read-out is fitted, the labels also say
-  "maintain" wherever the features cannot see a joint (:func:`relabel_unseen`): its channel
-  reads dead, or its reference lies above the class's (:func:`fit_reference_bound`), which an
-  obstruction through the reference periods causes.
+  stopped; else run at nominal speed. With ``lead_periods``, also where a joint's wear, rising
+  as fast as over the last periods, would reach failure within that many periods
+  (:func:`failing_soon`): an obstruction that wears the wrist out in seconds is due for a
+  maintenance (which clears it) before the wear itself reaches ``threshold``, and the
+  estimator's obstruction states can see it coming. Once the read-out is fitted, the labels
+  also say "maintain" wherever the features cannot see a joint (:func:`relabel_unseen`): its
+  channel reads dead, or its reference lies above the class's (:func:`fit_reference_bound`),
+  which an obstruction through the reference periods causes.
 * Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
   joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
   carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
@@ -43,12 +47,17 @@ import numpy as np
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 
 TEACHERS = ("none", "oracle")
+#: The longest ``lead_periods`` [periods] of :class:`PretrainConfig`.
+MAX_LEAD = 1000.0
+#: The periods over which :func:`collect` averages a joint's wear rise for :func:`failing_soon`.
+RATE_PERIODS = 3
 
 
 @dataclass(frozen=True)
 class PretrainConfig:
     """Settings of the warm start (``threshold`` is a wear in (0, 1]; ``overshoot`` its range
-    above it; counts are episodes and epochs; ``learning_rate`` per step)."""
+    above it; counts are episodes and epochs; ``learning_rate`` per step; ``lead_periods`` a
+    number of decision periods, 0: no look-ahead, see :func:`failing_soon`)."""
 
     teacher: str = "none"
     threshold: float = 0.6
@@ -59,6 +68,7 @@ class PretrainConfig:
     learning_rate: float = 1e-3
     value_weight: float = 0.5
     class_weight_power: float = 0.5
+    lead_periods: float = 0.0
 
     def __post_init__(self) -> None:
         if self.teacher not in TEACHERS:
@@ -83,6 +93,12 @@ class PretrainConfig:
             )
         if not self.value_weight >= 0.0:
             raise ValueError(f"pretrain value_weight must be >= 0, got {self.value_weight}")
+        v = self.lead_periods
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= MAX_LEAD:
+            raise ValueError(
+                f"pretrain lead_periods must be a number in [0, {MAX_LEAD:g}] (periods), got {v!r}"
+            )
+        object.__setattr__(self, "lead_periods", float(v))
 
     @property
     def enabled(self) -> bool:
@@ -115,6 +131,14 @@ def sensor_dropout(info: dict[str, Any]) -> bool:
     return bool(fault) and fault.get("kind") == "dropout"
 
 
+def failing_soon(
+    wear: np.ndarray, rate: np.ndarray, lead_periods: float, failure_wear: float
+) -> bool:
+    """Whether a joint's ``wear``, rising by ``rate`` per period, reaches ``failure_wear``
+    within ``lead_periods`` periods (0: never asked)."""
+    return lead_periods > 0.0 and bool(np.any(wear + lead_periods * rate >= failure_wear))
+
+
 def collect(
     env: Any,
     config: PretrainConfig,
@@ -140,16 +164,27 @@ def collect(
     dead_rows: list[np.ndarray] = []
     readout = np.size(getattr(env, "joint_columns", ())) > 0
     limit = getattr(env.spec, "max_episode_steps", None) or 600
+    failure_wear = float(env.unwrapped.wear.config.failure_threshold)
     bar = tqdm(total=len(seeds) * limit, unit="step", desc="teacher runs", disable=not progress)
     with bar:
         for seed in seeds:
             obs, info = env.reset(seed=int(seed))
             at = config.threshold + rng.uniform(*config.overshoot)
             rewards: list[float] = []
+            recent: list[np.ndarray] = []  # the wear of the last periods since a maintenance
             while True:
                 stopped = float(obs["maintenance"][0]) > 0.0
-                wear = float(np.max(info["health"]))
-                due = wear >= config.threshold or sensor_dropout(info)
+                health = np.asarray(info["health"], dtype=np.float64)
+                if recent and np.any(health < recent[-1]):
+                    recent = []  # a maintenance restored the wear
+                recent = [*recent, health][-(RATE_PERIODS + 1) :]
+                rate = (recent[-1] - recent[0]) / max(len(recent) - 1, 1)
+                wear = float(np.max(health))
+                due = (
+                    wear >= config.threshold
+                    or sensor_dropout(info)
+                    or failing_soon(health, rate, config.lead_periods, failure_wear)
+                )
                 label = ACTION_MAINTAIN if not stopped and due else ACTION_NOMINAL
                 act = ACTION_MAINTAIN if not stopped and wear >= at else ACTION_NOMINAL
                 if act == ACTION_MAINTAIN:
@@ -313,7 +348,10 @@ __all__ = [
     "TEACHERS",
     "PretrainConfig",
     "clone",
+    "MAX_LEAD",
+    "RATE_PERIODS",
     "collect",
+    "failing_soon",
     "fit_peak_sensitivity",
     "fit_reference_bound",
     "relabel_unseen",

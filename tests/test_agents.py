@@ -628,6 +628,45 @@ def test_the_teacher_maintains_on_a_sensor_dropout(make_env):
     assert data["wear"].max() < 1.0
 
 
+def test_the_teacher_maintains_ahead_of_a_fast_wear(make_env):
+    """With ``lead_periods`` the labels say "maintain" once a joint's wear, rising as it has over
+    the last periods, would reach failure within that many periods: an obstruction on the wrist
+    wears it out within a minute, long before a slow wear would be due."""
+    from agents.pretrain import MAX_LEAD, collect, failing_soon
+
+    assert failing_soon(np.array([0.1, 0.6]), np.array([0.0, 0.05]), 8.0, 1.0)
+    assert not failing_soon(np.array([0.1, 0.5]), np.array([0.0, 0.05]), 8.0, 1.0)
+    assert not failing_soon(np.array([0.1, 0.99]), np.array([0.0, 0.05]), 0.0, 1.0)
+    with pytest.raises(ValueError, match=r"lead_periods must be a number in \[0, 1000\]"):
+        PretrainConfig(lead_periods=MAX_LEAD + 1)
+
+    class WristObstruction(gym.Wrapper):
+        def reset(self, *, seed=None, options=None):
+            wrist = {"joint": "J4", "magnitude": 1.3, "onset_s": 3.0}
+            return self.env.reset(seed=seed, options={"obstruction": wrist})
+
+    env = PolicyFeatures(WristObstruction(make_env(max_episode_steps=25)), FeatureConfig())
+    runs = {
+        lead: collect(
+            env,
+            PretrainConfig(teacher="oracle", threshold=0.9, overshoot=(0.5, 0.5),
+                           lead_periods=lead),
+            seeds=[3], gamma=0.99, reward_scale=0.02,
+        )
+        for lead in (0.0, 8.0)
+    }
+    wrist = runs[0.0]["wear"][:, 3]
+    np.testing.assert_array_equal(runs[8.0]["wear"][:, 3], wrist)  # the same run
+    assert wrist[-1] - wrist[-4] > 0.08  # it wears fast
+    assert not runs[0.0]["actions"].any() and wrist.max() < 0.9  # not yet due by its wear
+    due = runs[8.0]["actions"] == ACTION_MAINTAIN
+    assert due[-1] and not due[:5].any()
+    first = int(np.argmax(due))
+    rate = (wrist[first] - wrist[first - 3]) / 3
+    assert wrist[first] + 8.0 * rate >= 1.0 and wrist[first] < 0.9
+    assert due[first:].all()
+
+
 @pytest.mark.parametrize("skip", [0, 1])
 def test_the_reference_leaves_out_the_first_period_from_rest(make_env, skip):
     """The first period after a reset starts from rest (here: a tenth of the current): with
