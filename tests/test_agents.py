@@ -107,6 +107,7 @@ def test_configs_load_and_validate(tmp_path):
     assert not drag.features.ripple and ripple.hyperparams == ppo.hyperparams
     assert ppo.selection_margin == 0.0 and ripple.selection_margin == 2.0
     assert not ppo.estimator_jitter and ripple.estimator_jitter
+    assert ppo.pretrain.lead_periods == 0.0 and ripple.pretrain.lead_periods == 8.0
     assert not load_config("ppo_ripple", estimator_jitter=False).estimator_jitter
     dqn = load_config("dqn")
     assert dqn.algorithm == "dqn" and "exploration_fraction" in dqn.hyperparams
