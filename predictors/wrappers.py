@@ -19,7 +19,9 @@ its data set was recorded. An estimator trained on self-calibrated currents
 
 Causal models (RNN, LSTM read at the last step) stream: the hidden state is carried from step
 to step (reset on ``reset()``), so each step costs only its own samples and streaming equals
-running the whole episode at once. A BiLSTM, or a cell with the ``last_mean`` readout, runs on
+running the whole episode at once; the network runs in numpy there
+(:class:`predictors.streaming.StreamingNetwork`), which costs less than torch on a step's few
+samples. A BiLSTM, or a cell with the ``last_mean`` readout, runs on
 a sliding window of its last ``window`` samples.
 """
 
