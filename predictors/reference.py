@@ -8,9 +8,12 @@ periods' levels after a maintenance stop (the start of an episode counts as one)
 RMS over those periods together. A period is not a whole number of cycles, so one period's
 level depends on where in the cycle it falls; a median of such levels is biased (by 10 % on a
 joint whose torque peaks briefly), the RMS over several cycles is not. Periods louder than
-:data:`OUTLIER_RATIO` times the median of the periods are left out of that RMS: a brief
+:data:`OUTLIER_RATIO` times the lower quartile of the periods are left out of that RMS: a brief
 obstruction's reaction force can make one period ten times as loud as the others, and the RMS
-over squares would follow it. The RMS-threshold baseline, the agents' features and the
+over squares would follow it. The quartile, not the median: on the wrist, whose current is a
+few per cent of the sensor's full scale, two EMI spikes of one filter block of opposite
+polarity survive the anti-pulse filter, and one period in five reads more than twice as
+loud (``benchmarks/reference_levels.py``); three such periods out of five moved a median. The RMS-threshold baseline, the agents' features and the
 estimators' self-calibrated input all take their reference from it, so they agree on what
 "as after maintenance" means.
 
@@ -25,9 +28,15 @@ import numpy as np
 
 #: Added to a reference level [A] so that a channel that reads zero stays finite when divided.
 LEVEL_FLOOR_A = 1e-3
-#: A period louder than this times the median of the reference periods is an event, not the
-#: robot's condition (where in the cycle a period falls moves its level by less than 2x).
-OUTLIER_RATIO = 2.0
+#: A period louder than this times :data:`OUTLIER_ANCHOR_QUANTILE` of the reference periods is
+#: an event, not the robot's condition: where in the cycle a period falls moves its level by
+#: less than 2.2x over the lower quartile of five periods but in one window in a thousand (the
+#: elbow, J2, up to 2.25x; 60 randomised robots, ``benchmarks/reference_levels.py``), while
+#: the wrist's EMI-loud periods read 2.3-6x.
+OUTLIER_RATIO = 2.2
+#: The quantile of the reference periods' levels that :data:`OUTLIER_RATIO` is taken over: the
+#: lower quartile, so that the rule holds while up to three periods in four are loud.
+OUTLIER_ANCHOR_QUANTILE = 0.25
 
 
 def speed_key(speed: float) -> float:
@@ -85,9 +94,10 @@ class ReferenceLevels:
 
 def usual_periods(levels: np.ndarray) -> np.ndarray:
     """Which periods (rows of ``levels``: periods x channels, RMS levels) are not louder than
-    :data:`OUTLIER_RATIO` times the median of the periods, per channel (at least half are)."""
+    :data:`OUTLIER_RATIO` times their :data:`OUTLIER_ANCHOR_QUANTILE`, per channel (at least a
+    quarter are)."""
     stacked = np.asarray(levels, dtype=np.float64)
-    return stacked <= OUTLIER_RATIO * np.median(stacked, axis=0)
+    return stacked <= OUTLIER_RATIO * np.quantile(stacked, OUTLIER_ANCHOR_QUANTILE, axis=0)
 
 
 def quadratic_mean(levels: list[np.ndarray]) -> np.ndarray:
@@ -120,6 +130,7 @@ def self_calibrate(
 
 __all__ = [
     "LEVEL_FLOOR_A",
+    "OUTLIER_ANCHOR_QUANTILE",
     "OUTLIER_RATIO",
     "ReferenceLevels",
     "channel_levels",

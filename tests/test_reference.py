@@ -24,7 +24,7 @@ def test_reference_is_the_rms_of_the_first_periods_per_speed():
     levels.update(np.array([3.0, 2.0]), 1.0, 0.0)
     assert levels.provisional(0.5) is None  # another speed has its own reference
     ref = levels.update(np.array([2.0, 9.0]), 1.0, 0.0)
-    # channel 2's 9 A is over OUTLIER_RATIO x its median (2 A): an event, left out
+    # channel 2's 9 A is over OUTLIER_RATIO x its lower quartile (2 A): an event, left out
     rms = np.sqrt([(1.0 + 9.0 + 4.0) / 3.0, (4.0 + 4.0) / 2.0])
     np.testing.assert_allclose(ref, rms + LEVEL_FLOOR_A)
     # complete: later periods do not move it
@@ -37,12 +37,22 @@ def test_reference_is_the_rms_of_the_first_periods_per_speed():
         ReferenceLevels(0)
 
 
+def test_the_reference_leaves_out_loud_periods_even_where_most_are_loud():
+    """EMI that passes the filter makes three periods of five loud on a quiet channel: the
+    reference is still the quiet periods' level (a median would be a loud one)."""
+    levels = ReferenceLevels(5)
+    for level in (0.2, 0.04, 0.13, 0.15, 0.04):
+        ref = levels.update(np.array([level, 1.0]), 1.0, 0.0)
+    np.testing.assert_allclose(ref, [0.04 + LEVEL_FLOOR_A, 1.0 + LEVEL_FLOOR_A])
+
+
 def test_the_reference_of_a_periodic_signal_is_its_rms_wherever_the_periods_fall():
     """Periods that are not whole cycles: the reference over them is the signal's RMS (a
-    median of the periods' levels is biased)."""
+    median of the periods' levels is biased). The periods' levels differ by 1.8x, within the
+    outlier rule's ratio, as a real joint's do."""
     t = np.arange(5 * 240) / 240.0
     cycle_s = 1.7  # one period (240 samples) is 0.59 of a cycle
-    signal = np.where((t % cycle_s) < 0.3, 3.0, 0.5)  # a brief torque peak per cycle
+    signal = np.where((t % cycle_s) < 0.3, 1.5, 0.5)  # a brief torque peak per cycle
     period_levels = [channel_levels(p[:, None]) for p in signal.reshape(5, 240)]
     levels = ReferenceLevels(5)
     for level in period_levels:
