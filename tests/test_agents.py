@@ -181,22 +181,23 @@ def test_configs_load_and_validate(tmp_path):
 
 
 def test_feature_level_is_the_rms_over_periods(make_env):
-    """Periods that alternate loud and quiet (a period is not a whole cycle) average to the
-    RMS over both, and a robot as loud as its reference reads a ratio of 0."""
+    """Periods that alternate loud and quiet (a period is not a whole cycle; by 2x, within the
+    reference's outlier ratio, as a real joint's do) average to the RMS over both, and a robot
+    as loud as its reference reads a ratio of 0."""
     features = PolicyFeatures(make_env(), FeatureConfig(ema_steps=8.0, reference_steps=4))
-    loud = np.full((240, 4), 3.0, dtype=np.float32)
+    loud = np.full((240, 4), 2.0, dtype=np.float32)
     quiet = np.full((240, 4), 1.0, dtype=np.float32)
     speed, running = np.array([1.0], np.float32), np.array([0.0], np.float32)
     features.reset_state()
     for k in range(200):
         obs = {"currents": loud if k % 2 else quiet, "speed": speed, "maintenance": running}
         out = features.observation(obs)
-    np.testing.assert_allclose(np.exp(out["level"]), np.sqrt(5.0), rtol=0.03)  # not 2 A
+    np.testing.assert_allclose(np.exp(out["level"]), np.sqrt(2.5), rtol=0.03)  # not 1.5 A
     np.testing.assert_allclose(out["level_ratio"], 0.0, atol=0.03)
     for _ in range(4):  # a joint that turns loud shows in the fast ratio first
         obs = {"currents": 2.0 * loud, "speed": speed, "maintenance": running}
         out = features.observation(obs)
-    assert np.all(out["level_ratio_fast"] > np.log(2.0 * 3.0 / np.sqrt(5.0)) - 0.1)
+    assert np.all(out["level_ratio_fast"] > np.log(2.0 * 2.0 / np.sqrt(2.5)) - 0.1)
     assert np.all(out["level_ratio"] < out["level_ratio_fast"] - 0.2)
 
 
