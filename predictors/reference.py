@@ -12,10 +12,10 @@ joint whose torque peaks briefly), the RMS over several cycles is not. Periods l
 obstruction's reaction force can make one period ten times as loud as the others, and the RMS
 over squares would follow it. The quartile, not the median: on the wrist, whose current is a
 few per cent of the sensor's full scale, two EMI spikes of one filter block of opposite
-polarity survive the anti-pulse filter, and one period in five reads more than twice as
-loud (``benchmarks/reference_levels.py``); three such periods out of five moved a median. The RMS-threshold baseline, the agents' features and the
-estimators' self-calibrated input all take their reference from it, so they agree on what
-"as after maintenance" means.
+polarity survive the anti-pulse filter, and one period in five reads more than twice as loud
+(``benchmarks/reference_levels.py``); three such periods out of five moved a median. The
+RMS-threshold baseline, the agents' features and the estimators' self-calibrated input all
+take their reference from it, so they agree on what "as after maintenance" means.
 
 :func:`self_calibrate` applies it to an estimator's input: every channel's filtered samples
 over that channel's reference RMS [dimensionless], so that 1 means "as loud as after the last
