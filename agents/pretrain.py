@@ -8,7 +8,11 @@ estimator gets its labels: from ground truth at training time only.
 
 * Behaviour: runs that maintain when the largest true wear reaches ``threshold`` plus an
   overshoot drawn per maintenance cycle from ``overshoot`` (some cycles run to failure), so
-  worn and failing robots are visited.
+  worn and failing robots are visited. With ``obstructed_fraction``, extra runs each meet a
+  reaction obstruction drawn from the environment's own distributions, with certainty
+  (:func:`forced_obstruction`): one that wears a joint out within seconds comes in about one
+  episode in fifteen, too rare among a few dozen runs for the policy (or the wear read-out's
+  trees) to learn it, yet it decides whether the robot fails.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
   at least ``threshold`` or a sensor channel has dropped out (a joint that cannot be seen; the
   features read it as worn out, :data:`agents.features.UNSEEN_WEAR`), unless the robot is
@@ -39,7 +43,8 @@ teacher reads ``info`` only while the training data are collected.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -49,6 +54,9 @@ from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 TEACHERS = ("none", "oracle")
 #: The longest ``lead_periods`` [periods] of :class:`PretrainConfig`.
 MAX_LEAD = 1000.0
+#: The most teacher runs of one warm start (ordinary and obstructed): the training seed block's
+#: sub-block of a run, less the 500 seeds before the teacher's.
+MAX_EPISODES = 500
 #: The periods over which :func:`collect` averages a joint's wear rise for :func:`failing_soon`.
 RATE_PERIODS = 3
 
@@ -57,7 +65,9 @@ RATE_PERIODS = 3
 class PretrainConfig:
     """Settings of the warm start (``threshold`` is a wear in (0, 1]; ``overshoot`` its range
     above it; counts are episodes and epochs; ``learning_rate`` per step; ``lead_periods`` a
-    number of decision periods, 0: no look-ahead, see :func:`failing_soon`)."""
+    number of decision periods, 0: no look-ahead, see :func:`failing_soon`;
+    ``obstructed_fraction`` the extra obstructed runs per ordinary one, in [0, 1]: 0.5 adds 15
+    to 30 episodes, see :attr:`obstructed_episodes`)."""
 
     teacher: str = "none"
     threshold: float = 0.6
@@ -69,6 +79,7 @@ class PretrainConfig:
     value_weight: float = 0.5
     class_weight_power: float = 0.5
     lead_periods: float = 0.0
+    obstructed_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         if self.teacher not in TEACHERS:
@@ -81,7 +92,7 @@ class PretrainConfig:
                 f"pretrain overshoot must satisfy 0 <= low <= high, got {self.overshoot}"
             )
         object.__setattr__(self, "overshoot", (float(lo), float(hi)))
-        for name, hi in (("episodes", 500), ("epochs", 10_000), ("batch_size", 1 << 20)):
+        for name, hi in (("episodes", MAX_EPISODES), ("epochs", 10_000), ("batch_size", 1 << 20)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
                 raise ValueError(f"pretrain {name} must be an integer in 1..{hi}, got {v!r}")
@@ -99,6 +110,21 @@ class PretrainConfig:
                 f"pretrain lead_periods must be a number in [0, {MAX_LEAD:g}] (periods), got {v!r}"
             )
         object.__setattr__(self, "lead_periods", float(v))
+        v = self.obstructed_fraction
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
+            raise ValueError(f"pretrain obstructed_fraction must be a number in [0, 1], got {v!r}")
+        object.__setattr__(self, "obstructed_fraction", float(v))
+        if self.episodes + self.obstructed_episodes > MAX_EPISODES:
+            raise ValueError(
+                f"pretrain episodes plus obstructed episodes must be at most {MAX_EPISODES}, got "
+                f"{self.episodes} + {self.obstructed_episodes}"
+            )
+
+    @property
+    def obstructed_episodes(self) -> int:
+        """The extra runs with a certain reaction obstruction: ``obstructed_fraction`` of
+        ``episodes``, rounded."""
+        return round(self.obstructed_fraction * self.episodes)
 
     @property
     def enabled(self) -> bool:
@@ -139,6 +165,37 @@ def failing_soon(
     return lead_periods > 0.0 and bool(np.any(wear + lead_periods * rate >= failure_wear))
 
 
+#: Mixed into an obstructed run's seed for the draw of its obstruction.
+OBSTRUCTION_STREAM = 1
+
+
+def forced_obstruction(env: Any, seed: int) -> dict[str, Any]:
+    """Reset options for ``env`` with one reaction obstruction drawn, for the run of ``seed``,
+    from the environment's own obstruction distributions (joint, magnitude, onset, duration)
+    as though the episode's chance of one were 1."""
+    from scara_gym.faults.obstruction import JOINT_NAMES, draw_obstructions
+
+    base = env.unwrapped
+    faults = base.fault_config
+    if faults is None or faults.obstruction is None or not faults.obstruction.joints:
+        raise ValueError(
+            "pretrain obstructed_fraction > 0 needs an environment whose faults include "
+            "reaction obstructions (faults.obstruction with joints)"
+        )
+    certain = replace(faults.obstruction, probability=1.0, contact_probability=0.0)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), OBSTRUCTION_STREAM]))
+    (drawn,) = draw_obstructions(certain, base.rated_joint_force, rng)
+    return {
+        "obstruction": {
+            "kind": drawn.kind,
+            "joint": JOINT_NAMES[drawn.joint],
+            "magnitude": float(drawn.magnitude),
+            "onset_s": float(drawn.start_s),
+            "duration_s": float(drawn.end_s - drawn.start_s),
+        }
+    }
+
+
 def collect(
     env: Any,
     config: PretrainConfig,
@@ -146,9 +203,11 @@ def collect(
     gamma: float,
     reward_scale: float,
     progress: bool = False,
+    obstructed_seeds: Sequence[int] = (),
 ) -> dict[str, Any]:
-    """Teacher-labelled runs in ``env`` (the agent's observation stack): observations stacked
-    per key, the teacher's actions, the discounted returns of the scaled rewards, the true
+    """Teacher-labelled runs in ``env`` (the agent's observation stack), one per seed of
+    ``seeds`` and then one per seed of ``obstructed_seeds`` with a
+    :func:`forced_obstruction`: observations stacked per key, the teacher's actions, the discounted returns of the scaled rewards, the true
     per-joint wear that came with each observation (``wear``, for calibration only) and, where
     the features have a wear read-out (:class:`agents.features.PolicyFeatures`
     ``joint_columns``), its columns (``columns``, (periods, joints, n)) and which joints'
@@ -165,10 +224,12 @@ def collect(
     readout = np.size(getattr(env, "joint_columns", ())) > 0
     limit = getattr(env.spec, "max_episode_steps", None) or 600
     failure_wear = float(env.unwrapped.wear.config.failure_threshold)
-    bar = tqdm(total=len(seeds) * limit, unit="step", desc="teacher runs", disable=not progress)
+    runs = [(int(s), None) for s in seeds]
+    runs += [(int(s), forced_obstruction(env, int(s))) for s in obstructed_seeds]
+    bar = tqdm(total=len(runs) * limit, unit="step", desc="teacher runs", disable=not progress)
     with bar:
-        for seed in seeds:
-            obs, info = env.reset(seed=int(seed))
+        for seed, options in runs:
+            obs, info = env.reset(seed=seed, options=options)
             at = config.threshold + rng.uniform(*config.overshoot)
             rewards: list[float] = []
             recent: list[np.ndarray] = []  # the wear of the last periods since a maintenance
@@ -348,10 +409,13 @@ __all__ = [
     "TEACHERS",
     "PretrainConfig",
     "clone",
+    "MAX_EPISODES",
     "MAX_LEAD",
+    "OBSTRUCTION_STREAM",
     "RATE_PERIODS",
     "collect",
     "failing_soon",
+    "forced_obstruction",
     "fit_peak_sensitivity",
     "fit_reference_bound",
     "relabel_unseen",

@@ -458,7 +458,7 @@ def _teacher_runs(
     config: AgentConfig, files: dict[str, str], progress: bool
 ) -> tuple[AgentConfig, dict[str, Any]]:
     """The warm start's teacher-labelled episodes (:func:`agents.pretrain.collect`, training
-    seed block, offset 500), and the config with the wear index's ``peak_sensitivity`` and,
+    seed block, offset 500; the obstructed ones right after the ordinary ones), and the config with the wear index's ``peak_sensitivity`` and,
     with ``readout_quantiles`` set, the wear ``readout`` and the ``reference_bound`` fitted on
     them (unless the config sets them); the runs' observations get those features too, and
     their labels say "maintain" where a joint is unseen."""
@@ -469,12 +469,16 @@ def _teacher_runs(
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
     first = seed_blocks.training_seed(config.seed) + 500
     seeds = list(range(first, first + config.pretrain.episodes))
+    obstructed = list(range(seeds[-1] + 1, seeds[-1] + 1 + config.pretrain.obstructed_episodes))
     gamma = float(config.hyperparams.get("gamma", 0.99))
     try:
-        data = pretrain.collect(env, config.pretrain, seeds, gamma, config.reward_scale, progress)
+        data = pretrain.collect(
+            env, config.pretrain, seeds, gamma, config.reward_scale, progress, obstructed
+        )
     finally:
         env.close()
     data["seeds"] = seeds
+    data["obstructed_seeds"] = obstructed
     obs = data["obs"]
     sensitivity = config.features.peak_sensitivity or pretrain.fit_peak_sensitivity(
         obs["peak_ratio"], data["wear"]
@@ -511,7 +515,8 @@ def _warm_start(
     report["reference_bound"] = list(config.features.reference_bound or ())
     if config.features.readout is not None:
         report["readout_trees"] = [len(t.roots) for t in config.features.readout.joints]
-    _write_json(out / "pretrain.json", {"seeds": data["seeds"], **report})
+    seeds = {"seeds": data["seeds"], "obstructed_seeds": data["obstructed_seeds"]}
+    _write_json(out / "pretrain.json", {**seeds, **report})
     return save(model, out / "pretrained.zip")
 
 

@@ -669,6 +669,42 @@ def test_the_teacher_maintains_ahead_of_a_fast_wear(make_env):
     assert due[first:].all()
 
 
+def test_obstructed_teacher_runs_meet_an_obstruction_for_certain(make_env):
+    """``obstructed_fraction`` adds teacher runs that each meet a reaction obstruction drawn
+    from the environment's own distributions, however unlikely the environment makes one: the
+    run of a seed wears its obstructed joint faster than the same seed's ordinary run."""
+    from agents.pretrain import MAX_EPISODES, collect, forced_obstruction
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.obstruction import ObstructionConfig
+
+    assert PretrainConfig(episodes=30, obstructed_fraction=0.5).obstructed_episodes == 15
+    assert PretrainConfig(episodes=30).obstructed_episodes == 0
+    with pytest.raises(ValueError, match=r"obstructed_fraction must be a number in \[0, 1\]"):
+        PretrainConfig(obstructed_fraction=1.5)
+    with pytest.raises(ValueError, match=f"at most {MAX_EPISODES}, got 400 \\+ 200"):
+        PretrainConfig(episodes=400, obstructed_fraction=0.5)
+
+    rare = ObstructionConfig(probability=0.0, joints=("J4",), onset_s=(2.0, 3.0),
+                             duration_s=(100.0, 100.0), magnitude_fraction=(0.4, 0.4),
+                             contact_probability=0.0)
+    env = PolicyFeatures(make_env(faults=FaultConfig(obstruction=rare), max_episode_steps=20),
+                         FeatureConfig())
+    options = forced_obstruction(env, 7)
+    drawn = options["obstruction"]
+    assert drawn["kind"] == "reaction" and drawn["joint"] == "J4"
+    assert 2.0 <= drawn["onset_s"] <= 3.0 and drawn["duration_s"] == 100.0
+    assert drawn["magnitude"] == pytest.approx(0.4 * env.unwrapped.rated_joint_force[3])
+    assert forced_obstruction(env, 7) == options and forced_obstruction(env, 8) != options
+
+    config = PretrainConfig(teacher="oracle", threshold=1.0, overshoot=(0.5, 0.5))
+    data = collect(env, config, seeds=[7], gamma=0.99, reward_scale=0.02, obstructed_seeds=[7])
+    wear = data["wear"].reshape(2, 20, 4)[:, -1, 3]  # the wrist at the end of each run
+    assert wear[1] > 2.0 * wear[0]
+
+    with pytest.raises(ValueError, match="obstructed_fraction > 0 needs an environment"):
+        forced_obstruction(make_env(faults=False), 7)
+
+
 @pytest.mark.parametrize("skip", [0, 1])
 def test_the_reference_leaves_out_the_first_period_from_rest(make_env, skip):
     """The first period after a reset starts from rest (here: a tenth of the current): with
