@@ -27,7 +27,8 @@ class PipelinePreset:
     ``dataset_*``: the estimator's recording; ``bo_*``: the Optuna study (``bo_space``
     overrides bounds of the maintenance search space); ``timesteps`` and ``ppo``: the agents'
     training (``ppo`` overrides the ``[ppo]`` table of the config); ``pretrain_episodes``: the
-    teacher-labelled episodes of the warm start (when the config has one); ``ablation`` also
+    teacher-labelled episodes of the warm start (when the config has one; its
+    ``obstructed_fraction`` adds obstructed runs in proportion); ``ablation`` also
     trains the agent without the estimator; ``eval_*``: held-out and tuning episodes;
     ``grids``: candidate parameters of the tuned baselines; ``record_steps``: length of the
     recorded episode.
@@ -93,7 +94,7 @@ PRESETS: dict[str, PipelinePreset] = {
         bo_trials=6,
         bo_max_windows=15_000,
         bo_space={},
-        timesteps=61_440,
+        timesteps=40_960,
         ablation=True,
         eval_episodes=50,
         tuning_episodes=10,
