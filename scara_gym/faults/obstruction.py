@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-JOINT_NAMES = ("J1", "J2", "J3", "J4")
+from scara_gym.mechanics.robot import JOINT_NAMES
 
 
 def joint_index(name: str, option: str = "joint") -> int:
