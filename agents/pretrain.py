@@ -207,12 +207,12 @@ def collect(
     obstructed_seeds: Sequence[int] = (),
 ) -> dict[str, Any]:
     """Teacher-labelled runs in ``env`` (the agent's observation stack), one per seed of
-    ``seeds`` and then one per seed of ``obstructed_seeds`` with a
-    :func:`forced_obstruction`: observations stacked per key, the teacher's actions, the discounted returns of the scaled rewards, the true
-    per-joint wear that came with each observation (``wear``, for calibration only) and, where
-    the features have a wear read-out (:class:`agents.features.PolicyFeatures`
-    ``joint_columns``), its columns (``columns``, (periods, joints, n)) and which joints'
-    channels read dead (``dead``, (periods, joints))."""
+    ``seeds`` and then one per seed of ``obstructed_seeds`` with a :func:`forced_obstruction`:
+    observations stacked per key, the teacher's actions, the discounted returns of the scaled
+    rewards, the true per-joint wear that came with each observation (``wear``, for
+    calibration only) and, where the features have a wear read-out
+    (:class:`agents.features.PolicyFeatures` ``joint_columns``), its columns (``columns``,
+    (periods, joints, n)) and which joints' channels read dead (``dead``, (periods, joints))."""
     from tqdm.auto import tqdm
 
     rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))

@@ -458,10 +458,11 @@ def _teacher_runs(
     config: AgentConfig, files: dict[str, str], progress: bool
 ) -> tuple[AgentConfig, dict[str, Any]]:
     """The warm start's teacher-labelled episodes (:func:`agents.pretrain.collect`, training
-    seed block, offset 500; the obstructed ones right after the ordinary ones), and the config with the wear index's ``peak_sensitivity`` and,
-    with ``readout_quantiles`` set, the wear ``readout`` and the ``reference_bound`` fitted on
-    them (unless the config sets them); the runs' observations get those features too, and
-    their labels say "maintain" where a joint is unseen."""
+    seed block, offset 500; the obstructed ones right after the ordinary ones), and the config
+    with the wear index's ``peak_sensitivity`` and, with ``readout_quantiles`` set, the wear
+    ``readout`` and the ``reference_bound`` fitted on them (unless the config sets them); the
+    runs' observations get those features too, and their labels say "maintain" where a joint
+    is unseen."""
     from agents import pretrain
     from agents.features import tainted_references, wear_index, wear_readout
     from agents.wear_readout import fit_wear_readout
