@@ -123,6 +123,9 @@ READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_f
 DRAG_RATIOS = ("drag_ratio",)
 #: The ripple features (with ``FeatureConfig.ripple``), read by the read-out after the drag's.
 RIPPLE_RISES = ("ripple_rise", "ripple_rise_fast")
+#: The features an estimator inside adds (:class:`~predictors.wrappers.EstimatorObservation`);
+#: an agent without one sees the others alone.
+ESTIMATOR_FEATURES = ("state_probs", "state_probs_ema", "anomaly")
 #: A joint moves (:func:`moving_samples`, for the drag and the ripple) where its commanded
 #: speed exceeds this share of its top commanded speed over the periods read.
 MOVING_SHARE = 0.05
@@ -869,6 +872,7 @@ def observation_wrappers(
 
 
 __all__ = [
+    "ESTIMATOR_FEATURES",
     "FeatureConfig",
     "ObservationPipeline",
     "PolicyFeatures",

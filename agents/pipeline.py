@@ -223,7 +223,7 @@ def run_pipeline(
     the baselines and the evaluation."""
     from agents import seeds as seed_blocks
     from agents.evaluate import DEFAULT_GRIDS, EvaluationSettings, evaluate_all, print_evaluation
-    from agents.training import load_config, train_agent
+    from agents.training import TeacherRuns, load_config, teacher_runs, train_agent
     from predictors.maintenance_labels import (
         maintenance_search_space,
         record_maintenance_dataset,
@@ -295,10 +295,18 @@ def run_pipeline(
     agents: dict[str, str] = {}
 
     warm_starts: dict[str, str] = {}
+    teacher: list[TeacherRuns] = []  # collected once, with the estimator, for both agents
 
     def train(name: str, files: dict[str, Path] | None) -> Path:
+        if cfg.pretrain.enabled and not teacher:
+            teacher.append(teacher_runs(cfg, files, progress))
         outcome = train_agent(
-            cfg, out / "agents" / name, estimator_files=files, name=name, progress=progress
+            cfg,
+            out / "agents" / name,
+            estimator_files=files,
+            name=name,
+            progress=progress,
+            teacher=teacher[0] if teacher else None,
         )
         if outcome.pretrained is not None:
             # the same file when validation kept the warm start, so it is evaluated once

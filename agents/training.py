@@ -29,7 +29,7 @@ import numpy as np
 
 from agents import seeds as seed_blocks
 from agents.agent_io import ALGORITHMS, AgentPolicy, save_agent
-from agents.features import FeatureConfig, observation_wrappers
+from agents.features import ESTIMATOR_FEATURES, FeatureConfig, observation_wrappers
 from agents.pretrain import PretrainConfig
 from predictors.datasets.atomic import atomic_write
 
@@ -454,19 +454,59 @@ class TrainOutcome:
         return self.pretrained is not None and bool(kept) and kept[-1]["timesteps"] == 0
 
 
-def _teacher_runs(
-    config: AgentConfig, files: dict[str, str], progress: bool
-) -> tuple[AgentConfig, dict[str, Any]]:
+@dataclass(frozen=True)
+class TeacherRuns:
+    """The warm start's teacher-labelled episodes (:func:`teacher_runs`).
+
+    ``source`` is the config they were collected with, ``config`` the same with the features
+    fitted on them, ``estimator_files`` the estimators in their observation. The teacher acts
+    on ``info``, never on the observation, so the runs with an estimator hold those without
+    it: one collection serves an agent and its ablation alike (:meth:`for_agent`).
+    """
+
+    source: AgentConfig
+    config: AgentConfig
+    estimator_files: dict[str, str]
+    data: dict[str, Any]
+
+    def for_agent(
+        self, config: AgentConfig, estimator_files: dict[str, str]
+    ) -> tuple[AgentConfig, dict[str, Any]]:
+        """The fitted config and the data for an agent of ``config`` with ``estimator_files``
+        (none: the estimator's features, :data:`agents.features.ESTIMATOR_FEATURES`, are left
+        out); a ``ValueError`` where the runs cannot serve it."""
+        if config.to_dict() != self.source.to_dict():
+            raise ValueError(
+                "teacher runs were collected with another config than the agent's: collect "
+                "them with the agent's config (teacher_runs(config, ...))"
+            )
+        if estimator_files and estimator_files != self.estimator_files:
+            raise ValueError(
+                f"teacher runs were collected with estimator_files {self.estimator_files}, "
+                f"the agent reads {estimator_files}: collect them with the agent's estimators"
+            )
+        obs = self.data["obs"]
+        if not estimator_files:
+            obs = {k: v for k, v in obs.items() if k not in ESTIMATOR_FEATURES}
+        return self.config, {**self.data, "obs": obs}
+
+
+def teacher_runs(
+    config: AgentConfig,
+    estimator_files: dict[str, str | os.PathLike] | None = None,
+    progress: bool = False,
+) -> TeacherRuns:
     """The warm start's teacher-labelled episodes (:func:`agents.pretrain.collect`, training
-    seed block, offset 500; the obstructed ones right after the ordinary ones), and the config
-    with the wear index's ``peak_sensitivity`` and, with ``readout_quantiles`` set, the wear
-    ``readout`` and the ``reference_bound`` fitted on them (unless the config sets them); the
-    runs' observations get those features too, and their labels say "maintain" where a joint
-    is unseen."""
+    seed block, offset 500; the obstructed ones right after the ordinary ones) in the
+    observation of an agent with ``estimator_files``, and the config with the wear index's
+    ``peak_sensitivity`` and, with ``readout_quantiles`` set, the wear ``readout`` and the
+    ``reference_bound`` fitted on them (unless the config sets them); the runs' observations
+    get those features too, and their labels say "maintain" where a joint is unseen."""
     from agents import pretrain
     from agents.features import tainted_references, wear_index, wear_readout
     from agents.wear_readout import fit_wear_readout
 
+    source, files = config, {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
     first = seed_blocks.training_seed(config.seed) + 500
     seeds = list(range(first, first + config.pretrain.episodes))
@@ -497,7 +537,7 @@ def _teacher_runs(
             unseen = unseen | tainted_references(obs, bound)
         obs["fitted_wear"] = wear_readout(data.pop("columns"), readout, unseen)
         data["actions"] = pretrain.relabel_unseen(data["actions"], obs, unseen)
-    return config.replace(features=features), data
+    return TeacherRuns(source, config.replace(features=features), files, data)
 
 
 def _warm_start(
@@ -553,11 +593,14 @@ def train_agent(
     progress: bool = True,
     tensorboard: bool = True,
     threads: int | None = 1,
+    teacher: TeacherRuns | None = None,
 ) -> TrainOutcome:
     """Train an agent into ``out_dir``: ``agent.zip`` (final), ``best.zip`` (best on the
     validation seeds), ``checkpoints/``, ``validation.json``, ``config.json`` and TensorBoard
     logs in ``tb/``. ``estimator_files`` (roles ``classifier``/``regressor``) put estimators in
-    the observation; without them the agent acts on the current features alone.
+    the observation; without them the agent acts on the current features alone. ``teacher``
+    (:func:`teacher_runs`, collected with the same config) spares the warm start its own
+    collection: an agent and its ablation can share one (:meth:`TeacherRuns.for_agent`).
 
     An interruption (Ctrl-C, a kill) leaves only complete files: each is written to a
     temporary name and renamed.
@@ -578,9 +621,12 @@ def train_agent(
 
         torch.set_num_threads(threads)
     start = time.perf_counter()
-    teacher = None
+    if teacher is not None and not config.pretrain.enabled:
+        raise ValueError("teacher runs were given, but the config has no warm start (pretrain)")
+    data = None
     if config.pretrain.enabled:  # before the environments: it calibrates their features
-        config, teacher = _teacher_runs(config, files, progress)
+        runs = teacher or teacher_runs(config, files, progress)
+        config, data = runs.for_agent(config, files)
     _write_json(
         out / "config.json", {"name": label, "estimator_files": files, "config": config.to_dict()}
     )
@@ -618,8 +664,8 @@ def train_agent(
                 bias = model.policy.action_net.bias
                 bias.copy_(torch.log(torch.tensor(config.initial_action_probs)))
         pretrained = None
-        if teacher is not None:
-            pretrained = _warm_start(model, config, teacher, out, save)
+        if data is not None:
+            pretrained = _warm_start(model, config, data, out, save)
         # SB3 seeded the environments with config.seed + i; move them to their own block.
         vec.seed(seed_blocks.training_seed(config.seed))
         callbacks = _callbacks(config, out, save, policy_for, history, label)
@@ -644,6 +690,7 @@ def train_agent(
 __all__ = [
     "CONFIG_DIR",
     "AgentConfig",
+    "TeacherRuns",
     "TrainOutcome",
     "agent_meta",
     "config_path",
@@ -651,6 +698,7 @@ __all__ = [
     "make_env",
     "make_vec_env",
     "resolve_vec_env",
+    "teacher_runs",
     "train_agent",
     "validation_workers",
 ]

@@ -28,9 +28,21 @@ from agents.evaluate import (
     run_specs,
 )
 from agents.evaluation import evaluate
-from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
+from agents.features import (
+    ESTIMATOR_FEATURES,
+    FeatureConfig,
+    PolicyFeatures,
+    observation_wrappers,
+)
 from agents.pretrain import PretrainConfig
-from agents.training import AgentConfig, beats, load_config, train_agent, validation_workers
+from agents.training import (
+    AgentConfig,
+    beats,
+    load_config,
+    teacher_runs,
+    train_agent,
+    validation_workers,
+)
 from agents.training import make_env as make_config_env
 from agents.wear_readout import WearReadout
 from scara_gym.envs.maintenance import ACTION_MAINTAIN
@@ -972,6 +984,57 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
         PretrainConfig(teacher="human")
 
 
+def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(
+    tmp_path, classifier_file
+):
+    """The teacher acts on ``info`` alone, so its runs with the estimator in the observation
+    are those without it plus the estimator's features: the ablation's warm start from the
+    shared runs is the one it gets from its own, and runs that cannot serve an agent are
+    refused."""
+    from scara_gym.envs.maintenance import MaintenanceConfig
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.wear import WearConfig
+
+    pre = PretrainConfig(
+        teacher="oracle", threshold=0.5, overshoot=(0.0, 0.3), episodes=2, epochs=20
+    )
+    fast_wear = FaultConfig(
+        wear=WearConfig(life_work_j=(2600.0, 90.0, 240.0, 3.0), onset_fraction=(0.0, 0.0))
+    )
+    env = {"faults": fast_wear, "maintenance": MaintenanceConfig(downtime_s=2.0)}
+    cfg = tiny_config(total_timesteps=128, pretrain=pre, env=env)
+    cfg = cfg.replace(features=dataclasses.replace(cfg.features, readout_quantiles=(0.5,)))
+    files = {"classifier": str(classifier_file)}
+    shared = teacher_runs(cfg, files)
+    own = teacher_runs(cfg)
+    added = set(shared.data["obs"]) - set(own.data["obs"])
+    assert added == {"state_probs", "state_probs_ema"} and added <= set(ESTIMATOR_FEATURES)
+    config, data = shared.for_agent(cfg, {})
+    assert config.to_dict() == own.config.to_dict()  # the same fitted read-out and bounds
+    assert set(data["obs"]) == set(own.data["obs"])
+    for key, value in own.data["obs"].items():
+        np.testing.assert_array_equal(data["obs"][key], value, err_msg=key)
+    for key in ("actions", "returns", "wear"):
+        np.testing.assert_array_equal(data[key], own.data[key], err_msg=key)
+    assert (data["actions"] == ACTION_MAINTAIN).any()
+    assert shared.for_agent(cfg, files)[1]["obs"] is shared.data["obs"]
+
+    from_own = train_agent(cfg, tmp_path / "own", progress=False, tensorboard=False)
+    from_shared = train_agent(
+        cfg, tmp_path / "shared", progress=False, tensorboard=False, teacher=shared
+    )
+    assert json.loads((from_own.out_dir / "pretrain.json").read_text()) == json.loads(
+        (from_shared.out_dir / "pretrain.json").read_text()
+    )
+
+    with pytest.raises(ValueError, match="another config than the agent's"):
+        shared.for_agent(cfg.replace(seed=1), {})
+    with pytest.raises(ValueError, match="collected with estimator_files"):
+        own.for_agent(cfg, files)
+    with pytest.raises(ValueError, match="the config has no warm start"):
+        train_agent(tiny_config(), tmp_path / "none", progress=False, teacher=shared)
+
+
 def test_dqn_trains_and_loads(tmp_path, make_env):
     cfg = load_config(
         "dqn",
@@ -1155,7 +1218,11 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         "oracle": (0.9,),
     }
     settings = EvaluationSettings(
-        episodes=2, tuning_episodes=1, workers=1, max_episode_steps=SHORT, grids=grids
+        episodes=2,
+        tuning_episodes=1,
+        workers=1,
+        max_episode_steps=SHORT,
+        grids=grids,
     )
     result = evaluate_all(
         tmp_path,
