@@ -12,10 +12,11 @@ Policies (each a :class:`PolicySpec`, rebuilt inside worker processes):
 * trained agents (``ppo_estimator``, ``ppo_currents``...): agent files.
 
 The seeds come from disjoint blocks (:mod:`agents.seeds`): tuning from ``TUNING``, the report
-from ``HELD_OUT``, which nothing else uses. ``evaluation.json`` holds per policy the mean
-return with a 95 % confidence interval (Student t), failures, false alarms, maintenances,
-throughput (cycles) and downtime [s], per-episode records and the chosen parameters; a rich
-table and a PNG plot go with it.
+from ``HELD_OUT``, which nothing else uses. Where a parameter's best candidate lies at an end
+of its grid, the search goes on past that end (:func:`step_beyond`). ``evaluation.json`` holds
+per policy the mean return with a 95 % confidence interval (Student t), failures, false
+alarms, maintenances, throughput (cycles) and downtime [s], per-episode records and the chosen
+parameters; a rich table and a PNG plot go with it.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -47,6 +48,25 @@ DEFAULT_GRIDS: dict[str, tuple[float, ...]] = {
     "estimator_threshold": (0.2, 0.35, 0.5, 0.65, 0.8),
     "oracle": (0.6, 0.7, 0.8, 0.9, 0.95),
 }
+#: The coordinates in which the search steps past an end of a grid (:func:`step_beyond`): a
+#: log for the interval [periods], a log of the excess over 1 for the RMS ratio, a logit for
+#: the thresholds on a probability and on a wear, so that no step leaves a parameter's range.
+def _logit(v: float) -> float:
+    return math.log(v / (1.0 - v))
+
+
+def _expit(t: float) -> float:
+    return 1.0 / (1.0 + math.exp(-t))
+
+
+SEARCH_SCALES: dict[str, tuple[Callable[[float], float], Callable[[float], float]]] = {
+    "fixed_interval": (math.log, math.exp),
+    "rms_threshold": (lambda v: math.log(v - 1.0), lambda t: 1.0 + math.exp(t)),
+    "estimator_threshold": (_logit, _expit),
+    "oracle": (_logit, _expit),
+}
+#: Significant digits of a searched threshold past its grid (a table shows 0.9757, not more).
+SEARCH_DIGITS = 4
 #: Policies that are not RL agents and read no ground truth: "the best baseline" is among them.
 BASELINES = (
     "run_to_failure",
@@ -317,10 +337,34 @@ def paired_difference(result: dict[str, Any], first: str, second: str) -> dict[s
 
 # --------------------------------------------------------------------------------------
 # The whole evaluation
+def step_beyond(kind: str, values: Sequence[float], end: float) -> float | None:
+    """The next candidate of a ``kind``'s search past ``end``, the lowest or highest of the
+    ``values`` searched so far: as far again as from its neighbour, in the coordinates of
+    :data:`SEARCH_SCALES`. ``None`` where there is no step (fewer than two values, ``end``
+    inside them or on its range's bound, an interval that rounds to ``end``)."""
+    forward, inverse = SEARCH_SCALES[kind]
+    grid = sorted(set(float(v) for v in values))
+    if len(grid) < 2 or float(end) not in (grid[0], grid[-1]):
+        return None
+    neighbour = grid[1] if float(end) == grid[0] else grid[-2]
+    try:
+        value = inverse(2.0 * forward(float(end)) - forward(neighbour))
+    except (ValueError, ZeroDivisionError, OverflowError):
+        return None
+    if kind == "fixed_interval":
+        steps = round(value)
+        return steps if steps >= 1 and steps != float(end) else None
+    value = float(f"{value:.{SEARCH_DIGITS}g}")
+    return value if value != float(end) and math.isfinite(value) else None
+
+
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class EvaluationSettings:
-    """Sizes of one evaluation: episodes (held-out and tuning), workers, the environment."""
+    """Sizes of one evaluation: episodes (held-out and tuning), workers, the environment, the
+    baselines' candidate ``grids`` and ``search_rounds``: how many times at most the search
+    steps past an end of a grid where the best candidate so far lies (:func:`step_beyond`;
+    0: the grids alone)."""
 
     episodes: int = 50
     tuning_episodes: int = 12
@@ -328,6 +372,7 @@ class EvaluationSettings:
     max_episode_steps: int = 600
     env: dict[str, Any] = field(default_factory=lambda: {"randomize": True})
     grids: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(DEFAULT_GRIDS))
+    search_rounds: int = 3
 
     def __post_init__(self) -> None:
         for name, lo in (
@@ -335,6 +380,7 @@ class EvaluationSettings:
             ("tuning_episodes", 1),
             ("workers", 1),
             ("max_episode_steps", 1),
+            ("search_rounds", 0),
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
@@ -382,23 +428,34 @@ def evaluate_all(
             PolicySpec("estimator_threshold", "estimator_threshold", 0.5, str(classifier))
         )
     tuned_specs.append(PolicySpec("oracle", "oracle", 0.9))
-    candidates = [spec.with_value(v) for spec in tuned_specs for v in s.grids[spec.kind]]
-    tuning_stats = run_specs(
-        candidates,
-        tuning,
-        s.env,
-        s.max_episode_steps,
-        workers=s.workers,
-        progress=progress,
-        desc="tuning baselines",
-    )
     search: dict[str, list[dict[str, float]]] = {}
-    chosen: dict[str, float] = {}
-    for spec, stats in zip(candidates, tuning_stats, strict=True):
-        search.setdefault(spec.name, []).append(
-            {"value": spec.value, "mean_return": summarise(stats)["mean_return"]}
+    candidates = [spec.with_value(v) for spec in tuned_specs for v in s.grids[spec.kind]]
+    for round_ in range(s.search_rounds + 1):
+        tuning_stats = run_specs(
+            candidates,
+            tuning,
+            s.env,
+            s.max_episode_steps,
+            workers=s.workers,
+            progress=progress,
+            desc="tuning baselines" if round_ == 0 else f"tuning past a grid's end ({round_})",
         )
+        for spec, stats in zip(candidates, tuning_stats, strict=True):
+            search.setdefault(spec.name, []).append(
+                {"value": spec.value, "mean_return": summarise(stats)["mean_return"]}
+            )
+        candidates = []
+        for spec in tuned_specs if round_ < s.search_rounds else ():
+            rows = search[spec.name]
+            best = max(rows, key=lambda r: r["mean_return"])["value"]
+            beyond = step_beyond(spec.kind, [r["value"] for r in rows], best)
+            if beyond is not None:
+                candidates.append(spec.with_value(beyond))
+        if not candidates:
+            break
+    chosen: dict[str, float] = {}
     for name, rows in search.items():
+        rows.sort(key=lambda r: r["value"])
         chosen[name] = max(rows, key=lambda r: r["mean_return"])["value"]
 
     specs = [
@@ -583,6 +640,7 @@ def names_of(specs: Iterable[PolicySpec]) -> list[str]:
 __all__ = [
     "BASELINES",
     "DEFAULT_GRIDS",
+    "SEARCH_SCALES",
     "KINDS",
     "EstimatorThreshold",
     "EvaluationSettings",
@@ -598,5 +656,6 @@ __all__ = [
     "plot_evaluation",
     "print_evaluation",
     "run_specs",
+    "step_beyond",
     "summarise",
 ]

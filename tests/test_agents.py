@@ -1223,6 +1223,7 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         workers=1,
         max_episode_steps=SHORT,
         grids=grids,
+        search_rounds=1,
     )
     result = evaluate_all(
         tmp_path,
@@ -1260,8 +1261,12 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         lo, hi = entry["ci95"]
         assert lo <= entry["mean_return"] <= hi
         assert [e["seed"] for e in entry["episodes_detail"]] == held
-    assert saved["tuning"]["chosen"]["fixed_interval"] in (10, 20)
-    assert [r["value"] for r in saved["tuning"]["search"]["fixed_interval"]] == [10, 20]
+    rows = saved["tuning"]["search"]["fixed_interval"]
+    assert [r["value"] for r in rows] in ([5, 10, 20], [10, 20, 40])  # one step past an end
+    assert saved["tuning"]["chosen"]["fixed_interval"] == max(
+        rows, key=lambda r: r["mean_return"]
+    )["value"]
+    assert [r["value"] for r in saved["tuning"]["search"]["oracle"]] == [0.9]  # no step known
     assert saved["best_baseline"] in (
         "run_to_failure",
         "always_slow",
@@ -1271,6 +1276,26 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
     )
     assert "gap_closed" in saved
     assert (tmp_path / "evaluation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_search_steps_past_a_grid_end_within_the_parameters_range():
+    """Past an end, as far again as from its neighbour: on a log scale for the interval, of the
+    excess over 1 for the RMS ratio, on a logit scale for thresholds in (0, 1)."""
+    from agents.evaluate import step_beyond
+
+    assert step_beyond("fixed_interval", [40, 60, 80], 40) == 27
+    assert step_beyond("fixed_interval", [160, 200], 200) == 250
+    assert step_beyond("rms_threshold", [2.0, 3.0, 4.0, 6.0], 6.0) == pytest.approx(9.333)
+    assert step_beyond("rms_threshold", [1.5, 2.0], 1.5) == pytest.approx(1.25)
+    assert step_beyond("oracle", [0.6, 0.9, 0.95], 0.95) == pytest.approx(0.9757)
+    assert step_beyond("oracle", [0.95, 0.9757], 0.9757) == pytest.approx(0.9884)
+    assert step_beyond("estimator_threshold", [0.2, 0.35, 0.5], 0.2) == pytest.approx(0.104)
+    assert step_beyond("oracle", [0.9, 0.95, 0.99], 0.95) is None  # inside: no step
+    assert step_beyond("oracle", [0.9, 1.0], 1.0) is None  # on the range's bound
+    assert step_beyond("oracle", [0.9], 0.9) is None  # no neighbour
+    assert step_beyond("fixed_interval", [1, 2], 1) is None  # no interval below 1
+    with pytest.raises(ValueError, match="search_rounds must be an integer >= 0"):
+        EvaluationSettings(search_rounds=-1)
 
 
 def test_paired_difference_pairs_episodes_by_seed():
