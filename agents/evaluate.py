@@ -48,9 +48,8 @@ DEFAULT_GRIDS: dict[str, tuple[float, ...]] = {
     "estimator_threshold": (0.2, 0.35, 0.5, 0.65, 0.8),
     "oracle": (0.6, 0.7, 0.8, 0.9, 0.95),
 }
-#: The coordinates in which the search steps past an end of a grid (:func:`step_beyond`): a
-#: log for the interval [periods], a log of the excess over 1 for the RMS ratio, a logit for
-#: the thresholds on a probability and on a wear, so that no step leaves a parameter's range.
+
+
 def _logit(v: float) -> float:
     return math.log(v / (1.0 - v))
 
@@ -59,6 +58,9 @@ def _expit(t: float) -> float:
     return 1.0 / (1.0 + math.exp(-t))
 
 
+#: The coordinates in which the search steps past an end of a grid (:func:`step_beyond`): a
+#: log for the interval [periods], a log of the excess over 1 for the RMS ratio, a logit for
+#: the thresholds on a probability and on a wear, so that no step leaves a parameter's range.
 SEARCH_SCALES: dict[str, tuple[Callable[[float], float], Callable[[float], float]]] = {
     "fixed_interval": (math.log, math.exp),
     "rms_threshold": (lambda v: math.log(v - 1.0), lambda t: 1.0 + math.exp(t)),
@@ -337,6 +339,7 @@ def paired_difference(result: dict[str, Any], first: str, second: str) -> dict[s
 
 # --------------------------------------------------------------------------------------
 # The whole evaluation
+# --------------------------------------------------------------------------------------
 def step_beyond(kind: str, values: Sequence[float], end: float) -> float | None:
     """The next candidate of a ``kind``'s search past ``end``, the lowest or highest of the
     ``values`` searched so far: as far again as from its neighbour, in the coordinates of
@@ -358,7 +361,11 @@ def step_beyond(kind: str, values: Sequence[float], end: float) -> float | None:
     return value if value != float(end) and math.isfinite(value) else None
 
 
-# --------------------------------------------------------------------------------------
+def _best_value(rows: list[dict[str, float]]) -> float:
+    """The searched value with the highest mean return (the first of equals)."""
+    return max(rows, key=lambda r: r["mean_return"])["value"]
+
+
 @dataclass(frozen=True)
 class EvaluationSettings:
     """Sizes of one evaluation: episodes (held-out and tuning), workers, the environment, the
@@ -431,6 +438,8 @@ def evaluate_all(
     search: dict[str, list[dict[str, float]]] = {}
     candidates = [spec.with_value(v) for spec in tuned_specs for v in s.grids[spec.kind]]
     for round_ in range(s.search_rounds + 1):
+        if not candidates:
+            break
         tuning_stats = run_specs(
             candidates,
             tuning,
@@ -444,19 +453,16 @@ def evaluate_all(
             search.setdefault(spec.name, []).append(
                 {"value": spec.value, "mean_return": summarise(stats)["mean_return"]}
             )
-        candidates = []
-        for spec in tuned_specs if round_ < s.search_rounds else ():
-            rows = search[spec.name]
-            best = max(rows, key=lambda r: r["mean_return"])["value"]
-            beyond = step_beyond(spec.kind, [r["value"] for r in rows], best)
-            if beyond is not None:
-                candidates.append(spec.with_value(beyond))
-        if not candidates:
-            break
-    chosen: dict[str, float] = {}
-    for name, rows in search.items():
+        beyond = {
+            spec: step_beyond(
+                spec.kind, [r["value"] for r in search[spec.name]], _best_value(search[spec.name])
+            )
+            for spec in tuned_specs
+        }
+        candidates = [spec.with_value(v) for spec, v in beyond.items() if v is not None]
+    for rows in search.values():
         rows.sort(key=lambda r: r["value"])
-        chosen[name] = max(rows, key=lambda r: r["mean_return"])["value"]
+    chosen = {name: _best_value(rows) for name, rows in search.items()}
 
     specs = [
         PolicySpec("run_to_failure", "run_to_failure"),
