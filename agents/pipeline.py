@@ -30,8 +30,9 @@ class PipelinePreset:
     teacher-labelled episodes of the warm start (when the config has one; its
     ``obstructed_fraction`` adds obstructed runs in proportion); ``ablation`` also
     trains the agent without the estimator; ``eval_*``: held-out and tuning episodes;
-    ``grids``: candidate parameters of the tuned baselines; ``record_steps``: length of the
-    recorded episode.
+    ``grids``: candidate parameters of the tuned baselines and ``search_rounds`` the steps the
+    search may take past their ends (:class:`agents.evaluate.EvaluationSettings`);
+    ``record_steps``: length of the recorded episode.
     """
 
     name: str
@@ -45,6 +46,7 @@ class PipelinePreset:
     eval_episodes: int
     tuning_episodes: int
     grids: dict[str, tuple[float, ...]] | None = None
+    search_rounds: int = 3
     ppo: dict[str, Any] = field(default_factory=dict)
     pretrain_episodes: int = 30
     eval_freq: int = 0
@@ -79,6 +81,7 @@ PRESETS: dict[str, PipelinePreset] = {
             "estimator_threshold": (0.35, 0.6),
             "oracle": (0.8, 0.9),
         },
+        search_rounds=1,
         pretrain_episodes=6,
         eval_freq=6_144,
         validation_episodes=2,
@@ -345,6 +348,7 @@ def run_pipeline(
         tuning_episodes=p.tuning_episodes,
         workers=workers,
         grids=dict(p.grids or DEFAULT_GRIDS),
+        search_rounds=p.search_rounds,
         env=env_kwargs,
     )
     result = stages.run(
