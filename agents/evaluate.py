@@ -34,6 +34,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from scipy.special import expit, logit
 
 from agents import seeds as seed_blocks
 from agents.evaluation import EpisodeStats, evaluate
@@ -48,24 +49,14 @@ DEFAULT_GRIDS: dict[str, tuple[float, ...]] = {
     "estimator_threshold": (0.2, 0.35, 0.5, 0.65, 0.8),
     "oracle": (0.6, 0.7, 0.8, 0.9, 0.95),
 }
-
-
-def _logit(v: float) -> float:
-    return math.log(v / (1.0 - v))
-
-
-def _expit(t: float) -> float:
-    return 1.0 / (1.0 + math.exp(-t))
-
-
 #: The coordinates in which the search steps past an end of a grid (:func:`step_beyond`): a
 #: log for the interval [periods], a log of the excess over 1 for the RMS ratio, a logit for
 #: the thresholds on a probability and on a wear, so that no step leaves a parameter's range.
 SEARCH_SCALES: dict[str, tuple[Callable[[float], float], Callable[[float], float]]] = {
     "fixed_interval": (math.log, math.exp),
     "rms_threshold": (lambda v: math.log(v - 1.0), lambda t: 1.0 + math.exp(t)),
-    "estimator_threshold": (_logit, _expit),
-    "oracle": (_logit, _expit),
+    "estimator_threshold": (logit, expit),
+    "oracle": (logit, expit),
 }
 #: Significant digits of a searched threshold past its grid (a table shows 0.9757, not more).
 SEARCH_DIGITS = 4
@@ -350,15 +341,19 @@ def step_beyond(kind: str, values: Sequence[float], end: float) -> float | None:
     if len(grid) < 2 or float(end) not in (grid[0], grid[-1]):
         return None
     neighbour = grid[1] if float(end) == grid[0] else grid[-2]
-    try:
-        value = inverse(2.0 * forward(float(end)) - forward(neighbour))
-    except (ValueError, ZeroDivisionError, OverflowError):
+    try:  # the step, and where it lands once rounded, must lie inside the parameter's range
+        step = 2.0 * float(forward(float(end))) - float(forward(neighbour))
+        value = float(inverse(step))
+        if kind == "fixed_interval":
+            value = float(round(value))
+        else:
+            value = float(f"{value:.{SEARCH_DIGITS}g}")
+        inside = math.isfinite(step) and math.isfinite(float(forward(value)))
+    except (ValueError, OverflowError):
         return None
-    if kind == "fixed_interval":
-        steps = round(value)
-        return steps if steps >= 1 and steps != float(end) else None
-    value = float(f"{value:.{SEARCH_DIGITS}g}")
-    return value if value != float(end) and math.isfinite(value) else None
+    if not inside or value == float(end):
+        return None
+    return int(value) if kind == "fixed_interval" else value
 
 
 def _best_value(rows: list[dict[str, float]]) -> float:
