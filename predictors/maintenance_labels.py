@@ -4,11 +4,15 @@ The study's estimator classifies motion states; the maintenance agent needs one 
 robot's *condition* from its currents. Its labels come from the environment's ground truth
 (``info``), which only the recorder reads:
 
-* ``obstructed_J1`` .. ``obstructed_J4``: an obstruction (reaction force or contact) is active
-  this period, on that joint (``info["obstruction"]["joint"]``): where the current rises tells
-  an obstruction from wear, and which joint to look at;
-* otherwise a band of the largest joint wear ``max(info["health"])``: ``healthy`` below
-  :attr:`WearBands.worn`, ``worn`` up to :attr:`WearBands.critical`, ``critical`` above.
+* ``critical``: the largest joint wear ``max(info["health"])`` is at least
+  :attr:`WearBands.critical`, obstructed or not: a strong obstruction wears a joint out within
+  a minute, and a label that named the obstruction then would hide the wear that calls for
+  maintenance;
+* ``obstructed_J1`` .. ``obstructed_J4``: otherwise, an obstruction (reaction force or contact)
+  is active this period, on that joint (``info["obstruction"]["joint"]``): where the current
+  rises tells an obstruction from wear, and which joint to look at;
+* otherwise a band of the largest joint wear: ``healthy`` below :attr:`WearBands.worn`,
+  ``worn`` above.
 
 The recording drives randomised robots (``randomize=True``: payload, friction, motor
 constants, sensor errors) with a heuristic behaviour policy that reads the true wear, so that
@@ -65,7 +69,14 @@ class WearBands:
 
 
 def maintenance_label(info: dict[str, Any], bands: WearBands = WearBands()) -> int:
-    """The label index (into :data:`MAINTENANCE_LABELS`) of one step's ``info``."""
+    """The label index (into :data:`MAINTENANCE_LABELS`) of one step's ``info``: critical wear
+    first, then an active obstruction, then the lower wear bands."""
+    health = info.get("health")
+    if health is None:
+        raise ValueError("info must hold 'health' (per-joint wear) to label a step")
+    wear = float(np.max(health))
+    if wear >= bands.critical:
+        return MAINTENANCE_LABELS.index("critical")
     obstruction = info.get("obstruction") or {}
     if obstruction.get("active"):
         joint = obstruction.get("joint")
@@ -75,12 +86,6 @@ def maintenance_label(info: dict[str, Any], bands: WearBands = WearBands()) -> i
                 f"got {joint!r}"
             )
         return MAINTENANCE_LABELS.index(f"obstructed_{joint}")
-    health = info.get("health")
-    if health is None:
-        raise ValueError("info must hold 'health' (per-joint wear) to label a step")
-    wear = float(np.max(health))
-    if wear >= bands.critical:
-        return MAINTENANCE_LABELS.index("critical")
     if wear >= bands.worn:
         return MAINTENANCE_LABELS.index("worn")
     return MAINTENANCE_LABELS.index("healthy")

@@ -211,7 +211,9 @@ def test_maintenance_labels():
     assert names[maintenance_label(_info([0.1, 0.2, 0, 0]))] == "healthy"
     assert names[maintenance_label(_info([0.1, 0.3, 0, 0]))] == "worn"
     assert names[maintenance_label(_info([0.75, 0.3, 0, 0]))] == "critical"
-    assert names[maintenance_label(_info([0.75, 0, 0, 0], active=True))] == "obstructed_J2"
+    assert names[maintenance_label(_info([0.65, 0, 0, 0], active=True))] == "obstructed_J2"
+    # critical wear outranks the obstruction that may be wearing the joint out
+    assert names[maintenance_label(_info([0, 0, 0, 0.7], active=True, joint="J4"))] == "critical"
     assert names[maintenance_label(_info([0, 0, 0, 0], active=True, joint="J4"))] == (
         "obstructed_J4"
     )
