@@ -261,6 +261,7 @@ def run_pipeline(
             progress=progress,
             env_kwargs=env_kwargs,
             jitter=cfg.estimator_jitter,
+            obstructed_fraction=cfg.estimator_obstructed_fraction,
         )
         console.print(ds.summary())
         return ds.save(out / "dataset" / "maintenance.npz"), ds

@@ -10,7 +10,7 @@ estimator gets its labels: from ground truth at training time only.
   overshoot drawn per maintenance cycle from ``overshoot`` (some cycles run to failure), so
   worn and failing robots are visited. With ``obstructed_fraction``, extra runs each meet a
   reaction obstruction drawn from the environment's own distributions, with certainty
-  (:func:`forced_obstruction`): a strong one on the wrist (28 % of its rated torque or more),
+  (:func:`scara_gym.faults.obstruction.forced_obstruction`): a strong one on the wrist (28 % of its rated torque or more),
   which can wear it out within a minute, comes in about one episode in ten (38 of 400
   randomised episodes), too few among a few dozen runs for the policy (or the wear read-out's
   trees) to learn from, yet it decides whether the robot fails.
@@ -45,12 +45,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
+from scara_gym.faults.obstruction import forced_obstruction
 
 TEACHERS = ("none", "oracle")
 #: The longest ``lead_periods`` [periods] of :class:`PretrainConfig`.
@@ -166,37 +167,6 @@ def failing_soon(
     return lead_periods > 0.0 and bool(np.any(wear + lead_periods * rate >= failure_wear))
 
 
-#: Mixed into an obstructed run's seed for the draw of its obstruction.
-OBSTRUCTION_STREAM = 1
-
-
-def forced_obstruction(env: Any, seed: int) -> dict[str, Any]:
-    """Reset options for ``env`` with one reaction obstruction drawn, for the run of ``seed``,
-    from the environment's own obstruction distributions (joint, magnitude, onset, duration)
-    as though the episode's chance of one were 1."""
-    from scara_gym.faults.obstruction import JOINT_NAMES, draw_obstructions
-
-    base = env.unwrapped
-    faults = base.fault_config
-    if faults is None or faults.obstruction is None or not faults.obstruction.joints:
-        raise ValueError(
-            "pretrain obstructed_fraction > 0 needs an environment whose faults include "
-            "reaction obstructions (faults.obstruction with joints)"
-        )
-    certain = replace(faults.obstruction, probability=1.0, contact_probability=0.0)
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), OBSTRUCTION_STREAM]))
-    (drawn,) = draw_obstructions(certain, base.rated_joint_force, rng)
-    return {
-        "obstruction": {
-            "kind": drawn.kind,
-            "joint": JOINT_NAMES[drawn.joint],
-            "magnitude": float(drawn.magnitude),
-            "onset_s": float(drawn.start_s),
-            "duration_s": float(drawn.end_s - drawn.start_s),
-        }
-    }
-
-
 def collect(
     env: Any,
     config: PretrainConfig,
@@ -207,7 +177,8 @@ def collect(
     obstructed_seeds: Sequence[int] = (),
 ) -> dict[str, Any]:
     """Teacher-labelled runs in ``env`` (the agent's observation stack), one per seed of
-    ``seeds`` and then one per seed of ``obstructed_seeds`` with a :func:`forced_obstruction`:
+    ``seeds`` and then one per seed of ``obstructed_seeds`` with a
+    :func:`~scara_gym.faults.obstruction.forced_obstruction`:
     observations stacked per key, the teacher's actions, the discounted returns of the scaled
     rewards, the true per-joint wear that came with each observation (``wear``, for
     calibration only) and, where the features have a wear read-out
@@ -412,11 +383,9 @@ __all__ = [
     "clone",
     "MAX_EPISODES",
     "MAX_LEAD",
-    "OBSTRUCTION_STREAM",
     "RATE_PERIODS",
     "collect",
     "failing_soon",
-    "forced_obstruction",
     "fit_peak_sensitivity",
     "fit_reference_bound",
     "relabel_unseen",

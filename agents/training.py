@@ -92,7 +92,9 @@ class AgentConfig:
     ``estimator_jitter``: the pipeline's maintenance estimator (:mod:`agents.pipeline`) reads
     the sample-to-sample jitter within the filter's blocks of the channels that carry the
     torque besides the averaged currents (:func:`predictors.maintenance_labels.jitter_channels`);
-    the agents read what it outputs.
+    the agents read what it outputs. ``estimator_obstructed_fraction`` (in [0, 1]): its
+    recording adds that share of episodes again, each meeting an obstruction for certain
+    (:func:`predictors.maintenance_labels.record_maintenance_dataset`).
     """
 
     algorithm: str = "ppo"
@@ -113,6 +115,7 @@ class AgentConfig:
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     initial_action_probs: tuple[float, ...] | None = None
     estimator_jitter: bool = False
+    estimator_obstructed_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -141,6 +144,9 @@ class AgentConfig:
             raise ValueError(f"selection_margin must be a number in [0, 10], got {margin!r}")
         if not isinstance(self.estimator_jitter, bool):
             raise ValueError(f"estimator_jitter must be true or false, got {self.estimator_jitter!r}")
+        v = self.estimator_obstructed_fraction
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
+            raise ValueError(f"estimator_obstructed_fraction must be a number in [0, 1], got {v!r}")
         if not isinstance(self.env, dict):
             raise ValueError(f"env must be a table of ScaraCurrent-v0 arguments, got {self.env!r}")
         if not isinstance(self.features, FeatureConfig):

@@ -165,10 +165,19 @@ def record_maintenance_dataset(
     env_kwargs: dict[str, Any] | None = None,
     reference_steps: int | None = None,
     jitter: bool = False,
+    obstructed_fraction: float = 0.0,
     progress: bool = True,
 ) -> CurrentDataset:
     """Record ``n_episodes`` episodes (reset seeds ``first_seed``, ``first_seed + 1``, ...) of
     randomised robots into one filtered, labelled :class:`CurrentDataset`.
+
+    ``obstructed_fraction`` (in [0, 1]) adds that share of ``n_episodes`` again (rounded),
+    each meeting one reaction obstruction for certain
+    (:func:`scara_gym.faults.obstruction.forced_obstruction`; seeds right after the ordinary
+    ones): the environment puts one in about a third of its episodes, and a strong one on the
+    wrist, which wears it out within a minute, in about one in ten, too few for the estimator
+    to learn the obstruction states and the critical wear they cause. They are split as the
+    ordinary episodes are, and each part keeps its ordinary episodes first.
 
     ``max_steps`` caps an episode (default: the environment's time limit); ``segment_steps``
     cuts each episode into segments of that many periods, so that the training's validation
@@ -201,6 +210,16 @@ def record_maintenance_dataset(
         )
     if not isinstance(jitter, bool):
         raise ValueError(f"jitter must be a bool, got {jitter!r}")
+    if (
+        isinstance(obstructed_fraction, bool)
+        or not isinstance(obstructed_fraction, (int, float))
+        or not 0.0 <= float(obstructed_fraction) <= 1.0
+    ):
+        raise ValueError(
+            f"obstructed_fraction must be a number in [0, 1], got {obstructed_fraction!r}"
+        )
+    n_obstructed = round(float(obstructed_fraction) * n_episodes)
+    n_obstructed_test = round(n_obstructed * n_test / n_episodes)
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         raise ValueError(f"env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
 
@@ -208,6 +227,7 @@ def record_maintenance_dataset(
     from tqdm.auto import tqdm
 
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+    from scara_gym.faults.obstruction import forced_obstruction
 
     kwargs = {"randomize": True, **(env_kwargs or {})}
     env = gymnasium.make(env_id, **kwargs)
@@ -229,18 +249,25 @@ def record_maintenance_dataset(
     xs, ys, ts, segs, splits, episodes_meta = [], [], [], [], [], []
     seg_id, clock = 0, 0.0
     try:
+        # (seed, reset options, test part): per part the ordinary episodes, then the obstructed
+        ordinary = [(first_seed + k, None, k >= n_episodes - n_test) for k in range(n_episodes)]
+        extra = first_seed + n_episodes
+        obstructed = [
+            (extra + j, forced_obstruction(env, extra + j), j >= n_obstructed - n_obstructed_test)
+            for j in range(n_obstructed)
+        ]
+        runs = [r for part in (False, True) for r in ordinary + obstructed if r[2] == part]
         bar = tqdm(
-            total=n_episodes * limit,
+            total=len(runs) * limit,
             unit="step",
             disable=not progress,
             desc="recording maintenance data",
         )
         with bar:
-            for k in range(n_episodes):
-                seed = first_seed + k
+            for seed, options, is_test in runs:
                 slow_share = rng.uniform(*behaviour.slow_share)
                 maintain_at = rng.uniform(*behaviour.maintain_wear)
-                obs, info = env.reset(seed=seed)
+                obs, info = env.reset(seed=seed, options=options)
                 levels = ReferenceLevels(reference_steps) if reference_steps else None
                 _period_inputs(obs, filter_n, levels, spread)  # the wrappers see it too
                 slow = False
@@ -274,7 +301,7 @@ def record_maintenance_dataset(
                 ys.append(y)
                 ts.append(t)
                 segs.append(seg)
-                splits.append(np.full(x.shape[0], int(k >= n_episodes - n_test), np.uint8))
+                splits.append(np.full(x.shape[0], int(is_test), np.uint8))
                 episodes_meta.append(
                     {
                         "reset_seed": seed,
@@ -282,7 +309,8 @@ def record_maintenance_dataset(
                         "end": ended,
                         "slow_share": round(float(slow_share), 4),
                         "maintain_wear": round(float(maintain_at), 4),
-                        "split": "test" if k >= n_episodes - n_test else "train",
+                        "split": "test" if is_test else "train",
+                        "forced_obstruction": None if options is None else options["obstruction"],
                     }
                 )
     finally:
@@ -313,6 +341,7 @@ def record_maintenance_dataset(
         "wear_bands": {"worn": bands.worn, "critical": bands.critical},
         "behaviour": json_safe(behaviour.__dict__),
         "test_fraction": float(test_fraction),
+        "obstructed_fraction": float(obstructed_fraction),
         "split_rule": "whole episodes, chronological: the last episodes are the test part",
         "episodes": episodes_meta,
         "channel_names": list(channels),

@@ -121,6 +121,8 @@ def test_configs_load_and_validate(tmp_path):
     assert not ppo.estimator_jitter and ripple.estimator_jitter
     assert ppo.pretrain.lead_periods == 0.0 and ripple.pretrain.lead_periods == 8.0
     assert not load_config("ppo_ripple", estimator_jitter=False).estimator_jitter
+    assert ppo.estimator_obstructed_fraction == 0.0
+    assert ripple.estimator_obstructed_fraction == 1.0
     dqn = load_config("dqn")
     assert dqn.algorithm == "dqn" and "exploration_fraction" in dqn.hyperparams
     assert load_config("ppo", algorithm="dqn").hyperparams == dqn.hyperparams
@@ -135,6 +137,8 @@ def test_configs_load_and_validate(tmp_path):
         load_config("ppo", selection_margin=-1.0)
     with pytest.raises(ValueError, match="estimator_jitter must be true or false"):
         load_config("ppo", estimator_jitter="yes")
+    with pytest.raises(ValueError, match=r"estimator_obstructed_fraction must be a number in \[0, 1\]"):
+        load_config("ppo", estimator_obstructed_fraction=2)
     bad = tmp_path / "bad.toml"
     bad.write_text('algorithm = "ppo"\n[ppo]\nnot_an_argument = 3\n')
     with pytest.raises(ValueError, match=r"unknown or reserved settings \['not_an_argument'\]"):
@@ -685,9 +689,9 @@ def test_obstructed_teacher_runs_meet_an_obstruction_for_certain(make_env):
     """``obstructed_fraction`` adds teacher runs that each meet a reaction obstruction drawn
     from the environment's own distributions, however unlikely the environment makes one: the
     run of a seed wears its obstructed joint faster than the same seed's ordinary run."""
-    from agents.pretrain import MAX_EPISODES, collect, forced_obstruction
+    from agents.pretrain import MAX_EPISODES, collect
     from scara_gym.faults.config import FaultConfig
-    from scara_gym.faults.obstruction import ObstructionConfig
+    from scara_gym.faults.obstruction import ObstructionConfig, forced_obstruction
 
     assert PretrainConfig(episodes=30, obstructed_fraction=0.5).obstructed_episodes == 15
     assert PretrainConfig(episodes=30).obstructed_episodes == 0
@@ -713,7 +717,7 @@ def test_obstructed_teacher_runs_meet_an_obstruction_for_certain(make_env):
     wear = data["wear"].reshape(2, 20, 4)[:, -1, 3]  # the wrist at the end of each run
     assert wear[1] > 2.0 * wear[0]
 
-    with pytest.raises(ValueError, match="obstructed_fraction > 0 needs an environment"):
+    with pytest.raises(ValueError, match="forced obstruction needs an environment whose faults include"):
         forced_obstruction(make_env(faults=False), 7)
 
 

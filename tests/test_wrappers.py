@@ -256,6 +256,44 @@ def test_record_maintenance_dataset(tmp_path):
             )
 
 
+def test_recorded_obstructed_episodes_meet_their_obstruction():
+    """``obstructed_fraction`` adds episodes that each meet a forced obstruction, labelled as
+    the obstruction (or as critical wear once it has worn the joint that far), split as the
+    ordinary ones with each part's ordinary episodes first; a bad fraction is refused."""
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.obstruction import ObstructionConfig, forced_obstruction
+
+    early = ObstructionConfig(probability=0.0, joints=("J4",), onset_s=(2.0, 3.0),
+                              duration_s=(100.0, 100.0), magnitude_fraction=(0.4, 0.4),
+                              contact_probability=0.0)
+    kwargs = {"faults": FaultConfig(obstruction=early)}
+    ds = record_maintenance_dataset(
+        4, max_steps=8, segment_steps=8, test_fraction=0.5, obstructed_fraction=0.5,
+        env_kwargs=kwargs, progress=False,
+    )
+    episodes = ds.meta["episodes"]
+    assert [e["reset_seed"] - 1_000_000 for e in episodes] == [0, 1, 4, 2, 3, 5]
+    assert [e["split"] for e in episodes] == ["train"] * 3 + ["test"] * 3
+    forced = [e["forced_obstruction"] for e in episodes]
+    assert [f is None for f in forced] == [True, True, False, True, True, False]
+    env = gym.make("ScaraCurrent-v0", randomize=True, **kwargs)
+    assert forced[2] == forced_obstruction(env, 1_000_004)["obstruction"]
+    env.close()
+    per_episode = ds.y.reshape(6, -1)
+    names = np.asarray(MAINTENANCE_LABELS)
+    assert not np.isin(names[per_episode[[0, 1, 3, 4]]], ["obstructed_J4"]).any()
+    for row in per_episode[[2, 5]]:  # from the onset (2-3 s) on: the obstruction
+        assert set(names[row[4 * 20 :]]) <= {"obstructed_J4", "critical"}
+        assert "obstructed_J4" in set(names[row])
+    assert np.all(ds.split.reshape(6, -1)[3:] == 1) and ds.meta["obstructed_fraction"] == 0.5
+    with pytest.raises(ValueError, match=r"obstructed_fraction must be a number in \[0, 1\]"):
+        record_maintenance_dataset(3, max_steps=2, obstructed_fraction=1.5, progress=False)
+    with pytest.raises(ValueError, match="forced obstruction needs an environment"):
+        record_maintenance_dataset(
+            3, max_steps=2, obstructed_fraction=0.5, env_kwargs={"faults": False}, progress=False
+        )
+
+
 def test_the_overhead_benchmark_runs_a_dq_jitter_classifier(tmp_path):
     """benchmarks/estimator_overhead.py with a classifier file of the dq mode with jitter
     inputs: the environment takes its sensor mode, the regressor its inputs."""

@@ -10,7 +10,8 @@ through.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -118,3 +119,33 @@ def draw_obstructions(
         start = rng.uniform(*config.contact_onset_s)
         drawn.append(Obstruction("contact", 0, 0.0, start, np.inf))
     return drawn
+
+
+#: Mixed into a seed for the draw of its forced obstruction (:func:`forced_obstruction`).
+OBSTRUCTION_STREAM = 1
+
+
+def forced_obstruction(env: Any, seed: int) -> dict[str, Any]:
+    """Reset options for ``env`` with one reaction obstruction drawn, for the episode of
+    ``seed``, from the environment's own obstruction distributions (joint, magnitude, onset,
+    duration) as though the episode's chance of one were 1: for data that must meet the rare
+    obstructions (the warm start's teacher runs, the maintenance estimator's recording)."""
+    base = env.unwrapped
+    faults = base.fault_config
+    if faults is None or faults.obstruction is None or not faults.obstruction.joints:
+        raise ValueError(
+            "a forced obstruction needs an environment whose faults include reaction "
+            "obstructions (faults.obstruction with joints)"
+        )
+    certain = replace(faults.obstruction, probability=1.0, contact_probability=0.0)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), OBSTRUCTION_STREAM]))
+    (drawn,) = draw_obstructions(certain, base.rated_joint_force, rng)
+    return {
+        "obstruction": {
+            "kind": drawn.kind,
+            "joint": JOINT_NAMES[drawn.joint],
+            "magnitude": float(drawn.magnitude),
+            "onset_s": float(drawn.start_s),
+            "duration_s": float(drawn.end_s - drawn.start_s),
+        }
+    }
