@@ -10,10 +10,11 @@ estimator gets its labels: from ground truth at training time only.
   overshoot drawn per maintenance cycle from ``overshoot`` (some cycles run to failure), so
   worn and failing robots are visited. With ``obstructed_fraction``, extra runs each meet a
   reaction obstruction drawn from the environment's own distributions, with certainty
-  (:func:`scara_gym.faults.obstruction.forced_obstruction`): a strong one on the wrist (28 % of its rated torque or more),
-  which can wear it out within a minute, comes in about one episode in ten (38 of 400
-  randomised episodes), too few among a few dozen runs for the policy (or the wear read-out's
-  trees) to learn from, yet it decides whether the robot fails.
+  (:func:`scara_gym.faults.obstruction.forced_obstruction`): a strong one on the wrist (28 %
+  of its rated torque or more), which can wear it out within a minute, comes in about one
+  episode in ten (38 of 400 randomised episodes), too few among a few dozen runs for the
+  policy (or the wear read-out's trees) to learn from, yet it decides whether the robot
+  fails.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
   at least ``threshold`` or a sensor channel has dropped out (a joint that cannot be seen; the
   features read it as worn out, :data:`agents.features.UNSEEN_WEAR`), unless the robot is

@@ -717,7 +717,7 @@ def test_obstructed_teacher_runs_meet_an_obstruction_for_certain(make_env):
     wear = data["wear"].reshape(2, 20, 4)[:, -1, 3]  # the wrist at the end of each run
     assert wear[1] > 2.0 * wear[0]
 
-    with pytest.raises(ValueError, match="forced obstruction needs an environment whose faults include"):
+    with pytest.raises(ValueError, match="obstructed_fraction > 0 needs an environment"):
         forced_obstruction(make_env(faults=False), 7)
 
 

@@ -288,7 +288,7 @@ def test_recorded_obstructed_episodes_meet_their_obstruction():
     assert np.all(ds.split.reshape(6, -1)[3:] == 1) and ds.meta["obstructed_fraction"] == 0.5
     with pytest.raises(ValueError, match=r"obstructed_fraction must be a number in \[0, 1\]"):
         record_maintenance_dataset(3, max_steps=2, obstructed_fraction=1.5, progress=False)
-    with pytest.raises(ValueError, match="forced obstruction needs an environment"):
+    with pytest.raises(ValueError, match="obstructed_fraction > 0 needs an environment"):
         record_maintenance_dataset(
             3, max_steps=2, obstructed_fraction=0.5, env_kwargs={"faults": False}, progress=False
         )

@@ -134,8 +134,9 @@ def forced_obstruction(env: Any, seed: int) -> dict[str, Any]:
     faults = base.fault_config
     if faults is None or faults.obstruction is None or not faults.obstruction.joints:
         raise ValueError(
-            "a forced obstruction needs an environment whose faults include reaction "
-            "obstructions (faults.obstruction with joints)"
+            "obstructed_fraction > 0 needs an environment whose faults include reaction "
+            "obstructions (faults.obstruction with joints): a forced obstruction is drawn "
+            "from them"
         )
     certain = replace(faults.obstruction, probability=1.0, contact_probability=0.0)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), OBSTRUCTION_STREAM]))
