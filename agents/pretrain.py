@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
-from scara_gym.faults.obstruction import forced_obstruction
+from scara_gym.faults.obstruction import check_obstructed_fraction, forced_obstruction
 
 TEACHERS = ("none", "oracle")
 #: The longest ``lead_periods`` [periods] of :class:`PretrainConfig`.
@@ -113,10 +113,8 @@ class PretrainConfig:
                 f"pretrain lead_periods must be a number in [0, {MAX_LEAD:g}] (periods), got {v!r}"
             )
         object.__setattr__(self, "lead_periods", float(v))
-        v = self.obstructed_fraction
-        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
-            raise ValueError(f"pretrain obstructed_fraction must be a number in [0, 1], got {v!r}")
-        object.__setattr__(self, "obstructed_fraction", float(v))
+        fraction = check_obstructed_fraction("pretrain obstructed_fraction", self.obstructed_fraction)
+        object.__setattr__(self, "obstructed_fraction", fraction)
         if self.episodes + self.obstructed_episodes > MAX_EPISODES:
             raise ValueError(
                 f"pretrain episodes plus obstructed episodes must be at most {MAX_EPISODES}, got "

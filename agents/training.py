@@ -32,6 +32,7 @@ from agents.agent_io import ALGORITHMS, AgentPolicy, save_agent
 from agents.features import ESTIMATOR_FEATURES, FeatureConfig, observation_wrappers
 from agents.pretrain import PretrainConfig
 from predictors.datasets.atomic import atomic_write
+from scara_gym.faults.obstruction import check_obstructed_fraction
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 VEC_ENVS = ("auto", "subproc", "dummy")
@@ -144,9 +145,7 @@ class AgentConfig:
             raise ValueError(f"selection_margin must be a number in [0, 10], got {margin!r}")
         if not isinstance(self.estimator_jitter, bool):
             raise ValueError(f"estimator_jitter must be true or false, got {self.estimator_jitter!r}")
-        v = self.estimator_obstructed_fraction
-        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
-            raise ValueError(f"estimator_obstructed_fraction must be a number in [0, 1], got {v!r}")
+        check_obstructed_fraction("estimator_obstructed_fraction", self.estimator_obstructed_fraction)
         if not isinstance(self.env, dict):
             raise ValueError(f"env must be a table of ScaraCurrent-v0 arguments, got {self.env!r}")
         if not isinstance(self.features, FeatureConfig):

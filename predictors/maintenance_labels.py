@@ -38,7 +38,11 @@ from predictors.filters import (
     validate_filter_n,
 )
 from predictors.reference import ReferenceLevels, self_calibrate
-from scara_gym.faults.obstruction import JOINT_NAMES
+from scara_gym.faults.obstruction import (
+    JOINT_NAMES,
+    check_obstructed_fraction,
+    forced_obstruction,
+)
 
 #: The joints an obstruction label names, in label order.
 OBSTRUCTION_JOINTS: tuple[str, ...] = JOINT_NAMES
@@ -210,15 +214,8 @@ def record_maintenance_dataset(
         )
     if not isinstance(jitter, bool):
         raise ValueError(f"jitter must be a bool, got {jitter!r}")
-    if (
-        isinstance(obstructed_fraction, bool)
-        or not isinstance(obstructed_fraction, (int, float))
-        or not 0.0 <= float(obstructed_fraction) <= 1.0
-    ):
-        raise ValueError(
-            f"obstructed_fraction must be a number in [0, 1], got {obstructed_fraction!r}"
-        )
-    n_obstructed = round(float(obstructed_fraction) * n_episodes)
+    obstructed_fraction = check_obstructed_fraction("obstructed_fraction", obstructed_fraction)
+    n_obstructed = round(obstructed_fraction * n_episodes)
     n_obstructed_test = round(n_obstructed * n_test / n_episodes)
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         raise ValueError(f"env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
@@ -227,7 +224,6 @@ def record_maintenance_dataset(
     from tqdm.auto import tqdm
 
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-    from scara_gym.faults.obstruction import forced_obstruction
 
     kwargs = {"randomize": True, **(env_kwargs or {})}
     env = gymnasium.make(env_id, **kwargs)
@@ -256,7 +252,7 @@ def record_maintenance_dataset(
             (extra + j, forced_obstruction(env, extra + j), j >= n_obstructed - n_obstructed_test)
             for j in range(n_obstructed)
         ]
-        runs = [r for part in (False, True) for r in ordinary + obstructed if r[2] == part]
+        runs = sorted(ordinary + obstructed, key=lambda run: run[2])  # stable: train first
         bar = tqdm(
             total=len(runs) * limit,
             unit="step",
@@ -341,7 +337,7 @@ def record_maintenance_dataset(
         "wear_bands": {"worn": bands.worn, "critical": bands.critical},
         "behaviour": json_safe(behaviour.__dict__),
         "test_fraction": float(test_fraction),
-        "obstructed_fraction": float(obstructed_fraction),
+        "obstructed_fraction": obstructed_fraction,
         "split_rule": "whole episodes, chronological: the last episodes are the test part",
         "episodes": episodes_meta,
         "channel_names": list(channels),

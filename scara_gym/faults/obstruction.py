@@ -125,6 +125,14 @@ def draw_obstructions(
 OBSTRUCTION_STREAM = 1
 
 
+def check_obstructed_fraction(option: str, value: object) -> float:
+    """``value`` as the share of extra episodes with a :func:`forced_obstruction`, in [0, 1];
+    ValueError naming ``option`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
+        raise ValueError(f"{option} must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
 def forced_obstruction(env: Any, seed: int) -> dict[str, Any]:
     """Reset options for ``env`` with one reaction obstruction drawn, for the episode of
     ``seed``, from the environment's own obstruction distributions (joint, magnitude, onset,
