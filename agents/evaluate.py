@@ -361,6 +361,52 @@ def _best_value(rows: list[dict[str, float]]) -> float:
     return max(rows, key=lambda r: r["mean_return"])["value"]
 
 
+def search_parameters(
+    specs: Sequence[PolicySpec],
+    seeds: Sequence[int],
+    env_kwargs: dict[str, Any],
+    max_steps: int,
+    *,
+    grids: dict[str, Sequence[float]] | None = None,
+    search_rounds: int = 3,
+    workers: int = 2,
+    progress: bool = True,
+) -> tuple[dict[str, list[dict[str, float]]], dict[str, float]]:
+    """Each spec's parameter searched on ``seeds``: every candidate of its kind's grid
+    (``grids``, default :data:`DEFAULT_GRIDS`), then up to ``search_rounds`` steps past an end
+    where the best so far lies (:func:`step_beyond`). Returns per spec name the rows searched
+    (``value``, ``mean_return``; sorted by value) and the chosen (best) value."""
+    grids = {**DEFAULT_GRIDS, **(grids or {})}
+    search: dict[str, list[dict[str, float]]] = {}
+    candidates = [spec.with_value(v) for spec in specs for v in grids[spec.kind]]
+    for round_ in range(search_rounds + 1):
+        if not candidates:
+            break
+        stats_per_spec = run_specs(
+            candidates,
+            seeds,
+            env_kwargs,
+            max_steps,
+            workers=workers,
+            progress=progress,
+            desc="tuning baselines" if round_ == 0 else f"tuning past a grid's end ({round_})",
+        )
+        for spec, stats in zip(candidates, stats_per_spec, strict=True):
+            search.setdefault(spec.name, []).append(
+                {"value": spec.value, "mean_return": summarise(stats)["mean_return"]}
+            )
+        beyond = {
+            spec: step_beyond(
+                spec.kind, [r["value"] for r in search[spec.name]], _best_value(search[spec.name])
+            )
+            for spec in specs
+        }
+        candidates = [spec.with_value(v) for spec, v in beyond.items() if v is not None]
+    for rows in search.values():
+        rows.sort(key=lambda r: r["value"])
+    return search, {name: _best_value(rows) for name, rows in search.items()}
+
+
 @dataclass(frozen=True)
 class EvaluationSettings:
     """Sizes of one evaluation: episodes (held-out and tuning), workers, the environment, the
@@ -430,34 +476,16 @@ def evaluate_all(
             PolicySpec("estimator_threshold", "estimator_threshold", 0.5, str(classifier))
         )
     tuned_specs.append(PolicySpec("oracle", "oracle", 0.9))
-    search: dict[str, list[dict[str, float]]] = {}
-    candidates = [spec.with_value(v) for spec in tuned_specs for v in s.grids[spec.kind]]
-    for round_ in range(s.search_rounds + 1):
-        if not candidates:
-            break
-        tuning_stats = run_specs(
-            candidates,
-            tuning,
-            s.env,
-            s.max_episode_steps,
-            workers=s.workers,
-            progress=progress,
-            desc="tuning baselines" if round_ == 0 else f"tuning past a grid's end ({round_})",
-        )
-        for spec, stats in zip(candidates, tuning_stats, strict=True):
-            search.setdefault(spec.name, []).append(
-                {"value": spec.value, "mean_return": summarise(stats)["mean_return"]}
-            )
-        beyond = {
-            spec: step_beyond(
-                spec.kind, [r["value"] for r in search[spec.name]], _best_value(search[spec.name])
-            )
-            for spec in tuned_specs
-        }
-        candidates = [spec.with_value(v) for spec, v in beyond.items() if v is not None]
-    for rows in search.values():
-        rows.sort(key=lambda r: r["value"])
-    chosen = {name: _best_value(rows) for name, rows in search.items()}
+    search, chosen = search_parameters(
+        tuned_specs,
+        tuning,
+        s.env,
+        s.max_episode_steps,
+        grids=s.grids,
+        search_rounds=s.search_rounds,
+        workers=s.workers,
+        progress=progress,
+    )
 
     specs = [
         PolicySpec("run_to_failure", "run_to_failure"),
@@ -657,6 +685,7 @@ __all__ = [
     "plot_evaluation",
     "print_evaluation",
     "run_specs",
+    "search_parameters",
     "step_beyond",
     "summarise",
 ]

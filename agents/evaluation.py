@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
 import gymnasium as gym
@@ -63,19 +63,3 @@ def evaluate(env: gym.Env, policy: Policy, seeds: Iterable[int]) -> list[Episode
 
 def mean_return(stats: list[EpisodeStats]) -> float:
     return float(np.mean([s.episode_return for s in stats]))
-
-
-def tune_parameter(
-    make_policy: Callable[[float], Policy],
-    candidates: Iterable[float],
-    env: gym.Env,
-    seeds: Iterable[int],
-) -> tuple[float, float]:
-    """The candidate whose policy earns the highest mean return on ``seeds`` (and that return)."""
-    seeds = list(seeds)
-    best, best_return = None, -np.inf
-    for value in candidates:
-        r = mean_return(evaluate(env, make_policy(value), seeds))
-        if r > best_return:
-            best, best_return = value, r
-    return best, best_return

@@ -1282,6 +1282,29 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
     assert (tmp_path / "evaluation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_search_parameters_searches_only_the_given_specs_with_default_grids_where_unset():
+    """The evaluation's search as a function (the maintenance-problem benchmark uses it): a
+    grid given for one kind, the default for another, rows sorted, the best chosen."""
+    from agents.evaluate import DEFAULT_GRIDS, search_parameters
+
+    specs = [PolicySpec("interval", "fixed_interval", 1), PolicySpec("oracle", "oracle", 0.9)]
+    search, chosen = search_parameters(
+        specs,
+        [3],
+        {"randomize": True},
+        SHORT,
+        grids={"fixed_interval": (10, 20)},
+        search_rounds=0,
+        workers=1,
+        progress=False,
+    )
+    assert set(search) == {"interval", "oracle"}
+    assert [r["value"] for r in search["interval"]] == [10, 20]
+    assert [r["value"] for r in search["oracle"]] == sorted(DEFAULT_GRIDS["oracle"])
+    for name, rows in search.items():
+        assert chosen[name] == max(rows, key=lambda r: r["mean_return"])["value"]
+
+
 def test_the_search_steps_past_a_grid_end_within_the_parameters_range():
     """Past an end, as far again as from its neighbour: on a log scale for the interval, of the
     excess over 1 for the RMS ratio, on a logit scale for thresholds in (0, 1)."""
