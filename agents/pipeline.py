@@ -314,7 +314,9 @@ def run_pipeline(
         )
         if outcome.pretrained is not None:
             # the same file when validation kept the warm start, so it is evaluated once
-            warm_starts[name] = str(outcome.agent if outcome.kept_warm_start else outcome.pretrained)
+            warm_starts[name] = str(
+                outcome.agent if outcome.kept_warm_start else outcome.pretrained
+            )
             report = json.loads((outcome.out_dir / "pretrain.json").read_text())
             console.print(
                 f"warm start: {report['samples']} teacher-labelled periods, agreement "

@@ -113,7 +113,9 @@ class PretrainConfig:
                 f"pretrain lead_periods must be a number in [0, {MAX_LEAD:g}] (periods), got {v!r}"
             )
         object.__setattr__(self, "lead_periods", float(v))
-        fraction = check_obstructed_fraction("pretrain obstructed_fraction", self.obstructed_fraction)
+        fraction = check_obstructed_fraction(
+            "pretrain obstructed_fraction", self.obstructed_fraction
+        )
         object.__setattr__(self, "obstructed_fraction", fraction)
         if self.episodes + self.obstructed_episodes > MAX_EPISODES:
             raise ValueError(

@@ -141,11 +141,19 @@ class AgentConfig:
             _positive_int(name, getattr(self, name), 0)
         _positive_int("eval_episodes", self.eval_episodes)
         margin = self.selection_margin
-        if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin <= 10:
+        if (
+            isinstance(margin, bool)
+            or not isinstance(margin, (int, float))
+            or not 0 <= margin <= 10
+        ):
             raise ValueError(f"selection_margin must be a number in [0, 10], got {margin!r}")
         if not isinstance(self.estimator_jitter, bool):
-            raise ValueError(f"estimator_jitter must be true or false, got {self.estimator_jitter!r}")
-        check_obstructed_fraction("estimator_obstructed_fraction", self.estimator_obstructed_fraction)
+            raise ValueError(
+                f"estimator_jitter must be true or false, got {self.estimator_jitter!r}"
+            )
+        check_obstructed_fraction(
+            "estimator_obstructed_fraction", self.estimator_obstructed_fraction
+        )
         if not isinstance(self.env, dict):
             raise ValueError(f"env must be a table of ScaraCurrent-v0 arguments, got {self.env!r}")
         if not isinstance(self.features, FeatureConfig):

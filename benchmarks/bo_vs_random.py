@@ -48,8 +48,12 @@ def main() -> int:
     ap.add_argument("--data", default="study", help="'study', 'ur3' or a data set / log file")
     ap.add_argument("--model", default="lstm", choices=("rnn", "lstm", "bilstm"))
     ap.add_argument("--task", default="regression", choices=("classification", "regression"))
-    ap.add_argument("--space", default="quick", choices=("quick", "full"),
-                    help="search space and hand-tuned configuration of that study preset")
+    ap.add_argument(
+        "--space",
+        default="quick",
+        choices=("quick", "full"),
+        help="search space and hand-tuned configuration of that study preset",
+    )
     ap.add_argument("--n-trials", type=int, default=12, help="budget per sampler and seed")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--out", default="runs/bench/bo_vs_random")
@@ -62,28 +66,52 @@ def main() -> int:
     t0 = time.perf_counter()
     rows = []
     for seed in range(args.seeds):
-        hand = fit_estimator(ds, args.model, args.task, preset.hand_tuned, seed=seed,
-                             max_windows=preset.max_train_windows,
-                             train_overrides={"patience": preset.hand_patience})
+        hand = fit_estimator(
+            ds,
+            args.model,
+            args.task,
+            preset.hand_tuned,
+            seed=seed,
+            max_windows=preset.max_train_windows,
+            train_overrides={"patience": preset.hand_patience},
+        )
         target = hand.train.best_val_loss
         row = {"seed": seed, "hand_tuned_val_loss": target}
         for sampler in ("gp", "random"):
-            settings = TuneSettings(layer=args.model, task=args.task, sampler=sampler,
-                                    n_trials=args.n_trials, seed=seed,
-                                    patience=preset.bo_patience,
-                                    pruner_warmup_epochs=preset.pruner_warmup_epochs,
-                                    max_windows=preset.max_train_windows)
-            res = tune(ds, settings, preset.space, out_dir=out,
-                       study_name=f"{args.model}-{args.task}-{sampler}-seed{seed}",
-                       total_trials=args.n_trials, save=False, build_estimator=False,
-                       progress=False)
+            settings = TuneSettings(
+                layer=args.model,
+                task=args.task,
+                sampler=sampler,
+                n_trials=args.n_trials,
+                seed=seed,
+                patience=preset.bo_patience,
+                pruner_warmup_epochs=preset.pruner_warmup_epochs,
+                max_windows=preset.max_train_windows,
+            )
+            res = tune(
+                ds,
+                settings,
+                preset.space,
+                out_dir=out,
+                study_name=f"{args.model}-{args.task}-{sampler}-seed{seed}",
+                total_trials=args.n_trials,
+                save=False,
+                build_estimator=False,
+                progress=False,
+            )
             k = trials_to_reach(res.history, target)
-            row[sampler] = {"trials_to_hand": k, "best_val_loss": res.best_value,
-                            "epochs_trained_total": res.epochs_trained_total,
-                            "n_pruned": res.n_pruned, "wall_s": res.wall_s}
-            print(f"seed {seed} {sampler:>6}: hand-tuned val. loss {target:.4f}, best "
-                  f"{res.best_value:.4f}, trials to reach it: {k if k else 'not reached'}, "
-                  f"epochs {res.epochs_trained_total}, {res.wall_s:.0f} s")
+            row[sampler] = {
+                "trials_to_hand": k,
+                "best_val_loss": res.best_value,
+                "epochs_trained_total": res.epochs_trained_total,
+                "n_pruned": res.n_pruned,
+                "wall_s": res.wall_s,
+            }
+            print(
+                f"seed {seed} {sampler:>6}: hand-tuned val. loss {target:.4f}, best "
+                f"{res.best_value:.4f}, trials to reach it: {k if k else 'not reached'}, "
+                f"epochs {res.epochs_trained_total}, {res.wall_s:.0f} s"
+            )
         rows.append(row)
 
     def mean_trials(sampler: str) -> float:
@@ -94,19 +122,26 @@ def main() -> int:
     for sampler in ("gp", "random"):
         hits = sum(r[sampler]["trials_to_hand"] is not None for r in rows)
         best = sum(r[sampler]["best_val_loss"] for r in rows) / len(rows)
-        summary[sampler] = {"mean_trials_to_hand": mean_trials(sampler), "reached": hits,
-                            "mean_best_val_loss": best}
-        print(f"{sampler:>6}: mean trials to the hand-tuned score {mean_trials(sampler):.2f} "
-              f"(reached in {hits}/{len(rows)} seeds, misses counted as {args.n_trials + 1}); "
-              f"mean best validation loss after {args.n_trials} trials {best:.4f}")
+        summary[sampler] = {
+            "mean_trials_to_hand": mean_trials(sampler),
+            "reached": hits,
+            "mean_best_val_loss": best,
+        }
+        print(
+            f"{sampler:>6}: mean trials to the hand-tuned score {mean_trials(sampler):.2f} "
+            f"(reached in {hits}/{len(rows)} seeds, misses counted as {args.n_trials + 1}); "
+            f"mean best validation loss after {args.n_trials} trials {best:.4f}"
+        )
     wins = sum(r["gp"]["best_val_loss"] < r["random"]["best_val_loss"] for r in rows)
     print(f"GP's best beats random search's best in {wins}/{len(rows)} seeds")
     ratio = mean_trials("gp") / mean_trials("random")
     summary["bo_over_random_trials"] = ratio
     with atomic_write(out / "summary.json") as f:
         f.write(json.dumps(summary, indent=2).encode())
-    print(f"wall time {time.perf_counter() - t0:.0f} s; data: {args.data}, model {args.model}, "
-          f"task {args.task}, budget {args.n_trials} trials, {args.seeds} seeds")
+    print(
+        f"wall time {time.perf_counter() - t0:.0f} s; data: {args.data}, model {args.model}, "
+        f"task {args.task}, budget {args.n_trials} trials, {args.seeds} seeds"
+    )
     if "ur3" in str(args.data).lower():
         print(f"data set: {UR3_CREDIT_LINE}")
     print(f"bo_over_random_trials: {ratio:.3f}")

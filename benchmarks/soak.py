@@ -26,9 +26,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--maintain-probability", type=float, default=1 / 3,
-                        help="chance of the maintenance action per step (the other two share the "
-                             "rest); small values let wear run to failure")
+    parser.add_argument(
+        "--maintain-probability",
+        type=float,
+        default=1 / 3,
+        help="chance of the maintenance action per step (the other two share the "
+        "rest); small values let wear run to failure",
+    )
     args = parser.parse_args()
     if not 0.0 <= args.maintain_probability <= 1.0:
         parser.error(f"--maintain-probability must lie in [0, 1], got {args.maintain_probability}")

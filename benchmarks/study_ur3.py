@@ -32,28 +32,37 @@ def main() -> int:
     names = res["meta"]["models"]
     chans = res["meta"]["data"]["channel_names"]
     print(f"\nData: {UR3_CREDIT_LINE}")
-    print(f"Next-step regression on the test part ({res['meta']['n_test_targets']['regression']} "
-          f"targets): R² per joint, RMSE [A] in brackets")
+    print(
+        f"Next-step regression on the test part ({res['meta']['n_test_targets']['regression']} "
+        f"targets): R² per joint, RMSE [A] in brackets"
+    )
     print(f"{'model':<11} " + " ".join(f"{c:>17}" for c in chans) + f" {'mean R2':>8}")
     for n in names:
         reg = res[n].get("regression")
         if reg:
             cells = " ".join(f"{reg[c]['r2']:>8.4f} ({reg[c]['rmse']:.3f})" for c in chans)
             print(f"{n:<11} {cells} {res[n]['regression_mean']['r2']:>8.4f}")
-    print(f"\nProtective-stop classification on the test part "
-          f"({res['meta']['n_test_targets']['classification']} targets)")
-    print(f"{'model':<11} {'accuracy':>9} {'balanced':>9} {'macro F1':>9} {'incorrect':>9} "
-          f"{'ECE':>7}")
+    print(
+        f"\nProtective-stop classification on the test part "
+        f"({res['meta']['n_test_targets']['classification']} targets)"
+    )
+    print(
+        f"{'model':<11} {'accuracy':>9} {'balanced':>9} {'macro F1':>9} {'incorrect':>9} {'ECE':>7}"
+    )
     for n in names:
         c = res[n].get("classification")
         if c:
-            print(f"{n:<11} {c['accuracy']:>9.4f} {c['balanced_accuracy']:>9.4f} "
-                  f"{c['macro_f1']:>9.4f} {c['n_incorrect']:>9} {c['ece']:>7.4f}")
+            print(
+                f"{n:<11} {c['accuracy']:>9.4f} {c['balanced_accuracy']:>9.4f} "
+                f"{c['macro_f1']:>9.4f} {c['n_incorrect']:>9} {c['ece']:>7.4f}"
+            )
     for layer in ("RNN", "LSTM", "BiLSTM"):
         b = res[f"BO-{layer}"]["bo"]
-        print(f"BO-{layer}: trials {b['n_trials']}, final epochs {b['final_epochs']} vs "
-              f"hand-tuned {b['hand_tuned_epochs']}, epochs over all trials "
-              f"{b['epochs_trained_total']}")
+        print(
+            f"BO-{layer}: trials {b['n_trials']}, final epochs {b['final_epochs']} vs "
+            f"hand-tuned {b['hand_tuned_epochs']}, epochs over all trials "
+            f"{b['epochs_trained_total']}"
+        )
     print(f"results in {args.out}")
     print(f"bo_lstm_r2_over_naive: {res['BO-LSTM']['r2_over_naive']:.4f}")
     return 0

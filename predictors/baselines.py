@@ -39,8 +39,10 @@ class MiniRocketRidge:
     balanced: bool = False
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_kernels, bool) or not isinstance(self.n_kernels, int) or not (
-            84 <= self.n_kernels <= 100_000
+        if (
+            isinstance(self.n_kernels, bool)
+            or not isinstance(self.n_kernels, int)
+            or not (84 <= self.n_kernels <= 100_000)
         ):
             raise ValueError(f"n_kernels must be an integer in 84..100000, got {self.n_kernels!r}")
         self._pipe = None
@@ -69,8 +71,9 @@ class MiniRocketRidge:
         self._pipe = make_pipeline(
             MiniRocket(n_kernels=self.n_kernels, random_state=self.seed, n_jobs=self.n_jobs),
             StandardScaler(),
-            RidgeClassifierCV(alphas=np.logspace(-3, 3, 10),
-                              class_weight="balanced" if self.balanced else None),
+            RidgeClassifierCV(
+                alphas=np.logspace(-3, 3, 10), class_weight="balanced" if self.balanced else None
+            ),
         )
         self._pipe.fit(self._to_aeon(X), y)
         return self

@@ -24,25 +24,47 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--out", required=True, metavar="FILE.npz", help="where to write")
     study = parser.add_argument_group("study protocol")
-    study.add_argument("--samples-per-state", type=int, default=10_000, metavar="N",
-                       help="filtered samples per state (default 10000)")
+    study.add_argument(
+        "--samples-per-state",
+        type=int,
+        default=10_000,
+        metavar="N",
+        help="filtered samples per state (default 10000)",
+    )
     study.add_argument("--seed", type=int, default=0, help="base seed of the resets (default 0)")
-    study.add_argument("--filter-n", type=int, default=12, metavar="N",
-                       help="anti-pulse filter block length, 3..14 (default 12)")
-    study.add_argument("--randomize", action="store_true",
-                       help="draw a different robot of the class per episode")
-    study.add_argument("--env-id", default="ScaraCurrent-v0",
-                       help="registered Gymnasium environment to record from")
+    study.add_argument(
+        "--filter-n",
+        type=int,
+        default=12,
+        metavar="N",
+        help="anti-pulse filter block length, 3..14 (default 12)",
+    )
+    study.add_argument(
+        "--randomize", action="store_true", help="draw a different robot of the class per episode"
+    )
+    study.add_argument(
+        "--env-id",
+        default="ScaraCurrent-v0",
+        help="registered Gymnasium environment to record from",
+    )
     study.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     logs = parser.add_argument_group("logs")
-    logs.add_argument("--label-column", metavar="NAME",
-                      help="label column (for ur3: Robot_ProtectiveStop (default) or grip_lost)")
+    logs.add_argument(
+        "--label-column",
+        metavar="NAME",
+        help="label column (for ur3: Robot_ProtectiveStop (default) or grip_lost)",
+    )
     logs.add_argument("--time-column", metavar="NAME", help="time column (seconds or ISO 8601)")
     logs.add_argument("--channels", metavar="A,B,...", help="comma-separated current columns")
-    logs.add_argument("--sample-rate-hz", type=float, metavar="HZ",
-                      help="sample rate when the log has no time column")
-    logs.add_argument("--label-names", metavar="A,B,...",
-                      help="comma-separated label names, in index order")
+    logs.add_argument(
+        "--sample-rate-hz",
+        type=float,
+        metavar="HZ",
+        help="sample rate when the log has no time column",
+    )
+    logs.add_argument(
+        "--label-names", metavar="A,B,...", help="comma-separated label names, in index order"
+    )
     logs.add_argument("--segment-column", metavar="NAME", help="recording id column")
     logs.add_argument("--sep", metavar="CHAR", help="CSV separator (default: detected)")
     logs.add_argument("--decimal", default=".", metavar="CHAR", help="CSV decimal mark")

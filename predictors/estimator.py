@@ -80,13 +80,20 @@ class HyperParams:
     input_diff: bool = False
 
     def __post_init__(self) -> None:
-        if isinstance(self.window, bool) or not isinstance(self.window, int) or not (
-            1 <= self.window <= 100_000
+        if (
+            isinstance(self.window, bool)
+            or not isinstance(self.window, int)
+            or not (1 <= self.window <= 100_000)
         ):
             raise ValueError(f"window must be an integer in 1..100000, got {self.window!r}")
         self.train_config()  # validates learning rate, batch size, epochs, optimiser
-        ModelConfig(hidden_size=self.hidden_size, num_layers=self.num_layers, dropout=self.dropout,
-                    readout=self.readout, input_diff=self.input_diff)
+        ModelConfig(
+            hidden_size=self.hidden_size,
+            num_layers=self.num_layers,
+            dropout=self.dropout,
+            readout=self.readout,
+            input_diff=self.input_diff,
+        )
 
     def train_config(self, **overrides: Any) -> TrainConfig:
         """The :class:`TrainConfig` of these values (``overrides`` for the rest)."""
@@ -292,8 +299,10 @@ class EstimatorSpec:
         if self.jitter:
             base = self.channel_names[: c - len(self.jitter)]
             named = tuple(f"{j}{JITTER_SUFFIX}" for j in self.jitter)
-            if self.filter_n is None or not set(self.jitter) <= set(base) or (
-                self.channel_names[len(base):] != named
+            if (
+                self.filter_n is None
+                or not set(self.jitter) <= set(base)
+                or (self.channel_names[len(base) :] != named)
             ):
                 raise ValueError(
                     "jitter channels need a filter (filter_n) and must be raw channels whose "
@@ -318,8 +327,9 @@ class EstimatorSpec:
         if self.filter_n is not None and not 3 <= self.filter_n <= 14:
             raise ValueError(f"filter_n must be None or in 3..14, got {self.filter_n!r}")
         steps = self.reference_steps
-        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
-                                  or steps < 1):
+        if steps is not None and (
+            isinstance(steps, bool) or not isinstance(steps, int) or steps < 1
+        ):
             raise ValueError(f"reference_steps must be None or an integer >= 1, got {steps!r}")
 
     @property
@@ -388,8 +398,9 @@ class EstimatorSpec:
                 filter_n=None if d["filter_n"] is None else int(d["filter_n"]),
                 sensor_mode=None if d["sensor_mode"] is None else str(d["sensor_mode"]),
                 info=dict(d.get("info") or {}),
-                reference_steps=(None if d.get("reference_steps") is None
-                                 else int(d["reference_steps"])),
+                reference_steps=(
+                    None if d.get("reference_steps") is None else int(d["reference_steps"])
+                ),
                 jitter=tuple(d.get("jitter") or ()),
             )
         except (KeyError, TypeError) as err:
@@ -645,8 +656,9 @@ def fit_estimator(
     if task == "classification" and any(ds.y is None for ds in items):
         raise ValueError("task='classification' needs labelled data sets (y is None)")
     scaling = fit_scaling(items)
-    X, y, groups, keys = build_windows(items, hyperparams.window, task, 0,
-                                       max_windows=max_windows, return_keys=True)
+    X, y, groups, keys = build_windows(
+        items, hyperparams.window, task, 0, max_windows=max_windows, return_keys=True
+    )
     if X.shape[0] < 4:
         raise ValueError(
             f"only {X.shape[0]} training windows of length {hyperparams.window}: too few"
@@ -669,8 +681,15 @@ def fit_estimator(
     )
     train_cfg = hyperparams.train_config(seed=seed, **(train_overrides or {}))
     result = train_model(
-        model_cfg, Xs, ys, train_cfg, groups=groups, gap=overlap_gap(groups, keys, X.shape[1]),
-        callback=callback, progress=progress, desc=desc or f"{layer} {task}",
+        model_cfg,
+        Xs,
+        ys,
+        train_cfg,
+        groups=groups,
+        gap=overlap_gap(groups, keys, X.shape[1]),
+        callback=callback,
+        progress=progress,
+        desc=desc or f"{layer} {task}",
     )
     filter_n, sensor_mode, reference_steps, jitter = _dataset_facts(first)
     spec = EstimatorSpec(

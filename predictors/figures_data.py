@@ -43,8 +43,11 @@ def plot_raw_vs_filtered(
             f"raw must have shape (T,) or (T, C) with 1 <= C <= {_MAX_CHANNELS}, "
             f"got {np.shape(raw)}"
         )
-    if not (isinstance(sample_rate_hz, (int, float)) and np.isfinite(sample_rate_hz)
-            and sample_rate_hz > 0):
+    if not (
+        isinstance(sample_rate_hz, (int, float))
+        and np.isfinite(sample_rate_hz)
+        and sample_rate_hz > 0
+    ):
         raise ValueError(f"sample_rate_hz must be a positive number [Hz], got {sample_rate_hz!r}")
     ns = [validate_filter_n(n) for n in ns]
     if not ns:
@@ -61,7 +64,10 @@ def plot_raw_vs_filtered(
     t = np.arange(arr.shape[0]) / float(sample_rate_hz)
     filtered = {n: anti_pulse_average(arr, n) for n in ns}
     fig, axes = plt.subplots(
-        len(ns) + 1, n_ch, sharex=True, squeeze=False,
+        len(ns) + 1,
+        n_ch,
+        sharex=True,
+        squeeze=False,
         figsize=(4.5 * n_ch + 1.5, 1.7 * (len(ns) + 1) + 0.8),
     )
     for c in range(n_ch):

@@ -67,8 +67,9 @@ def plot_prediction_vs_actual(
     c = a.shape[1]
     cols = 2 if c > 3 else 1
     rows = math.ceil(c / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(6.5 * cols, 2.2 * rows + 0.6), squeeze=False,
-                             sharex=True)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(6.5 * cols, 2.2 * rows + 0.6), squeeze=False, sharex=True
+    )
     for i, ch in enumerate(channel_names):
         ax = axes[i // cols][i % cols]
         ax.plot(t, a[:n, i], color="black", lw=1.4, label="actual")
@@ -108,16 +109,24 @@ def plot_confusion_matrices(
     cols = min(3, n)
     rows = math.ceil(n / cols)
     size = 1.2 + 0.45 * k
-    fig, axes = plt.subplots(rows, cols, figsize=(size * cols + 0.5, size * rows + 0.6),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(size * cols + 0.5, size * rows + 0.6), squeeze=False
+    )
     for idx, (name, arr) in enumerate(mats.items()):
         ax = axes[idx // cols][idx % cols]
         share = arr / np.maximum(arr.sum(axis=1, keepdims=True), 1)
         ax.imshow(share, cmap="Blues", vmin=0, vmax=1)
         for i in range(k):
             for j in range(k):
-                ax.text(j, i, str(arr[i, j]), ha="center", va="center", fontsize=7,
-                        color="white" if share[i, j] > 0.5 else "black")
+                ax.text(
+                    j,
+                    i,
+                    str(arr[i, j]),
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="white" if share[i, j] > 0.5 else "black",
+                )
         acc = np.trace(arr) / max(arr.sum(), 1)
         ax.set_title(f"{name} (acc {acc:.4f})", fontsize=9)
         ax.set_xticks(range(k), label_names, rotation=45, ha="right", fontsize=7)
@@ -151,12 +160,17 @@ def plot_bo_history(
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows + 0.4), squeeze=False)
     for idx, (name, rows_) in enumerate(histories.items()):
         ax = axes[idx // cols][idx % cols]
-        done = [(r["number"], r["value"]) for r in rows_
-                if r.get("value") is not None and not r.get("pruned")]
-        pruned = [(r["number"], r["value"] if r.get("value") is not None
-                   else r["last_intermediate"]) for r in rows_
-                  if r.get("pruned") and (r.get("value") is not None
-                                          or r.get("last_intermediate") is not None)]
+        done = [
+            (r["number"], r["value"])
+            for r in rows_
+            if r.get("value") is not None and not r.get("pruned")
+        ]
+        pruned = [
+            (r["number"], r["value"] if r.get("value") is not None else r["last_intermediate"])
+            for r in rows_
+            if r.get("pruned")
+            and (r.get("value") is not None or r.get("last_intermediate") is not None)
+        ]
         if done:
             xs, ys = zip(*sorted(done), strict=True)
             ax.scatter(xs, ys, s=14, label="trial")

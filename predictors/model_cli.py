@@ -18,52 +18,102 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "study: give them the same --storage URL and --study-name."
         ),
     )
-    tune.add_argument("--data", default="study",
-                      help="'study' (record the simulator's study protocol), 'ur3' (the UR3 "
-                           "CobotOps log), or a data set / log file (.npz, .csv, .parquet)")
+    tune.add_argument(
+        "--data",
+        default="study",
+        help="'study' (record the simulator's study protocol), 'ur3' (the UR3 "
+        "CobotOps log), or a data set / log file (.npz, .csv, .parquet)",
+    )
     tune.add_argument("--model", default="lstm", choices=("rnn", "lstm", "bilstm"))
     tune.add_argument("--task", default="classification", choices=("classification", "regression"))
     tune.add_argument("--sampler", default="gp", choices=("gp", "tpe", "random"))
-    tune.add_argument("--n-trials", type=int, default=20,
-                      help="trials to run in this call, shared among --workers (default 20); "
-                           "0: only save the best estimator of the study so far")
-    tune.add_argument("--total-trials", type=int, default=None,
-                      help="instead: run only what the study lacks to have this many finished")
-    tune.add_argument("--storage", default=None,
-                      help="Optuna storage URL (sqlite:///f.db, postgresql://user@host/db) or a "
-                           ".db/.journal file; default: OUT/optuna.db")
-    tune.add_argument("--journal", default=None, metavar="PATH",
-                      help="use Optuna's journal file at PATH as the storage")
-    tune.add_argument("--study-name", default=None,
-                      help="default: MODEL-TASK-SAMPLER, e.g. lstm-classification-gp")
+    tune.add_argument(
+        "--n-trials",
+        type=int,
+        default=20,
+        help="trials to run in this call, shared among --workers (default 20); "
+        "0: only save the best estimator of the study so far",
+    )
+    tune.add_argument(
+        "--total-trials",
+        type=int,
+        default=None,
+        help="instead: run only what the study lacks to have this many finished",
+    )
+    tune.add_argument(
+        "--storage",
+        default=None,
+        help="Optuna storage URL (sqlite:///f.db, postgresql://user@host/db) or a "
+        ".db/.journal file; default: OUT/optuna.db",
+    )
+    tune.add_argument(
+        "--journal",
+        default=None,
+        metavar="PATH",
+        help="use Optuna's journal file at PATH as the storage",
+    )
+    tune.add_argument(
+        "--study-name",
+        default=None,
+        help="default: MODEL-TASK-SAMPLER, e.g. lstm-classification-gp",
+    )
     tune.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
     tune.add_argument("--out", default="runs/tune", help="output folder (default runs/tune)")
-    tune.add_argument("--space", default="full", choices=("quick", "full"),
-                      help="search space of that study preset (default full)")
-    tune.add_argument("--readouts", default=None,
-                      help="comma-separated readouts to search, of last,last_mean (default: "
-                           "the space's, last: the study's Eq. 4)")
-    tune.add_argument("--input-diff", default=None, choices=("no", "yes", "search"),
-                      help="feed the cell each sample's change too: no, yes, or let BO choose "
-                           "(default: the space's, no)")
+    tune.add_argument(
+        "--space",
+        default="full",
+        choices=("quick", "full"),
+        help="search space of that study preset (default full)",
+    )
+    tune.add_argument(
+        "--readouts",
+        default=None,
+        help="comma-separated readouts to search, of last,last_mean (default: "
+        "the space's, last: the study's Eq. 4)",
+    )
+    tune.add_argument(
+        "--input-diff",
+        default=None,
+        choices=("no", "yes", "search"),
+        help="feed the cell each sample's change too: no, yes, or let BO choose "
+        "(default: the space's, no)",
+    )
     tune.add_argument("--seed", type=int, default=0)
     tune.add_argument("--patience", type=int, default=5, help="early-stopping patience [epochs]")
-    tune.add_argument("--max-windows", type=int, default=None,
-                      help="evenly subsample the training windows to at most this many")
-    tune.add_argument("--residual", action="store_true",
-                      help="regression: predict the change from the last sample")
-    tune.add_argument("--balanced", action="store_true",
-                      help="classification: weight the loss by inverse class frequency")
+    tune.add_argument(
+        "--max-windows",
+        type=int,
+        default=None,
+        help="evenly subsample the training windows to at most this many",
+    )
+    tune.add_argument(
+        "--residual",
+        action="store_true",
+        help="regression: predict the change from the last sample",
+    )
+    tune.add_argument(
+        "--balanced",
+        action="store_true",
+        help="classification: weight the loss by inverse class frequency",
+    )
     tune.add_argument("--heartbeat-interval", type=int, default=10, help="RDB heartbeat [s]")
-    tune.add_argument("--grace-period", type=int, default=30,
-                      help="RDB: a RUNNING trial without heartbeat for this long fails [s]")
-    tune.add_argument("--max-retry", type=int, default=2,
-                      help="re-queue a dead worker's trial at most this often")
+    tune.add_argument(
+        "--grace-period",
+        type=int,
+        default=30,
+        help="RDB: a RUNNING trial without heartbeat for this long fails [s]",
+    )
+    tune.add_argument(
+        "--max-retry", type=int, default=2, help="re-queue a dead worker's trial at most this often"
+    )
     tune.add_argument("--timeout", type=float, default=None, help="stop after this many seconds")
     tune.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     tune.add_argument("--threads", type=int, default=None, help="torch threads (default: CPUs)")
-    tune.add_argument("--no-estimator", action="store_true",
-                      help="do not build and save the best estimator (for extra workers)")
+    tune.add_argument(
+        "--no-estimator",
+        action="store_true",
+        help="do not build and save the best estimator (for extra workers)",
+    )
     tune.add_argument("--no-progress", action="store_true", help="no progress bars")
     tune.set_defaults(func=_run_tune)
 
@@ -77,14 +127,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     study.add_argument("--preset", default="quick", choices=("quick", "full"))
-    study.add_argument("--data", default="study",
-                       help="'study', 'ur3', or a data set / log file (.npz, .csv, .parquet)")
+    study.add_argument(
+        "--data",
+        default="study",
+        help="'study', 'ur3', or a data set / log file (.npz, .csv, .parquet)",
+    )
     study.add_argument("--out", default="runs/study", help="output folder (default runs/study)")
     study.add_argument("--seed", type=int, default=0)
-    study.add_argument("--layers", default="rnn,lstm,bilstm",
-                       help="comma-separated subset of rnn,lstm,bilstm")
-    study.add_argument("--tasks", default="classification,regression",
-                       help="comma-separated subset of classification,regression")
+    study.add_argument(
+        "--layers", default="rnn,lstm,bilstm", help="comma-separated subset of rnn,lstm,bilstm"
+    )
+    study.add_argument(
+        "--tasks",
+        default="classification,regression",
+        help="comma-separated subset of classification,regression",
+    )
     study.add_argument("--threads", type=int, default=None, help="torch threads (default: CPUs)")
     study.add_argument("--no-figures", action="store_true")
     study.add_argument("--no-progress", action="store_true")
@@ -111,19 +168,41 @@ def _run_tune(args: argparse.Namespace) -> int:
     if args.input_diff is not None:
         diffs = {"no": (False,), "yes": (True,), "search": (False, True)}[args.input_diff]
         space = dataclasses.replace(space, input_diffs=diffs)
-    ds = load_data(args.data, seed=args.seed, samples_per_state=preset.samples_per_state,
-                   cache_dir=args.out, progress=not args.no_progress)
+    ds = load_data(
+        args.data,
+        seed=args.seed,
+        samples_per_state=preset.samples_per_state,
+        cache_dir=args.out,
+        progress=not args.no_progress,
+    )
     settings = TuneSettings(
-        layer=args.model, task=args.task, sampler=args.sampler, n_trials=args.n_trials,
-        seed=args.seed, patience=args.patience, max_windows=args.max_windows,
-        residual=args.residual, device=args.device, heartbeat_interval=args.heartbeat_interval,
-        grace_period=args.grace_period, max_retry=args.max_retry, timeout_s=args.timeout,
-        pruner_warmup_epochs=preset.pruner_warmup_epochs, balanced_classes=args.balanced,
+        layer=args.model,
+        task=args.task,
+        sampler=args.sampler,
+        n_trials=args.n_trials,
+        seed=args.seed,
+        patience=args.patience,
+        max_windows=args.max_windows,
+        residual=args.residual,
+        device=args.device,
+        heartbeat_interval=args.heartbeat_interval,
+        grace_period=args.grace_period,
+        max_retry=args.max_retry,
+        timeout_s=args.timeout,
+        pruner_warmup_epochs=preset.pruner_warmup_epochs,
+        balanced_classes=args.balanced,
     )
     result = tune(
-        ds, settings, space, storage=storage, study_name=args.study_name,
-        workers=args.workers, out_dir=args.out, total_trials=args.total_trials,
-        build_estimator=not args.no_estimator, progress=not args.no_progress,
+        ds,
+        settings,
+        space,
+        storage=storage,
+        study_name=args.study_name,
+        workers=args.workers,
+        out_dir=args.out,
+        total_trials=args.total_trials,
+        build_estimator=not args.no_estimator,
+        progress=not args.no_progress,
     )
     summary = result.summary()
     summary.pop("history")
@@ -135,8 +214,14 @@ def _run_study(args: argparse.Namespace) -> int:
     from predictors.study import run_study
 
     results = run_study(
-        args.preset, args.data, args.out, args.seed, layers=_split(args.layers),
-        tasks=_split(args.tasks), threads=args.threads, figures=not args.no_figures,
+        args.preset,
+        args.data,
+        args.out,
+        args.seed,
+        layers=_split(args.layers),
+        tasks=_split(args.tasks),
+        threads=args.threads,
+        figures=not args.no_figures,
         progress=not args.no_progress,
     )
     for name in results["meta"]["models"]:

@@ -34,6 +34,7 @@ READOUTS: tuple[str, ...] = ("last", "last_mean")
 #: from one sample to the next, the gain brings those changes to the order of the samples.
 DIFF_GAIN = 5.0
 
+
 def validate_layer(layer: object) -> str:
     """Return the lower-case layer name if it is one of :data:`LAYER_TYPES`, else raise."""
     name = str(layer).lower() if isinstance(layer, str) else layer

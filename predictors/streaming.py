@@ -57,16 +57,15 @@ class StreamingNetwork:
         self.lstm = config.layer == "lstm"
         h = config.hidden_size
         # torch orders an LSTM's gates input, forget, cell, output; sigmoid gates go first here.
-        order = (
-            np.r_[0 : 2 * h, 3 * h : 4 * h, 2 * h : 3 * h] if self.lstm else np.arange(h)
-        )
+        order = np.r_[0 : 2 * h, 3 * h : 4 * h, 2 * h : 3 * h] if self.lstm else np.arange(h)
         layer = model.layer
         self.cells = tuple(
             CellWeights(
                 w_ih=np.ascontiguousarray(_array(getattr(layer, f"weight_ih_l{k}"))[order].T),
                 w_hh=np.ascontiguousarray(_array(getattr(layer, f"weight_hh_l{k}"))[order].T),
                 bias=(
-                    _array(getattr(layer, f"bias_ih_l{k}")) + _array(getattr(layer, f"bias_hh_l{k}"))
+                    _array(getattr(layer, f"bias_ih_l{k}"))
+                    + _array(getattr(layer, f"bias_hh_l{k}"))
                 )[order],
             )
             for k in range(config.num_layers)
@@ -121,7 +120,11 @@ class StreamingNetwork:
         h, c = h.copy(), state[1].copy()
         g = np.empty(4 * n, np.float32)
         sigmoid_gates, in_gate, forget_gate, out_gate, cell_gate = (
-            g[: 3 * n], g[:n], g[n : 2 * n], g[2 * n : 3 * n], g[3 * n :]
+            g[: 3 * n],
+            g[:n],
+            g[n : 2 * n],
+            g[2 * n : 3 * n],
+            g[3 * n :],
         )
         for t in range(x.shape[0]):
             np.dot(h, cell.w_hh, out=g)

@@ -72,8 +72,10 @@ class StudyPreset:
     notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_trials, bool) or not isinstance(self.n_trials, int) or (
-            self.n_trials < 1
+        if (
+            isinstance(self.n_trials, bool)
+            or not isinstance(self.n_trials, int)
+            or (self.n_trials < 1)
         ):
             raise ValueError(f"n_trials must be an integer >= 1, got {self.n_trials!r}")
         if self.max_train_windows is not None and self.max_train_windows < 16:
@@ -83,8 +85,9 @@ class StudyPreset:
         if self.samples_per_state < 100:
             raise ValueError(f"samples_per_state must be >= 100, got {self.samples_per_state}")
         if self.minirocket_max_windows < 16:
-            raise ValueError(f"minirocket_max_windows must be >= 16, got "
-                             f"{self.minirocket_max_windows}")
+            raise ValueError(
+                f"minirocket_max_windows must be >= 16, got {self.minirocket_max_windows}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -97,11 +100,26 @@ class StudyPreset:
 PRESETS: dict[str, StudyPreset] = {
     "quick": StudyPreset(
         name="quick",
-        hand_tuned=HyperParams(learning_rate=3e-3, hidden_size=32, num_layers=1, dropout=0.1,
-                               batch_size=64, epochs=8, optimizer="adam", window=20),
-        space=SearchSpace(learning_rate=(1e-3, 2e-2), hidden_size=(8, 64), num_layers=(1, 2),
-                          dropout=(0.0, 0.3), batch_size=(32, 64, 128), epochs=(3, 8),
-                          optimizers=("adam", "adamw", "rmsprop"), window=(10, 30)),
+        hand_tuned=HyperParams(
+            learning_rate=3e-3,
+            hidden_size=32,
+            num_layers=1,
+            dropout=0.1,
+            batch_size=64,
+            epochs=8,
+            optimizer="adam",
+            window=20,
+        ),
+        space=SearchSpace(
+            learning_rate=(1e-3, 2e-2),
+            hidden_size=(8, 64),
+            num_layers=(1, 2),
+            dropout=(0.0, 0.3),
+            batch_size=(32, 64, 128),
+            epochs=(3, 8),
+            optimizers=("adam", "adamw", "rmsprop"),
+            window=(10, 30),
+        ),
         n_trials=5,
         bo_patience=3,
         pruner_warmup_epochs=1,
@@ -117,11 +135,26 @@ PRESETS: dict[str, StudyPreset] = {
     ),
     "full": StudyPreset(
         name="full",
-        hand_tuned=HyperParams(learning_rate=1e-3, hidden_size=256, num_layers=1, dropout=0.2,
-                               batch_size=64, epochs=40, optimizer="adam", window=20),
-        space=SearchSpace(learning_rate=(1e-4, 1e-2), hidden_size=(16, 256), num_layers=(1, 3),
-                          dropout=(0.0, 0.5), batch_size=(32, 64, 128, 256), epochs=(10, 40),
-                          optimizers=("adam", "adamw", "rmsprop", "sgd"), window=(10, 60)),
+        hand_tuned=HyperParams(
+            learning_rate=1e-3,
+            hidden_size=256,
+            num_layers=1,
+            dropout=0.2,
+            batch_size=64,
+            epochs=40,
+            optimizer="adam",
+            window=20,
+        ),
+        space=SearchSpace(
+            learning_rate=(1e-4, 1e-2),
+            hidden_size=(16, 256),
+            num_layers=(1, 3),
+            dropout=(0.0, 0.5),
+            batch_size=(32, 64, 128, 256),
+            epochs=(10, 40),
+            optimizers=("adam", "adamw", "rmsprop", "sgd"),
+            window=(10, 60),
+        ),
         n_trials=30,
         bo_patience=6,
         pruner_warmup_epochs=3,
@@ -167,8 +200,7 @@ def load_data(
             meta = ds.meta
             if meta.get("seed") == seed and meta.get("samples_per_state") == samples_per_state:
                 return ds
-        ds = record_study_dataset(seed=seed, samples_per_state=samples_per_state,
-                                  progress=progress)
+        ds = record_study_dataset(seed=seed, samples_per_state=samples_per_state, progress=progress)
         if cache is not None:
             ds.save(cache)
         return ds
@@ -189,8 +221,16 @@ def describe_data(ds: CurrentDataset) -> dict[str, Any]:
         "n_segments": ds.n_segments,
         "labelled": ds.y is not None,
     }
-    for key in ("seed", "samples_per_state", "filter", "env_config", "path", "sha256",
-                "dropped_rows", "label_column"):
+    for key in (
+        "seed",
+        "samples_per_state",
+        "filter",
+        "env_config",
+        "path",
+        "sha256",
+        "dropped_rows",
+        "label_column",
+    ):
         if key in meta:
             out[key] = meta[key]
     if _is_ur3(ds):
@@ -279,8 +319,9 @@ def run_study(
     out = Path(out_dir)
     n_threads = set_threads(threads)
     start = time.perf_counter()
-    ds = load_data(data, seed=seed, samples_per_state=p.samples_per_state, cache_dir=out,
-                   progress=progress)
+    ds = load_data(
+        data, seed=seed, samples_per_state=p.samples_per_state, cache_dir=out, progress=progress
+    )
     out.mkdir(parents=True, exist_ok=True)
     if ds.y is None and "classification" in tasks:
         tasks = [t for t in tasks if t != "classification"]
@@ -293,8 +334,10 @@ def run_study(
         balanced = bool(counts.min() < 0.2 * counts.max())
     balanced = bool(balanced)
     if balanced and "classification" in tasks:
-        notes.append("classification losses (and MiniRocket's ridge) weight each class by its "
-                     "inverse frequency: the labels are imbalanced")
+        notes.append(
+            "classification losses (and MiniRocket's ridge) weight each class by its "
+            "inverse frequency: the labels are imbalanced"
+        )
     p = dataclasses.replace(p, balanced_classes=balanced)
     runs: list[_ModelRun] = []
     from tqdm.auto import tqdm
@@ -305,12 +348,16 @@ def run_study(
         for layer, task in jobs:
             runs.append(_hand_tuned(ds, layer, task, p, seed, out, save_estimators))
             bar.update(1)
-            runs.append(_bayes_opt(ds, layer, task, p, seed, out, save_estimators, runs[-1],
-                                   progress))
+            runs.append(
+                _bayes_opt(ds, layer, task, p, seed, out, save_estimators, runs[-1], progress)
+            )
             bar.update(1)
     if baselines and "classification" in tasks:
-        deep_windows = [r.estimator.window for r in runs
-                        if r.task == "classification" and r.estimator is not None]
+        deep_windows = [
+            r.estimator.window
+            for r in runs
+            if r.task == "classification" and r.estimator is not None
+        ]
         runs.append(_minirocket(ds, p, seed, max(deep_windows)))
         set_threads(n_threads)  # scikit-learn's thread-pool limits may have changed torch's
     if baselines and "regression" in tasks:
@@ -344,9 +391,16 @@ def _hand_tuned(
     ds: CurrentDataset, layer: str, task: str, p: StudyPreset, seed: int, out: Path, save: bool
 ) -> _ModelRun:
     fit = fit_estimator(
-        ds, layer, task, p.hand_tuned, seed=seed, max_windows=p.max_train_windows,
-        train_overrides={"patience": p.hand_patience,
-                         "balanced_classes": bool(p.balanced_classes) and task == "classification"},
+        ds,
+        layer,
+        task,
+        p.hand_tuned,
+        seed=seed,
+        max_windows=p.max_train_windows,
+        train_overrides={
+            "patience": p.hand_patience,
+            "balanced_classes": bool(p.balanced_classes) and task == "classification",
+        },
         residual=p.residual_regression and task == "regression",
         desc=f"{model_display_name(layer, False)} {task}",
     )
@@ -361,27 +415,47 @@ def _hand_tuned(
         "wall_s": fit.train.wall_s,
         "hyperparams": p.hand_tuned.to_dict(),
     }
-    return _ModelRun(name, task, _score_estimator(fit.estimator, ds), info,
-                     estimator=fit.estimator)
+    return _ModelRun(name, task, _score_estimator(fit.estimator, ds), info, estimator=fit.estimator)
 
 
 def _bayes_opt(
-    ds: CurrentDataset, layer: str, task: str, p: StudyPreset, seed: int, out: Path, save: bool,
-    hand: _ModelRun, progress: bool,
+    ds: CurrentDataset,
+    layer: str,
+    task: str,
+    p: StudyPreset,
+    seed: int,
+    out: Path,
+    save: bool,
+    hand: _ModelRun,
+    progress: bool,
 ) -> _ModelRun:
     enqueue: tuple[dict[str, Any], ...] = ()
     if p.enqueue_hand_tuned:  # once per readout the space offers, the twin's own first
         readouts = sorted(p.space.readouts, key=lambda r: r != p.hand_tuned.readout)
         enqueue = tuple({**p.hand_tuned.to_dict(), "readout": r} for r in readouts)
     settings = TuneSettings(
-        layer=layer, task=task, sampler=p.sampler, n_trials=p.n_trials, seed=seed,
-        patience=p.bo_patience, pruner_warmup_epochs=p.pruner_warmup_epochs,
-        max_windows=p.max_train_windows, residual=p.residual_regression and task == "regression",
-        balanced_classes=bool(p.balanced_classes) and task == "classification", enqueue=enqueue,
+        layer=layer,
+        task=task,
+        sampler=p.sampler,
+        n_trials=p.n_trials,
+        seed=seed,
+        patience=p.bo_patience,
+        pruner_warmup_epochs=p.pruner_warmup_epochs,
+        max_windows=p.max_train_windows,
+        residual=p.residual_regression and task == "regression",
+        balanced_classes=bool(p.balanced_classes) and task == "classification",
+        enqueue=enqueue,
     )
     result = tune(
-        ds, settings, p.space, storage=None, study_name=f"{layer}-{task}-{p.sampler}-seed{seed}",
-        out_dir=out, total_trials=p.n_trials, save=False, progress=False,
+        ds,
+        settings,
+        p.space,
+        storage=None,
+        study_name=f"{layer}-{task}-{p.sampler}-seed{seed}",
+        out_dir=out,
+        total_trials=p.n_trials,
+        save=False,
+        progress=False,
     )
     est = result.estimator
     assert est is not None
@@ -421,20 +495,29 @@ def _minirocket(ds: CurrentDataset, p: StudyPreset, seed: int, window: int) -> _
     window = max(window, 9)
     t0 = time.perf_counter()
     X, y, _ = build_windows(ds, window, "classification", 0, max_windows=p.minirocket_max_windows)
-    clf = MiniRocketRidge(n_kernels=p.minirocket_kernels, seed=seed,
-                          balanced=bool(p.balanced_classes)).fit(X, y, len(ds.label_names))
+    clf = MiniRocketRidge(
+        n_kernels=p.minirocket_kernels, seed=seed, balanced=bool(p.balanced_classes)
+    ).fit(X, y, len(ds.label_names))
     Xt, yt, _, keys = build_windows(ds, window, "classification", 1, return_keys=True)
     probs = clf.predict_proba(Xt)
-    info = {"window": window, "n_kernels": p.minirocket_kernels, "n_train_windows": int(X.shape[0]),
-            "wall_s": time.perf_counter() - t0,
-            "note": "probabilities are the softmax of ridge scores (not calibrated by ridge)"}
+    info = {
+        "window": window,
+        "n_kernels": p.minirocket_kernels,
+        "n_train_windows": int(X.shape[0]),
+        "wall_s": time.perf_counter() - t0,
+        "note": "probabilities are the softmax of ridge scores (not calibrated by ridge)",
+    }
     return _ModelRun(BASELINE_CLASSIFIER, "classification", _Scored(keys, probs, yt), info)
 
 
 def _naive(ds: CurrentDataset) -> _ModelRun:
     Xt, yt, _, keys = build_windows(ds, 1, "regression", 1, return_keys=True)
-    return _ModelRun(BASELINE_FORECASTER, "regression",
-                     _Scored(keys, NaiveForecaster().predict(Xt), yt), {"window": 1})
+    return _ModelRun(
+        BASELINE_FORECASTER,
+        "regression",
+        _Scored(keys, NaiveForecaster().predict(Xt), yt),
+        {"window": 1},
+    )
 
 
 def _finite(v: float) -> float | None:
@@ -442,8 +525,14 @@ def _finite(v: float) -> float | None:
 
 
 def _assemble(
-    ds: CurrentDataset, runs: list[_ModelRun], p: StudyPreset, seed: int, notes: list[str],
-    layers: Sequence[str], tasks: Sequence[str], wall_s: float,
+    ds: CurrentDataset,
+    runs: list[_ModelRun],
+    p: StudyPreset,
+    seed: int,
+    notes: list[str],
+    layers: Sequence[str],
+    tasks: Sequence[str],
+    wall_s: float,
 ) -> dict[str, Any]:
     results: dict[str, Any] = {}
     names = []
@@ -468,9 +557,16 @@ def _assemble(
             entry[task] = rep
             entry[f"{task}_training"] = r.info
             if r.bo is not None:
-                bo = entry.setdefault("bo", {"n_trials": 0, "best_params": {},
-                                             "epochs_trained_total": 0, "wall_s": 0.0,
-                                             "per_task": {}})
+                bo = entry.setdefault(
+                    "bo",
+                    {
+                        "n_trials": 0,
+                        "best_params": {},
+                        "epochs_trained_total": 0,
+                        "wall_s": 0.0,
+                        "per_task": {},
+                    },
+                )
                 bo["n_trials"] += r.bo["n_trials"]
                 bo["best_params"][task] = r.bo["best_params"]
                 bo["epochs_trained_total"] += r.bo["epochs_trained_total"]
@@ -524,32 +620,63 @@ def _figures(
     reg = [r for r in runs if r.task == "regression"]
     if reg:
         actual = reg[0].scored.targets
-        preds = {r.name: r.scored.outputs for r in reg
-                 if r.name.startswith("BO-") or r.name == BASELINE_FORECASTER}
-        written.append(str(fm.plot_prediction_vs_actual(
-            actual, preds, ds.channel_names, fig_dir / "fig5_prediction_vs_actual.png",
-            sample_rate_hz=ds.sample_rate_hz,
-            title="Next-step current on the test part (Fig. 5)" + _credit_suffix(ds),
-        )))
+        preds = {
+            r.name: r.scored.outputs
+            for r in reg
+            if r.name.startswith("BO-") or r.name == BASELINE_FORECASTER
+        }
+        written.append(
+            str(
+                fm.plot_prediction_vs_actual(
+                    actual,
+                    preds,
+                    ds.channel_names,
+                    fig_dir / "fig5_prediction_vs_actual.png",
+                    sample_rate_hz=ds.sample_rate_hz,
+                    title="Next-step current on the test part (Fig. 5)" + _credit_suffix(ds),
+                )
+            )
+        )
     cls = [r for r in runs if r.task == "classification"]
     if cls:
-        hand = {r.name: results[r.name]["classification"]["confusion"] for r in cls
-                if not r.name.startswith("BO-")}
-        bo = {r.name: results[r.name]["classification"]["confusion"] for r in cls
-              if r.name.startswith("BO-")}
+        hand = {
+            r.name: results[r.name]["classification"]["confusion"]
+            for r in cls
+            if not r.name.startswith("BO-")
+        }
+        bo = {
+            r.name: results[r.name]["classification"]["confusion"]
+            for r in cls
+            if r.name.startswith("BO-")
+        }
         if hand:
-            written.append(str(fm.plot_confusion_matrices(
-                hand, ds.label_names, fig_dir / "fig6_confusion_hand_tuned.png",
-                title="Hand-tuned models and MiniRocket (Fig. 6)" + _credit_suffix(ds))))
+            written.append(
+                str(
+                    fm.plot_confusion_matrices(
+                        hand,
+                        ds.label_names,
+                        fig_dir / "fig6_confusion_hand_tuned.png",
+                        title="Hand-tuned models and MiniRocket (Fig. 6)" + _credit_suffix(ds),
+                    )
+                )
+            )
         if bo:
-            written.append(str(fm.plot_confusion_matrices(
-                bo, ds.label_names, fig_dir / "fig7_confusion_bo.png",
-                title="Bayesian-optimised models (Fig. 7)" + _credit_suffix(ds))))
+            written.append(
+                str(
+                    fm.plot_confusion_matrices(
+                        bo,
+                        ds.label_names,
+                        fig_dir / "fig7_confusion_bo.png",
+                        title="Bayesian-optimised models (Fig. 7)" + _credit_suffix(ds),
+                    )
+                )
+            )
     histories = {f"{r.name} {r.task}": r.bo["history"] for r in runs if r.bo}
     if histories:
         ref = {f"{r.name} {r.task}": r.bo["hand_tuned_val_loss"] for r in runs if r.bo}
-        written.append(str(fm.plot_bo_history(histories, fig_dir / "bo_history.png",
-                                              reference=ref)))
+        written.append(
+            str(fm.plot_bo_history(histories, fig_dir / "bo_history.png", reference=ref))
+        )
     fig4 = _figure4(ds, fig_dir / "fig4_raw_vs_filtered.png", seed)
     if fig4:
         written.append(fig4)
@@ -571,8 +698,7 @@ def _figure4(ds: CurrentDataset, path: Path, seed: int) -> str | None:
         return None
     env_kwargs = ds.meta.get("env_kwargs") or None
     try:
-        raw, rate, channels = record_raw_currents("S2", n_steps=3, seed=seed,
-                                                  env_kwargs=env_kwargs)
+        raw, rate, channels = record_raw_currents("S2", n_steps=3, seed=seed, env_kwargs=env_kwargs)
     except (RuntimeError, ValueError) as err:  # the figure must not cost the results
         print(f"fig. 4 skipped: cannot record raw currents ({err})")
         return None
@@ -601,56 +727,87 @@ def render_report(results: dict[str, Any]) -> str:
     ]
     if data.get("credit"):
         lines += ["", f"Data set credit: {data['credit']}."]
-    lines += ["", f"Scoring: {meta['scoring']}; test targets: {meta['n_test_targets']}.",
-              f"Wall time: {meta['wall_s']:.0f} s with {meta['machine'].get('torch_threads')} torch "
-              f"thread(s) on {meta['machine']['cpus']} CPUs.",
-              ""]
+    lines += [
+        "",
+        f"Scoring: {meta['scoring']}; test targets: {meta['n_test_targets']}.",
+        f"Wall time: {meta['wall_s']:.0f} s with {meta['machine'].get('torch_threads')} torch "
+        f"thread(s) on {meta['machine']['cpus']} CPUs.",
+        "",
+    ]
     for note in meta["notes"]:
         lines.append(f"- {note}")
     if "classification" in meta["tasks"]:
-        lines += ["", "## State classification (test part)", "",
-                  "| model | accuracy | incorrect | balanced acc. | macro F1 | ECE |",
-                  "|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## State classification (test part)",
+            "",
+            "| model | accuracy | incorrect | balanced acc. | macro F1 | ECE |",
+            "|---|---|---|---|---|---|",
+        ]
         for n in names:
             c = results[n].get("classification")
             if c:
-                lines.append(f"| {n} | {_fmt(c['accuracy'])} | {c['n_incorrect']} | "
-                             f"{_fmt(c['balanced_accuracy'])} | {_fmt(c['macro_f1'])} | "
-                             f"{_fmt(c['ece'])} |")
+                lines.append(
+                    f"| {n} | {_fmt(c['accuracy'])} | {c['n_incorrect']} | "
+                    f"{_fmt(c['balanced_accuracy'])} | {_fmt(c['macro_f1'])} | "
+                    f"{_fmt(c['ece'])} |"
+                )
     if "regression" in meta["tasks"]:
         chans = data["channel_names"]
-        lines += ["", "## Next-step current regression (test part)", "",
-                  "RMSE and MAE in the currents' unit; R² per joint.", "",
-                  "| model | " + " | ".join(f"{c} RMSE / MAE / R²" for c in chans)
-                  + " | mean R² | mean R² - naive |",
-                  "|---|" + "---|" * (len(chans) + 2)]
+        lines += [
+            "",
+            "## Next-step current regression (test part)",
+            "",
+            "RMSE and MAE in the currents' unit; R² per joint.",
+            "",
+            "| model | "
+            + " | ".join(f"{c} RMSE / MAE / R²" for c in chans)
+            + " | mean R² | mean R² - naive |",
+            "|---|" + "---|" * (len(chans) + 2),
+        ]
         for n in names:
             r = results[n].get("regression")
             if r:
-                cells = [f"{_fmt(r[c]['rmse'])} / {_fmt(r[c]['mae'])} / {_fmt(r[c]['r2'])}"
-                         for c in chans]
-                lines.append(f"| {n} | " + " | ".join(cells) + f" | "
-                             f"{_fmt(results[n]['regression_mean']['r2'])} | "
-                             f"{_fmt(results[n].get('r2_over_naive'))} |")
-    bo_rows = [(n, t, results[n]["bo"]["per_task"][t]) for n in names if "bo" in results[n]
-               for t in results[n]["bo"]["per_task"]]
+                cells = [
+                    f"{_fmt(r[c]['rmse'])} / {_fmt(r[c]['mae'])} / {_fmt(r[c]['r2'])}"
+                    for c in chans
+                ]
+                lines.append(
+                    f"| {n} | " + " | ".join(cells) + f" | "
+                    f"{_fmt(results[n]['regression_mean']['r2'])} | "
+                    f"{_fmt(results[n].get('r2_over_naive'))} |"
+                )
+    bo_rows = [
+        (n, t, results[n]["bo"]["per_task"][t])
+        for n in names
+        if "bo" in results[n]
+        for t in results[n]["bo"]["per_task"]
+    ]
     if bo_rows:
-        lines += ["", "## Bayesian optimisation", "",
-                  "Final epochs: epochs the selected model trained (early stopping); the "
-                  "hand-tuned twin trains its fixed epochs. Total epochs: over all trials.", "",
-                  "| model | task | trials (done / pruned / failed) | best val. loss | "
-                  "hand-tuned val. loss | final epochs | hand-tuned epochs | epoch cut | "
-                  "total epochs | wall s | best parameters |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## Bayesian optimisation",
+            "",
+            "Final epochs: epochs the selected model trained (early stopping); the "
+            "hand-tuned twin trains its fixed epochs. Total epochs: over all trials.",
+            "",
+            "| model | task | trials (done / pruned / failed) | best val. loss | "
+            "hand-tuned val. loss | final epochs | hand-tuned epochs | epoch cut | "
+            "total epochs | wall s | best parameters |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for n, t, b in bo_rows:
-            params = ", ".join(f"{k}={_fmt(v, 3) if isinstance(v, float) else v}"
-                               for k, v in b["best_params"].items())
+            params = ", ".join(
+                f"{k}={_fmt(v, 3) if isinstance(v, float) else v}"
+                for k, v in b["best_params"].items()
+            )
             lines.append(
                 f"| {n} | {t} | {b['n_complete']} / {b['n_pruned']} / {b['n_failed']} | "
                 f"{_fmt(b['best_val_loss'])} | {_fmt(b['hand_tuned_val_loss'])} | "
                 f"{b['final_epochs']} | {b['hand_tuned_epochs']} | "
                 f"{100 * b['epoch_reduction']:.1f} % | {b['epochs_trained_total']} | "
-                f"{b['wall_s']:.0f} | {params} |")
+                f"{b['wall_s']:.0f} | {params} |"
+            )
     figs = meta.get("figures") or []
     if figs:
         lines += ["", "## Figures", ""]

@@ -56,8 +56,11 @@ class TrainConfig:
         lr = self.learning_rate
         if not isinstance(lr, int | float) or not 0.0 < float(lr) <= 10.0:
             raise ValueError(f"learning_rate must be in (0, 10], got {lr!r}")
-        for name, lo, hi in (("batch_size", 1, 1 << 20), ("epochs", 1, 100_000),
-                             ("patience", 0, 100_000)):
+        for name, lo, hi in (
+            ("batch_size", 1, 1 << 20),
+            ("epochs", 1, 100_000),
+            ("patience", 0, 100_000),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
                 raise ValueError(f"{name} must be an integer in {lo}..{hi}, got {value!r}")
@@ -201,9 +204,7 @@ def _make_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer
 
 def _check_data(model_config: ModelConfig, X: np.ndarray, y: np.ndarray) -> None:
     if X.ndim != 3 or X.shape[2] != model_config.n_inputs or X.shape[0] < 2:
-        raise ValueError(
-            f"X must have shape (N >= 2, T, {model_config.n_inputs}), got {X.shape}"
-        )
+        raise ValueError(f"X must have shape (N >= 2, T, {model_config.n_inputs}), got {X.shape}")
     if not np.all(np.isfinite(X)):
         raise ValueError("X must be finite (no NaN or inf)")
     if model_config.task == "classification":

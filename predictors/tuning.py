@@ -76,8 +76,7 @@ class SearchSpace:
         lo, hi = self.learning_rate
         if not 0 < lo <= hi <= 10:
             raise ValueError(f"learning_rate range must satisfy 0 < lo <= hi <= 10, got {lo, hi}")
-        for name, minimum in (("hidden_size", 1), ("num_layers", 1), ("epochs", 1),
-                              ("window", 1)):
+        for name, minimum in (("hidden_size", 1), ("num_layers", 1), ("epochs", 1), ("window", 1)):
             a, b = getattr(self, name)
             if not (isinstance(a, int) and isinstance(b, int) and minimum <= a <= b):
                 raise ValueError(f"{name} range must be integers {minimum} <= lo <= hi, got {a, b}")
@@ -85,17 +84,21 @@ class SearchSpace:
         if not 0.0 <= d0 <= d1 < 1.0:
             raise ValueError(f"dropout range must satisfy 0 <= lo <= hi < 1, got {d0, d1}")
         if not self.batch_size or any(not isinstance(b, int) or b < 1 for b in self.batch_size):
-            raise ValueError(f"batch_size must be a non-empty tuple of integers >= 1, got "
-                             f"{self.batch_size}")
+            raise ValueError(
+                f"batch_size must be a non-empty tuple of integers >= 1, got {self.batch_size}"
+            )
         if not self.optimizers or any(o not in OPTIMIZERS for o in self.optimizers):
-            raise ValueError(f"optimizers must be a non-empty subset of {OPTIMIZERS}, got "
-                             f"{self.optimizers}")
+            raise ValueError(
+                f"optimizers must be a non-empty subset of {OPTIMIZERS}, got {self.optimizers}"
+            )
         if not self.readouts or any(r not in READOUTS for r in self.readouts):
-            raise ValueError(f"readouts must be a non-empty subset of {READOUTS}, got "
-                             f"{self.readouts}")
+            raise ValueError(
+                f"readouts must be a non-empty subset of {READOUTS}, got {self.readouts}"
+            )
         if not self.input_diffs or any(not isinstance(d, bool) for d in self.input_diffs):
-            raise ValueError(f"input_diffs must be a non-empty tuple of True/False, got "
-                             f"{self.input_diffs}")
+            raise ValueError(
+                f"input_diffs must be a non-empty tuple of True/False, got {self.input_diffs}"
+            )
 
     def suggest(self, trial: Any) -> HyperParams:
         """Draw one point from an Optuna trial (names equal :class:`HyperParams` fields)."""
@@ -178,9 +181,15 @@ class TuneSettings:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if self.pruner not in PRUNERS:
             raise ValueError(f"pruner must be one of {PRUNERS}, got {self.pruner!r}")
-        for name, lo in (("n_trials", 0), ("seed", 0), ("pruner_startup_trials", 0),
-                         ("pruner_warmup_epochs", 0), ("patience", 0), ("heartbeat_interval", 1),
-                         ("max_retry", 0)):
+        for name, lo in (
+            ("n_trials", 0),
+            ("seed", 0),
+            ("pruner_startup_trials", 0),
+            ("pruner_warmup_epochs", 0),
+            ("patience", 0),
+            ("heartbeat_interval", 1),
+            ("max_retry", 0),
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
@@ -215,8 +224,11 @@ class TuneSettings:
 
     def train_overrides(self) -> dict[str, Any]:
         """The training settings a trial takes from these settings."""
-        return {"patience": self.patience, "device": self.device,
-                "balanced_classes": self.balanced_classes}
+        return {
+            "patience": self.patience,
+            "device": self.device,
+            "balanced_classes": self.balanced_classes,
+        }
 
     def default_study_name(self) -> str:
         """``<layer>-<task>-<sampler>``, e.g. ``lstm-classification-gp``."""
@@ -317,8 +329,9 @@ def make_sampler(name: str, seed: int, n_startup_trials: int) -> Any:
     from optuna.samplers import GPSampler, RandomSampler, TPESampler
 
     if name == "gp":
-        return GPSampler(seed=seed, n_startup_trials=n_startup_trials,
-                         warn_independent_sampling=False)
+        return GPSampler(
+            seed=seed, n_startup_trials=n_startup_trials, warn_independent_sampling=False
+        )
     if name == "tpe":
         return TPESampler(seed=seed, n_startup_trials=n_startup_trials)
     if name == "random":
@@ -338,9 +351,7 @@ def make_pruner(settings: TuneSettings) -> Any:
     )
 
 
-def open_study(
-    settings: TuneSettings, storage: str, study_name: str, *, worker: int = 0
-) -> Any:
+def open_study(settings: TuneSettings, storage: str, study_name: str, *, worker: int = 0) -> Any:
     """Create the study or load it (``load_if_exists``); worker ``k`` seeds its sampler with
     ``seed + k`` so that workers do not propose the same points (and a resumed study reseeds
     it by its number of trials, so that it does not repeat its first points)."""
@@ -363,13 +374,17 @@ def open_study(
     )
     from optuna.trial import TrialState
 
-    n_existing = len(study.get_trials(deepcopy=False, states=(
-        TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL, TrialState.RUNNING)))
+    n_existing = len(
+        study.get_trials(
+            deepcopy=False,
+            states=(TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL, TrialState.RUNNING),
+        )
+    )
     if n_existing:
         # A resumed study: a sampler seeded as before would replay its first random points.
-        study.sampler = make_sampler(settings.sampler,
-                                     settings.seed + worker + 7919 * n_existing,
-                                     settings.startup_trials)
+        study.sampler = make_sampler(
+            settings.sampler, settings.seed + worker + 7919 * n_existing, settings.startup_trials
+        )
     if worker == 0 and not study.user_attrs.get("scara_pdm_settings"):
         study.set_user_attr("scara_pdm_settings", _settings_json(settings))
         for params in settings.enqueue:
@@ -460,8 +475,10 @@ def make_objective(
         if not math.isfinite(res.best_val_loss):
             return float("nan")  # diverged: Optuna marks the trial FAIL
         if keeper is not None and res.best_val_loss < keeper.value:
-            keeper.value, keeper.number, keeper.estimator = res.best_val_loss, trial.number, (
-                fit.estimator
+            keeper.value, keeper.number, keeper.estimator = (
+                res.best_val_loss,
+                trial.number,
+                (fit.estimator),
             )
         return float(res.best_val_loss)
 
@@ -505,8 +522,13 @@ def _worker_entry(payload: dict[str, Any]) -> None:
     """Child-process entry of :func:`tune` with ``workers > 1``."""
     set_threads(payload["threads"])
     run_worker(
-        payload["datasets"], payload["settings"], payload["space"], payload["storage"],
-        payload["study_name"], payload["n_trials"], worker=payload["worker"],
+        payload["datasets"],
+        payload["settings"],
+        payload["space"],
+        payload["storage"],
+        payload["study_name"],
+        payload["n_trials"],
+        worker=payload["worker"],
     )
 
 
@@ -555,8 +577,11 @@ class TuneResult:
             "best_value": self.best_value,
             "best_params": self.best_params,
             "best_hyperparams": self.best_hyperparams.to_dict(),
-            "best_epochs": (self.estimator.spec.info.get("epochs_trained")
-                            if self.estimator is not None else None),
+            "best_epochs": (
+                self.estimator.spec.info.get("epochs_trained")
+                if self.estimator is not None
+                else None
+            ),
             "epochs_trained_total": self.epochs_trained_total,
             "wall_s": self.wall_s,
             "estimator_path": str(self.estimator_path) if self.estimator_path else None,
@@ -587,18 +612,20 @@ def trial_history(study: Any) -> list[dict[str, Any]]:
         if t.intermediate_values:
             inter = t.intermediate_values[max(t.intermediate_values)]
             last_value = float(inter) if math.isfinite(inter) else None
-        rows.append({
-            "number": t.number,
-            "state": t.state.name,
-            "value": value,
-            "last_intermediate": last_value,
-            "params": dict(t.params),
-            "epochs_trained": int(t.user_attrs.get("epochs_trained", 0)),
-            "wall_s": t.user_attrs.get("wall_s"),
-            "worker": t.user_attrs.get("worker"),
-            "retry_of": t.system_attrs.get("failed_trial"),
-            "pruned": t.state == TrialState.PRUNED or "stopped_by_pruner" in t.user_attrs,
-        })
+        rows.append(
+            {
+                "number": t.number,
+                "state": t.state.name,
+                "value": value,
+                "last_intermediate": last_value,
+                "params": dict(t.params),
+                "epochs_trained": int(t.user_attrs.get("epochs_trained", 0)),
+                "wall_s": t.user_attrs.get("wall_s"),
+                "worker": t.user_attrs.get("worker"),
+                "retry_of": t.system_attrs.get("failed_trial"),
+                "pruned": t.state == TrialState.PRUNED or "stopped_by_pruner" in t.user_attrs,
+            }
+        )
     return rows
 
 
@@ -658,16 +685,22 @@ def tune(
     if n_new == 0:
         pass
     elif workers == 1:
-        study = run_worker(datasets, settings, space, url, name, n_new,
-                           progress=progress, keeper=keeper)
+        study = run_worker(
+            datasets, settings, space, url, name, n_new, progress=progress, keeper=keeper
+        )
     else:
         total_threads = set_threads()
         ctx = mp.get_context("spawn")
         procs = []
         for k, n in enumerate(split_trials(n_new, workers)):
             payload = {
-                "datasets": datasets, "settings": settings, "space": space, "storage": url,
-                "study_name": name, "n_trials": n, "worker": k,
+                "datasets": datasets,
+                "settings": settings,
+                "space": space,
+                "storage": url,
+                "study_name": name,
+                "n_trials": n,
+                "worker": k,
                 "threads": max(1, total_threads // workers),
             }
             p = ctx.Process(target=_worker_entry, args=(payload,), name=f"tune-worker-{k}")
@@ -678,8 +711,19 @@ def tune(
         if bad:
             raise RuntimeError(f"{len(bad)} tuning worker(s) exited with codes {bad}")
     assert study is not None
-    return _finish(study, datasets, settings, space, url, name, keeper, out, save,
-                   build_estimator, time.perf_counter() - start)
+    return _finish(
+        study,
+        datasets,
+        settings,
+        space,
+        url,
+        name,
+        keeper,
+        out,
+        save,
+        build_estimator,
+        time.perf_counter() - start,
+    )
 
 
 def _wait_workers(procs: list, study: Any, n_new: int, progress: bool) -> None:
@@ -725,7 +769,11 @@ def _finish(
         estimator = keeper.estimator
     else:  # trained elsewhere: the same seed and data give the same weights again
         estimator = fit_estimator(
-            datasets, settings.layer, settings.task, hp, seed=settings.seed,
+            datasets,
+            settings.layer,
+            settings.task,
+            hp,
+            seed=settings.seed,
             max_windows=settings.max_windows,
             train_overrides=settings.train_overrides(),
             residual=settings.residual,
@@ -741,8 +789,9 @@ def _finish(
         best_trial=best.number,
         n_trials=len(trials),
         n_complete=sum("stopped_by_pruner" not in t.user_attrs for t in complete),
-        n_pruned=sum(t.state == TrialState.PRUNED or "stopped_by_pruner" in t.user_attrs
-                     for t in trials),
+        n_pruned=sum(
+            t.state == TrialState.PRUNED or "stopped_by_pruner" in t.user_attrs for t in trials
+        ),
         n_failed=sum(t.state == TrialState.FAIL for t in trials),
         epochs_trained_total=epochs_total,
         wall_s=wall_s,

@@ -149,7 +149,8 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
         if taken:
             raise ValueError(f"the observation already holds {sorted(taken)}: wrapped twice?")
         needs_reference = [
-            est for est in (self.classifier, self.regressor)
+            est
+            for est in (self.classifier, self.regressor)
             if est is not None and est.spec.reference_steps is not None
         ]
         missing = sorted({"speed", "maintenance"} - set(space.spaces))

@@ -65,8 +65,11 @@ def synthetic_dataset(
         channel_names=tuple(f"J{i + 1}" for i in range(n_channels)),
         label_names=tuple(f"S{i + 1}" for i in range(n_states)),
         sample_rate_hz=rate_hz,
-        meta={"source": "synthetic", "filter": {"name": "anti_pulse_average", "n": 12},
-              "env_config": {"sensor_mode": "rms"}},
+        meta={
+            "source": "synthetic",
+            "filter": {"name": "anti_pulse_average", "n": 12},
+            "env_config": {"sensor_mode": "rms"},
+        },
     )
 
 
@@ -76,14 +79,38 @@ def synthetic_dataset(
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
-def tune_command(data: Path, storage: str, study_name: str, out: Path, n_trials: int,
-                 *extra: str) -> list[str]:
+def tune_command(
+    data: Path, storage: str, study_name: str, out: Path, n_trials: int, *extra: str
+) -> list[str]:
     """A ``scara-pdm tune`` worker command on the quick search space, one thread."""
     return [
-        sys.executable, "-m", "agents.cli", "tune", "--data", str(data), "--model", "lstm",
-        "--task", "classification", "--sampler", "random", "--n-trials", str(n_trials),
-        "--storage", storage, "--study-name", study_name, "--out", str(out), "--space", "quick",
-        "--threads", "1", "--no-estimator", "--no-progress", *extra,
+        sys.executable,
+        "-m",
+        "agents.cli",
+        "tune",
+        "--data",
+        str(data),
+        "--model",
+        "lstm",
+        "--task",
+        "classification",
+        "--sampler",
+        "random",
+        "--n-trials",
+        str(n_trials),
+        "--storage",
+        storage,
+        "--study-name",
+        study_name,
+        "--out",
+        str(out),
+        "--space",
+        "quick",
+        "--threads",
+        "1",
+        "--no-estimator",
+        "--no-progress",
+        *extra,
     ]
 
 
@@ -115,9 +142,13 @@ def check_two_workers(storage: str, study_name: str, data: Path, out: Path) -> N
     from optuna.trial import TrialState
 
     procs = [
-        subprocess.Popen(tune_command(data, storage, study_name, out / f"w{k}", 2),
-                         cwd=REPO_ROOT, env=worker_env(), stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT)
+        subprocess.Popen(
+            tune_command(data, storage, study_name, out / f"w{k}", 2),
+            cwd=REPO_ROOT,
+            env=worker_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
         for k in range(2)
     ]
     for p in procs:
@@ -133,16 +164,21 @@ def check_two_workers(storage: str, study_name: str, data: Path, out: Path) -> N
     assert load_study(storage, study_name).best_value == min(t.value for t in done)
 
 
-def check_sigkill_worker(storage: str, study_name: str, data: Path, out: Path,
-                         grace_period: int = 3) -> None:
+def check_sigkill_worker(
+    storage: str, study_name: str, data: Path, out: Path, grace_period: int = 3
+) -> None:
     """A worker killed by SIGKILL mid-trial: after the grace period the next worker marks its
     trial FAIL and re-runs it; completed trials are kept and nothing stays RUNNING."""
     from optuna.trial import TrialState
 
     hb = ["--heartbeat-interval", "1", "--grace-period", str(grace_period), "--patience", "50"]
-    a = subprocess.Popen(tune_command(data, storage, study_name, out / "a", 50, *hb),
-                         cwd=REPO_ROOT, env=worker_env(), stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
+    a = subprocess.Popen(
+        tune_command(data, storage, study_name, out / "a", 50, *hb),
+        cwd=REPO_ROOT,
+        env=worker_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     killed = None
     completed_before: set[int] = set()
     deadline = time.monotonic() + 180
@@ -178,10 +214,16 @@ def check_sigkill_worker(storage: str, study_name: str, data: Path, out: Path,
     trials = {t.number: t for t in load_trials(storage, study_name)}
     assert trials[killed].state == TrialState.RUNNING  # nobody has noticed yet
     time.sleep(grace_period + 1.5)
-    b = subprocess.run(tune_command(data, storage, study_name, out / "b", 1, *hb),
-                       cwd=REPO_ROOT, env=worker_env(), capture_output=True, timeout=240)
-    assert b.returncode == 0, b.stdout.decode(errors="replace")[-3000:] + b.stderr.decode(
-        errors="replace")[-3000:]
+    b = subprocess.run(
+        tune_command(data, storage, study_name, out / "b", 1, *hb),
+        cwd=REPO_ROOT,
+        env=worker_env(),
+        capture_output=True,
+        timeout=240,
+    )
+    assert b.returncode == 0, (
+        b.stdout.decode(errors="replace")[-3000:] + b.stderr.decode(errors="replace")[-3000:]
+    )
     trials = {t.number: t for t in load_trials(storage, study_name)}
     assert trials[killed].state == TrialState.FAIL
     assert not [t for t in trials.values() if t.state == TrialState.RUNNING]

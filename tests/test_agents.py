@@ -137,7 +137,9 @@ def test_configs_load_and_validate(tmp_path):
         load_config("ppo", selection_margin=-1.0)
     with pytest.raises(ValueError, match="estimator_jitter must be true or false"):
         load_config("ppo", estimator_jitter="yes")
-    with pytest.raises(ValueError, match=r"estimator_obstructed_fraction must be a number in \[0, 1\]"):
+    with pytest.raises(
+        ValueError, match=r"estimator_obstructed_fraction must be a number in \[0, 1\]"
+    ):
         load_config("ppo", estimator_obstructed_fraction=2)
     bad = tmp_path / "bad.toml"
     bad.write_text('algorithm = "ppo"\n[ppo]\nnot_an_argument = 3\n')
@@ -447,7 +449,9 @@ def test_the_ripple_level_reads_the_changes_where_a_joint_moves():
     np.testing.assert_allclose(changes[1], 0.4)
     assert changes[3].size == 0
     assert RIPPLE_QUANTILE > 0.5
-    level = ripple_level([changes, moving_changes(3.0 * current, command)])  # half 0.2 A, half 0.6 A
+    level = ripple_level(
+        [changes, moving_changes(3.0 * current, command)]
+    )  # half 0.2 A, half 0.6 A
     np.testing.assert_allclose(level, [0.6, 1.2, 1.8, 0.0])
 
 
@@ -477,7 +481,9 @@ def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
     assert 0.15 < obs["ripple_rise"][3] < 0.3  # 0.21 ± 0.004 A over robots of the class
     assert obs["ripple_rise_fast"][3] > 0.15
     assert np.all(np.abs(obs["ripple_rise"][:3]) < 0.01)
-    np.testing.assert_allclose(env.joint_columns[:, 4:6].T, [obs[k] for k in RIPPLE_RISES], rtol=1e-6)
+    np.testing.assert_allclose(
+        env.joint_columns[:, 4:6].T, [obs[k] for k in RIPPLE_RISES], rtol=1e-6
+    )
 
     plain, spiked = (ObservationPipeline([PolicyFeatures(base, config)]) for _ in range(2))
     raw, _ = base.reset(seed=5)
@@ -524,9 +530,7 @@ def test_dq_features_read_the_q_channel_alone(make_env):
     np.testing.assert_allclose(c["level"] - a["level"], np.log(2.0), atol=0.02)
     mean_square = squares[0]
     for square in squares[1:]:  # the level's exponential average over ema_steps periods
-        mean_square = mean_square + (1.0 - np.exp(-1.0 / config.ema_steps)) * (
-            square - mean_square
-        )
+        mean_square = mean_square + (1.0 - np.exp(-1.0 / config.ema_steps)) * (square - mean_square)
     np.testing.assert_allclose(a["level"], np.log(np.sqrt(mean_square) + LEVEL_FLOOR_A), rtol=1e-4)
 
 
@@ -546,7 +550,9 @@ def test_a_reference_above_the_class_bound_reads_as_unseen(make_env):
     log_reference = out["level"] - out["level_ratio"]
     expected = np.log(joint_rms_levels(reference[0]) + LEVEL_FLOOR_A)
     np.testing.assert_allclose(log_reference, expected, atol=1e-5)
-    wrist_above = dataclasses.replace(plain, reference_bound=tuple((log_reference + [1, 1, 1, -0.1]).tolist()))
+    wrist_above = dataclasses.replace(
+        plain, reference_bound=tuple((log_reference + [1, 1, 1, -0.1]).tolist())
+    )
     all_below = dataclasses.replace(plain, reference_bound=tuple((log_reference + 0.1).tolist()))
     for config, periods, fitted, wrist in (
         (wrist_above, reference + [sound], UNSEEN_WEAR, True),
@@ -667,9 +673,12 @@ def test_the_teacher_maintains_ahead_of_a_fast_wear(make_env):
     runs = {
         lead: collect(
             env,
-            PretrainConfig(teacher="oracle", threshold=0.9, overshoot=(0.5, 0.5),
-                           lead_periods=lead),
-            seeds=[3], gamma=0.99, reward_scale=0.02,
+            PretrainConfig(
+                teacher="oracle", threshold=0.9, overshoot=(0.5, 0.5), lead_periods=lead
+            ),
+            seeds=[3],
+            gamma=0.99,
+            reward_scale=0.02,
         )
         for lead in (0.0, 8.0)
     }
@@ -700,11 +709,17 @@ def test_obstructed_teacher_runs_meet_an_obstruction_for_certain(make_env):
     with pytest.raises(ValueError, match=f"at most {MAX_EPISODES}, got 400 \\+ 200"):
         PretrainConfig(episodes=400, obstructed_fraction=0.5)
 
-    rare = ObstructionConfig(probability=0.0, joints=("J4",), onset_s=(2.0, 3.0),
-                             duration_s=(100.0, 100.0), magnitude_fraction=(0.4, 0.4),
-                             contact_probability=0.0)
-    env = PolicyFeatures(make_env(faults=FaultConfig(obstruction=rare), max_episode_steps=20),
-                         FeatureConfig())
+    rare = ObstructionConfig(
+        probability=0.0,
+        joints=("J4",),
+        onset_s=(2.0, 3.0),
+        duration_s=(100.0, 100.0),
+        magnitude_fraction=(0.4, 0.4),
+        contact_probability=0.0,
+    )
+    env = PolicyFeatures(
+        make_env(faults=FaultConfig(obstruction=rare), max_episode_steps=20), FeatureConfig()
+    )
     options = forced_obstruction(env, 7)
     drawn = options["obstruction"]
     assert drawn["kind"] == "reaction" and drawn["joint"] == "J4"
@@ -816,9 +831,9 @@ def test_policy_features_are_in_their_space(make_env, classifier_file):
         readout_quantiles=(0.5,),
         readout=stump_readout(),
     )
-    env = observation_wrappers(
-        make_env(randomize=True), {"classifier": classifier_file}, features
-    )[-1]
+    env = observation_wrappers(make_env(randomize=True), {"classifier": classifier_file}, features)[
+        -1
+    ]
     assert isinstance(env, PolicyFeatures)
     assert {
         "level",
@@ -965,9 +980,10 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
     fitted = read_agent_meta(outcome.pretrained)["features"]["peak_sensitivity"]
     assert len(fitted) == 4 and min(fitted) >= 0.0  # calibrated on the teacher's runs (too
     # short here for a joint to be worn for 10 periods: test_peak_sensitivity_is_fitted...)
-    assert json.loads((tmp_path / "config.json").read_text())["config"]["features"][
-        "peak_sensitivity"
-    ] == fitted
+    assert (
+        json.loads((tmp_path / "config.json").read_text())["config"]["features"]["peak_sensitivity"]
+        == fitted
+    )
     report = json.loads((tmp_path / "pretrain.json").read_text())
     readout = WearReadout.from_dict(
         read_agent_meta(outcome.pretrained)["features"]["readout"], 4
@@ -988,9 +1004,7 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
         PretrainConfig(teacher="human")
 
 
-def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(
-    tmp_path, classifier_file
-):
+def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(tmp_path, classifier_file):
     """The teacher acts on ``info`` alone, so its runs with the estimator in the observation
     are those without it plus the estimator's features: the ablation's warm start from the
     shared runs is the one it gets from its own, and runs that cannot serve an agent are
@@ -1267,9 +1281,10 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         assert [e["seed"] for e in entry["episodes_detail"]] == held
     rows = saved["tuning"]["search"]["fixed_interval"]
     assert [r["value"] for r in rows] in ([5, 10, 20], [10, 20, 40])  # one step past an end
-    assert saved["tuning"]["chosen"]["fixed_interval"] == max(
-        rows, key=lambda r: r["mean_return"]
-    )["value"]
+    assert (
+        saved["tuning"]["chosen"]["fixed_interval"]
+        == max(rows, key=lambda r: r["mean_return"])["value"]
+    )
     assert [r["value"] for r in saved["tuning"]["search"]["oracle"]] == [0.9]  # no step known
     assert saved["best_baseline"] in (
         "run_to_failure",

@@ -150,9 +150,15 @@ def test_zip_member_damage_refused(tmp_path):
 )
 def test_validation(change, match):
     kwargs = dict(
-        x=np.zeros((10, 2), np.float32), y=np.zeros(10, np.int64), t=np.arange(10.0),
-        segment=np.zeros(10, np.int64), split=np.zeros(10, np.uint8), channel_names=("a", "b"),
-        label_names=("S1", "S2"), sample_rate_hz=20.0, meta={},
+        x=np.zeros((10, 2), np.float32),
+        y=np.zeros(10, np.int64),
+        t=np.arange(10.0),
+        segment=np.zeros(10, np.int64),
+        split=np.zeros(10, np.uint8),
+        channel_names=("a", "b"),
+        label_names=("S1", "S2"),
+        sample_rate_hz=20.0,
+        meta={},
     )
     kwargs.update(change)
     with pytest.raises(ValueError, match=match):
@@ -162,8 +168,13 @@ def test_validation(change, match):
 def test_time_may_restart_in_a_new_segment():
     t = np.r_[np.arange(5.0), np.arange(5.0)]
     ds = CurrentDataset(
-        x=np.zeros((10, 1)), y=None, t=t, segment=np.repeat([0, 1], 5),
-        split=np.zeros(10, np.uint8), channel_names=("a",), label_names=(),
+        x=np.zeros((10, 1)),
+        y=None,
+        t=t,
+        segment=np.repeat([0, 1], 5),
+        split=np.zeros(10, np.uint8),
+        channel_names=("a",),
+        label_names=(),
         sample_rate_hz=1.0,
     )
     assert ds.n_segments == 2
@@ -215,8 +226,10 @@ def test_window_ends_brute_force(runs, length, horizon):
     segment = np.concatenate([np.full(n, sid) for sid, n in runs])
     ends = window_ends(segment, length, horizon)
     expected = [
-        e for e in range(len(segment))
-        if e - length + 1 >= 0 and e + horizon < len(segment)
+        e
+        for e in range(len(segment))
+        if e - length + 1 >= 0
+        and e + horizon < len(segment)
         and np.all(segment[e - length + 1 : e + horizon + 1] == segment[e])
         # the same id twice apart is two recordings: no change inside the span
         and len(set(np.flatnonzero(np.diff(segment[e - length + 1 : e + horizon + 1])))) == 0
@@ -237,8 +250,11 @@ def test_make_windows_never_cross_segments_or_splits(target, split):
     ds = make_ds(n=120, c=2, n_seg=3)
     length = 7
     X, Y = make_windows(ds, length, target, split)
-    ends = window_ends(np.cumsum(np.r_[0, (np.diff(ds.segment) != 0) | (np.diff(ds.split) != 0)]),
-                       length, 1 if target == "next" else 0)
+    ends = window_ends(
+        np.cumsum(np.r_[0, (np.diff(ds.segment) != 0) | (np.diff(ds.split) != 0)]),
+        length,
+        1 if target == "next" else 0,
+    )
     if split is not None:
         ends = ends[ds.split[ends] == split]
     assert X.shape == (len(ends), length, 2) and X.dtype == np.float32
@@ -346,8 +362,13 @@ def test_record_study_dataset_on_stand_in():
 
 
 def test_record_study_same_seed_same_bytes_and_truncation_segments(tmp_path):
-    kwargs = dict(samples_per_state=50, progress=False, env_id=STAND_IN,
-                  env_kwargs={"max_steps": 1}, scenarios=("S1", "S2"))
+    kwargs = dict(
+        samples_per_state=50,
+        progress=False,
+        env_id=STAND_IN,
+        env_kwargs={"max_steps": 1},
+        scenarios=("S1", "S2"),
+    )
     a = record_study_dataset(seed=4, **kwargs)
     b = record_study_dataset(seed=4, **kwargs)
     assert a.save(tmp_path / "a.npz").read_bytes() == b.save(tmp_path / "b.npz").read_bytes()
@@ -363,8 +384,9 @@ def test_record_study_same_seed_same_bytes_and_truncation_segments(tmp_path):
 
 
 def test_record_study_filter_n_and_bad_input():
-    ds = record_study_dataset(samples_per_state=30, filter_n=8, progress=False, env_id=STAND_IN,
-                              scenarios=("S3",))
+    ds = record_study_dataset(
+        samples_per_state=30, filter_n=8, progress=False, env_id=STAND_IN, scenarios=("S3",)
+    )
     assert ds.sample_rate_hz == 30.0 and len(ds) == 30
     with pytest.raises(ValueError, match="n must be an integer in 3..14"):
         record_study_dataset(filter_n=2, env_id=STAND_IN)
@@ -395,15 +417,37 @@ def test_dataset_command_from_csv(tmp_path, capsys):
     ]
     (tmp_path / "log.csv").write_text("\n".join(lines) + "\n")
     out = tmp_path / "sub" / "d.npz"
-    rc = main(["dataset", "--from-log", str(tmp_path / "log.csv"), "--label-column", "state",
-               "--time-column", "time", "--out", str(out)])
+    rc = main(
+        [
+            "dataset",
+            "--from-log",
+            str(tmp_path / "log.csv"),
+            "--label-column",
+            "state",
+            "--time-column",
+            "time",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "written:" in text and "S2" in text
     ds = CurrentDataset.load(out)
     assert ds.label_counts() == {"S1": 50, "S2": 50} and ds.channel_names == ("J1", "J2")
-    rc = main(["dataset", "--from-log", str(tmp_path / "log.csv"), "--label-column", "nope",
-               "--time-column", "time", "--out", str(tmp_path / "e.npz")])
+    rc = main(
+        [
+            "dataset",
+            "--from-log",
+            str(tmp_path / "log.csv"),
+            "--label-column",
+            "nope",
+            "--time-column",
+            "time",
+            "--out",
+            str(tmp_path / "e.npz"),
+        ]
+    )
     assert rc == 2 and "nope" in capsys.readouterr().err
     assert not (tmp_path / "e.npz").exists()
 
@@ -412,8 +456,23 @@ def test_dataset_command_study_on_stand_in(tmp_path, capsys):
     from agents.cli import main
 
     out = tmp_path / "study.npz"
-    rc = main(["dataset", "--protocol", "study", "--samples-per-state", "40", "--seed", "2",
-               "--randomize", "--no-progress", "--env-id", STAND_IN, "--out", str(out)])
+    rc = main(
+        [
+            "dataset",
+            "--protocol",
+            "study",
+            "--samples-per-state",
+            "40",
+            "--seed",
+            "2",
+            "--randomize",
+            "--no-progress",
+            "--env-id",
+            STAND_IN,
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     ds = CurrentDataset.load(out)
     assert len(ds) == 240 and ds.meta["env_kwargs"]["randomize"] is True
@@ -428,8 +487,9 @@ def test_plot_raw_vs_filtered(tmp_path):
     raw[rng.integers(0, 480, 6)] += 5.0
     path = plot_raw_vs_filtered(raw, 240.0, (4, 8, 12), tmp_path / "fig4.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    two = plot_raw_vs_filtered(np.c_[raw, -raw], 240.0, path=tmp_path / "f2.png",
-                               channel_names=("J1_rms", "J2_rms"))
+    two = plot_raw_vs_filtered(
+        np.c_[raw, -raw], 240.0, path=tmp_path / "f2.png", channel_names=("J1_rms", "J2_rms")
+    )
     assert two.stat().st_size > 0
     assert sorted(os.listdir(tmp_path)) == ["f2.png", "fig4.png"]
     with pytest.raises(ValueError, match="n must be"):

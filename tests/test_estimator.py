@@ -23,16 +23,38 @@ from predictors.estimator import (
 from predictors.models import ModelConfig, build_model
 
 
-def _estimator(layer: str = "lstm", task: str = "classification", window: int = 12,
-               seed: int = 0, readout: str = "last", input_diff: bool = False) -> Estimator:
+def _estimator(
+    layer: str = "lstm",
+    task: str = "classification",
+    window: int = 12,
+    seed: int = 0,
+    readout: str = "last",
+    input_diff: bool = False,
+) -> Estimator:
     torch.manual_seed(seed)
     n_out = 3 if task == "classification" else 4
-    cfg = ModelConfig(layer=layer, task=task, n_inputs=4, n_outputs=n_out, hidden_size=8,
-                      num_layers=2, dropout=0.1, readout=readout, input_diff=input_diff)
+    cfg = ModelConfig(
+        layer=layer,
+        task=task,
+        n_inputs=4,
+        n_outputs=n_out,
+        hidden_size=8,
+        num_layers=2,
+        dropout=0.1,
+        readout=readout,
+        input_diff=input_diff,
+    )
     spec = EstimatorSpec(
         model=cfg,
-        hyperparams=HyperParams(hidden_size=8, num_layers=2, dropout=0.1, window=window,
-                                epochs=5, readout=readout, input_diff=input_diff),
+        hyperparams=HyperParams(
+            hidden_size=8,
+            num_layers=2,
+            dropout=0.1,
+            window=window,
+            epochs=5,
+            readout=readout,
+            input_diff=input_diff,
+        ),
         scaling=Scaling(mean=(0.1, 0.2, -0.1, 0.0), std=(1.0, 2.0, 0.5, 1.5)),
         channel_names=("J1", "J2", "J3", "J4"),
         label_names=("S1", "S2", "S3"),
@@ -82,9 +104,19 @@ def test_metadata_is_plain_json(tmp_path) -> None:
 
     with safe_open(str(path), "pt") as f:
         meta = json.loads(f.metadata()["scara_pdm"])
-    for key in ("format_version", "task", "architecture", "hyperparameters", "filter_n",
-                "window", "scaling", "channel_names", "label_names", "sample_rate_hz",
-                "sensor_mode"):
+    for key in (
+        "format_version",
+        "task",
+        "architecture",
+        "hyperparameters",
+        "filter_n",
+        "window",
+        "scaling",
+        "channel_names",
+        "label_names",
+        "sample_rate_hz",
+        "sensor_mode",
+    ):
         assert key in meta
     assert meta["filter_n"] == 12 and meta["window"] == 12 and meta["sensor_mode"] == "rms"
     assert meta["architecture"]["layer"] == "lstm"
@@ -219,8 +251,9 @@ def test_subsampled_windows_keep_a_validation_split() -> None:
     from predictors.estimator import overlap_gap
 
     ds = synthetic_dataset(samples_per_state=150)
-    X, _, groups, keys = build_windows(ds, 40, "classification", 0, max_windows=60,
-                                       return_keys=True)
+    X, _, groups, keys = build_windows(
+        ds, 40, "classification", 0, max_windows=60, return_keys=True
+    )
     gap = overlap_gap(groups, keys, 40)
     step = int(np.min(np.diff(keys)[np.diff(groups) == 0]))
     assert step > 1 and gap == int(np.ceil(39 / step))

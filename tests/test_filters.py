@@ -146,5 +146,11 @@ def test_estimator_inputs_put_the_jitter_after_the_averages():
     assert both.shape == (20, 5) and both.dtype == np.float32
     np.testing.assert_array_equal(both[:, :3], plain)
     np.testing.assert_allclose(both[:, 3:], block_jitter(x[:, [0, 2]], 12), rtol=1e-6)
-    assert estimator_channel_names(("a", "b", "c"), (0, 2)) == ("a", "b", "c", "a_jitter", "c_jitter")
+    assert estimator_channel_names(("a", "b", "c"), (0, 2)) == (
+        "a",
+        "b",
+        "c",
+        "a_jitter",
+        "c_jitter",
+    )
     assert estimator_channel_names(("a", "b")) == ("a", "b")

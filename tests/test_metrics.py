@@ -40,7 +40,8 @@ def test_expected_calibration_error_by_hand() -> None:
     assert metrics.expected_calibration_error(probs, y, n_bins=2) == pytest.approx(0.0)
     # 10 bins: bin (.8,.9]: conf .9 acc .5 (w .5); bin (.5,.6]: conf .6 acc 1 (w .5)
     assert metrics.expected_calibration_error(probs, y, n_bins=10) == pytest.approx(
-        0.5 * 0.4 + 0.5 * 0.4)
+        0.5 * 0.4 + 0.5 * 0.4
+    )
     perfect = np.eye(3)[[0, 1, 2, 1]]
     assert metrics.expected_calibration_error(perfect, np.array([0, 1, 2, 1])) == 0.0
 

@@ -20,8 +20,15 @@ from predictors.models import (
 @pytest.mark.parametrize("num_layers", [1, 2])
 def test_output_shapes(layer: str, task: str, n_out: int, num_layers: int) -> None:
     torch.manual_seed(0)
-    cfg = ModelConfig(layer=layer, task=task, n_inputs=4, n_outputs=n_out, hidden_size=8,
-                      num_layers=num_layers, dropout=0.1)
+    cfg = ModelConfig(
+        layer=layer,
+        task=task,
+        n_inputs=4,
+        n_outputs=n_out,
+        hidden_size=8,
+        num_layers=num_layers,
+        dropout=0.1,
+    )
     model = build_model(cfg).eval()
     for batch, steps in ((1, 1), (5, 20), (3, 7)):
         y = model(torch.randn(batch, steps, 4))
@@ -44,8 +51,9 @@ def test_layers_are_what_they_say() -> None:
 
 def test_residual_regression_adds_last_sample() -> None:
     torch.manual_seed(2)
-    cfg = ModelConfig(layer="lstm", task="regression", n_inputs=3, n_outputs=3, hidden_size=4,
-                      residual=True)
+    cfg = ModelConfig(
+        layer="lstm", task="regression", n_inputs=3, n_outputs=3, hidden_size=4, residual=True
+    )
     model = build_model(cfg).eval()
     with torch.no_grad():
         model.head.weight.zero_()

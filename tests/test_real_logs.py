@@ -132,8 +132,12 @@ def test_ur3_checksum_mismatch_warns(tmp_path):
 def test_ur3_file_through_the_generic_loader():
     with pytest.warns(DroppedRowsWarning, match="dropped 54"):
         ds = load_current_log(
-            UR3, label_column="grip_lost", time_column="Timestamp",
-            channels=[f"Current_J{i}" for i in range(6)], sep=";", decimal=",",
+            UR3,
+            label_column="grip_lost",
+            time_column="Timestamp",
+            channels=[f"Current_J{i}" for i in range(6)],
+            sep=";",
+            decimal=",",
         )
     assert ds.label_names == ("False", "True") and ds.label_counts()["True"] == 243
     assert ds.n_segments == 4 and len(ds) == 7355
@@ -142,12 +146,14 @@ def test_ur3_file_through_the_generic_loader():
 # ------------------------------------------------------------------------ user logs
 def _frame(n=200, nan_rows=(5, 17, 150)) -> pd.DataFrame:
     rng = np.random.default_rng(0)
-    df = pd.DataFrame({
-        "time_s": np.r_[np.arange(n // 2), np.arange(n // 2) + 1000.0] * 0.05,
-        "I1": rng.normal(size=n),
-        "I2": rng.normal(size=n),
-        "state": np.where(np.arange(n) % 40 < 20, "healthy", "worn"),
-    })
+    df = pd.DataFrame(
+        {
+            "time_s": np.r_[np.arange(n // 2), np.arange(n // 2) + 1000.0] * 0.05,
+            "I1": rng.normal(size=n),
+            "I2": rng.normal(size=n),
+            "state": np.where(np.arange(n) % 40 < 20, "healthy", "worn"),
+        }
+    )
     df.loc[list(nan_rows), "I2"] = np.nan
     return df
 
@@ -168,8 +174,9 @@ def test_user_log_round_trip(tmp_path, suffix):
     df = _frame()
     path = _write(df, tmp_path / f"log{suffix}")
     with pytest.warns(DroppedRowsWarning, match="dropped 3 of 200"):
-        ds = load_current_log(path, label_column="state", time_column="time_s",
-                              label_names=["healthy", "worn"])
+        ds = load_current_log(
+            path, label_column="state", time_column="time_s", label_names=["healthy", "worn"]
+        )
     keep = df["I2"].notna().to_numpy()
     np.testing.assert_allclose(ds.x, df.loc[keep, ["I1", "I2"]].to_numpy(), rtol=1e-6)
     assert ds.channel_names == ("I1", "I2")
@@ -185,10 +192,15 @@ def test_user_log_round_trip(tmp_path, suffix):
 
 def test_user_log_npz_with_matrix(tmp_path):
     x = np.random.default_rng(0).normal(size=(50, 3))
-    np.savez(tmp_path / "m.npz", x=x, channel_names=np.array(["a", "b", "c"]),
-             label=np.repeat([0, 1], 25))
-    ds = load_current_log(tmp_path / "m.npz", label_column="label", sample_rate_hz=10.0,
-                          label_names=("off", "on"))
+    np.savez(
+        tmp_path / "m.npz",
+        x=x,
+        channel_names=np.array(["a", "b", "c"]),
+        label=np.repeat([0, 1], 25),
+    )
+    ds = load_current_log(
+        tmp_path / "m.npz", label_column="label", sample_rate_hz=10.0, label_names=("off", "on")
+    )
     assert ds.channel_names == ("a", "b", "c") and ds.label_counts() == {"off": 25, "on": 25}
     np.testing.assert_allclose(ds.t[:3], [0.0, 0.1, 0.2])
     np.savez(tmp_path / "bad.npz", x=np.zeros((5, 2, 2)))
@@ -210,14 +222,19 @@ def test_user_log_options(tmp_path):
     df["run"] = np.repeat([1, 2, 3, 4], 50)
     df["stamp"] = pd.Timestamp("2024-01-01T00:00:00Z") + pd.to_timedelta(df["time_s"], unit="s")
     path = _write(df, tmp_path / "log.parquet")
-    ds = load_current_log(path, label_column="state", time_column="stamp", channels=["I2"],
-                          segment_column="run", split_by="segment")
+    ds = load_current_log(
+        path,
+        label_column="state",
+        time_column="stamp",
+        channels=["I2"],
+        segment_column="run",
+        split_by="segment",
+    )
     assert ds.channel_names == ("I2",) and ds.n_segments == 4
     for s in range(4):
         assert (ds.split[ds.segment == s] == 1).sum() == 10
     assert ds.meta["time_origin_utc"].startswith("2024-01-01")
-    by_label = load_current_log(path, label_column="state", time_column="time_s",
-                                split_by="label")
+    by_label = load_current_log(path, label_column="state", time_column="time_s", split_by="label")
     for k in range(2):
         assert (by_label.split[by_label.y == k] == 1).sum() == 20
     unlabelled = load_current_log(path, time_column="time_s", channels="I1")

@@ -126,7 +126,9 @@ def test_same_seed_writes_the_same_data_and_recorders_coexist(episode, tmp_path)
     first, rec, _ = episode
     paths = [tmp_path / "again.rrd", tmp_path / "other.rrd"]
     envs = [
-        RerunRecorder(gym.make("ScaraCurrent-v0", sensor_mode="abc"), p, current_filter=anti_pulse_average)
+        RerunRecorder(
+            gym.make("ScaraCurrent-v0", sensor_mode="abc"), p, current_filter=anti_pulse_average
+        )
         for p in paths
     ]
     envs[0].reset(seed=0, options=OPTIONS)

@@ -83,8 +83,15 @@ def _calibrated(est: Estimator, reference_steps: int) -> Estimator:
 def test_wrapper_inputs_equal_the_recorded_data_set(tmp_path):
     """The estimator gets in the environment what it was trained on."""
     behaviour = BehaviourConfig(slow_share=(0.0, 0.0), maintain_wear=(2.0, 2.0))
-    ds = record_maintenance_dataset(2, first_seed=1_000_000, max_steps=10, segment_steps=10,
-                                    reference_steps=3, behaviour=behaviour, progress=False)
+    ds = record_maintenance_dataset(
+        2,
+        first_seed=1_000_000,
+        max_steps=10,
+        segment_steps=10,
+        reference_steps=3,
+        behaviour=behaviour,
+        progress=False,
+    )
     assert ds.meta["self_calibration"] == {"reference_steps": 3}
     est = _calibrated(make_estimator(), 3)
     path = save_estimator(tmp_path / "cal.safetensors", est)

@@ -17,9 +17,18 @@ def test_soak_with_every_fault_and_randomisation_stays_finite_and_flat() -> None
     """20,000 random-action steps that rarely maintain, so wear runs to failure in some
     episodes: no non-finite value, no MuJoCo warning, memory flat (the full run: 200,000)."""
     run = subprocess.run(
-        [sys.executable, str(REPO_ROOT / "benchmarks" / "soak.py"), "--steps", "20000",
-         "--maintain-probability", "0.002"],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=1800,
+        [
+            sys.executable,
+            str(REPO_ROOT / "benchmarks" / "soak.py"),
+            "--steps",
+            "20000",
+            "--maintain-probability",
+            "0.002",
+        ],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=1800,
     )
     assert run.returncode == 0, run.stderr[-3000:]
     lines = run.stdout.strip().splitlines()

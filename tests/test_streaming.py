@@ -67,9 +67,7 @@ def test_the_weights_are_copied_when_built() -> None:
     np.testing.assert_array_equal(net.run(z)[0], before)
 
 
-@pytest.mark.parametrize(
-    "kwargs", [dict(layer="bilstm"), dict(layer="lstm", readout="last_mean")]
-)
+@pytest.mark.parametrize("kwargs", [dict(layer="bilstm"), dict(layer="lstm", readout="last_mean")])
 def test_models_that_are_not_causal_are_refused(kwargs) -> None:
     with pytest.raises(ValueError, match="causal"):
         StreamingNetwork(_model(4, **kwargs))

@@ -16,11 +16,26 @@ from predictors.tuning import SearchSpace
 TINY = dataclasses.replace(
     PRESETS["quick"],
     name="tiny",
-    hand_tuned=HyperParams(learning_rate=1e-2, hidden_size=8, num_layers=1, dropout=0.0,
-                           batch_size=32, epochs=3, optimizer="adam", window=12),
-    space=SearchSpace(learning_rate=(3e-3, 2e-2), hidden_size=(4, 12), num_layers=(1, 1),
-                      dropout=(0.0, 0.1), batch_size=(32,), epochs=(2, 3),
-                      optimizers=("adam",), window=(8, 14)),
+    hand_tuned=HyperParams(
+        learning_rate=1e-2,
+        hidden_size=8,
+        num_layers=1,
+        dropout=0.0,
+        batch_size=32,
+        epochs=3,
+        optimizer="adam",
+        window=12,
+    ),
+    space=SearchSpace(
+        learning_rate=(3e-3, 2e-2),
+        hidden_size=(4, 12),
+        num_layers=(1, 1),
+        dropout=(0.0, 0.1),
+        batch_size=(32,),
+        epochs=(2, 3),
+        optimizers=("adam",),
+        window=(8, 14),
+    ),
     n_trials=2,
     max_train_windows=300,
     minirocket_kernels=84,
@@ -63,32 +78,65 @@ def test_run_study_writes_results_report_and_figures(tmp_path, data_file) -> Non
     assert "r2_over_naive" in on_disk["BO-LSTM"]
     # every model is scored on the same targets
     n = on_disk["meta"]["n_test_targets"]["classification"]
-    assert all(sum(map(sum, on_disk[m]["classification"]["confusion"])) == n
-               for m in (*MODELS, "MiniRocket"))
+    assert all(
+        sum(map(sum, on_disk[m]["classification"]["confusion"])) == n
+        for m in (*MODELS, "MiniRocket")
+    )
     report = (out / "report.md").read_text()
     assert "BO-LSTM" in report and "MiniRocket" in report and report == render_report(on_disk)
-    for fig in ("fig5_prediction_vs_actual", "fig6_confusion_hand_tuned", "fig7_confusion_bo",
-                "bo_history"):
+    for fig in (
+        "fig5_prediction_vs_actual",
+        "fig6_confusion_hand_tuned",
+        "fig7_confusion_bo",
+        "bo_history",
+    ):
         assert (out / "figures" / f"{fig}.png").stat().st_size > 1000
     est = load_estimator(out / "estimators" / "BO-LSTM-classification.safetensors")
     assert est.layer == "lstm"
     # a rerun into the same folder resumes the studies: no new trials
-    again = run_study(TINY, data_file, out, seed=0, progress=False, figures=False,
-                      layers=["lstm"], tasks=["classification"])
+    again = run_study(
+        TINY,
+        data_file,
+        out,
+        seed=0,
+        progress=False,
+        figures=False,
+        layers=["lstm"],
+        tasks=["classification"],
+    )
     assert again["BO-LSTM"]["bo"]["n_trials"] == 2
     # a rerun of some models only may leave the baselines out; the report still renders
-    subset = run_study(TINY, data_file, tmp_path / "subset", seed=0, progress=False,
-                       layers=["rnn"], tasks=["classification"], baselines=False)
+    subset = run_study(
+        TINY,
+        data_file,
+        tmp_path / "subset",
+        seed=0,
+        progress=False,
+        layers=["rnn"],
+        tasks=["classification"],
+        baselines=False,
+    )
     assert set(subset["meta"]["models"]) == {"RNN", "BO-RNN"}
     assert "BO-RNN" in (tmp_path / "subset" / "report.md").read_text()
 
 
 def test_bo_starts_from_the_hand_tuned_twin_with_each_readout(tmp_path, data_file) -> None:
     preset = dataclasses.replace(
-        TINY, enqueue_hand_tuned=True,
-        space=dataclasses.replace(TINY.space, readouts=("last_mean", "last")))
-    res = run_study(preset, data_file, tmp_path, seed=0, progress=False, figures=False,
-                    layers=["lstm"], tasks=["classification"], baselines=False)
+        TINY,
+        enqueue_hand_tuned=True,
+        space=dataclasses.replace(TINY.space, readouts=("last_mean", "last")),
+    )
+    res = run_study(
+        preset,
+        data_file,
+        tmp_path,
+        seed=0,
+        progress=False,
+        figures=False,
+        layers=["lstm"],
+        tasks=["classification"],
+        baselines=False,
+    )
     history = res["BO-LSTM"]["bo"]["per_task"]["classification"]["history"]
     hand = TINY.hand_tuned.to_dict()
     assert [h["params"]["readout"] for h in history] == ["last", "last_mean"]
@@ -99,9 +147,25 @@ def test_bo_starts_from_the_hand_tuned_twin_with_each_readout(tmp_path, data_fil
 
 def test_study_command_quick_path(tmp_path, data_file, capsys) -> None:
     out = tmp_path / "cli"
-    code = main(["study", "--preset", "quick", "--data", str(data_file), "--out", str(out),
-                 "--layers", "lstm", "--tasks", "classification", "--no-figures",
-                 "--no-progress", "--threads", "1"])
+    code = main(
+        [
+            "study",
+            "--preset",
+            "quick",
+            "--data",
+            str(data_file),
+            "--out",
+            str(out),
+            "--layers",
+            "lstm",
+            "--tasks",
+            "classification",
+            "--no-figures",
+            "--no-progress",
+            "--threads",
+            "1",
+        ]
+    )
     assert code == 0
     results = json.loads((out / "results.json").read_text())
     assert set(results["meta"]["models"]) == {"LSTM", "BO-LSTM", "MiniRocket"}
@@ -111,15 +175,49 @@ def test_study_command_quick_path(tmp_path, data_file, capsys) -> None:
 
 def test_tune_command_sets_readout_and_input_diff(tmp_path, data_file, capsys) -> None:
     out = tmp_path / "tune"
-    code = main(["tune", "--data", str(data_file), "--model", "lstm", "--n-trials", "1",
-                 "--space", "quick", "--readouts", "last_mean", "--input-diff", "yes",
-                 "--max-windows", "200", "--out", str(out), "--no-progress", "--threads", "1"])
+    code = main(
+        [
+            "tune",
+            "--data",
+            str(data_file),
+            "--model",
+            "lstm",
+            "--n-trials",
+            "1",
+            "--space",
+            "quick",
+            "--readouts",
+            "last_mean",
+            "--input-diff",
+            "yes",
+            "--max-windows",
+            "200",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--threads",
+            "1",
+        ]
+    )
     assert code == 0
     est = load_estimator(out / "best-lstm-classification.safetensors")
     assert est.spec.model.readout == "last_mean" and est.spec.model.input_diff
     capsys.readouterr()
-    assert main(["tune", "--data", str(data_file), "--readouts", "max", "--out", str(out),
-                 "--no-progress"]) != 0
+    assert (
+        main(
+            [
+                "tune",
+                "--data",
+                str(data_file),
+                "--readouts",
+                "max",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        != 0
+    )
     assert "readouts must be" in capsys.readouterr().err
 
 

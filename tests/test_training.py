@@ -32,19 +32,30 @@ def test_same_seed_same_weights() -> None:
     tc = TrainConfig(epochs=3, batch_size=32, seed=7, device="cpu", patience=0)
     a = train_model(CFG, X, y, tc, groups=groups)
     b = train_model(CFG, X, y, tc, groups=groups)
-    for (ka, va), (kb, vb) in zip(a.model.state_dict().items(), b.model.state_dict().items(),
-                                  strict=True):
+    for (ka, va), (kb, vb) in zip(
+        a.model.state_dict().items(), b.model.state_dict().items(), strict=True
+    ):
         assert ka == kb and torch.equal(va, vb)
     assert [r.val_loss for r in a.history] == [r.val_loss for r in b.history]
-    c = train_model(CFG, X, y, TrainConfig(epochs=3, batch_size=32, seed=8, device="cpu",
-                                           patience=0), groups=groups)
+    c = train_model(
+        CFG,
+        X,
+        y,
+        TrainConfig(epochs=3, batch_size=32, seed=8, device="cpu", patience=0),
+        groups=groups,
+    )
     assert not torch.equal(a.model.head.weight, c.model.head.weight)
 
 
 def test_learns_an_easy_problem() -> None:
     X, y = _toy()
-    res = train_model(CFG, X, y, TrainConfig(epochs=15, learning_rate=1e-2, device="cpu"),
-                      groups=np.repeat(np.arange(3), 80))
+    res = train_model(
+        CFG,
+        X,
+        y,
+        TrainConfig(epochs=15, learning_rate=1e-2, device="cpu"),
+        groups=np.repeat(np.arange(3), 80),
+    )
     assert res.history[res.best_epoch - 1].val_accuracy == 1.0
 
 
@@ -52,8 +63,9 @@ def test_early_stopping_stops_on_noise() -> None:
     rng = np.random.default_rng(3)
     X = rng.standard_normal((300, 6, 2)).astype(np.float32)
     y = rng.integers(0, 3, 300)
-    res = train_model(CFG, X, y, TrainConfig(epochs=200, patience=2, learning_rate=5e-2,
-                                             device="cpu"))
+    res = train_model(
+        CFG, X, y, TrainConfig(epochs=200, patience=2, learning_rate=5e-2, device="cpu")
+    )
     assert res.stopped_early
     assert res.epochs_trained < 200
     assert res.epochs_trained - res.best_epoch == 2
@@ -93,8 +105,16 @@ def test_chronological_split_per_group_with_gap() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"learning_rate": 0}, {"batch_size": 0}, {"epochs": 0}, {"optimizer": "lbfgs"},
-     {"val_fraction": 1.0}, {"patience": -1}, {"device": "tpu"}, {"seed": -1}],
+    [
+        {"learning_rate": 0},
+        {"batch_size": 0},
+        {"epochs": 0},
+        {"optimizer": "lbfgs"},
+        {"val_fraction": 1.0},
+        {"patience": -1},
+        {"device": "tpu"},
+        {"seed": -1},
+    ],
 )
 def test_train_config_rejects_bad_values(kwargs: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(kwargs))):

@@ -22,9 +22,16 @@ from predictors.tuning import (
     tune,
 )
 
-TINY = SearchSpace(learning_rate=(1e-3, 2e-2), hidden_size=(4, 12), num_layers=(1, 1),
-                   dropout=(0.0, 0.2), batch_size=(32,), epochs=(2, 3),
-                   optimizers=("adam",), window=(8, 12))
+TINY = SearchSpace(
+    learning_rate=(1e-3, 2e-2),
+    hidden_size=(4, 12),
+    num_layers=(1, 1),
+    dropout=(0.0, 0.2),
+    batch_size=(32,),
+    epochs=(2, 3),
+    optimizers=("adam",),
+    window=(8, 12),
+)
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +47,9 @@ def data_file(tmp_path_factory):
 
 
 def test_gp_study_in_sqlite_resumes(tmp_path, small_ds) -> None:
-    settings = TuneSettings(layer="lstm", task="classification", sampler="gp", n_trials=3,
-                            n_startup_trials=2, seed=0)
+    settings = TuneSettings(
+        layer="lstm", task="classification", sampler="gp", n_trials=3, n_startup_trials=2, seed=0
+    )
     first = tune(small_ds, settings, TINY, out_dir=tmp_path, progress=False)
     assert (tmp_path / "optuna.db").is_file()
     assert first.storage.startswith("sqlite:///")
@@ -51,29 +59,55 @@ def test_gp_study_in_sqlite_resumes(tmp_path, small_ds) -> None:
     assert est.window == first.best_hyperparams.window
     assert (tmp_path / "best-lstm-classification.json").is_file()
     # resumed: one more trial is added to the same study (the GP now models the history)
-    second = tune(small_ds, settings.__class__(**{**settings.__dict__, "n_trials": 1}), TINY,
-                  out_dir=tmp_path, progress=False)
+    second = tune(
+        small_ds,
+        settings.__class__(**{**settings.__dict__, "n_trials": 1}),
+        TINY,
+        out_dir=tmp_path,
+        progress=False,
+    )
     assert second.n_trials == 4
     assert [h["number"] for h in second.history] == [0, 1, 2, 3]
     # a target total only runs what is missing; nothing when reached
     third = tune(small_ds, settings, TINY, out_dir=tmp_path, total_trials=5, progress=False)
     assert third.n_trials == 5
-    fourth = tune(small_ds, settings, TINY, out_dir=tmp_path, total_trials=5, progress=False,
-                  build_estimator=False)
+    fourth = tune(
+        small_ds,
+        settings,
+        TINY,
+        out_dir=tmp_path,
+        total_trials=5,
+        progress=False,
+        build_estimator=False,
+    )
     assert fourth.n_trials == 5 and fourth.estimator is None
     assert fourth.best_value <= first.best_value
 
 
 @pytest.mark.parametrize("sampler", ["random", "gp"])
 def test_poor_trial_is_pruned(tmp_path, small_ds, sampler: str) -> None:
-    space = SearchSpace(learning_rate=(1e-5, 3e-2), hidden_size=(4, 16), num_layers=(1, 1),
-                        dropout=(0.0, 0.0), batch_size=(32,), epochs=(6, 6),
-                        optimizers=("adam", "sgd"), window=(10, 10))
+    space = SearchSpace(
+        learning_rate=(1e-5, 3e-2),
+        hidden_size=(4, 16),
+        num_layers=(1, 1),
+        dropout=(0.0, 0.0),
+        batch_size=(32,),
+        epochs=(6, 6),
+        optimizers=("adam", "sgd"),
+        window=(10, 10),
+    )
     good = {"learning_rate": 2e-2, "hidden_size": 16, "optimizer": "adam"}
     poor = {"learning_rate": 1e-5, "hidden_size": 4, "optimizer": "sgd"}
-    settings = TuneSettings(layer="lstm", task="classification", sampler=sampler, n_trials=3,
-                            pruner_startup_trials=2, pruner_warmup_epochs=1, patience=10,
-                            enqueue=(good, {**good, "hidden_size": 12}, poor))
+    settings = TuneSettings(
+        layer="lstm",
+        task="classification",
+        sampler=sampler,
+        n_trials=3,
+        pruner_startup_trials=2,
+        pruner_warmup_epochs=1,
+        patience=10,
+        enqueue=(good, {**good, "hidden_size": 12}, poor),
+    )
     res = tune(small_ds, settings, space, out_dir=tmp_path, save=False, progress=False)
     assert [h["pruned"] for h in res.history] == [False, False, True]
     assert res.n_pruned == 1 and res.n_complete == 2
@@ -89,11 +123,19 @@ def test_poor_trial_is_pruned(tmp_path, small_ds, sampler: str) -> None:
 
 
 def test_readout_is_searched_and_saved(tmp_path, small_ds) -> None:
-    space = SearchSpace(**{**TINY.__dict__, "readouts": ("last", "last_mean"),
-                           "input_diffs": (False, True)})
-    settings = TuneSettings(layer="lstm", task="classification", sampler="random", n_trials=2,
-                            enqueue=({"readout": "last", "input_diff": False},
-                                     {"readout": "last_mean", "input_diff": True}))
+    space = SearchSpace(
+        **{**TINY.__dict__, "readouts": ("last", "last_mean"), "input_diffs": (False, True)}
+    )
+    settings = TuneSettings(
+        layer="lstm",
+        task="classification",
+        sampler="random",
+        n_trials=2,
+        enqueue=(
+            {"readout": "last", "input_diff": False},
+            {"readout": "last_mean", "input_diff": True},
+        ),
+    )
     res = tune(small_ds, settings, space, out_dir=tmp_path, progress=False)
     assert [h["params"]["readout"] for h in res.history] == ["last", "last_mean"]
     assert [h["params"]["input_diff"] for h in res.history] == [False, True]
@@ -112,7 +154,8 @@ def test_storage_forms(tmp_path) -> None:
     assert resolve_storage("postgresql://u@h/db", tmp_path).endswith("://u@h/db")
     assert resolve_storage("postgresql://u@h/db", tmp_path).startswith("postgresql")
     assert resolve_storage("postgresql+psycopg2://u@h/db", tmp_path) == (
-        "postgresql+psycopg2://u@h/db")
+        "postgresql+psycopg2://u@h/db"
+    )
     assert resolve_storage(tmp_path / "s.journal", tmp_path).startswith("journal:")
     assert resolve_storage(f"journal:{tmp_path}/x.log", tmp_path).endswith("x.log")
     assert resolve_storage(tmp_path / "a.db", tmp_path).startswith("sqlite:///")
@@ -149,8 +192,7 @@ def test_two_local_workers_share_a_sqlite_study(tmp_path, small_ds) -> None:
 
 
 def test_two_worker_processes_share_a_journal_study(tmp_path, data_file) -> None:
-    check_two_workers(f"journal:{tmp_path / 'study.journal'}", "journal-two", data_file,
-                      tmp_path)
+    check_two_workers(f"journal:{tmp_path / 'study.journal'}", "journal-two", data_file, tmp_path)
 
 
 def test_sigkilled_worker_trial_is_failed_and_retried(tmp_path) -> None:

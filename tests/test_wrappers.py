@@ -263,13 +263,23 @@ def test_recorded_obstructed_episodes_meet_their_obstruction():
     from scara_gym.faults.config import FaultConfig
     from scara_gym.faults.obstruction import ObstructionConfig, forced_obstruction
 
-    early = ObstructionConfig(probability=0.0, joints=("J4",), onset_s=(2.0, 3.0),
-                              duration_s=(100.0, 100.0), magnitude_fraction=(0.4, 0.4),
-                              contact_probability=0.0)
+    early = ObstructionConfig(
+        probability=0.0,
+        joints=("J4",),
+        onset_s=(2.0, 3.0),
+        duration_s=(100.0, 100.0),
+        magnitude_fraction=(0.4, 0.4),
+        contact_probability=0.0,
+    )
     kwargs = {"faults": FaultConfig(obstruction=early)}
     ds = record_maintenance_dataset(
-        4, max_steps=8, segment_steps=8, test_fraction=0.5, obstructed_fraction=0.5,
-        env_kwargs=kwargs, progress=False,
+        4,
+        max_steps=8,
+        segment_steps=8,
+        test_fraction=0.5,
+        obstructed_fraction=0.5,
+        env_kwargs=kwargs,
+        progress=False,
     )
     episodes = ds.meta["episodes"]
     assert [e["reset_seed"] - 1_000_000 for e in episodes] == [0, 1, 4, 2, 3, 5]

@@ -152,8 +152,9 @@ class CurrentDataset:
 
         segment = np.asarray(self.segment)
         if segment.shape != (n,) or not np.issubdtype(segment.dtype, np.integer):
-            raise ValueError(f"segment must be a ({n},) integer array, got {segment.shape} "
-                             f"{segment.dtype}")
+            raise ValueError(
+                f"segment must be a ({n},) integer array, got {segment.shape} {segment.dtype}"
+            )
         self.segment = segment.astype(np.int64)
         same = self.segment[1:] == self.segment[:-1]
         if np.any(same & (np.diff(self.t) <= 0)):

@@ -275,9 +275,9 @@ def _read_npz(path: Path) -> pd.DataFrame | CurrentDataset:
                 f"'channel_names' in {path} must have one name per column of x ({x.shape[1]}), "
                 f"got shape {names.shape}"
             )
-        col_names = [str(n) for n in names] if names is not None else [
-            f"x{i}" for i in range(x.shape[1])
-        ]
+        col_names = (
+            [str(n) for n in names] if names is not None else [f"x{i}" for i in range(x.shape[1])]
+        )
         columns.update({n: x[:, i] for i, n in enumerate(col_names)})
     lengths = {key: arr.shape[0] for key, arr in arrays.items() if arr.ndim == 1}
     n_rows = x.shape[0] if x is not None else (max(lengths.values()) if lengths else 0)
@@ -388,7 +388,8 @@ def _table_to_dataset(
         raise ValueError("split_by='label' needs a label_column")
     chronological_split(np.zeros(1), test_fraction)  # validates test_fraction early
     if sample_rate_hz is not None and not (
-        isinstance(sample_rate_hz, (int, float)) and np.isfinite(sample_rate_hz)
+        isinstance(sample_rate_hz, (int, float))
+        and np.isfinite(sample_rate_hz)
         and sample_rate_hz > 0
     ):
         raise ValueError(f"sample_rate_hz must be a positive number [Hz], got {sample_rate_hz!r}")
@@ -398,15 +399,20 @@ def _table_to_dataset(
         raise ValueError(f"{source} has no rows")
 
     used = {}
-    for role, name in (("label_column", label_column), ("time_column", time_column),
-                       ("segment_column", segment_column)):
+    for role, name in (
+        ("label_column", label_column),
+        ("time_column", time_column),
+        ("segment_column", segment_column),
+    ):
         if name is not None:
             used[role] = _resolve(df, name, role)
     if channels is None:
         chan_cols = [
-            c for c in df.columns
+            c
+            for c in df.columns
             if c not in used.values()
-            and pd.api.types.is_numeric_dtype(df[c]) and df[c].dtype != bool
+            and pd.api.types.is_numeric_dtype(df[c])
+            and df[c].dtype != bool
             and not df[c].isna().all()
         ]
         if not chan_cols:
@@ -440,8 +446,10 @@ def _table_to_dataset(
         raise ValueError(f"every row of {source} has an empty or non-finite field in a used column")
     rows = np.flatnonzero(keep)
     if n_bad:
-        msg = (f"{source.name}: dropped {n_bad} of {len(df)} rows with empty or non-finite "
-               f"fields in {[*chan_cols, *used.values()]}")
+        msg = (
+            f"{source.name}: dropped {n_bad} of {len(df)} rows with empty or non-finite "
+            f"fields in {[*chan_cols, *used.values()]}"
+        )
         warnings.warn(msg, DroppedRowsWarning, stacklevel=3)
         log.info(msg)
 

@@ -125,7 +125,9 @@ def record_study_dataset(
         mismatch_steps = 0
         clock = 0.0
         bar = tqdm(
-            total=steps_per_state * len(scenarios), unit="step", disable=not progress,
+            total=steps_per_state * len(scenarios),
+            unit="step",
+            disable=not progress,
             desc="recording study states",
         )
         with bar:
@@ -164,10 +166,15 @@ def record_study_dataset(
                         ts.append(clock + np.arange(1, take + 1) * (filter_n / adc_rate))
                         segs.append(np.full(take, seg_id, dtype=np.int64))
                         clock += take * filter_n / adc_rate + decision_period
-                        segments_meta.append({
-                            "segment": seg_id, "state": scenario, "reset_seed": s,
-                            "samples": take, "episode_end": ended,
-                        })
+                        segments_meta.append(
+                            {
+                                "segment": seg_id,
+                                "state": scenario,
+                                "reset_seed": s,
+                                "samples": take,
+                                "episode_end": ended,
+                            }
+                        )
                         collected += take
                         empty_in_a_row = 0
                     else:
