@@ -22,7 +22,10 @@ estimator gets its labels: from ground truth at training time only.
   as fast as over the last periods, would reach failure within that many periods
   (:func:`failing_soon`): an obstruction that wears the wrist out in seconds is due for a
   maintenance (which clears it) before the wear itself reaches ``threshold``, and the
-  estimator's obstruction states can see it coming. Once the read-out is fitted, the labels
+  estimator's obstruction states can see it coming. With ``obstruction_lead`` an obstructed
+  joint's look-ahead reaches to the obstruction's end (:func:`obstruction_periods`): the
+  labels say "maintain" as soon as the joint's wear rate shows that the obstruction would
+  wear it out before it ends, periods earlier than ``lead_periods`` alone. Once the read-out is fitted, the labels
   also say "maintain" wherever the features cannot see a joint (:func:`relabel_unseen`): its
   channel reads dead, or its reference lies above the class's (:func:`fit_reference_bound`),
   which an obstruction through the reference periods causes.
@@ -52,7 +55,11 @@ from typing import Any
 import numpy as np
 
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
-from scara_gym.faults.obstruction import check_obstructed_fraction, forced_obstruction
+from scara_gym.faults.obstruction import (
+    check_obstructed_fraction,
+    forced_obstruction,
+    joint_index,
+)
 
 TEACHERS = ("none", "oracle")
 #: The longest ``lead_periods`` [periods] of :class:`PretrainConfig`.
@@ -70,7 +77,8 @@ class PretrainConfig:
     above it; counts are episodes and epochs; ``learning_rate`` per step; ``lead_periods`` a
     number of decision periods, 0: no look-ahead, see :func:`failing_soon`;
     ``obstructed_fraction`` the extra obstructed runs per ordinary one, in [0, 1]: 0.5 adds 15
-    to 30 episodes, see :attr:`obstructed_episodes`)."""
+    to 30 episodes, see :attr:`obstructed_episodes`; ``obstruction_lead``: an obstructed
+    joint's look-ahead reaches to the obstruction's end, see :func:`obstruction_periods`)."""
 
     teacher: str = "none"
     threshold: float = 0.6
@@ -83,6 +91,7 @@ class PretrainConfig:
     class_weight_power: float = 0.5
     lead_periods: float = 0.0
     obstructed_fraction: float = 0.0
+    obstruction_lead: bool = False
 
     def __post_init__(self) -> None:
         if self.teacher not in TEACHERS:
@@ -113,6 +122,10 @@ class PretrainConfig:
                 f"pretrain lead_periods must be a number in [0, {MAX_LEAD:g}] (periods), got {v!r}"
             )
         object.__setattr__(self, "lead_periods", float(v))
+        if not isinstance(self.obstruction_lead, bool):
+            raise ValueError(
+                f"pretrain obstruction_lead must be true or false, got {self.obstruction_lead!r}"
+            )
         fraction = check_obstructed_fraction(
             "pretrain obstructed_fraction", self.obstructed_fraction
         )
@@ -161,11 +174,25 @@ def sensor_dropout(info: dict[str, Any]) -> bool:
 
 
 def failing_soon(
-    wear: np.ndarray, rate: np.ndarray, lead_periods: float, failure_wear: float
+    wear: np.ndarray, rate: np.ndarray, lead_periods: float | np.ndarray, failure_wear: float
 ) -> bool:
-    """Whether a joint's ``wear``, rising by ``rate`` per period, reaches ``failure_wear``
-    within ``lead_periods`` periods (0: never asked)."""
-    return lead_periods > 0.0 and bool(np.any(wear + lead_periods * rate >= failure_wear))
+    """Whether a joint, its wear rising at ``rate`` [wear / period], would reach failure
+    within ``lead_periods`` periods (one for all joints or one per joint; 0: never asked)."""
+    lead = np.broadcast_to(np.asarray(lead_periods, dtype=np.float64), np.shape(wear))
+    return bool(np.any((lead > 0.0) & (wear + lead * rate >= failure_wear)))
+
+
+def obstruction_periods(info: dict[str, Any], period_s: float, n_joints: int) -> np.ndarray:
+    """Per joint, the decision periods an active reaction obstruction on it still lasts (0 for
+    the others; at most :data:`MAX_LEAD`): until then it keeps wearing the joint, unless a
+    maintenance clears it."""
+    left = np.zeros(n_joints)
+    obstruction = info.get("obstruction") or {}
+    if obstruction.get("active") and obstruction.get("kind") == "reaction":
+        now_s = float(info["sim_time_s"]) - period_s  # the time the info describes
+        j = joint_index(obstruction["joint"])
+        left[j] = min(max(float(obstruction["end_s"]) - now_s, 0.0) / period_s, MAX_LEAD)
+    return left
 
 
 def collect(
@@ -197,6 +224,7 @@ def collect(
     readout = np.size(getattr(env, "joint_columns", ())) > 0
     limit = getattr(env.spec, "max_episode_steps", None) or 600
     failure_wear = float(env.unwrapped.wear.config.failure_threshold)
+    period_s = float(env.unwrapped.decision_period)
     runs = [(int(s), None) for s in seeds]
     runs += [(int(s), forced_obstruction(env, int(s))) for s in obstructed_seeds]
     bar = tqdm(total=len(runs) * limit, unit="step", desc="teacher runs", disable=not progress)
@@ -214,10 +242,13 @@ def collect(
                 recent = [*recent, health][-(RATE_PERIODS + 1) :]
                 rate = (recent[-1] - recent[0]) / max(len(recent) - 1, 1)
                 wear = float(np.max(health))
+                lead = config.lead_periods
+                if config.obstruction_lead:
+                    lead = np.maximum(lead, obstruction_periods(info, period_s, health.size))
                 due = (
                     wear >= config.threshold
                     or sensor_dropout(info)
-                    or failing_soon(health, rate, config.lead_periods, failure_wear)
+                    or failing_soon(health, rate, lead, failure_wear)
                 )
                 label = ACTION_MAINTAIN if not stopped and due else ACTION_NOMINAL
                 act = ACTION_MAINTAIN if not stopped and wear >= at else ACTION_NOMINAL

@@ -120,6 +120,7 @@ def test_configs_load_and_validate(tmp_path):
     assert ppo.selection_margin == 0.0 and ripple.selection_margin == 2.0
     assert not ppo.estimator_jitter and ripple.estimator_jitter
     assert ppo.pretrain.lead_periods == 0.0 and ripple.pretrain.lead_periods == 8.0
+    assert not ppo.pretrain.obstruction_lead and ripple.pretrain.obstruction_lead
     assert not load_config("ppo_ripple", estimator_jitter=False).estimator_jitter
     assert ppo.estimator_obstructed_fraction == 0.0
     assert ripple.estimator_obstructed_fraction == 1.0
@@ -692,6 +693,56 @@ def test_the_teacher_maintains_ahead_of_a_fast_wear(make_env):
     rate = (wrist[first] - wrist[first - 3]) / 3
     assert wrist[first] + 8.0 * rate >= 1.0 and wrist[first] < 0.9
     assert due[first:].all()
+
+
+def test_the_teacher_looks_ahead_to_an_obstructions_end(make_env):
+    """With ``obstruction_lead`` an obstructed joint's look-ahead reaches to the obstruction's
+    end: the labels say "maintain" as soon as the wrist's wear rate shows that the obstruction
+    would wear it out before it ends, earlier than with ``lead_periods`` alone."""
+    from agents.pretrain import MAX_LEAD, collect, obstruction_periods
+
+    active = {"active": True, "kind": "reaction", "joint": "J2", "end_s": 30.0}
+    np.testing.assert_allclose(
+        obstruction_periods({"obstruction": active, "sim_time_s": 11.0}, 1.0, 4), [0, 20, 0, 0]
+    )
+    endless = {**active, "end_s": np.inf}
+    assert obstruction_periods({"obstruction": endless, "sim_time_s": 1.0}, 1.0, 4)[1] == MAX_LEAD
+    for other in ({**active, "active": False}, {**active, "kind": "contact"}):
+        assert not obstruction_periods({"obstruction": other, "sim_time_s": 11.0}, 1.0, 4).any()
+    with pytest.raises(ValueError, match="obstruction_lead must be true or false"):
+        PretrainConfig(obstruction_lead=1)
+
+    class WristObstruction(gym.Wrapper):
+        def reset(self, *, seed=None, options=None):
+            wrist = {"joint": "J4", "magnitude": 1.3, "onset_s": 3.0, "duration_s": 60.0}
+            return self.env.reset(seed=seed, options={"obstruction": wrist})
+
+    env = PolicyFeatures(WristObstruction(make_env(max_episode_steps=25)), FeatureConfig())
+    runs = {
+        ahead: collect(
+            env,
+            PretrainConfig(
+                teacher="oracle",
+                threshold=0.9,
+                overshoot=(0.5, 0.5),
+                lead_periods=8.0,
+                obstruction_lead=ahead,
+            ),
+            seeds=[3],
+            gamma=0.99,
+            reward_scale=0.02,
+        )
+        for ahead in (False, True)
+    }
+    wrist = runs[False]["wear"][:, 3]
+    np.testing.assert_array_equal(runs[True]["wear"][:, 3], wrist)  # the same run
+    due = {ahead: run["actions"] == ACTION_MAINTAIN for ahead, run in runs.items()}
+    assert due[True].any() and not due[True][:4].any()  # not before the obstruction shows
+    first = {ahead: int(np.argmax(d)) if d.any() else len(d) for ahead, d in due.items()}
+    assert first[True] < first[False]
+    assert due[True][first[True] :].all()
+    rate = (wrist[first[True]] - wrist[first[True] - 3]) / 3
+    assert wrist[first[True]] + 8.0 * rate < 1.0  # not yet due by the 8-period look-ahead
 
 
 def test_obstructed_teacher_runs_meet_an_obstruction_for_certain(make_env):
