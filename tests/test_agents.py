@@ -653,6 +653,27 @@ def test_the_teacher_maintains_on_a_sensor_dropout(make_env):
     assert data["wear"].max() < 1.0
 
 
+class _WristObstruction(gym.Wrapper):
+    """Every episode meets a strong reaction obstruction on the wrist from 3 s on."""
+
+    def __init__(self, env: gym.Env, duration_s: float | None) -> None:
+        super().__init__(env)
+        self.wrist = {"joint": "J4", "magnitude": 1.3, "onset_s": 3.0}
+        if duration_s is not None:
+            self.wrist["duration_s"] = duration_s
+
+    def reset(self, *, seed=None, options=None):
+        return self.env.reset(seed=seed, options={"obstruction": dict(self.wrist)})
+
+
+def _wrist_obstruction_features(make_env, duration_s: float | None = None) -> PolicyFeatures:
+    """25-period episodes of a strongly obstructed wrist (for ``duration_s``; None: to the end)
+    under the default features."""
+    return PolicyFeatures(
+        _WristObstruction(make_env(max_episode_steps=25), duration_s), FeatureConfig()
+    )
+
+
 def test_the_teacher_maintains_ahead_of_a_fast_wear(make_env):
     """With ``lead_periods`` the labels say "maintain" once a joint's wear, rising as it has over
     the last periods, would reach failure within that many periods: an obstruction on the wrist
@@ -665,12 +686,7 @@ def test_the_teacher_maintains_ahead_of_a_fast_wear(make_env):
     with pytest.raises(ValueError, match=r"lead_periods must be a number in \[0, 1000\]"):
         PretrainConfig(lead_periods=MAX_LEAD + 1)
 
-    class WristObstruction(gym.Wrapper):
-        def reset(self, *, seed=None, options=None):
-            wrist = {"joint": "J4", "magnitude": 1.3, "onset_s": 3.0}
-            return self.env.reset(seed=seed, options={"obstruction": wrist})
-
-    env = PolicyFeatures(WristObstruction(make_env(max_episode_steps=25)), FeatureConfig())
+    env = _wrist_obstruction_features(make_env)
     runs = {
         lead: collect(
             env,
@@ -712,12 +728,7 @@ def test_the_teacher_looks_ahead_to_an_obstructions_end(make_env):
     with pytest.raises(ValueError, match="obstruction_lead must be true or false"):
         PretrainConfig(obstruction_lead=1)
 
-    class WristObstruction(gym.Wrapper):
-        def reset(self, *, seed=None, options=None):
-            wrist = {"joint": "J4", "magnitude": 1.3, "onset_s": 3.0, "duration_s": 60.0}
-            return self.env.reset(seed=seed, options={"obstruction": wrist})
-
-    env = PolicyFeatures(WristObstruction(make_env(max_episode_steps=25)), FeatureConfig())
+    env = _wrist_obstruction_features(make_env, duration_s=60.0)
     runs = {
         ahead: collect(
             env,
