@@ -25,10 +25,10 @@ estimator gets its labels: from ground truth at training time only.
   estimator's obstruction states can see it coming. With ``obstruction_lead`` an obstructed
   joint's look-ahead reaches to the obstruction's end (:func:`obstruction_periods`): the
   labels say "maintain" as soon as the joint's wear rate shows that the obstruction would
-  wear it out before it ends, periods earlier than ``lead_periods`` alone. Once the read-out is fitted, the labels
-  also say "maintain" wherever the features cannot see a joint (:func:`relabel_unseen`): its
-  channel reads dead, or its reference lies above the class's (:func:`fit_reference_bound`),
-  which an obstruction through the reference periods causes.
+  wear it out before it ends, periods earlier than ``lead_periods`` alone. Once the read-out
+  is fitted, the labels also say "maintain" wherever the features cannot see a joint
+  (:func:`relabel_unseen`): its channel reads dead, or its reference lies above the class's
+  (:func:`fit_reference_bound`), which an obstruction through the reference periods causes.
 * Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
   joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
   carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
