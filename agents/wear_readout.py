@@ -31,12 +31,16 @@ PREDICT_BLOCK_ROWS = 4096
 class TreeSettings:
     """Settings of the boosted trees (:func:`fit_wear_readout`): ``trees`` boosting rounds of
     trees of at most ``max_leaves`` leaves with at least ``min_leaf_periods`` periods each,
-    each round's step scaled by ``learning_rate``."""
+    each round's step scaled by ``learning_rate``; each period weighted by
+    :func:`band_weights` with bands ``band_width`` wide [wear] and power ``balance`` (0: all
+    periods alike)."""
 
     trees: int = 100
     learning_rate: float = 0.1
     max_leaves: int = 7
     min_leaf_periods: int = 50
+    band_width: float = 0.1
+    balance: float = 1.0
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("trees", 1, 10_000), ("max_leaves", 2, 1024)):
@@ -48,6 +52,10 @@ class TreeSettings:
             raise ValueError(f"min_leaf_periods must be an integer >= 1, got {v!r}")
         if not 0.0 < self.learning_rate <= 1.0:
             raise ValueError(f"learning_rate must lie in (0, 1], got {self.learning_rate!r}")
+        if not 0.0 < self.band_width <= 1.0:
+            raise ValueError(f"band_width must lie in (0, 1] (wear), got {self.band_width!r}")
+        if not 0.0 <= self.balance <= 2.0:
+            raise ValueError(f"balance must lie in [0, 2], got {self.balance!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,12 +246,27 @@ class WearReadout:
         return cls(joints=tuple(JointTrees.from_dict(r, n) for r in rows), n_columns=n)
 
 
+def band_weights(wear: np.ndarray, band_width: float, balance: float) -> np.ndarray:
+    """Each period's weight in the fit: the number of periods in its wear band (bands
+    ``band_width`` wide from 0) over the fullest band's, to the power ``-balance``.
+
+    Teacher runs spend most periods at low wear and few near failure, so an unweighted fit
+    shrinks its read-out at high wear towards the common low wears: where the features leave
+    the wear uncertain, the leaf's mean is pulled down by the many lower-wear periods in it.
+    With ``balance`` 1 every band weighs alike, and the read-out is least biased where the
+    maintenance decision is taken (at high wear)."""
+    w = np.asarray(wear, dtype=np.float64)
+    band = np.floor(np.maximum(w, 0.0) / band_width).astype(np.int64)
+    counts = np.bincount(band)
+    return (counts[band] / counts.max()) ** -balance
+
+
 def fit_wear_readout(
     columns: np.ndarray, wear: np.ndarray, settings: TreeSettings | None = None, seed: int = 0
 ) -> WearReadout:
     """Per joint, boosted trees of its true wear on its read-out ``columns`` ((periods, joints,
-    n), the constant last) over the periods whose references are complete; a joint without
-    such periods reads a constant 0."""
+    n), the constant last) over the periods whose references are complete, weighted by
+    :func:`band_weights`; a joint without such periods reads a constant 0."""
     from sklearn.ensemble import HistGradientBoostingRegressor
 
     s = settings or TreeSettings()
@@ -270,7 +293,8 @@ def fit_wear_readout(
             early_stopping=False,
             random_state=seed,
         )
-        model.fit(x[ready, j], w[ready, j])
+        weight = band_weights(w[ready, j], s.band_width, s.balance) if s.balance else None
+        model.fit(x[ready, j], w[ready, j], sample_weight=weight)
         joints.append(_joint_trees(model))
     return WearReadout(joints=tuple(joints), n_columns=x.shape[2])
 
@@ -290,4 +314,11 @@ def _constant(value: float) -> JointTrees:
     )
 
 
-__all__ = ["JointTrees", "TreeSettings", "WearReadout", "fit_wear_readout", "readout_ready"]
+__all__ = [
+    "JointTrees",
+    "TreeSettings",
+    "WearReadout",
+    "band_weights",
+    "fit_wear_readout",
+    "readout_ready",
+]

@@ -11,6 +11,7 @@ from agents.wear_readout import (
     TreeSettings,
     WearReadout,
     _joint_trees,
+    band_weights,
     fit_wear_readout,
     readout_ready,
 )
@@ -77,6 +78,38 @@ def test_a_joint_without_enough_periods_reads_a_constant():
     np.testing.assert_array_equal(got[:, 3], 0.0)
 
 
+def test_band_weights_make_every_wear_band_count_alike():
+    wear = np.array([0.05, 0.02, 0.08, 0.15, 0.31, 0.39])
+    np.testing.assert_allclose(band_weights(wear, 0.1, 1.0), [1, 1, 1, 3, 1.5, 1.5])
+    np.testing.assert_allclose(band_weights(wear, 0.1, 0.5), np.sqrt([1, 1, 1, 3, 1.5, 1.5]))
+    np.testing.assert_allclose(band_weights(wear, 0.5, 1.0), np.ones(6))
+
+
+def _skewed(n: int, seed: int, worn: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """One joint whose first column reads its wear with noise; the wear mostly low (as in
+    teacher runs), or, with ``worn``, between 0.8 and 1."""
+    rng = np.random.default_rng(seed)
+    wear = rng.uniform(0.8, 1.0, (n, 1)) if worn else np.minimum(rng.exponential(0.2, (n, 1)), 1.05)
+    columns = np.ones((n, 1, 3))
+    columns[..., 0] = wear + rng.normal(0.0, 0.1, (n, 1))
+    columns[..., 1] = rng.normal(0.0, 1.0, (n, 1))
+    return columns, wear
+
+
+def test_balanced_readout_reads_high_wear_with_less_bias():
+    """Fitted on mostly low wears, the unweighted trees read a worn joint low; weighting the
+    wear bands alike halves that bias."""
+    columns, wear = _skewed(3000, 0)
+    worn, truth = _skewed(500, 1, worn=True)
+    bias = {
+        b: float(
+            np.mean(fit_wear_readout(columns, wear, TreeSettings(balance=b)).predict(worn) - truth)
+        )
+        for b in (0.0, 1.0)
+    }
+    assert bias[0.0] < -0.03 and bias[0.0] + 0.015 < bias[1.0] < 0.0
+
+
 def test_bad_input_is_named():
     columns, wear = _columns(n=200)
     with pytest.raises(ValueError, match="periods, joints, n >= 2"):
@@ -89,6 +122,10 @@ def test_bad_input_is_named():
         TreeSettings(trees=0)
     with pytest.raises(ValueError, match=r"learning_rate must lie in \(0, 1\]"):
         TreeSettings(learning_rate=2.0)
+    with pytest.raises(ValueError, match=r"band_width must lie in \(0, 1\]"):
+        TreeSettings(band_width=0.0)
+    with pytest.raises(ValueError, match=r"balance must lie in \[0, 2\]"):
+        TreeSettings(balance=-1.0)
     readout = fit_wear_readout(columns, wear, TreeSettings(trees=5))
     with pytest.raises(ValueError, match=r"must end in \(4, 6\)"):
         readout.predict(columns[:, :, :5])
