@@ -28,7 +28,8 @@ and reported on the check cycles (tuning seed block):
   level and their fast ratios, the rise of each of the features' ``readout_quantiles``, by
   default the median's), fitted on the fit cycles as the warm start fits the agent's
   ``fitted_wear`` (:func:`agents.wear_readout.fit_wear_readout`); the largest over the joints:
-  what a read-out of the features tells;
+  what a read-out of the features tells; ``fitted wear, bands unweighted``: the same trees
+  fitted with every period alike (``TreeSettings(balance=0)``), which read high wear low;
 * ``linear read-out``: the same with a least-squares line per joint instead of the trees
   (:func:`linear_readout`, what ``fitted_wear`` was before): a line over all wears splits the
   difference between magnet states, so its rule holds only in a narrow band of thresholds;
@@ -48,8 +49,9 @@ and reported on the check cycles (tuning seed block):
 Each threshold rule's row also gives its return with the threshold ``BAND`` lower and higher:
 how much a policy that puts its threshold a little off loses.
 
-Then, per joint and magnet state, the fitted wear's error on the check cycles where the joint
-is worn (:func:`readout_errors`): its bias, its spread between robots (a cycle's mean error,
+Then, per joint and magnet state, the fitted wear's error (with the wear bands weighted alike,
+as the warm start fits it, and unweighted) on the check cycles where the joint is worn
+(:func:`readout_errors`): its bias, its spread between robots (a cycle's mean error,
 which a threshold cannot undo) and within a cycle (what smoothing over time could undo).
 
 The last lines give the returns of the wear index and of the agent (at the first offset, 0 by
@@ -293,7 +295,7 @@ def main() -> int:
     from agents.features import observation_wrappers, wear_index, wear_readout
     from agents.pretrain import fit_peak_sensitivity
     from agents.training import load_config, make_env
-    from agents.wear_readout import fit_wear_readout, readout_ready
+    from agents.wear_readout import TreeSettings, fit_wear_readout, readout_ready
 
     torch.set_num_threads(1)
     config = load_config(args.config)
@@ -321,6 +323,7 @@ def main() -> int:
     sound = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag == 0)))
     demag = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag > 0)))
     readout = fit_wear_readout(fit.columns, fit.wear)
+    unweighted = fit_wear_readout(fit.columns, fit.wear, TreeSettings(balance=0.0))
     line = linear_readout(fit.columns, fit.wear)
     mc = base.maintenance_config
     weights = base.reward_weights
@@ -386,6 +389,7 @@ def main() -> int:
             "wear_index": wear_index(peak, peak, sensitivity)[:, 0],
             "wear_index, demag known": demag_aware_index(records, sound, demag),
             "fitted wear": wear_readout(records.columns, readout)[:, 0],
+            "fitted wear, bands unweighted": wear_readout(records.columns, unweighted)[:, 0],
             "linear read-out": np.max(
                 np.where(
                     readout_ready(records.columns),
@@ -428,7 +432,7 @@ def main() -> int:
         f"{np.round(sound, 3).tolist()}, demagnetised {np.round(demag, 3).tolist()}"
     )
     print(
-        f"{'rule':36} {'return':>8} {'failed':>7} {'life used':>10} {'wear at maintain':>17} "
+        f"{'rule':40} {'return':>8} {'failed':>7} {'life used':>10} {'wear at maintain':>17} "
         f"{f'at {-BAND:+g}':>9} {f'at {BAND:+g}':>9}"
     )
     for name, v in rows:
@@ -436,7 +440,7 @@ def main() -> int:
             f" {v[k]:9.1f}" if k in v else " " * 10 for k in (f"{-BAND:+g}", f"{BAND:+g}")
         )
         print(
-            f"{name:36} {v['return']:8.1f} {v['failed']:7d} {v['life_used']:10.3f} "
+            f"{name:40} {v['return']:8.1f} {v['failed']:7d} {v['life_used']:10.3f} "
             f"{v['wear_at_maintain']:17.3f}{beside}"
         )
     print(
@@ -444,14 +448,16 @@ def main() -> int:
         f"{ERROR_MIN_WEAR}: between robots and within a robot's cycle"
     )
     print(
-        f"{'joint':6} {'magnet':>8} {'bias':>7} {'between sd':>11} {'within sd':>10} {'cycles':>7}"
+        f"{'bands':11} {'joint':6} {'magnet':>8} {'bias':>7} {'between sd':>11} "
+        f"{'within sd':>10} {'cycles':>7}"
     )
-    for e in readout_errors(check, readout.predict(check.columns)):
-        magnet = "demag" if e["demag"] else "sound"
-        print(
-            f"{e['joint']:6} {magnet:>8} {e['bias']:+7.3f} {e['between_sd']:11.3f} "
-            f"{e['within_sd']:10.3f} {e['cycles']:7d}"
-        )
+    for bands, trees in (("weighted", readout), ("unweighted", unweighted)):
+        for e in readout_errors(check, trees.predict(check.columns)):
+            magnet = "demag" if e["demag"] else "sound"
+            print(
+                f"{bands:11} {e['joint']:6} {magnet:>8} {e['bias']:+7.3f} "
+                f"{e['between_sd']:11.3f} {e['within_sd']:10.3f} {e['cycles']:7d}"
+            )
     oracle = rows[0][1]["return"]
     print(f"wear_index_over_oracle: {rows[1][1]['return'] / oracle:.3f}")
     if model is not None:
