@@ -26,15 +26,15 @@ the observation alone (never from ``info``):
   spread over robots falls to a third on the vertical axis too
   (``benchmarks/wear_signatures.py``);
 * ``current_rise`` (4 x len(``rise_quantiles``),), only with ``rise_quantiles`` set (none by
-  default: agents trained with it did worse, see the README): by joint, then quantile, how
-  much each ``rise_quantiles`` quantile of the joint's filtered absolute current, pooled over
-  the last ``ema_steps`` periods at the same speed, exceeds the same quantile pooled over its
-  reference periods [A]. Friction and a bearing defect's ripple (an absolute share of the
-  rated torque, periodic in the motor angle) add current at the dwells and slow stretches,
-  while demagnetisation scales every current of the joint: the low quantiles move unlike the
-  peak, which tells the two apart. At a wear of 0.9 the wrist's median rises by 0.14 ± 0.02 A
-  over robots of the class; a shoulder's median falls by 0.04 A when its motor is sound and
-  rises by 0.18 A when it demagnetises (``benchmarks/wear_signatures.py``);
+  default: agents trained with it did worse, see ``docs/maintenance_agent_runs.md``): by joint,
+  then quantile, how much each ``rise_quantiles`` quantile of the joint's filtered absolute
+  current, pooled over the last ``ema_steps`` periods at the same speed, exceeds the same
+  quantile pooled over its reference periods [A]. Friction and a bearing defect's ripple (an
+  absolute share of the rated torque, periodic in the motor angle) add current at the dwells and
+  slow stretches, while demagnetisation scales every current of the joint: the low quantiles
+  move unlike the peak, which tells the two apart. At a wear of 0.9 the wrist's median rises by
+  0.14 ± 0.02 A over robots of the class; a shoulder's median falls by 0.04 A when its motor is
+  sound and rises by 0.18 A when it demagnetises (``benchmarks/wear_signatures.py``);
 * ``wear_index`` (2,), with ``peak_sensitivity`` set (the warm start fits it on its teacher's
   runs, :func:`agents.pretrain.fit_peak_sensitivity`): the largest over the joints of each
   peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
