@@ -192,6 +192,12 @@ class FeatureConfig:
         )
 
     @property
+    def readout_increasing(self) -> tuple[int, ...]:
+        """The read-out columns along which it never falls (:func:`~agents.wear_readout.
+        fit_wear_readout` ``increasing``): the ripple's, which only wear raises."""
+        return tuple(i for i, k in enumerate(self.readout_ratios) if k in RIPPLE_RISES)
+
+    @property
     def readout_columns(self) -> int:
         """Columns of a joint's read-out (:func:`wear_readout`); 0 without a read-out."""
         if self.readout_quantiles is None:

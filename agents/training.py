@@ -541,7 +541,7 @@ def teacher_runs(
     obs["wear_index"] = wear_index(obs["peak_ratio"], obs["peak_ratio_fast"], sensitivity)
     if "columns" in data:
         readout = features.readout or fit_wear_readout(
-            data["columns"], data["wear"], seed=config.seed
+            data["columns"], data["wear"], seed=config.seed, increasing=features.readout_increasing
         )
         bound = features.reference_bound or pretrain.fit_reference_bound(obs)
         features = dataclasses.replace(features, readout=readout, reference_bound=bound)

@@ -262,11 +262,21 @@ def band_weights(wear: np.ndarray, band_width: float, balance: float) -> np.ndar
 
 
 def fit_wear_readout(
-    columns: np.ndarray, wear: np.ndarray, settings: TreeSettings | None = None, seed: int = 0
+    columns: np.ndarray,
+    wear: np.ndarray,
+    settings: TreeSettings | None = None,
+    seed: int = 0,
+    increasing: tuple[int, ...] = (),
 ) -> WearReadout:
     """Per joint, boosted trees of its true wear on its read-out ``columns`` ((periods, joints,
     n), the constant last) over the periods whose references are complete, weighted by
-    :func:`band_weights`; a joint without such periods reads a constant 0."""
+    :func:`band_weights`; a joint without such periods reads a constant 0.
+
+    Along the columns ``increasing`` (indices) the read-out never falls, whatever the other
+    columns read: a feature that only wear raises (a bearing's ripple) then cannot lower it.
+    Unconstrained, the trees learn from a few robots that a rising level with a rising ripple
+    means a lower wear, and a worn wrist's read-out fell from 0.85 to 0.76 while its true wear
+    rose to 0.94 (:data:`agents.features.RIPPLE_RISES`)."""
     from sklearn.ensemble import HistGradientBoostingRegressor
 
     s = settings or TreeSettings()
@@ -279,6 +289,13 @@ def fit_wear_readout(
         )
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(w))):
         raise ValueError("columns and wear must be finite")
+    n = x.shape[2]
+    if not all(isinstance(i, int | np.integer) and 0 <= i < n - 1 for i in increasing):
+        raise ValueError(
+            f"increasing must hold column indices in 0..{n - 2} (the constant column {n - 1} "
+            f"is left out), got {tuple(increasing)!r}"
+        )
+    monotone = [1 if i in set(int(k) for k in increasing) else 0 for i in range(n)]
     joints = []
     for j in range(x.shape[1]):
         ready = readout_ready(x[:, j])
@@ -292,6 +309,7 @@ def fit_wear_readout(
             min_samples_leaf=s.min_leaf_periods,
             early_stopping=False,
             random_state=seed,
+            monotonic_cst=monotone if any(monotone) else None,
         )
         weight = band_weights(w[ready, j], s.band_width, s.balance) if s.balance else None
         model.fit(x[ready, j], w[ready, j], sample_weight=weight)

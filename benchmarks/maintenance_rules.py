@@ -322,8 +322,11 @@ def main() -> int:
     # a joint's wear set to 0 leaves its periods out of the fit
     sound = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag == 0)))
     demag = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag > 0)))
-    readout = fit_wear_readout(fit.columns, fit.wear)
-    unweighted = fit_wear_readout(fit.columns, fit.wear, TreeSettings(balance=0.0))
+    increasing = features.readout_increasing
+    readout = fit_wear_readout(fit.columns, fit.wear, increasing=increasing)
+    unweighted = fit_wear_readout(
+        fit.columns, fit.wear, TreeSettings(balance=0.0), increasing=increasing
+    )
     line = linear_readout(fit.columns, fit.wear)
     mc = base.maintenance_config
     weights = base.reward_weights

@@ -110,6 +110,53 @@ def test_balanced_readout_reads_high_wear_with_less_bias():
     assert bias[0.0] < -0.03 and bias[0.0] + 0.015 < bias[1.0] < 0.0
 
 
+def _confounded(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """One joint whose first column only wear raises (as a bearing's ripple) and whose second
+    rises with the wear on some robots and falls on others (as a level that payload moves)."""
+    rng = np.random.default_rng(seed)
+    wear = rng.uniform(0.0, 1.0, (n, 1))
+    robot = rng.choice([-1.0, 1.0], (n, 1))
+    columns = np.ones((n, 1, 3))
+    columns[..., 0] = 0.2 * wear + rng.normal(0.0, 0.03, (n, 1))
+    columns[..., 1] = robot * wear + rng.normal(0.0, 0.3, (n, 1))
+    return columns, wear
+
+
+def test_increasing_columns_never_lower_the_readout():
+    """Along a column named ``increasing`` the read-out never falls, wherever the others lie;
+    unconstrained, the same trees fall along it somewhere."""
+    columns, wear = _confounded(3000, 0)
+    grid = np.ones((200, 50, 1, 3))  # 200 rows of the others x 50 steps along column 0
+    grid[..., 0] = np.linspace(-0.1, 0.3, 50)[None, :, None]
+    grid[..., 1] = np.random.default_rng(1).normal(0.0, 0.7, (200, 1, 1))
+    steps = {
+        name: np.diff(fit_wear_readout(columns, wear, increasing=inc).predict(grid)[..., 0], axis=1)
+        for name, inc in (("free", ()), ("increasing", (0,)))
+    }
+    assert steps["free"].min() < -0.005
+    assert steps["increasing"].min() >= -1e-12
+    held, truth = _confounded(1000, 2)
+    rmse = {
+        inc: np.sqrt(
+            np.mean((fit_wear_readout(columns, wear, increasing=inc).predict(held) - truth) ** 2)
+        )
+        for inc in ((), (0,))
+    }
+    assert rmse[(0,)] < min(0.13, rmse[()] + 0.01)  # it reads the wear as well
+    with pytest.raises(ValueError, match=r"increasing must hold column indices in 0\.\.1"):
+        fit_wear_readout(columns, wear, increasing=(2,))
+
+
+def test_the_ripple_columns_are_the_increasing_ones():
+    from agents.features import FeatureConfig
+
+    config = FeatureConfig(readout_quantiles=(0.5,), drag=True, ripple=True)
+    names = config.readout_ratios
+    assert [names[i] for i in config.readout_increasing] == ["ripple_rise", "ripple_rise_fast"]
+    assert FeatureConfig(readout_quantiles=(0.5,)).readout_increasing == ()
+    assert FeatureConfig(readout_quantiles=(), ripple=True).readout_increasing == (4, 5)
+
+
 def test_bad_input_is_named():
     columns, wear = _columns(n=200)
     with pytest.raises(ValueError, match="periods, joints, n >= 2"):
