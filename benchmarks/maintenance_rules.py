@@ -28,8 +28,10 @@ and reported on the check cycles (tuning seed block):
   level and their fast ratios, the rise of each of the features' ``readout_quantiles``, by
   default the median's), fitted on the fit cycles as the warm start fits the agent's
   ``fitted_wear`` (:func:`agents.wear_readout.fit_wear_readout`); the largest over the joints:
-  what a read-out of the features tells; ``fitted wear, bands unweighted``: the same trees
+  what a read-out of the features tells; it never falls along the ripple's columns
+  (``FeatureConfig.readout_increasing``); ``fitted wear, bands unweighted``: the same trees
   fitted with every period alike (``TreeSettings(balance=0)``), which read high wear low;
+  ``fitted wear, ripple free``: without the ripple's constraint;
 * ``linear read-out``: the same with a least-squares line per joint instead of the trees
   (:func:`linear_readout`, what ``fitted_wear`` was before): a line over all wears splits the
   difference between magnet states, so its rule holds only in a narrow band of thresholds;
@@ -49,8 +51,8 @@ and reported on the check cycles (tuning seed block):
 Each threshold rule's row also gives its return with the threshold ``BAND`` lower and higher:
 how much a policy that puts its threshold a little off loses.
 
-Then, per joint and magnet state, the fitted wear's error (with the wear bands weighted alike,
-as the warm start fits it, and unweighted) on the check cycles where the joint is worn
+Then, per joint and magnet state, the fitted wear's error (as the warm start fits it, and with
+each of its choices undone) on the check cycles where the joint is worn
 (:func:`readout_errors`): its bias, its spread between robots (a cycle's mean error,
 which a threshold cannot undo) and within a cycle (what smoothing over time could undo).
 
@@ -323,10 +325,14 @@ def main() -> int:
     sound = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag == 0)))
     demag = np.asarray(fit_peak_sensitivity(peak, fit.wear * (fit.demag > 0)))
     increasing = features.readout_increasing
-    readout = fit_wear_readout(fit.columns, fit.wear, increasing=increasing)
-    unweighted = fit_wear_readout(
-        fit.columns, fit.wear, TreeSettings(balance=0.0), increasing=increasing
-    )
+    # the read-out as the warm start fits it, then each of its choices undone
+    readouts = {
+        "": fit_wear_readout(fit.columns, fit.wear, increasing=increasing),
+        "bands unweighted": fit_wear_readout(
+            fit.columns, fit.wear, TreeSettings(balance=0.0), increasing=increasing
+        ),
+        **({"ripple free": fit_wear_readout(fit.columns, fit.wear)} if increasing else {}),
+    }
     line = linear_readout(fit.columns, fit.wear)
     mc = base.maintenance_config
     weights = base.reward_weights
@@ -391,8 +397,12 @@ def main() -> int:
             "oracle": records.wear.max(axis=1),
             "wear_index": wear_index(peak, peak, sensitivity)[:, 0],
             "wear_index, demag known": demag_aware_index(records, sound, demag),
-            "fitted wear": wear_readout(records.columns, readout)[:, 0],
-            "fitted wear, bands unweighted": wear_readout(records.columns, unweighted)[:, 0],
+            **{
+                ", ".join(("fitted wear", *([name] if name else []))): wear_readout(
+                    records.columns, trees
+                )[:, 0]
+                for name, trees in readouts.items()
+            },
             "linear read-out": np.max(
                 np.where(
                     readout_ready(records.columns),
@@ -451,14 +461,14 @@ def main() -> int:
         f"{ERROR_MIN_WEAR}: between robots and within a robot's cycle"
     )
     print(
-        f"{'bands':11} {'joint':6} {'magnet':>8} {'bias':>7} {'between sd':>11} "
+        f"{'read-out':17} {'joint':6} {'magnet':>8} {'bias':>7} {'between sd':>11} "
         f"{'within sd':>10} {'cycles':>7}"
     )
-    for bands, trees in (("weighted", readout), ("unweighted", unweighted)):
+    for name, trees in readouts.items():
         for e in readout_errors(check, trees.predict(check.columns)):
             magnet = "demag" if e["demag"] else "sound"
             print(
-                f"{bands:11} {e['joint']:6} {magnet:>8} {e['bias']:+7.3f} "
+                f"{name or 'as fitted':17} {e['joint']:6} {magnet:>8} {e['bias']:+7.3f} "
                 f"{e['between_sd']:11.3f} {e['within_sd']:10.3f} {e['cycles']:7d}"
             )
     oracle = rows[0][1]["return"]
