@@ -290,7 +290,10 @@ def fit_wear_readout(
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(w))):
         raise ValueError("columns and wear must be finite")
     n = x.shape[2]
-    if not all(isinstance(i, int | np.integer) and 0 <= i < n - 1 for i in increasing):
+    if not all(
+        isinstance(i, int | np.integer) and not isinstance(i, bool) and 0 <= i < n - 1
+        for i in increasing
+    ):
         raise ValueError(
             f"increasing must hold column indices in 0..{n - 2} (the constant column {n - 1} "
             f"is left out), got {tuple(increasing)!r}"
