@@ -276,7 +276,7 @@ def fit_wear_readout(
     columns read: a feature that only wear raises (a bearing's ripple) then cannot lower it.
     Unconstrained, the trees learn from a few robots that a rising level with a rising ripple
     means a lower wear, and a worn wrist's read-out fell from 0.85 to 0.76 while its true wear
-    rose to 0.94 (:data:`agents.features.RIPPLE_RISES`)."""
+    rose to 0.94 on a held-out robot (:data:`agents.features.RIPPLE_RISES`)."""
     from sklearn.ensemble import HistGradientBoostingRegressor
 
     s = settings or TreeSettings()
