@@ -273,10 +273,12 @@ def fit_wear_readout(
     :func:`band_weights`; a joint without such periods reads a constant 0.
 
     Along the columns ``increasing`` (indices) the read-out never falls, whatever the other
-    columns read: a feature that only wear raises (a bearing's ripple) then cannot lower it.
-    Unconstrained, the trees learn from a few robots that a rising level with a rising ripple
-    means a lower wear, and a worn wrist's read-out fell from 0.85 to 0.76 while its true wear
-    rose to 0.94 on a held-out robot (:data:`agents.features.RIPPLE_RISES`)."""
+    columns read: a feature that only wear raises (a bearing's ripple,
+    :data:`agents.features.RIPPLE_RISES`) then cannot lower it. Unconstrained, trees fitted on
+    a few robots can read a rising level with a rising ripple as less wear (on one held-out
+    robot a worn wrist's read-out fell from 0.85 to 0.76 while its true wear rose to 0.94); on
+    average over robots the constraint changes the error little
+    (``benchmarks/wear_readout_error.py``)."""
     from sklearn.ensemble import HistGradientBoostingRegressor
 
     s = settings or TreeSettings()
@@ -298,7 +300,8 @@ def fit_wear_readout(
             f"increasing must hold column indices in 0..{n - 2} (the constant column {n - 1} "
             f"is left out), got {tuple(increasing)!r}"
         )
-    monotone = [1 if i in set(int(k) for k in increasing) else 0 for i in range(n)]
+    chosen = {int(k) for k in increasing}
+    monotone = [int(i in chosen) for i in range(n)]
     joints = []
     for j in range(x.shape[1]):
         ready = readout_ready(x[:, j])
