@@ -504,6 +504,15 @@ class TeacherRuns:
         return self.config, {**self.data, "obs": obs}
 
 
+def teacher_seeds(config: AgentConfig) -> tuple[list[int], list[int]]:
+    """The reset seeds of the warm start's teacher runs: ``pretrain.episodes`` from the
+    training seed block at offset 500, then ``pretrain.obstructed_episodes`` right after them
+    (each with a certain obstruction)."""
+    first = seed_blocks.training_seed(config.seed) + 500
+    end = first + config.pretrain.episodes
+    return list(range(first, end)), list(range(end, end + config.pretrain.obstructed_episodes))
+
+
 def teacher_runs(
     config: AgentConfig,
     estimator_files: dict[str, str | os.PathLike] | None = None,
@@ -521,9 +530,7 @@ def teacher_runs(
 
     source, files = config, {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
-    first = seed_blocks.training_seed(config.seed) + 500
-    seeds = list(range(first, first + config.pretrain.episodes))
-    obstructed = list(range(seeds[-1] + 1, seeds[-1] + 1 + config.pretrain.obstructed_episodes))
+    seeds, obstructed = teacher_seeds(config)
     gamma = float(config.hyperparams.get("gamma", 0.99))
     try:
         data = pretrain.collect(
@@ -712,6 +719,7 @@ __all__ = [
     "make_vec_env",
     "resolve_vec_env",
     "teacher_runs",
+    "teacher_seeds",
     "train_agent",
     "validation_workers",
 ]

@@ -327,11 +327,15 @@ def main() -> int:
     increasing = features.readout_increasing
     # the read-out as the warm start fits it, then each of its choices undone
     readouts = {
-        "": fit_wear_readout(fit.columns, fit.wear, increasing=increasing),
-        "bands unweighted": fit_wear_readout(
+        "fitted wear": fit_wear_readout(fit.columns, fit.wear, increasing=increasing),
+        "fitted wear, bands unweighted": fit_wear_readout(
             fit.columns, fit.wear, TreeSettings(balance=0.0), increasing=increasing
         ),
-        **({"ripple free": fit_wear_readout(fit.columns, fit.wear)} if increasing else {}),
+        **(
+            {"fitted wear, ripple free": fit_wear_readout(fit.columns, fit.wear)}
+            if increasing
+            else {}
+        ),
     }
     line = linear_readout(fit.columns, fit.wear)
     mc = base.maintenance_config
@@ -397,12 +401,7 @@ def main() -> int:
             "oracle": records.wear.max(axis=1),
             "wear_index": wear_index(peak, peak, sensitivity)[:, 0],
             "wear_index, demag known": demag_aware_index(records, sound, demag),
-            **{
-                ", ".join(("fitted wear", *([name] if name else []))): wear_readout(
-                    records.columns, trees
-                )[:, 0]
-                for name, trees in readouts.items()
-            },
+            **{name: wear_readout(records.columns, t)[:, 0] for name, t in readouts.items()},
             "linear read-out": np.max(
                 np.where(
                     readout_ready(records.columns),
@@ -461,14 +460,14 @@ def main() -> int:
         f"{ERROR_MIN_WEAR}: between robots and within a robot's cycle"
     )
     print(
-        f"{'read-out':17} {'joint':6} {'magnet':>8} {'bias':>7} {'between sd':>11} "
+        f"{'read-out':29} {'joint':6} {'magnet':>8} {'bias':>7} {'between sd':>11} "
         f"{'within sd':>10} {'cycles':>7}"
     )
     for name, trees in readouts.items():
         for e in readout_errors(check, trees.predict(check.columns)):
             magnet = "demag" if e["demag"] else "sound"
             print(
-                f"{name or 'as fitted':17} {e['joint']:6} {magnet:>8} {e['bias']:+7.3f} "
+                f"{name:29} {e['joint']:6} {magnet:>8} {e['bias']:+7.3f} "
                 f"{e['between_sd']:11.3f} {e['within_sd']:10.3f} {e['cycles']:7d}"
             )
     oracle = rows[0][1]["return"]

@@ -4,8 +4,8 @@ An agent's ``fitted_wear`` (:func:`agents.features.wear_readout`) is the largest
 joints of boosted trees fitted on the warm start's teacher runs
 (:func:`agents.wear_readout.fit_wear_readout`); where it reads a worn joint low, a policy
 cloned from a teacher that maintains at a true wear waits too long. This collects the teacher
-runs that ``--seed``'s warm start collects (:func:`agents.pretrain.collect`: ``--episodes``
-from the training seed block at offset 500, and obstructed runs in the config's proportion),
+runs that ``--seed``'s warm start collects with ``--episodes`` (:func:`agents.pretrain.collect`
+on :func:`agents.training.teacher_seeds`, obstructed runs in the config's proportion),
 in two halves, and fits the read-out on them as the warm start does, then with one choice
 changed at a time:
 
@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -91,21 +92,19 @@ def main() -> int:
     from agents import pretrain
     from agents import seeds as seed_blocks
     from agents.features import observation_wrappers, wear_readout
-    from agents.training import load_config, make_env
+    from agents.training import load_config, make_env, teacher_seeds
     from agents.wear_readout import TreeSettings, fit_wear_readout
 
     torch.set_num_threads(1)
     config = load_config(args.config, seed=args.seed)
+    config = config.replace(pretrain=replace(config.pretrain, episodes=args.episodes))
     features = config.features
     if features.readout_quantiles is None:
         parser.error(f"config {args.config!r} has no wear read-out (readout_quantiles unset)")
     env = observation_wrappers(make_env(config), None, features)[-1]
     gamma = float(config.hyperparams.get("gamma", 0.99))
-    first = seed_blocks.training_seed(args.seed) + 500
-    ordinary = list(range(first, first + args.episodes))
-    n_obstructed = round(config.pretrain.obstructed_fraction * args.episodes)
-    obstructed = list(range(first + args.episodes, first + args.episodes + n_obstructed))
-    half, half_obstructed = args.episodes // 2, n_obstructed // 2
+    ordinary, obstructed = teacher_seeds(config)
+    half, half_obstructed = len(ordinary) // 2, len(obstructed) // 2
     held = seed_blocks.seeds(seed_blocks.TUNING, args.held, start=HELD_START)
     progress = not args.no_progress
 
@@ -151,17 +150,18 @@ def main() -> int:
     )
     head = " ".join(f"{f'[{lo:.1f}, {hi:.1f})':>15}" for lo, hi in BANDS)
     print(f"{'read-out':17} {head}   worst episodes at {HIGH[0]}-{HIGH[1]}")
-    high = {}
+    high = (truth >= HIGH[0]) & (truth < HIGH[1])
+    rmse_high = 0.0
     for name, trees in readouts.items():
         fitted = wear_readout(held_columns, trees, held_dead)[:, 0]
         cells = " ".join(f"{f'{b:+.3f} / {r:.3f}':>15}" for b, r, _ in band_errors(fitted, truth))
         worst = ", ".join(f"{s}: {e:+.2f}" for s, e in worst_episodes(fitted, truth, episode))
-        use = (truth >= HIGH[0]) & (truth < HIGH[1])
-        high[name] = float(np.sqrt(np.mean((fitted[use] - truth[use]) ** 2)))
+        if name == "as fitted":
+            rmse_high = float(np.sqrt(np.mean((fitted[high] - truth[high]) ** 2)))
         print(f"{name:17} {cells}   {worst}")
     counts = " ".join(f"{n:>15d}" for _, _, n in band_errors(truth, truth))
     print(f"{'periods':17} {counts}")
-    print(f"readout_rmse_high: {high['as fitted']:.3f}")
+    print(f"readout_rmse_high: {rmse_high:.3f}")
     return 0
 
 
