@@ -280,6 +280,7 @@ def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
     if n == 0:
         raise ValueError("summarise needs at least one episode")
     mean, sd, half = mean_ci95(returns)
+    wears = [w for s in stats for w in s.maintenance_wear]
     return {
         "episodes": n,
         "mean_return": mean,
@@ -292,6 +293,7 @@ def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
         "maintenances": float(np.mean([s.maintenances for s in stats])),
         "throughput_cycles": float(np.mean([s.throughput_cycles for s in stats])),
         "downtime_s": float(np.mean([s.downtime_s for s in stats])),
+        "wear_at_maintenance": float(np.mean(wears)) if wears else None,
         "steps": float(np.mean([s.steps for s in stats])),
     }
 
@@ -549,6 +551,12 @@ def _parameter_text(name: str, entry: dict[str, Any]) -> str:
     return f"threshold {v:g}"
 
 
+def _wear_text(entry: dict[str, Any]) -> str:
+    """The mean largest wear at a maintenance (absent from evaluations written before it)."""
+    wear = entry.get("wear_at_maintenance")
+    return "-" if wear is None else f"{wear:.2f}"
+
+
 def evaluation_table(result: dict[str, Any]) -> Any:
     """A rich Table of the evaluation (one row per policy)."""
     from rich.table import Table
@@ -565,6 +573,7 @@ def evaluation_table(result: dict[str, Any]) -> Any:
         ("maint.", "right"),
         ("cycles", "right"),
         ("downtime [s]", "right"),
+        ("wear at maint.", "right"),
     ):
         table.add_column(col, justify=justify)
     for name, e in result["policies"].items():
@@ -579,6 +588,7 @@ def evaluation_table(result: dict[str, Any]) -> Any:
             f"{e['maintenances']:.2f}",
             f"{e['throughput_cycles']:.1f}",
             f"{e['downtime_s']:.0f}",
+            _wear_text(e),
         )
     return table
 
@@ -587,8 +597,8 @@ def markdown_table(result: dict[str, Any]) -> str:
     """The evaluation as a Markdown table (for the README)."""
     lines = [
         "| policy | parameter | mean return | 95 % CI | failures | false alarms | "
-        "maintenances | cycles | downtime [s] |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "maintenances | cycles | downtime [s] | wear at maintenance |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, e in result["policies"].items():
         ci = e.get("ci95")
@@ -596,7 +606,8 @@ def markdown_table(result: dict[str, Any]) -> str:
         lines.append(
             f"| {name} | {_parameter_text(name, e)} | {e['mean_return']:.1f} | {ci_text} | "
             f"{e['failures']}/{e['episodes']} | {e['false_alarms']:.2f} | "
-            f"{e['maintenances']:.2f} | {e['throughput_cycles']:.1f} | {e['downtime_s']:.0f} |"
+            f"{e['maintenances']:.2f} | {e['throughput_cycles']:.1f} | {e['downtime_s']:.0f} | "
+            f"{_wear_text(e)} |"
         )
     return "\n".join(lines)
 

@@ -13,7 +13,9 @@ from agents.baselines import Policy
 
 @dataclass(frozen=True)
 class EpisodeStats:
-    """One episode's outcome."""
+    """One episode's outcome; ``maintenance_wear`` holds, per maintenance the policy called, the
+    largest joint wear (0 new .. 1 failed) in the period it was called: how much of a joint's
+    life a policy gives away by maintaining early."""
 
     seed: int
     episode_return: float
@@ -24,6 +26,7 @@ class EpisodeStats:
     false_alarms: int
     throughput_cycles: float
     downtime_s: float
+    maintenance_wear: tuple[float, ...] = ()
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -35,8 +38,12 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
     policy.reset()
     total, steps, downtime = 0.0, 0, 0.0
     period = env.unwrapped.decision_period
+    wear_at: list[float] = []
     while True:
+        wear, maintenances = float(np.max(info["health"])), int(info["maintenances"])
         obs, reward, terminated, truncated, info = env.step(policy.act(obs, info))
+        if int(info["maintenances"]) > maintenances:
+            wear_at.append(wear)
         total += reward
         steps += 1
         if info["state"] == "maintenance":
@@ -53,6 +60,7 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
         false_alarms=int(info["false_alarms"]),
         throughput_cycles=float(info["cycles_done"]),
         downtime_s=downtime,
+        maintenance_wear=tuple(wear_at),
     )
 
 

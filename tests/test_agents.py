@@ -24,8 +24,10 @@ from agents.evaluate import (
     EvaluationSettings,
     PolicySpec,
     evaluate_all,
+    markdown_table,
     paired_difference,
     run_specs,
+    summarise,
 )
 from agents.evaluation import evaluate
 from agents.features import (
@@ -1400,6 +1402,39 @@ def test_the_search_steps_past_a_grid_end_within_the_parameters_range():
     assert step_beyond("fixed_interval", [1, 2], 1) is None  # no interval below 1
     with pytest.raises(ValueError, match="search_rounds must be an integer >= 0"):
         EvaluationSettings(search_rounds=-1)
+
+
+def test_the_wear_at_maintenance_is_the_wear_the_policy_saw():
+    """Each maintenance an oracle calls is logged with the largest wear of the period it read,
+    which lies at its threshold or above it, short of failure (1); summarise pools them."""
+    from agents.baselines import Oracle
+    from scara_gym.envs.maintenance import MaintenanceConfig
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.wear import WearConfig
+
+    fast_wear = FaultConfig(
+        wear=WearConfig(life_work_j=(2600.0, 90.0, 240.0, 3.0), onset_fraction=(0.0, 0.0))
+    )  # a tenth of the default lives: several wear cycles in 60 periods
+    env = gym.make(
+        "ScaraCurrent-v0",
+        faults=fast_wear,
+        maintenance=MaintenanceConfig(downtime_s=2.0),
+        max_episode_steps=60,
+    )
+    stats = evaluate(env, Oracle(0.5), [0, 1])
+    env.close()
+    for s in stats:
+        assert s.maintenances >= 2 and len(s.maintenance_wear) == s.maintenances
+        assert all(0.5 <= w < 1.0 for w in s.maintenance_wear), s.maintenance_wear
+    pooled = [w for s in stats for w in s.maintenance_wear]
+    summary = summarise(stats)
+    assert summary["wear_at_maintenance"] == pytest.approx(float(np.mean(pooled)))
+    never = dataclasses.replace(stats[0], maintenances=0, maintenance_wear=())
+    assert summarise([never])["wear_at_maintenance"] is None
+    row = {"policies": {"oracle": {**summary, "kind": "oracle", "parameter": 0.5}}}
+    assert (
+        markdown_table(row).splitlines()[-1].endswith(f"| {summary['wear_at_maintenance']:.2f} |")
+    )
 
 
 def test_paired_difference_pairs_episodes_by_seed():
