@@ -274,7 +274,9 @@ def mean_ci95(values: np.ndarray) -> tuple[float, float, float]:
 
 
 def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
-    """Mean return with a 95 % Student-t confidence interval, and the episode averages."""
+    """Mean return with a 95 % Student-t confidence interval, and the episode averages;
+    ``wear_at_maintenance`` is the mean over every maintenance of every episode (None without
+    one)."""
     returns = np.array([s.episode_return for s in stats], dtype=np.float64)
     n = returns.size
     if n == 0:
