@@ -42,7 +42,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--classifier",
         default=None,
         help="estimator file (.safetensors) whose state probabilities the agent sees; "
-        "without it the agent acts on the current features alone (the ablation)",
+        "without it the agent acts on the current features alone, with no wear read-out "
+        "either (the ablation)",
     )
     train.add_argument("--regressor", default=None, help="a regression estimator (anomaly score)")
     train.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")

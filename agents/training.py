@@ -486,8 +486,9 @@ class TeacherRuns:
         self, config: AgentConfig, estimator_files: dict[str, str]
     ) -> tuple[AgentConfig, dict[str, Any]]:
         """The fitted config and the data for an agent of ``config`` with ``estimator_files``
-        (none: the estimator's features, :data:`agents.features.ESTIMATOR_FEATURES`, are left
-        out); a ``ValueError`` where the runs cannot serve it."""
+        (none: :func:`currents_alone`, whose runs leave out the estimator's features,
+        :data:`agents.features.ESTIMATOR_FEATURES`, the read-out's ``fitted_wear`` and its
+        relabelling of unseen joints); a ``ValueError`` where the runs cannot serve it."""
         if config.to_dict() != self.source.to_dict():
             raise ValueError(
                 "teacher runs were collected with another config than the agent's: collect "
@@ -498,10 +499,24 @@ class TeacherRuns:
                 f"teacher runs were collected with estimator_files {self.estimator_files}, "
                 f"the agent reads {estimator_files}: collect them with the agent's estimators"
             )
-        obs = self.data["obs"]
-        if not estimator_files:
-            obs = {k: v for k, v in obs.items() if k not in ESTIMATOR_FEATURES}
-        return self.config, {**self.data, "obs": obs}
+        if estimator_files:
+            return self.config, self.data
+        learned = (*ESTIMATOR_FEATURES, "fitted_wear")
+        obs = {k: v for k, v in self.data["obs"].items() if k not in learned}
+        data = {**self.data, "obs": obs, "actions": self.data["teacher_actions"]}
+        return currents_alone(self.config), data
+
+
+def currents_alone(config: AgentConfig) -> AgentConfig:
+    """``config`` for an agent on the current features alone (the ablation): without the wear
+    read-out, which is fitted on the teacher's labels of the true wear as the estimator is on
+    the environment's, and so without its ``reference_bound`` (which only marks joints the
+    read-out cannot see). The features' other calibration, the wear index's
+    ``peak_sensitivity``, stays: one scale per joint that the policy could learn itself."""
+    features = dataclasses.replace(
+        config.features, readout_quantiles=None, readout=None, reference_bound=None
+    )
+    return config.replace(features=features)
 
 
 def teacher_seeds(config: AgentConfig) -> tuple[list[int], list[int]]:
@@ -529,6 +544,8 @@ def teacher_runs(
     from agents.wear_readout import fit_wear_readout
 
     source, files = config, {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
+    if not files:
+        config = currents_alone(config)
     env = observation_wrappers(make_env(config), files or None, config.features)[-1]
     seeds, obstructed = teacher_seeds(config)
     gamma = float(config.hyperparams.get("gamma", 0.99))
@@ -540,6 +557,7 @@ def teacher_runs(
         env.close()
     data["seeds"] = seeds
     data["obstructed_seeds"] = obstructed
+    data["teacher_actions"] = data["actions"]  # before the read-out relabels unseen joints
     obs = data["obs"]
     sensitivity = config.features.peak_sensitivity or pretrain.fit_peak_sensitivity(
         obs["peak_ratio"], data["wear"]
@@ -618,7 +636,8 @@ def train_agent(
     """Train an agent into ``out_dir``: ``agent.zip`` (final), ``best.zip`` (best on the
     validation seeds), ``checkpoints/``, ``validation.json``, ``config.json`` and TensorBoard
     logs in ``tb/``. ``estimator_files`` (roles ``classifier``/``regressor``) put estimators in
-    the observation; without them the agent acts on the current features alone. ``teacher``
+    the observation; without them the agent acts on the current features alone
+    (:func:`currents_alone`: no wear read-out either). ``teacher``
     (:func:`teacher_runs`, collected with the same config) spares the warm start its own
     collection: an agent and its ablation can share one (:meth:`TeacherRuns.for_agent`).
 
@@ -714,6 +733,7 @@ __all__ = [
     "TrainOutcome",
     "agent_meta",
     "config_path",
+    "currents_alone",
     "load_config",
     "make_env",
     "make_vec_env",

@@ -40,6 +40,7 @@ from agents.pretrain import PretrainConfig
 from agents.training import (
     AgentConfig,
     beats,
+    currents_alone,
     load_config,
     teacher_runs,
     train_agent,
@@ -1020,9 +1021,10 @@ def test_a_checkpoint_replaces_the_best_only_by_a_clear_margin():
     assert beats(incumbent[:1] + 1.0, incumbent[:1], 2.0)  # one episode: any gain
 
 
-def test_behaviour_cloning_warm_start(tmp_path, make_env):
+def test_behaviour_cloning_warm_start(tmp_path, make_env, classifier_file):
     """The oracle-labelled warm start: data from the training block, a cloned agent saved
-    before RL, and a policy that agrees with the teacher on most of its data."""
+    before RL, and a policy that agrees with the teacher on most of its data; an agent with
+    an estimator reads the wear read-out fitted on the teacher's runs."""
     from scara_gym.envs.maintenance import MaintenanceConfig
     from scara_gym.faults.config import FaultConfig
     from scara_gym.faults.wear import WearConfig
@@ -1036,7 +1038,8 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
     env = {"faults": fast_wear, "maintenance": MaintenanceConfig(downtime_s=2.0)}
     cfg = tiny_config(total_timesteps=128, pretrain=pre, env=env, eval_freq=128, eval_episodes=1)
     cfg = cfg.replace(features=dataclasses.replace(cfg.features, readout_quantiles=(0.5,)))
-    outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
+    files = {"classifier": classifier_file}
+    outcome = train_agent(cfg, tmp_path, estimator_files=files, progress=False, tensorboard=False)
     assert outcome.pretrained == tmp_path / "pretrained.zip"
     assert [h["timesteps"] for h in outcome.validation] == [0, 128]  # the warm start competes
     assert outcome.validation[0]["best"]
@@ -1070,7 +1073,8 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env):
 
 def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(tmp_path, classifier_file):
     """The teacher acts on ``info`` alone, so its runs with the estimator in the observation
-    are those without it plus the estimator's features: the ablation's warm start from the
+    are those without it plus the estimator's features and the wear read-out (a model fitted
+    on labels too, which the ablation does without): the ablation's warm start from the
     shared runs is the one it gets from its own, and runs that cannot serve an agent are
     refused."""
     from scara_gym.envs.maintenance import MaintenanceConfig
@@ -1090,9 +1094,13 @@ def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(tmp_pat
     shared = teacher_runs(cfg, files)
     own = teacher_runs(cfg)
     added = set(shared.data["obs"]) - set(own.data["obs"])
-    assert added == {"state_probs", "state_probs_ema"} and added <= set(ESTIMATOR_FEATURES)
+    assert added == {"state_probs", "state_probs_ema", "fitted_wear"}
+    assert added - {"fitted_wear"} <= set(ESTIMATOR_FEATURES)
+    assert shared.config.features.readout is not None
+    assert own.config.features.readout is None and own.config.features.reference_bound is None
     config, data = shared.for_agent(cfg, {})
-    assert config.to_dict() == own.config.to_dict()  # the same fitted read-out and bounds
+    assert config.to_dict() == own.config.to_dict()  # the same fitted calibration, no read-out
+    assert config.to_dict() == currents_alone(shared.config).to_dict()
     assert set(data["obs"]) == set(own.data["obs"])
     for key, value in own.data["obs"].items():
         np.testing.assert_array_equal(data["obs"][key], value, err_msg=key)
@@ -1100,6 +1108,7 @@ def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(tmp_pat
         np.testing.assert_array_equal(data[key], own.data[key], err_msg=key)
     assert (data["actions"] == ACTION_MAINTAIN).any()
     assert shared.for_agent(cfg, files)[1]["obs"] is shared.data["obs"]
+    assert shared.for_agent(cfg, files)[0].features.readout is not None
 
     from_own = train_agent(cfg, tmp_path / "own", progress=False, tensorboard=False)
     from_shared = train_agent(
