@@ -29,7 +29,8 @@ class PipelinePreset:
     training (``ppo`` overrides the ``[ppo]`` table of the config); ``pretrain_episodes``: the
     teacher-labelled episodes of the warm start (when the config has one; its
     ``obstructed_fraction`` adds obstructed runs in proportion); ``ablation`` also
-    trains the agent without the estimator; ``eval_*``: held-out and tuning episodes;
+    trains the agent without the estimator and the wear read-out
+    (:func:`agents.training.currents_alone`); ``eval_*``: held-out and tuning episodes;
     ``grids``: candidate parameters of the tuned baselines and ``search_rounds`` the steps the
     search may take past their ends (:class:`agents.evaluate.EvaluationSettings`);
     ``record_steps``: length of the recorded episode.
