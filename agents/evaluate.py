@@ -316,8 +316,8 @@ def gap_closed(results: dict[str, dict[str, Any]], agent: str = "ppo_estimator")
 def paired_difference(result: dict[str, Any], first: str, second: str) -> dict[str, Any] | None:
     """Mean return of ``first`` minus ``second`` over the seeds both played (every policy plays
     the same held-out seeds, so the robot-to-robot spread cancels), with its 95 % interval and
-    the differences in seed order; None if either policy or its episodes are missing from
-    ``result`` (an evaluation)."""
+    differences with their ``seeds`` in seed order; None if either policy or its episodes are
+    missing from ``result`` (an evaluation)."""
     policies = result.get("policies", {})
     rows = [policies.get(name, {}).get("episodes_detail") for name in (first, second)]
     if not all(rows):
@@ -329,7 +329,13 @@ def paired_difference(result: dict[str, Any], first: str, second: str) -> dict[s
     differences = [a[s] - b[s] for s in seeds]
     mean, _, half = mean_ci95(np.array(differences, dtype=np.float64))
     ci = [mean - half, mean + half] if math.isfinite(half) else None
-    return {"difference": mean, "ci95": ci, "episodes": len(seeds), "differences": differences}
+    return {
+        "difference": mean,
+        "ci95": ci,
+        "episodes": len(seeds),
+        "differences": differences,
+        "seeds": seeds,
+    }
 
 
 # --------------------------------------------------------------------------------------

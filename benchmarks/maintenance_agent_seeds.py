@@ -6,7 +6,10 @@ currents alone hold for that run's trained agents; a new seed draws a new data s
 warm start and PPO run. This prints one row per run, then over the runs: the mean
 ``gap_closed`` with its spread, how many runs reach 0.8, and the mean difference between the
 two agents with a 95 % Student-t interval over the runs (each run one draw), and pooled over
-all their held-out episodes (conditional on the trained agents).
+their held-out episodes (conditional on the trained agents). The runs play the same held-out
+seeds, and a robot that is hard for one run's ablation tends to be hard for another's: an
+episode played by several runs counts once, with its mean difference over them, so that the
+interval is over robots, not over plays.
 
     python benchmarks/maintenance_agent_seeds.py runs/bench_agent_s0 runs/bench_agent_s1 ...
 """
@@ -17,6 +20,7 @@ import argparse
 import json
 import math
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", type=Path, help="--out folders of maintenance_agent.py")
     args = parser.parse_args(argv)
 
-    gaps, differences, pooled = [], [], []
+    gaps, differences = [], []
+    per_episode: defaultdict[int, list[float]] = defaultdict(list)
     print(f"| seed | gap_closed | {AGENT} | {ABLATION} | {WARM_START} | estimator - currents |")
     print("|---|---|---|---|---|---|")
     for run in args.runs:
@@ -64,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         if missing or result.get("gap_closed") is None:
             raise ValueError(f"runs: {run} has no gap_closed or lacks {missing} (ablation off?)")
         delta = paired_difference(result, AGENT, ABLATION)
-        pooled.extend(delta["differences"])
+        for seed, difference in zip(delta["seeds"], delta["differences"], strict=True):
+            per_episode[seed].append(difference)
         gaps.append(result["gap_closed"])
         differences.append(delta["difference"])
         warm = policies.get(WARM_START, {}).get("mean_return", math.nan)
@@ -76,8 +82,11 @@ def main(argv: list[str] | None = None) -> int:
     spread = f" ± {g.std(ddof=1):.3f}" if g.size > 1 else ""
     print(f"\nruns: {g.size}; gap_closed >= {GOAL}: {int(np.sum(g >= GOAL))} of {g.size}")
     print(f"{AGENT} - {ABLATION}, over runs: {_interval(np.array(differences))}")
+    pooled = np.array([np.mean(d) for d in per_episode.values()])
+    plays = sum(len(d) for d in per_episode.values())
     print(
-        f"{AGENT} - {ABLATION}, pooled over {len(pooled)} episodes: {_interval(np.array(pooled))}"
+        f"{AGENT} - {ABLATION}, pooled over {pooled.size} held-out episodes ({plays} plays, "
+        f"each episode its mean over the runs that played it): {_interval(pooled)}"
     )
     print(f"mean gap_closed: {g.mean():.3f}{spread}")
     return 0

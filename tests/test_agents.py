@@ -1459,6 +1459,7 @@ def test_paired_difference_pairs_episodes_by_seed():
     }
     got = paired_difference(result, "a", "b")
     assert got["episodes"] == 3 and got["differences"] == [3.0, 3.0, 4.0]
+    assert got["seeds"] == [1, 2, 3]
     assert got["difference"] == pytest.approx(10.0 / 3.0)
     lo, hi = got["ci95"]
     assert lo < got["difference"] < hi and hi - lo < 5.0  # unpaired, the spread would swamp it
@@ -1522,7 +1523,9 @@ def test_the_seed_summary_pools_the_runs(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "gap_closed >= 0.8: 1 of 2" in out
     assert "over runs: +1.2 [-1.9, +4.4]" in out  # differences +1 and +1.5
-    assert "pooled over 4 episodes: +1.2" in out
+    # both runs played seeds 7 and 8: each counts once, with its mean difference (+2, +0.5)
+    assert "pooled over 2 held-out episodes (4 plays," in out
+    assert out.count("+1.2 [-8.3, +10.8]") == 1
     assert out.strip().splitlines()[-1] == "mean gap_closed: 0.800 ± 0.141"
     with pytest.raises(FileNotFoundError, match="runs: .* holds no evaluation"):
         seeds_script.main([str(tmp_path / "missing")])
