@@ -653,14 +653,22 @@ def plot_evaluation(result: dict[str, Any], path: str | os.PathLike) -> Path:
     return path
 
 
-def print_evaluation(result: dict[str, Any], console: Any = None) -> None:
-    """The table, then the gap line."""
+#: Columns of the console where stdout is not a terminal: room for the whole evaluation table.
+LOG_WIDTH = 140
+
+
+def report_console() -> Any:
+    """A rich console for the reports; where stdout is a log file or a pipe, rich's fallback of
+    80 columns would wrap the evaluation table's every cell, so it is :data:`LOG_WIDTH` wide."""
     from rich.console import Console
 
-    if console is None:
-        console = Console()
-        if not console.is_terminal:  # a log file or a pipe: room for the whole table
-            console = Console(width=140)
+    console = Console()
+    return console if console.is_terminal else Console(width=LOG_WIDTH)
+
+
+def print_evaluation(result: dict[str, Any], console: Any = None) -> None:
+    """The table, then the gap line (on ``console``, by default :func:`report_console`)."""
+    console = console or report_console()
     console.print(evaluation_table(result))
     if result.get("gap_closed") is not None:
         console.print(f"best non-oracle baseline: {result['best_baseline']}")
@@ -703,6 +711,7 @@ __all__ = [
     "paired_difference",
     "plot_evaluation",
     "print_evaluation",
+    "report_console",
     "run_specs",
     "search_parameters",
     "step_beyond",

@@ -143,9 +143,9 @@ class Stages:
     """Announces each stage with a rule and reports its wall time (rich console)."""
 
     def __init__(self, total: int, console: Any = None) -> None:
-        from rich.console import Console
+        from agents.evaluate import report_console
 
-        self.console = console or Console()
+        self.console = console or report_console()
         self.total = total
         self.number = 0
         self.times: dict[str, float] = {}

@@ -1446,6 +1446,25 @@ def test_the_wear_at_maintenance_is_the_wear_the_policy_saw():
     )
 
 
+def test_reports_in_a_log_file_keep_the_table_whole(capsys):
+    """Where stdout is not a terminal (here pytest's capture, as a log file under nohup), the
+    pipeline's console and the evaluation's report are wide enough that no cell wraps."""
+    from agents.evaluate import LOG_WIDTH, print_evaluation, report_console
+    from agents.evaluation import EpisodeStats
+    from agents.pipeline import Stages
+
+    assert report_console().width == LOG_WIDTH and Stages(1).console.width == LOG_WIDTH
+    stats = [EpisodeStats(5_000_000, 268.41, 600, False, None, 3, 0, 297.4, 86.0, (0.7,) * 3)]
+    policies = {
+        name: {**summarise(stats), "kind": "agent", "parameter": None}
+        for name in ("warm_start_estimator", "estimator_threshold")
+    }
+    print_evaluation({"policies": policies})
+    out = capsys.readouterr().out
+    assert "warm_start_estimator" in out and "estimator_threshold" in out
+    assert "268.4" in out and "297.4" in out
+
+
 def test_paired_difference_pairs_episodes_by_seed():
     def policy(returns):
         return {"episodes_detail": [{"seed": s, "episode_return": r} for s, r in returns]}
