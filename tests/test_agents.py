@@ -1454,15 +1454,23 @@ def test_reports_in_a_log_file_keep_the_table_whole(capsys):
     from agents.pipeline import Stages
 
     assert report_console().width == LOG_WIDTH and Stages(1).console.width == LOG_WIDTH
-    stats = [EpisodeStats(5_000_000, 268.41, 600, False, None, 3, 0, 297.4, 86.0, (0.7,) * 3)]
+    stats = [  # the widest cells a real table has: a long name, a searched threshold, a wide CI
+        EpisodeStats(5_000_000 + k, r, 600, False, None, 3, 0, 297.4, 86.0, (0.7,) * 3)
+        for k, r in enumerate((-104.7, -31.9, -68.3))
+    ]
     policies = {
-        name: {**summarise(stats), "kind": "agent", "parameter": None}
-        for name in ("warm_start_estimator", "estimator_threshold")
+        name: {**summarise(stats), "kind": kind, "parameter": value}
+        for name, kind, value in (
+            ("warm_start_estimator", "agent", None),
+            ("estimator_threshold", "estimator_threshold", 0.8069),
+            ("fixed_interval", "fixed_interval", 100),
+        )
     }
     print_evaluation({"policies": policies})
     out = capsys.readouterr().out
-    assert "warm_start_estimator" in out and "estimator_threshold" in out
-    assert "268.4" in out and "297.4" in out
+    lo, hi = summarise(stats)["ci95"]
+    for cell in (*policies, "threshold 0.8069", "every 100 steps", f"[{lo:.1f}, {hi:.1f}]"):
+        assert cell in out, cell
 
 
 def test_paired_difference_pairs_episodes_by_seed():
