@@ -580,7 +580,7 @@ def evaluation_table(result: dict[str, Any]) -> Any:
         ("false alarms", "right"),
         ("maint.", "right"),
         ("cycles", "right"),
-        ("downtime [s]", "right"),
+        ("downtime \\[s]", "right"),  # escaped: "[s]" alone is rich's markup for strike-through
         ("wear at maint.", "right"),
     ):
         table.add_column(col, justify=justify)

@@ -1469,7 +1469,8 @@ def test_reports_in_a_log_file_keep_the_table_whole(capsys):
     print_evaluation({"policies": policies})
     out = capsys.readouterr().out
     lo, hi = summarise(stats)["ci95"]
-    for cell in (*policies, "threshold 0.8069", "every 100 steps", f"[{lo:.1f}, {hi:.1f}]"):
+    cells = (*policies, "threshold 0.8069", "every 100 steps", f"[{lo:.1f}, {hi:.1f}]")
+    for cell in (*cells, "downtime [s]"):
         assert cell in out, cell
 
 
