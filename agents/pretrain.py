@@ -357,8 +357,8 @@ def relabel_unseen(
 def clone(
     model: Any, data: dict[str, Any], config: PretrainConfig, seed: int = 0
 ) -> dict[str, Any]:
-    """Fit the SB3 policy (and its value function) to the teacher's data; returns the final
-    losses and the policy's agreement with the teacher per action."""
+    """Fit the SB3 policy (and its value function) to the teacher's data; returns the losses on
+    all of it at the end and the policy's agreement with the teacher per action."""
     import torch
 
     policy = model.policy
@@ -375,25 +375,26 @@ def clone(
     weights = weights / (weights * freq).sum()  # the mean weight over the samples is 1
     class_weight = torch.as_tensor(weights, dtype=torch.float32)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
-    last = {}
+
+    def losses(batch: dict[str, Any], b: Any) -> tuple[Any, Any]:
+        logits = policy.get_distribution(batch).distribution.logits
+        ce = torch.nn.functional.cross_entropy(logits, actions[b], weight=class_weight)
+        values = policy.predict_values(batch).flatten()
+        return ce, torch.nn.functional.mse_loss(values, returns[b])
+
     for _ in range(config.epochs):
         perm = torch.randperm(n, generator=gen)
         for i in range(0, n, config.batch_size):
             b = perm[i : i + config.batch_size]
-            batch = {k: v[b] for k, v in obs.items()}
-            dist = policy.get_distribution(batch)
-            logits = dist.distribution.logits
-            ce = torch.nn.functional.cross_entropy(logits, actions[b], weight=class_weight)
-            values = policy.predict_values(batch).flatten()
-            vf = torch.nn.functional.mse_loss(values, returns[b])
+            ce, vf = losses({k: v[b] for k, v in obs.items()}, b)
             loss = ce + config.value_weight * vf
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
             optimizer.step()
-            last = {"cross_entropy": float(ce.detach()), "value_mse": float(vf.detach())}
     policy.set_training_mode(False)
     with torch.no_grad():
+        ce, vf = losses(obs, slice(None))
         pred = policy.get_distribution(obs).distribution.logits.argmax(dim=1).numpy()
     agree = {
         name: float(np.mean(pred[data["actions"] == a] == a))
@@ -402,7 +403,8 @@ def clone(
         for a, name in ((ACTION_NOMINAL, "nominal"), (ACTION_MAINTAIN, "maintain"))
     }
     return {
-        **last,
+        "cross_entropy": float(ce),
+        "value_mse": float(vf),
         "samples": int(n),
         "maintain_share": float(np.mean(data["actions"] == ACTION_MAINTAIN)),
         "agreement": {k: v for k, v in agree.items() if not math.isnan(v)},
