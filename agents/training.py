@@ -622,6 +622,37 @@ def agent_meta(config: AgentConfig, name: str, timesteps: int) -> dict[str, Any]
     }
 
 
+def build_model(
+    config: AgentConfig, vec: Any, *, seed: int | None = None, tensorboard_log: str | None = None
+) -> Any:
+    """The untrained SB3 model of ``config`` on the vectorised environment ``vec``, its weights
+    drawn from ``seed`` (default ``config.seed``) and its action bias set from
+    ``initial_action_probs``."""
+    from stable_baselines3.common.utils import set_random_seed
+
+    from agents.agent_io import _algorithm_class
+
+    seed = config.seed if seed is None else seed
+    set_random_seed(seed)
+    model = _algorithm_class(config.algorithm)(
+        "MultiInputPolicy",
+        vec,
+        seed=seed,
+        verbose=0,
+        device="cpu",
+        tensorboard_log=tensorboard_log,
+        policy_kwargs=_policy_kwargs(config),
+        **config.hyperparams,
+    )
+    if config.initial_action_probs is not None:
+        import torch
+
+        with torch.no_grad():
+            bias = model.policy.action_net.bias
+            bias.copy_(torch.log(torch.tensor(config.initial_action_probs)))
+    return model
+
+
 def train_agent(
     config: AgentConfig,
     out_dir: str | os.PathLike,
@@ -644,9 +675,6 @@ def train_agent(
     An interruption (Ctrl-C, a kill) leaves only complete files: each is written to a
     temporary name and renamed.
     """
-    from stable_baselines3.common.utils import set_random_seed
-
-    from agents.agent_io import _algorithm_class
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -684,24 +712,7 @@ def train_agent(
 
     vec = make_vec_env(config, files)
     try:
-        cls = _algorithm_class(config.algorithm)
-        set_random_seed(config.seed)
-        model = cls(
-            "MultiInputPolicy",
-            vec,
-            seed=config.seed,
-            verbose=0,
-            device="cpu",
-            tensorboard_log=str(out / "tb") if tensorboard else None,
-            policy_kwargs=_policy_kwargs(config),
-            **config.hyperparams,
-        )
-        if config.initial_action_probs is not None:
-            import torch
-
-            with torch.no_grad():
-                bias = model.policy.action_net.bias
-                bias.copy_(torch.log(torch.tensor(config.initial_action_probs)))
+        model = build_model(config, vec, tensorboard_log=str(out / "tb") if tensorboard else None)
         pretrained = None
         if data is not None:
             pretrained = _warm_start(model, config, data, out, save)
@@ -732,6 +743,7 @@ __all__ = [
     "TeacherRuns",
     "TrainOutcome",
     "agent_meta",
+    "build_model",
     "config_path",
     "currents_alone",
     "load_config",

@@ -1071,6 +1071,48 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env, classifier_file):
         PretrainConfig(teacher="human")
 
 
+def test_the_clone_reports_its_fit_on_all_the_teacher_data():
+    """The warm start's report (``pretrain.json``) gives the final policy's losses and
+    agreement on all the teacher's data, not those of its last mini-batch."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.pretrain import clone
+
+    class Toy(gym.Env):
+        observation_space = gym.spaces.Dict({"x": gym.spaces.Box(-3.0, 3.0, (2,), np.float32)})
+        action_space = gym.spaces.Discrete(3)
+
+        def reset(self, *, seed=None, options=None):
+            return {"x": np.zeros(2, np.float32)}, {}
+
+        def step(self, action):
+            return {"x": np.zeros(2, np.float32)}, 0.0, True, False, {}
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(600, 2)).astype(np.float32)
+    data = {
+        "obs": {"x": x},
+        "actions": np.where(x[:, 0] > 1.0, ACTION_MAINTAIN, 0).astype(np.int64),
+        "returns": x[:, 1].copy(),
+    }
+    model = PPO("MultiInputPolicy", Toy(), seed=0, device="cpu", n_steps=64, batch_size=64)
+    report = clone(model, data, PretrainConfig(teacher="oracle", epochs=30, batch_size=100))
+    with torch.no_grad():
+        obs = {"x": torch.as_tensor(x)}
+        logits = model.policy.get_distribution(obs).distribution.logits
+        values = model.policy.predict_values(obs).flatten()
+    assert report["value_mse"] == pytest.approx(
+        float(torch.mean((values - torch.as_tensor(data["returns"])) ** 2)), rel=1e-5
+    )
+    maintain = data["actions"] == ACTION_MAINTAIN
+    agree = logits.argmax(dim=1).numpy() == data["actions"]
+    assert report["agreement"]["maintain"] == pytest.approx(float(agree[maintain].mean()))
+    assert report["agreement"]["nominal"] == pytest.approx(float(agree[~maintain].mean()))
+    assert min(report["agreement"].values()) > 0.8 and report["cross_entropy"] < 0.5
+    assert report["samples"] == 600
+
+
 def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(tmp_path, classifier_file):
     """The teacher acts on ``info`` alone, so its runs with the estimator in the observation
     are those without it plus the estimator's features and the wear read-out (a model fitted
@@ -1523,6 +1565,79 @@ def test_a_policy_named_twice_plays_once(monkeypatch):
     got = run_specs(specs, seeds, {"randomize": True}, 12, workers=1, progress=False)
     assert played == ["fixed_interval", "every_5"]
     assert got[1] == got[0] and got[2] != got[0]
+
+
+def test_the_warm_start_spread_reclones_a_run(tmp_path, capsys, classifier_file):
+    """benchmarks/warm_start_spread.py on a run folder: its clone 0 is the run's own warm
+    start, which plays the held-out episodes as the run's file does; clone 1, from the next
+    seed, is another draw; each row's gap_closed is against the run's baselines and oracle on
+    the same episodes."""
+    import importlib.util
+
+    from agents.evaluate import PolicySpec, run_specs
+
+    spec = importlib.util.spec_from_file_location(
+        "warm_start_spread", REPO_ROOT / "benchmarks" / "warm_start_spread.py"
+    )
+    spread_script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(spread_script)
+
+    pre = PretrainConfig(teacher="oracle", threshold=0.5, overshoot=(0.0, 0.3), episodes=2)
+    cfg = tiny_config(total_timesteps=128, pretrain=pre)
+    cfg = cfg.replace(features=dataclasses.replace(cfg.features, readout_quantiles=(0.5,)))
+    run = tmp_path / "run"
+    outcome = train_agent(
+        cfg,
+        run / "agents" / "ppo_estimator",
+        estimator_files={"classifier": classifier_file},
+        progress=False,
+        tensorboard=False,
+    )
+    seeds = [5_000_000, 5_000_001]
+    env = {"randomize": True, **cfg.env}
+    [own] = run_specs(
+        [PolicySpec("own", "agent", path=str(outcome.pretrained))],
+        seeds,
+        env,
+        SHORT,
+        workers=1,
+        progress=False,
+    )
+
+    def played(returns):
+        detail = [
+            {**own[0].as_dict(), "seed": s, "episode_return": r}
+            for s, r in zip(seeds, returns, strict=True)
+        ]
+        return {"mean_return": float(np.mean(returns)), "episodes_detail": detail}
+
+    evaluation = {
+        "format": "scara-pdm-evaluation",
+        "settings": {"env": cfg.env, "max_episode_steps": SHORT},
+        "seeds": {"held_out": seeds},
+        "policies": {"fixed_interval": played([-10.0, -10.0]), "oracle": played([40.0, 40.0])},
+    }
+    (run / "evaluation").mkdir()
+    (run / "evaluation" / "evaluation.json").write_text(json.dumps(evaluation))
+    out = tmp_path / "spread"
+    argv = [str(run), "--clones", "2", "--workers", "1", "--no-progress", "--out", str(out)]
+    assert spread_script.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "warning" not in text  # the features fitted again are the run's
+    result = json.loads((out / "spread.json").read_text())
+    rows = {row["clone"]: row for row in result["clones"]}
+    mean = float(np.mean([s.episode_return for s in own]))
+    assert rows["clone_0"]["mean_return"] == pytest.approx(mean)
+    assert rows["clone_0"]["gap_closed"] == pytest.approx((mean + 10.0) / 50.0)
+    assert rows["clone_0"]["best_baseline"] == "fixed_interval"
+    with zipfile.ZipFile(out / "clone_0.zip") as a, zipfile.ZipFile(out / "clone_1.zip") as b:
+        weights = [z.read("policy.pth") for z in (a, b)]
+    with zipfile.ZipFile(outcome.pretrained) as original:
+        assert weights[0] == original.read("policy.pth")  # bit for bit
+    assert weights[1] != weights[0]
+    assert text.strip().splitlines()[-1].startswith("gap_closed over 2 clones: ")
+    with pytest.raises(SystemExit, match="--episodes must be at most the run's 2"):
+        spread_script.main([str(run), "--episodes", "3"])
 
 
 def test_the_seed_summary_pools_the_runs(tmp_path, capsys):
