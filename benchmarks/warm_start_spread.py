@@ -4,13 +4,14 @@ runs, cloned again from other seeds, on the run's held-out episodes.
 A run of ``benchmarks/maintenance_agent.py`` draws a data set, an estimator, teacher runs, a
 clone of them (the warm start: in most runs validation keeps it as the agent) and a PPO run.
 This takes one such run folder, collects its estimator agent's teacher runs again (the same
-seeds and config, so the same data), clones them
-``--clones`` times, clone ``k`` with its weights and batch order drawn from the run's seed plus
-``k`` (clone 0 is the run's own warm start, bit for bit: the script says so where the features
-fitted on the runs differ from the run's), and plays every clone on the run's
-held-out episodes. It prints one row per clone (mean return with its 95 % interval, failures,
-false alarms and maintenances per episode, ``gap_closed`` against the run's own oracle and
-best baseline on the same episodes) and last the spread of ``gap_closed`` over the clones.
+seeds and config, so the same data), clones them ``--clones`` times, clone ``k`` with its
+weights and batch order drawn from the run's seed plus ``k`` (clone 0 is the run's own warm
+start, bit for bit on the machine and torch that made the run: the script checks and says so),
+and plays every clone on the run's held-out episodes. It prints one row per clone (mean return
+with its 95 % interval, failures, false alarms and maintenances per episode, ``gap_closed``
+against the run's own oracle and best baseline on the same episodes) and last the spread of
+``gap_closed`` over the clones; ``spread.json`` beside the clones' agent files holds the rows
+and every clone's episodes.
 
     python benchmarks/warm_start_spread.py runs/bench_agent_s0 [--clones 4] [--episodes N]
         [--workers 2] [--out RUN/warm_start_spread]
@@ -22,6 +23,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +72,8 @@ def reference_results(evaluation: dict[str, Any], seeds: list[int]) -> dict[str,
 
 def clone_files(run: Path, clones: int, out: Path, progress: bool) -> list[Path]:
     """The run's estimator agent's warm start cloned ``clones`` times; its agent files."""
+    import torch
+
     from agents import pretrain
     from agents.agent_io import save_agent
     from agents.training import AgentConfig, agent_meta, build_model, make_vec_env, teacher_runs
@@ -82,6 +86,7 @@ def clone_files(run: Path, clones: int, out: Path, progress: bool) -> list[Path]
     for role, path in files.items():
         if not Path(path).is_file():
             raise FileNotFoundError(f"{run}: the agent's {role} estimator is missing: {path}")
+    torch.set_num_threads(1)  # as train_agent: the clone's sums in the run's order
     fitted = config.features
     source = config.replace(  # as the run collected them: the features' fitted parts unset
         features=dataclasses.replace(
@@ -90,11 +95,7 @@ def clone_files(run: Path, clones: int, out: Path, progress: bool) -> list[Path]
     )
     config, data = teacher_runs(source, files, progress).for_agent(source, files)
     if config.features.to_dict() != fitted.to_dict():
-        print(
-            "warning: the features fitted on the teacher runs differ from the run's: clone 0 "
-            "is not the run's own warm start",
-            flush=True,
-        )
+        print("warning: the features fitted on the teacher runs differ from the run's", flush=True)
     paths = []
     for k in range(clones):
         seed = config.seed + k
@@ -108,7 +109,22 @@ def clone_files(run: Path, clones: int, out: Path, progress: bool) -> list[Path]
         print(f"clone {k} (seed {seed}): agreement with the teacher {agreement}", flush=True)
         meta = agent_meta(config, f"clone_{k}", 0)
         paths.append(save_agent(model, out / f"clone_{k}.zip", meta, files))
+    own = run / "agents" / AGENT / "pretrained.zip"
+    if own.is_file():
+        same = _policy_weights(paths[0]) == _policy_weights(own)
+        print(
+            "clone 0 is the run's warm start, bit for bit"
+            if same
+            else "warning: clone 0 differs from the run's warm start (another machine or torch?)",
+            flush=True,
+        )
     return paths
+
+
+def _policy_weights(path: Path) -> bytes:
+    """The policy's weights in an agent file (its ``policy.pth`` member)."""
+    with zipfile.ZipFile(path) as archive:
+        return archive.read("policy.pth")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -160,7 +176,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{summary['maintenances']:.2f} | {gap['gap_closed']:.3f} |"
         )
         gaps.append(gap["gap_closed"])
-        rows.append({"clone": spec.name, "file": spec.path, **summary, **gap})
+        detail = [episode.as_dict() for episode in stats]
+        rows.append(
+            {"clone": spec.name, "file": spec.path, **summary, **gap, "episodes_detail": detail}
+        )
     spread = {
         "mean": float(np.mean(gaps)),
         "std": float(np.std(gaps, ddof=1)) if len(gaps) > 1 else 0.0,

@@ -1623,13 +1623,14 @@ def test_the_warm_start_spread_reclones_a_run(tmp_path, capsys, classifier_file)
     argv = [str(run), "--clones", "2", "--workers", "1", "--no-progress", "--out", str(out)]
     assert spread_script.main(argv) == 0
     text = capsys.readouterr().out
-    assert "warning" not in text  # the features fitted again are the run's
+    assert "warning" not in text and "clone 0 is the run's warm start, bit for bit" in text
     result = json.loads((out / "spread.json").read_text())
     rows = {row["clone"]: row for row in result["clones"]}
     mean = float(np.mean([s.episode_return for s in own]))
     assert rows["clone_0"]["mean_return"] == pytest.approx(mean)
     assert rows["clone_0"]["gap_closed"] == pytest.approx((mean + 10.0) / 50.0)
     assert rows["clone_0"]["best_baseline"] == "fixed_interval"
+    assert [e["seed"] for e in rows["clone_1"]["episodes_detail"]] == seeds
     with zipfile.ZipFile(out / "clone_0.zip") as a, zipfile.ZipFile(out / "clone_1.zip") as b:
         weights = [z.read("policy.pth") for z in (a, b)]
     with zipfile.ZipFile(outcome.pretrained) as original:
