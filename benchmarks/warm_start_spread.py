@@ -11,10 +11,12 @@ and plays every clone on the run's held-out episodes. It prints one row per clon
 with its 95 % interval, failures, false alarms and maintenances per episode, ``gap_closed``
 against the run's own oracle and best baseline on the same episodes) and last the spread of
 ``gap_closed`` over the clones; ``spread.json`` beside the clones' agent files holds the rows
-and every clone's episodes.
+and every clone's episodes. With ``--teacher-episodes N`` the clones learn from N ordinary
+teacher episodes of the run's seed block (and as many obstructed ones as its config adds)
+instead of the run's own: what more or fewer teacher runs would do to the same run.
 
     python benchmarks/warm_start_spread.py runs/bench_agent_s0 [--clones 4] [--episodes N]
-        [--workers 2] [--out RUN/warm_start_spread]
+        [--teacher-episodes N] [--workers 2] [--out RUN/warm_start_spread]
 """
 
 from __future__ import annotations
@@ -70,8 +72,12 @@ def reference_results(evaluation: dict[str, Any], seeds: list[int]) -> dict[str,
     return out
 
 
-def clone_files(run: Path, clones: int, out: Path, progress: bool) -> list[Path]:
-    """The run's estimator agent's warm start cloned ``clones`` times; its agent files."""
+def clone_files(
+    run: Path, clones: int, out: Path, progress: bool, teacher_episodes: int | None = None
+) -> list[Path]:
+    """The run's estimator agent's warm start cloned ``clones`` times, from its own teacher
+    runs or from ``teacher_episodes`` ordinary ones (and as many obstructed ones again as its
+    ``obstructed_fraction`` adds); the clones' agent files."""
     import torch
 
     from agents import pretrain
@@ -87,6 +93,10 @@ def clone_files(run: Path, clones: int, out: Path, progress: bool) -> list[Path]
         if not Path(path).is_file():
             raise FileNotFoundError(f"{run}: the agent's {role} estimator is missing: {path}")
     torch.set_num_threads(1)  # as train_agent: the clone's sums in the run's order
+    own = run / "agents" / AGENT / "pretrained.zip"
+    if teacher_episodes is not None:
+        pretraining = dataclasses.replace(config.pretrain, episodes=teacher_episodes)
+        config, own = config.replace(pretrain=pretraining), None
     fitted = config.features
     source = config.replace(  # as the run collected them: the features' fitted parts unset
         features=dataclasses.replace(
@@ -94,7 +104,7 @@ def clone_files(run: Path, clones: int, out: Path, progress: bool) -> list[Path]
         )
     )
     config, data = teacher_runs(source, files, progress).for_agent(source, files)
-    if config.features.to_dict() != fitted.to_dict():
+    if own is not None and config.features.to_dict() != fitted.to_dict():
         print("warning: the features fitted on the teacher runs differ from the run's", flush=True)
     paths = []
     for k in range(clones):
@@ -109,8 +119,7 @@ def clone_files(run: Path, clones: int, out: Path, progress: bool) -> list[Path]
         print(f"clone {k} (seed {seed}): agreement with the teacher {agreement}", flush=True)
         meta = agent_meta(config, f"clone_{k}", 0)
         paths.append(save_agent(model, out / f"clone_{k}.zip", meta, files))
-    own = run / "agents" / AGENT / "pretrained.zip"
-    if own.is_file():
+    if own is not None and own.is_file():
         same = _policy_weights(paths[0]) == _policy_weights(own)
         print(
             "clone 0 is the run's warm start, bit for bit"
@@ -136,6 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--workers", type=_positive, default=2, help="worker processes")
     parser.add_argument("--out", type=Path, default=None, help="default RUN/warm_start_spread")
+    parser.add_argument(
+        "--teacher-episodes",
+        type=_positive,
+        default=None,
+        help="clone from this many ordinary teacher episodes instead of the run's own runs",
+    )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
 
@@ -150,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = held_out[:episodes]
     results = reference_results(evaluation, seeds)
     out = args.out or args.run / "warm_start_spread"
-    paths = clone_files(args.run, args.clones, out, not args.no_progress)
+    paths = clone_files(args.run, args.clones, out, not args.no_progress, args.teacher_episodes)
     settings = evaluation["settings"]
     specs = [PolicySpec(p.stem, "agent", path=str(p)) for p in paths]
     played = run_specs(

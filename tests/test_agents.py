@@ -1639,6 +1639,11 @@ def test_the_warm_start_spread_reclones_a_run(tmp_path, capsys, classifier_file)
     assert text.strip().splitlines()[-1].startswith("gap_closed over 2 clones: ")
     with pytest.raises(SystemExit, match="--episodes must be at most the run's 2"):
         spread_script.main([str(run), "--episodes", "3"])
+    more = tmp_path / "more"
+    argv = [str(run), "--clones", "1", "--teacher-episodes", "3", "--workers", "1"]
+    assert spread_script.main([*argv, "--no-progress", "--out", str(more)]) == 0
+    assert "bit for bit" not in capsys.readouterr().out  # not the run's teacher runs
+    assert read_agent_meta(more / "clone_0.zip")["config"]["pretrain"]["episodes"] == 3
 
 
 def test_the_seed_summary_pools_the_runs(tmp_path, capsys):
