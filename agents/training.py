@@ -675,7 +675,6 @@ def train_agent(
     An interruption (Ctrl-C, a kill) leaves only complete files: each is written to a
     temporary name and renamed.
     """
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
