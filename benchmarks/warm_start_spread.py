@@ -60,15 +60,10 @@ def reference_results(evaluation: dict[str, Any], seeds: list[int]) -> dict[str,
         if name not in (*BASELINES, "oracle"):
             continue
         rows = {row["seed"]: row for row in entry["episodes_detail"]}
-        row_seeds = [s for s in seeds if s in rows]
-        if len(row_seeds) != len(seeds):
-            raise ValueError(f"the run's {name!r} did not play every held-out seed asked for")
-        out[name] = summarise(
-            [
-                EpisodeStats(**{**rows[s], "maintenance_wear": tuple(rows[s]["maintenance_wear"])})
-                for s in seeds
-            ]
-        )
+        missing = [s for s in seeds if s not in rows]
+        if missing:
+            raise ValueError(f"the run's {name!r} did not play the held-out seeds {missing}")
+        out[name] = summarise([EpisodeStats(**rows[s]) for s in seeds])
     return out
 
 
