@@ -376,17 +376,17 @@ def clone(
     class_weight = torch.as_tensor(weights, dtype=torch.float32)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
 
-    def losses(batch: dict[str, Any], b: Any) -> tuple[Any, Any]:
+    def losses(batch: dict[str, Any], b: Any) -> tuple[Any, Any, Any]:
         logits = policy.get_distribution(batch).distribution.logits
         ce = torch.nn.functional.cross_entropy(logits, actions[b], weight=class_weight)
         values = policy.predict_values(batch).flatten()
-        return ce, torch.nn.functional.mse_loss(values, returns[b])
+        return logits, ce, torch.nn.functional.mse_loss(values, returns[b])
 
     for _ in range(config.epochs):
         perm = torch.randperm(n, generator=gen)
         for i in range(0, n, config.batch_size):
             b = perm[i : i + config.batch_size]
-            ce, vf = losses({k: v[b] for k, v in obs.items()}, b)
+            _, ce, vf = losses({k: v[b] for k, v in obs.items()}, b)
             loss = ce + config.value_weight * vf
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -394,8 +394,8 @@ def clone(
             optimizer.step()
     policy.set_training_mode(False)
     with torch.no_grad():
-        ce, vf = losses(obs, slice(None))
-        pred = policy.get_distribution(obs).distribution.logits.argmax(dim=1).numpy()
+        logits, ce, vf = losses(obs, slice(None))
+        pred = logits.argmax(dim=1).numpy()
     agree = {
         name: float(np.mean(pred[data["actions"] == a] == a))
         if np.any(data["actions"] == a)
