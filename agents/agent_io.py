@@ -27,8 +27,11 @@ import hashlib
 import io
 import json
 import os
+import pickle
 import tempfile
+import warnings
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -132,13 +135,16 @@ def read_agent_meta(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"agent file not found: {path}")
+    path.open("rb").close()  # an unreadable file raises PermissionError, not "not a zip"
     if not zipfile.is_zipfile(path):
         raise ValueError(f"{path} is not a trained-agent file (not a zip archive; truncated?)")
     try:
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
             if META_MEMBER not in names:
-                raise ValueError(f"{path} is not a scara-pdm agent file (no {META_MEMBER})")
+                raise ValueError(
+                    f"{path} is not a scara-pdm agent file, or a truncated one (no {META_MEMBER})"
+                )
             meta = json.loads(zf.read(META_MEMBER))
             if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
                 raise ValueError(f"{path} is not a {FORMAT_NAME} file")
@@ -147,21 +153,29 @@ def read_agent_meta(path: str | os.PathLike) -> dict[str, Any]:
                     f"{path} has agent format version {meta.get('format_version')!r}; this code "
                     f"reads version {FORMAT_VERSION}"
                 )
-            digests = meta.get("sha256") or {}
+            digests = meta.get("sha256")
+            estimators = meta.get("estimators") or {}
+            if not isinstance(digests, dict) or not isinstance(estimators, dict):
+                raise ValueError(f"{path}: {META_MEMBER} lacks its member digests (sha256)")
             allowed = SB3_MEMBERS | set(ESTIMATOR_MEMBERS.values()) | {META_MEMBER}
             extra = sorted(names - allowed)
             if extra:
                 raise ValueError(f"{path} holds unexpected members {extra}: refused")
+            if any(ESTIMATOR_MEMBERS.get(role) != member for role, member in estimators.items()):
+                raise ValueError(f"{path}: its estimators {estimators} are not the known members")
+            needed = {"data", "policy.pth", *digests, *estimators.values()}
+            missing = sorted(needed - names)
+            if missing:
+                raise ValueError(f"{path} is incomplete: members {missing} are missing")
             for name in sorted(names - {META_MEMBER}):
                 if digests.get(name) != _sha256(zf.read(name)):
                     raise ValueError(f"{path}: member {name!r} fails its SHA-256 check (altered?)")
-            for name in ("data", "policy.pth"):
-                if name not in names:
-                    raise ValueError(f"{path} is incomplete: member {name!r} is missing")
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError) as err:
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, zlib.error) as err:
         raise ValueError(f"{path} is a damaged agent file: {err}") from err
-    except json.JSONDecodeError as err:
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: {META_MEMBER} is not valid JSON ({err})") from err
+    except NotImplementedError as err:  # a compression method zipfile cannot read
+        raise ValueError(f"{path} is not a scara-pdm agent file: {err}") from err
     return meta
 
 
@@ -255,8 +269,6 @@ def load_agent(
     """
     path = Path(path)
     meta = read_agent_meta(path)
-    algo = meta.get("algorithm")
-    cls = _algorithm_class(algo)
     with zipfile.ZipFile(path) as zf:
         try:
             data = json.loads(zf.read("data"))
@@ -267,13 +279,31 @@ def load_agent(
         estimator_bytes = {
             role: zf.read(member) for role, member in (meta.get("estimators") or {}).items()
         }
-    observation_space = observation_space_for(meta, estimator_bytes)
-    objects = _custom_objects(data, meta, observation_space, gym.spaces.Discrete(3), path)
     try:
-        model = cls.load(path, custom_objects=objects, device=device)
-    except (RuntimeError, KeyError, ValueError, zipfile.BadZipFile) as err:
+        cls = _algorithm_class(meta.get("algorithm"))
+        observation_space = observation_space_for(meta, estimator_bytes)
+        objects = _custom_objects(data, meta, observation_space, gym.spaces.Discrete(3), path)
+    except (ValueError, TypeError, KeyError) as err:
+        raise _naming(path, err) from err
+    try:
+        with warnings.catch_warnings():
+            # torch's note on a pickle protocol it was handed; the refusal below says it all
+            warnings.filterwarnings("ignore", message="Detected pickle protocol")
+            model = cls.load(path, custom_objects=objects, device=device)
+    except pickle.UnpicklingError as err:
+        raise ValueError(
+            f"{path}: a .pth member holds pickled code or other bytes, not plain weights: it is "
+            "not a scara-pdm agent file; refusing to load it"
+        ) from err
+    except (RuntimeError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as err:
         raise ValueError(f"{path}: the SB3 model cannot be loaded ({err})") from err
     return LoadedAgent(model=model, meta=meta, estimator_bytes=estimator_bytes, path=path)
+
+
+def _naming(path: Path, err: Exception) -> ValueError:
+    """``err`` as a ValueError whose message names ``path``."""
+    text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+    return ValueError(text if str(path) in text else f"{path}: {text}")
 
 
 def predict_action(model: Any, observation: dict[str, np.ndarray]) -> int:
@@ -291,7 +321,11 @@ def estimators_from_bytes(estimator_bytes: dict[str, bytes]) -> dict[str, Any]:
         for role, blob in estimator_bytes.items():
             file = Path(tmp) / f"{role}.safetensors"
             file.write_bytes(blob)
-            out[role] = load_estimator(file)
+            try:
+                out[role] = load_estimator(file)
+            except ValueError as err:
+                member = ESTIMATOR_MEMBERS.get(role, role)
+                raise ValueError(str(err).replace(str(file), f"its {member}")) from err
     return out
 
 
@@ -344,7 +378,34 @@ def load_policy(path: str | os.PathLike, env: gym.Env, name: str | None = None) 
 
     agent = load_agent(path, space_for)
     label = name or str(agent.meta.get("name") or Path(path).stem)
-    return AgentPolicy(agent.model, env, cache["estimators"], cache["features"], name=label)
+    try:
+        return AgentPolicy(agent.model, env, cache["estimators"], cache["features"], name=label)
+    except ValueError as err:
+        raise _naming(Path(path), err) from err
+
+
+def check_agent_file(path: str | os.PathLike, env_kwargs: dict[str, Any] | None = None) -> None:
+    """Refuse a bad agent file before any work starts: load it completely, as a policy acting
+    in a fresh ScaraCurrent-v0 of ``env_kwargs`` (default: the agent's own environment), so
+    that every check of :func:`load_policy` runs (digests, no pickled code, the stored
+    estimators, the weights against the observation the configuration builds). A second of
+    work; raises FileNotFoundError or a ValueError naming the file."""
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+
+    if env_kwargs is None:
+        env_kwargs = read_agent_meta(path).get("env_kwargs") or {}
+        if not isinstance(env_kwargs, dict):
+            raise ValueError(f"{path}: its env_kwargs are not a table of arguments")
+        try:
+            env = gym.make("ScaraCurrent-v0", **env_kwargs)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{path}: its environment cannot be built ({err})") from err
+    else:
+        env = gym.make("ScaraCurrent-v0", **env_kwargs)
+    try:
+        load_policy(path, env)
+    finally:
+        env.close()
 
 
 __all__ = [
@@ -355,6 +416,7 @@ __all__ = [
     "FORMAT_VERSION",
     "META_MEMBER",
     "LoadedAgent",
+    "check_agent_file",
     "estimators_from_bytes",
     "load_agent",
     "load_policy",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+from typing import Any
 
 
 def _agent_item(text: str) -> tuple[str, str]:
@@ -13,6 +15,33 @@ def _agent_item(text: str) -> tuple[str, str]:
             f"must be NAME=PATH (e.g. ppo_estimator=agent.zip), got {text!r}"
         )
     return name, path
+
+
+#: The task each estimator role's file must hold.
+ROLE_TASKS = {"classifier": "classification", "regressor": "regression"}
+
+
+def check_estimator_inputs(files: dict[str, str], env_kwargs: dict[str, Any]) -> None:
+    """Refuse a bad ``--classifier``/``--regressor`` before any work starts: each file is
+    loaded completely (:func:`predictors.estimator.check_estimator_file`, of its role's task)
+    and fitted to a ScaraCurrent-v0 of ``env_kwargs``; the error names the file."""
+    import gymnasium as gym
+
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+    from predictors.estimator import check_estimator_file
+    from predictors.wrappers import EstimatorObservation
+
+    for role, path in files.items():
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"{role} estimator file not found: {path}")
+        check_estimator_file(path, task=ROLE_TASKS[role])
+        env = gym.make("ScaraCurrent-v0", **env_kwargs)
+        try:
+            EstimatorObservation(env, **{role: path})
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from err
+        finally:
+            env.close()
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -123,6 +152,7 @@ def _train(args: argparse.Namespace) -> int:
         files["classifier"] = args.classifier
     if args.regressor:
         files["regressor"] = args.regressor
+    check_estimator_inputs(files, cfg.env)
     try:
         outcome = train_agent(
             cfg,
@@ -153,8 +183,6 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from agents.evaluate import EvaluationSettings, evaluate_all, print_evaluation
 
     settings = EvaluationSettings(

@@ -450,6 +450,35 @@ class EvaluationSettings:
                 raise ValueError(f"the {kind} grid must hold at least one candidate")
 
 
+def check_input_files(
+    classifier: str | os.PathLike | None,
+    agents: dict[str, str | os.PathLike],
+    env_kwargs: dict[str, Any],
+) -> None:
+    """Refuse a bad classifier or agent file before the first episode: each is loaded
+    completely (:func:`predictors.estimator.check_estimator_file`,
+    :func:`agents.agent_io.check_agent_file`) and fitted to the evaluation's environment."""
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+    from agents.agent_io import check_agent_file
+    from predictors.estimator import check_estimator_file, load_estimator
+
+    if classifier is not None:
+        if not Path(classifier).is_file():
+            raise FileNotFoundError(f"classifier file not found: {classifier}")
+        check_estimator_file(classifier, task="classification")
+        env = gym.make("ScaraCurrent-v0", **env_kwargs)
+        try:
+            EstimatorThreshold(0.5, load_estimator(classifier), env)
+        except ValueError as err:
+            raise ValueError(f"{classifier}: {err}") from err
+        finally:
+            env.close()
+    for name, path in agents.items():
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"agent file of {name!r} not found: {path}")
+        check_agent_file(path, env_kwargs)
+
+
 def evaluate_all(
     out_dir: str | os.PathLike,
     *,
@@ -468,11 +497,7 @@ def evaluate_all(
     s = settings or EvaluationSettings()
     out = Path(out_dir)
     agents = {k: str(v) for k, v in (agents or {}).items()}
-    for name, path in agents.items():
-        if not Path(path).is_file():
-            raise FileNotFoundError(f"agent file of {name!r} not found: {path}")
-    if classifier is not None and not Path(classifier).is_file():
-        raise FileNotFoundError(f"classifier file not found: {classifier}")
+    check_input_files(classifier, agents, s.env)
     start = time.perf_counter()
     tuning = seed_blocks.seeds(seed_blocks.TUNING, s.tuning_episodes)
     held_out = seed_blocks.seeds(seed_blocks.HELD_OUT, s.episodes)
@@ -702,6 +727,7 @@ __all__ = [
     "EvaluationSettings",
     "PolicySpec",
     "build_policy",
+    "check_input_files",
     "evaluate_all",
     "evaluation_table",
     "gap_closed",

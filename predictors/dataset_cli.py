@@ -55,7 +55,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="label column (for ur3: Robot_ProtectiveStop (default) or grip_lost)",
     )
     logs.add_argument("--time-column", metavar="NAME", help="time column (seconds or ISO 8601)")
-    logs.add_argument("--channels", metavar="A,B,...", help="comma-separated current columns")
+    logs.add_argument(
+        "--channels",
+        metavar="A,B,...",
+        help="comma-separated current columns (default: every column of numbers but the label, "
+        "time and segment columns; a column named t, time or timestamp must then be given as "
+        "--time-column)",
+    )
     logs.add_argument(
         "--sample-rate-hz",
         type=float,

@@ -598,7 +598,10 @@ def load_estimator(
     meta = header.get("__metadata__") or {}
     if _META_KEY not in meta:
         raise ValueError(f"{path} is not a {FORMAT_NAME} file (no '{_META_KEY}' metadata)")
-    spec = EstimatorSpec.from_json(meta[_META_KEY])
+    try:
+        spec = EstimatorSpec.from_json(meta[_META_KEY])
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from err
     if meta.get(_DIGEST_KEY) != _digest(meta[_META_KEY], tensors):
         raise ValueError(f"{path} fails its integrity check (sha256): the file was altered")
     if layer is not None and validate_layer(layer) != spec.model.layer:
@@ -618,6 +621,16 @@ def load_estimator(
         )
     model.load_state_dict(tensors)
     return Estimator(model.to(resolve_device(device)), spec)
+
+
+def check_estimator_file(
+    path: str | os.PathLike, *, layer: str | None = None, task: str | None = None
+) -> EstimatorSpec:
+    """Refuse a bad estimator file before any work starts: every check of
+    :func:`load_estimator` (format, metadata, digest, the weights against the declared
+    architecture, ``layer``/``task`` when given), at the cost of loading a small network.
+    Returns the file's spec; raises FileNotFoundError or a ValueError naming the file."""
+    return load_estimator(path, layer=layer, task=task).spec
 
 
 # --------------------------------------------------------------------------------------
@@ -727,6 +740,7 @@ __all__ = [
     "Scaling",
     "StreamState",
     "build_windows",
+    "check_estimator_file",
     "fit_estimator",
     "fit_scaling",
     "load_estimator",

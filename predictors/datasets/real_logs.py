@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import re
 import warnings
 import zipfile
 from collections.abc import Sequence
@@ -184,8 +185,12 @@ def load_current_log(
 ) -> CurrentDataset:
     """A user's own current log (``.csv``, ``.tsv``, ``.parquet`` or ``.npz``) as a data set.
 
-    - ``channels``: the current columns (default: every numeric column that is not the
-      label, time or segment column and not entirely empty).
+    - ``channels``: the current columns (default: every column of numbers that is not the
+      label, time or segment column and not entirely empty; columns of text are left out
+      with a warning, and without ``time_column`` a column named like a time axis,
+      :data:`TIME_LIKE`, is an error rather than a current). A cell of a current or time
+      column that is not a number is an error naming the column, the row and the text;
+      numbers stored as text (a Parquet string column) are converted.
     - ``label_column``: labels as names (strings, booleans) or integer indices; with
       ``label_names`` given, a name outside it or an index out of range is an error;
       without, the sorted distinct values become the names. None: an unlabelled log.
@@ -299,11 +304,81 @@ def _resolve(df: pd.DataFrame, name: str, what: str) -> str:
     raise ValueError(f"{what} {name!r} is not a column of the log; columns are: {shown}")
 
 
-def _numeric(series: pd.Series, column: str) -> np.ndarray:
+def _row_name(source: Path, position: int) -> str:
+    """Row ``position`` (0-based, of the table) as a user counts it in ``source``: in a CSV the
+    header is row 1, in other formats the first row of data is."""
+    name = source.name.lower()
+    if ".csv" in name or ".tsv" in name:
+        return f"row {position + 2} of {source.name} (the header is row 1)"
+    return f"row {position + 1} of {source.name}"
+
+
+def _is_text(series: pd.Series) -> bool:
+    import pandas as pd
+
+    return series.dtype == object or pd.api.types.is_string_dtype(series.dtype)
+
+
+def _cell_number(value: object) -> float | None:
+    """A cell as a number: NaN for an empty one, None for one that is not a number."""
+    if isinstance(value, str):
+        text = value.strip()
+        if not text:
+            return np.nan
+        try:
+            return float(text)
+        except ValueError:
+            return None
+    if value is None or value is np.nan:
+        return np.nan
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        import pandas as pd
+
+        return np.nan if pd.isna(value) is True else None
+
+
+def _text_numbers(series: pd.Series) -> tuple[np.ndarray, list[int]]:
+    """A text column's cells as numbers (empty cells NaN) and the positions of the cells that
+    are not numbers."""
+    cells = [_cell_number(v) for v in series.to_numpy(dtype=object)]
+    bad = [i for i, v in enumerate(cells) if v is None]
+    values = np.array([np.nan if v is None else v for v in cells], dtype=np.float64)
+    return values, bad
+
+
+def _not_a_number(
+    series: pd.Series,
+    column: str,
+    source: Path,
+    position: int,
+    role: str = "column",
+    rule: str = "must be numeric",
+) -> ValueError:
+    """The error for the cell at ``position``: the column, its ``rule``, the row and the text."""
+    text = str(series.iloc[position])
+    hint = ""
+    if "," in text and _cell_number(text.replace(",", ".")) is not None:
+        hint = " (a decimal comma? give decimal=',' / --decimal ,)"
+    where = _row_name(source, position)
+    return ValueError(f"{role} {column!r} {rule}: {where} holds {text!r}{hint}")
+
+
+def _numeric(series: pd.Series, column: str, source: Path) -> np.ndarray:
+    """A used column as float64 (empty cells NaN); a cell that is not a number is an error
+    naming the column, its row and its text. Text that all reads as numbers is converted."""
     import pandas as pd
 
     if series.dtype == bool:
         return series.to_numpy(dtype=np.float64)
+    if pd.api.types.is_numeric_dtype(series.dtype):
+        return series.to_numpy(dtype=np.float64, na_value=np.nan)
+    if _is_text(series):
+        values, bad = _text_numbers(series)
+        if bad:
+            raise _not_a_number(series, column, source, bad[0])
+        return values
     try:
         values = pd.to_numeric(series, errors="raise")
     except (ValueError, TypeError) as err:
@@ -311,17 +386,69 @@ def _numeric(series: pd.Series, column: str) -> np.ndarray:
     return np.asarray(values, dtype=np.float64)
 
 
-def _time_seconds(series: pd.Series, column: str) -> tuple[np.ndarray, str | None]:
+#: Column names that read as a time axis (case and surrounding spaces ignored, an optional
+#: unit such as ``_s``, `` [s]`` or `` (ms)``): without ``time_column`` such a column is not
+#: taken for a current channel.
+TIME_LIKE = re.compile(r"^(t|time|times|timestamp|datetime)(_?(s|ms|us|ns)|\s*[\[(][^\])]*[\])])?$")
+
+
+def _auto_channels(df: pd.DataFrame, used: dict[str, str], source: Path) -> list[str]:
+    """The current columns when none are named: every column with numbers that is not the
+    label, time or segment column. Text columns without a single number are left out (with a
+    warning); a column of numbers with a cell of text is an error naming the cell; without a
+    time column, one named like a time axis (:data:`TIME_LIKE`) must be named as one or left
+    out by naming the channels."""
+    import pandas as pd
+
+    chosen, text_columns = [], []
+    for c in df.columns:
+        series = df[c]
+        if c in used.values() or series.dtype == bool or series.isna().all():
+            continue
+        if _is_text(series):
+            values, bad = _text_numbers(series)
+            if np.isnan(values).all():
+                text_columns.append(str(c))
+                continue
+            if bad:
+                raise _not_a_number(series, str(c), source, bad[0])
+        elif not pd.api.types.is_numeric_dtype(series.dtype):
+            continue
+        if "time_column" not in used and TIME_LIKE.match(str(c).strip().lower()):
+            raise ValueError(
+                f"column {str(c)!r} of {source.name} looks like a time column, not a current: "
+                "give it as the time column (time_column=, --time-column) or name the current "
+                "columns (channels=, --channels)"
+            )
+        chosen.append(c)
+    if text_columns:
+        warnings.warn(
+            f"{source.name}: columns {text_columns} hold text, not numbers: not read as "
+            "current channels",
+            stacklevel=4,
+        )
+    return chosen
+
+
+_TIME_RULE = "must hold seconds or ISO 8601 date-times"
+
+
+def _time_seconds(series: pd.Series, column: str, source: Path) -> tuple[np.ndarray, str | None]:
     import pandas as pd
 
     if pd.api.types.is_numeric_dtype(series) and series.dtype != bool:
-        return np.asarray(series, dtype=np.float64), None
-    try:
-        stamps = pd.to_datetime(series, utc=True, format="ISO8601")
-    except (ValueError, TypeError) as err:
-        raise ValueError(
-            f"time column {column!r} must hold seconds or ISO 8601 date-times: {err}"
-        ) from err
+        return series.to_numpy(dtype=np.float64, na_value=np.nan), None
+    if _is_text(series):
+        values, bad = _text_numbers(series)
+        if not bad:
+            return values, None
+        if len(bad) < int(series.notna().sum()):  # numbers with some text among them
+            raise _not_a_number(series, column, source, bad[0], "time column", _TIME_RULE)
+    stamps = pd.to_datetime(series, utc=True, format="ISO8601", errors="coerce")
+    blank = series.map(lambda v: isinstance(v, str) and not v.strip()).to_numpy(dtype=bool)
+    wrong = np.flatnonzero(stamps.isna().to_numpy() & series.notna().to_numpy() & ~blank)
+    if wrong.size:
+        raise _not_a_number(series, column, source, int(wrong[0]), "time column", _TIME_RULE)
     valid = stamps.dropna()
     if valid.empty:
         return np.full(len(series), np.nan), None
@@ -380,8 +507,6 @@ def _table_to_dataset(
     test_fraction: float,
     split_by: str,
 ) -> CurrentDataset:
-    import pandas as pd
-
     if split_by not in ("log", "segment", "label"):
         raise ValueError(f"split_by must be 'log', 'segment' or 'label', got {split_by!r}")
     if split_by == "label" and label_column is None:
@@ -407,14 +532,7 @@ def _table_to_dataset(
         if name is not None:
             used[role] = _resolve(df, name, role)
     if channels is None:
-        chan_cols = [
-            c
-            for c in df.columns
-            if c not in used.values()
-            and pd.api.types.is_numeric_dtype(df[c])
-            and df[c].dtype != bool
-            and not df[c].isna().all()
-        ]
+        chan_cols = _auto_channels(df, used, source)
         if not chan_cols:
             raise ValueError(f"{source} has no numeric current columns; name them with channels=")
     else:
@@ -429,11 +547,11 @@ def _table_to_dataset(
         if overlap:
             raise ValueError(f"columns {sorted(overlap)} cannot be both a channel and a label/time")
 
-    x = np.column_stack([_numeric(df[c], c) for c in chan_cols])
+    x = np.column_stack([_numeric(df[c], str(c), source) for c in chan_cols])
     bad = ~np.isfinite(x).all(axis=1)
     t0_iso = None
     if "time_column" in used:
-        t_all, t0_iso = _time_seconds(df[used["time_column"]], used["time_column"])
+        t_all, t0_iso = _time_seconds(df[used["time_column"]], used["time_column"], source)
         bad |= ~np.isfinite(t_all)
     if "label_column" in used:
         bad |= df[used["label_column"]].isna().to_numpy()
@@ -467,7 +585,7 @@ def _table_to_dataset(
             row = int(rows[int(np.argmax(dt <= 0)) + 1])
             raise ValueError(
                 f"time column {used['time_column']!r} must be strictly increasing; "
-                f"row {row} of {source.name} is not later than the row before it"
+                f"{_row_name(source, row)} is not later than the row before it"
             )
         segment = segments_from_gaps(t, gap_factor)
     else:
