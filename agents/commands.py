@@ -207,7 +207,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     from agents.pipeline import run_pipeline
+    from agents.training import load_config
 
+    load_config(args.config)  # a bad --config is refused before the output folder is made
     out = args.out or f"runs/{args.preset}"
     run_pipeline(
         args.preset,

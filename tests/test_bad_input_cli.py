@@ -199,6 +199,15 @@ def test_an_agent_for_other_sensors_is_refused_naming_the_file(agent_file):
         check_agent_file(agent_file, {"sensor_mode": "dq"})
 
 
+def test_demo_refuses_a_bad_config_before_making_its_folder(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("algorithm = [")
+    out = tmp_path / "demo"
+    assert main(["demo", "--config", str(bad), "--out", str(out), "--no-progress"]) == 2
+    _one_line_error(capsys, "demo", str(bad))
+    assert not out.exists()
+
+
 # ------------------------------------------------------------------------ estimator files
 def _altered(src: Path, tmp: Path) -> Path:
     blob = bytearray(src.read_bytes())
