@@ -83,6 +83,10 @@ def _record(args: argparse.Namespace) -> int:
     from scara_gym.recording import DEFAULT_VIEWER_URL, RerunRecorder
 
     kwargs = {"sensor_mode": args.sensor_mode}
+    if args.policy.partition(":")[0] not in BASELINE_NAMES and Path(args.policy).is_file():
+        from agents.agent_io import check_agent_file
+
+        check_agent_file(args.policy, kwargs)  # a bad agent file is refused before any work
     if args.max_steps is not None:
         kwargs["max_episode_steps"] = args.max_steps
     env = gym.make("ScaraCurrent-v0", **kwargs)
