@@ -3,13 +3,22 @@
 ``record`` plays one episode of a policy on ScaraCurrent-v0 and writes it to a ``.rrd``
 file (optionally streaming it to a running viewer as well); ``replay`` opens a recording in
 the Rerun viewer where there is a display, and otherwise says how to open it and what it holds.
+
+``record --out FILE.rrd`` writes ``FILE.partial.rrd`` and renames it onto ``FILE.rrd`` only
+when the episode is recorded in full, so an existing ``FILE.rrd`` is never replaced by a
+partial one. Ctrl-C or SIGTERM ends the recording under its partial name, says so in one line
+on stderr and exits 130 (Ctrl-C) or 143 (SIGTERM); after ``kill -9``, where nothing can run,
+the file left behind is the visibly named ``FILE.partial.rrd`` (no hidden temporary file).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 from agents.policies import BASELINE_NAMES
@@ -58,7 +67,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="URL",
         help="also stream to a running Rerun viewer at URL (default: the local viewer, port 9876)",
     )
-    record.set_defaults(func=_record)
+    record.set_defaults(func=_record_interruptible)
 
     replay = subparsers.add_parser(
         "replay",
@@ -114,6 +123,50 @@ def _record(args: argparse.Namespace) -> int:
     print(f"wrote {recorder.path} ({size_mb:.1f} MB)")
     print(f"open it with: rerun {recorder.path}   (or: scara-pdm replay {recorder.path})")
     return 0
+
+
+EXIT_INTERRUPTED = 130  # 128 + SIGINT: what shells report for Ctrl-C
+EXIT_TERMINATED = 143  # 128 + SIGTERM
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that ``record`` cleans up as after Ctrl-C."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise _Terminated
+
+
+def _record_interruptible(args: argparse.Namespace) -> int:
+    """``record``, where Ctrl-C and SIGTERM end the recording under its partial name."""
+    started_s = time.time()
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
+    try:
+        return _record(args)
+    except (KeyboardInterrupt, _Terminated) as err:
+        why = "SIGTERM" if isinstance(err, _Terminated) else "Ctrl-C"
+        print(f"scara-pdm record: {_interrupted(args.out, started_s, why)}", file=sys.stderr)
+        return EXIT_TERMINATED if isinstance(err, _Terminated) else EXIT_INTERRUPTED
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+
+
+def _interrupted(out: Path, started_s: float, why: str) -> str:
+    """One line on what an interrupted ``record`` left on disk."""
+    from scara_gym.recording import partial_path
+
+    def written(path: Path) -> bool:  # by this command, not before it
+        return path.is_file() and path.stat().st_mtime >= started_s
+
+    partial = partial_path(out)
+    if written(partial):
+        kept = f"{out} was left as it was" if out.exists() else f"no {out} was written"
+        return f"interrupted by {why}: the recording so far is in {partial} (partial); {kept}"
+    if written(out):
+        return f"interrupted by {why} after the recording was complete: {out}"
+    return f"interrupted by {why} before recording began: nothing written"
 
 
 def _replay(args: argparse.Namespace) -> int:

@@ -19,7 +19,13 @@ from agents.policies import (
     resolve_policy,
 )
 from predictors.filters import anti_pulse_average
-from scara_gym.recording import RecorderConfig, RerunRecorder, joint_entity, read_rrd
+from scara_gym.recording import (
+    RecorderConfig,
+    RerunRecorder,
+    joint_entity,
+    partial_path,
+    read_rrd,
+)
 
 pytest.importorskip("rerun")
 
@@ -48,8 +54,9 @@ def episode(tmp_path_factory):
     )
     seen = _play(env, seed=0)
     assert not path.exists()  # nothing at the destination until the recording is complete
+    assert partial_path(path).is_file()  # meanwhile it is there under a name that says so
     env.close()
-    assert path.is_file() and not list(path.parent.glob(".*.tmp"))
+    assert sorted(p.name for p in path.parent.iterdir()) == ["episode.rrd"]
     return path, read_rrd(path), seen
 
 

@@ -69,14 +69,16 @@ def read_rrd(path: str | os.PathLike) -> RrdContents:
             warnings.simplefilter("ignore")
             reader = RrdReader(path)
         stores = reader.recordings()
-        if not stores:
-            raise ValueError(f"{str(path)!r} holds no recording")
+        any_stores = stores + reader.blueprints()
         try:
-            reader.store(store=stores[0])  # needs the footer written when a recording ends
+            if any_stores:  # a store's manifest is in the footer written when a recording ends
+                reader.store(store=any_stores[0])
         except RuntimeError as err:
             raise _unreadable(
                 path, "it ends without the footer written on close (its writer was stopped early)"
             ) from err
+        if not stores:
+            raise _unreadable(path, "it holds no recording")
         for chunk in reader.stream(store=stores[0]):
             batch = chunk.to_record_batch()
             keep = [n for n in batch.schema.names if n != "rerun.controls.RowId"]

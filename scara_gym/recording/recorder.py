@@ -214,6 +214,8 @@ class RerunRecorder(gym.Wrapper):
         rec = rr.RecordingStream(
             APPLICATION_ID, recording_id=self.recording_id, send_properties=False
         )
+        # Held at once, so that an interrupt from here on still closes the file properly.
+        self._rec, self._rows = rec, SeriesRows(rec, rr)
         # No wall-clock time in the data: the same seed writes the same rows.
         rec.set_log_time_enabled(False)
         rec.set_log_tick_enabled(False)
@@ -225,8 +227,6 @@ class RerunRecorder(gym.Wrapper):
             sinks.append(rr.GrpcSink(self.url))
         rec.set_sinks(*sinks, default_blueprint=build_blueprint(self._rrb))
         rec.send_recording_name(self.recording_name)
-        self._rec = rec
-        self._rows = SeriesRows(rec, rr)
         self._log_static()
 
     def _log_static(self) -> None:
