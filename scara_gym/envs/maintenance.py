@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from scara_gym._validation import check_real
+
 ACTION_NOMINAL = 0
 ACTION_SLOW = 1
 ACTION_MAINTAIN = 2
@@ -21,13 +23,16 @@ class MaintenanceConfig:
 
     def __post_init__(self) -> None:
         for name in ("nominal_speed", "slow_speed"):
-            v = getattr(self, name)
-            if not 0.0 < v <= 1.0:
-                raise ValueError(f"{name} must lie in (0, 1] (fraction of maximum speed), got {v}")
-        if not self.downtime_s >= 0:
-            raise ValueError(f"downtime_s must be >= 0, got {self.downtime_s}")
-        if not 0.0 <= self.healthy_wear <= 1.0:
-            raise ValueError(f"healthy_wear must lie in [0, 1], got {self.healthy_wear}")
+            check_real(
+                f"MaintenanceConfig.{name}",
+                getattr(self, name),
+                0.0,
+                1.0,
+                low_open=True,
+                unit="(fraction of maximum speed)",
+            )
+        check_real("MaintenanceConfig.downtime_s", self.downtime_s, 0.0, unit="s")
+        check_real("MaintenanceConfig.healthy_wear", self.healthy_wear, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -40,5 +45,4 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         for name in ("throughput_per_cycle", "maintenance_cost", "failure_cost"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+            check_real(f"RewardWeights.{name}", getattr(self, name), 0.0)

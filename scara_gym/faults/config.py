@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from scara_gym._validation import check_instance, check_real
 from scara_gym.faults.obstruction import ObstructionConfig
 from scara_gym.faults.sensor_faults import SensorFaultConfig
 from scara_gym.faults.wear import WearConfig
@@ -19,5 +20,7 @@ class FaultConfig:
     overcurrent_s: float = 0.5  # saturated current for this long fails the drive
 
     def __post_init__(self) -> None:
-        if not self.overcurrent_s > 0:
-            raise ValueError(f"overcurrent_s must be > 0, got {self.overcurrent_s}")
+        check_instance("FaultConfig.obstruction", self.obstruction, ObstructionConfig, True)
+        check_instance("FaultConfig.wear", self.wear, WearConfig, True)
+        check_instance("FaultConfig.sensor", self.sensor, SensorFaultConfig, True)
+        check_real("FaultConfig.overcurrent_s", self.overcurrent_s, 0.0, low_open=True, unit="s")

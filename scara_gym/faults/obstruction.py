@@ -15,21 +15,30 @@ from typing import Any
 
 import numpy as np
 
+from scara_gym._validation import ParameterTypeError, check_pair, check_real
 from scara_gym.mechanics.robot import JOINT_NAMES
+from scara_gym.motor.pmsm import JointDrive
+
+#: The largest reaction obstruction, in multiples of the joint's peak drive force (motor peak
+#: torque x transmission ratio). Up to a few times the peak an obstruction is a load the drive
+#: can meet, and lose against: it saturates and the overcurrent trip ends the episode (without
+#: faults the joint is pushed back, stably). Far beyond, the joint is flung at many times its
+#: top speed and MuJoCo's integrator goes unstable, which says nothing about the robot.
+MAX_OBSTRUCTION_PEAK_MULTIPLE = 3.0
 
 
 def joint_index(name: str, option: str = "joint") -> int:
     """Index of a joint name ``"J1"``..``"J4"``; ValueError naming ``option`` otherwise."""
-    if name not in JOINT_NAMES:
+    if not isinstance(name, str) or name not in JOINT_NAMES:
         raise ValueError(f"{option} must be one of {JOINT_NAMES}, got {name!r}")
     return JOINT_NAMES.index(name)
 
 
-def check_range(option: str, value: tuple[float, float], minimum: float = 0.0) -> None:
-    """Validate a (low, high) distribution bound pair."""
-    lo, hi = value
-    if not (minimum <= lo <= hi):
-        raise ValueError(f"{option} must satisfy {minimum} <= low <= high, got {value}")
+def obstruction_limit(drive: JointDrive) -> float:
+    """The largest reaction obstruction on a joint with ``drive`` [N·m; N for J3]:
+    :data:`MAX_OBSTRUCTION_PEAK_MULTIPLE` x its motor's peak torque x its transmission ratio."""
+    peak_motor_torque = drive.motor.peak_current_a * drive.motor.torque_constant_nm_per_a
+    return MAX_OBSTRUCTION_PEAK_MULTIPLE * peak_motor_torque * drive.transmission.ratio
 
 
 @dataclass(frozen=True)
@@ -46,13 +55,16 @@ class ObstructionConfig:
 
     def __post_init__(self) -> None:
         for name in ("probability", "contact_probability"):
-            p = getattr(self, name)
-            if not 0.0 <= p <= 1.0:
-                raise ValueError(f"{name} must lie in [0, 1], got {p}")
+            check_real(f"ObstructionConfig.{name}", getattr(self, name), 0.0, 1.0)
+        if not isinstance(self.joints, tuple | list):
+            raise ParameterTypeError(
+                f"ObstructionConfig.joints must be a tuple of joint names such as ('J2', 'J4'), "
+                f"got {type(self.joints).__name__} {self.joints!r}"
+            )
         for j in self.joints:
-            joint_index(j, "joints")
+            joint_index(j, "ObstructionConfig.joints")
         for name in ("onset_s", "duration_s", "magnitude_fraction", "contact_onset_s"):
-            check_range(name, getattr(self, name))
+            check_pair(f"ObstructionConfig.{name}", getattr(self, name))
 
 
 def opposing_direction(velocity: np.ndarray, last: float) -> tuple[np.ndarray, float]:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scara_gym.faults.obstruction import check_range
+from scara_gym._validation import check_pair, check_real
 from scara_gym.sensors.current_sensor import SensorFaultState
 
 FAULT_KINDS = ("drift", "dropout")
@@ -22,10 +22,9 @@ class SensorFaultConfig:
     drift_rate_a_per_s: tuple[float, float] = (0.002, 0.01)
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.probability <= 1.0:
-            raise ValueError(f"probability must lie in [0, 1], got {self.probability}")
-        check_range("onset_s", self.onset_s)
-        check_range("drift_rate_a_per_s", self.drift_rate_a_per_s)
+        check_real("SensorFaultConfig.probability", self.probability, 0.0, 1.0)
+        check_pair("SensorFaultConfig.onset_s", self.onset_s)
+        check_pair("SensorFaultConfig.drift_rate_a_per_s", self.drift_rate_a_per_s)
 
 
 @dataclass

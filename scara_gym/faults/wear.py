@@ -19,7 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scara_gym.faults.obstruction import check_range
+from scara_gym._validation import check_pair, check_real, check_sequence
+from scara_gym.mechanics.robot import N_JOINTS
+
+#: Smallest wear rate multiplier: the rate is drawn log-uniformly, so it must be positive.
+MIN_WEAR_RATE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -37,17 +41,22 @@ class WearConfig:
     failure_threshold: float = 1.0
 
     def __post_init__(self) -> None:
-        check_range("rate", self.rate, minimum=1e-9)
-        check_range("onset_fraction", self.onset_fraction)
-        for name in ("friction_gain", "ripple_fraction", "bearing_order", "demag_fraction"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not 0.0 <= self.demag_probability <= 1.0:
-            raise ValueError(f"demag_probability must lie in [0, 1], got {self.demag_probability}")
-        if not 0.0 < self.failure_threshold <= 1.0:
-            raise ValueError(f"failure_threshold must lie in (0, 1], got {self.failure_threshold}")
-        if any(w <= 0 for w in self.life_work_j):
-            raise ValueError(f"life_work_j must be > 0 per joint, got {self.life_work_j}")
+        check_sequence(
+            "WearConfig.life_work_j",
+            self.life_work_j,
+            N_JOINTS,
+            0.0,
+            low_open=True,
+            what="work [J] per joint, J1..J4",
+        )
+        check_pair("WearConfig.rate", self.rate, minimum=MIN_WEAR_RATE)
+        check_pair("WearConfig.onset_fraction", self.onset_fraction)
+        for name in ("friction_gain", "ripple_fraction", "bearing_order"):
+            check_real(f"WearConfig.{name}", getattr(self, name), 0.0)
+        # Psi_f falls by demag_fraction * w: a whole loss would leave no torque constant
+        check_real("WearConfig.demag_fraction", self.demag_fraction, 0.0, 1.0, high_open=True)
+        check_real("WearConfig.demag_probability", self.demag_probability, 0.0, 1.0)
+        check_real("WearConfig.failure_threshold", self.failure_threshold, 0.0, 1.0, low_open=True)
 
 
 class WearState:

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from scara_gym._validation import check_instance, check_real
 from scara_gym.motor.pmsm import JointDrive, JointMotion, default_drives
 
 N_JOINTS = 4
@@ -28,6 +29,10 @@ class JointFriction:
 
     viscous: float
     coulomb: float
+
+    def __post_init__(self) -> None:
+        check_real("JointFriction.viscous", self.viscous, 0.0)
+        check_real("JointFriction.coulomb", self.coulomb, 0.0)
 
 
 def default_friction() -> tuple[JointFriction, ...]:
@@ -50,13 +55,19 @@ class RobotParams:
     physics_rate_hz: float = 960.0
 
     def __post_init__(self) -> None:
-        lo, hi = PAYLOAD_RANGE_KG
-        if not lo <= self.payload_kg <= hi:
-            raise ValueError(f"payload_kg must lie in [{lo}, {hi}] kg, got {self.payload_kg}")
-        if not self.physics_rate_hz > 0:
-            raise ValueError(f"physics_rate_hz must be > 0, got {self.physics_rate_hz}")
-        if len(self.friction) != N_JOINTS or len(self.drives) != N_JOINTS:
-            raise ValueError(f"friction and drives need {N_JOINTS} entries, one per joint")
+        check_real("RobotParams.payload_kg", self.payload_kg, *PAYLOAD_RANGE_KG, unit="kg")
+        check_real(
+            "RobotParams.physics_rate_hz", self.physics_rate_hz, 0.0, low_open=True, unit="Hz"
+        )
+        for name, kind in (("friction", JointFriction), ("drives", JointDrive)):
+            entries = getattr(self, name)
+            if not isinstance(entries, tuple | list) or len(entries) != N_JOINTS:
+                raise ValueError(
+                    f"RobotParams.{name} must be a tuple of {N_JOINTS} {kind.__name__}, one per "
+                    f"joint, got {entries!r}"
+                )
+            for j, entry in enumerate(entries):
+                check_instance(f"RobotParams.{name}[{j}]", entry, kind)
 
 
 def model_path() -> str:

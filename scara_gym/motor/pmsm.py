@@ -23,10 +23,23 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from scara_gym._validation import check_instance, check_int, check_real
 from scara_gym.motor.transforms import dq_to_abc
 
 SQRT2 = np.sqrt(2.0)
 TWO_PI = 2.0 * np.pi
+_POSITIVE_MOTOR_FIELDS = (
+    "rated_power_w",
+    "flux_linkage_wb",
+    "stator_resistance_ohm",
+    "inductance_h",
+    "rotor_inertia_kgm2",
+    "rated_current_rms_a",
+    "peak_current_rms_a",
+    "max_speed_rad_s",
+    "current_loop_bandwidth_hz",
+    "friction_smoothing_rad_s",
+)
 
 
 @dataclass(frozen=True)
@@ -51,6 +64,13 @@ class PMSMParams:
     coulomb_friction_nm: float = 0.004  # motor-side, N·m
     friction_smoothing_rad_s: float = 0.5  # motor speed over which Coulomb friction changes sign
     cogging_fraction: float = 0.005  # 6th-harmonic torque ripple, fraction of rated torque
+
+    def __post_init__(self) -> None:
+        check_int("PMSMParams.pole_pairs", self.pole_pairs, 1)
+        for name in _POSITIVE_MOTOR_FIELDS:
+            check_real(f"PMSMParams.{name}", getattr(self, name), 0.0, low_open=True)
+        for name in ("viscous_friction_nms", "coulomb_friction_nm", "cogging_fraction"):
+            check_real(f"PMSMParams.{name}", getattr(self, name), 0.0)
 
     @property
     def torque_constant_nm_per_a(self) -> float:
@@ -98,6 +118,10 @@ class Transmission:
     ratio: float
     efficiency: float
 
+    def __post_init__(self) -> None:
+        check_real("Transmission.ratio", self.ratio, 0.0, low_open=True)
+        check_real("Transmission.efficiency", self.efficiency, 0.0, 1.0, low_open=True)
+
     @classmethod
     def gearbox(cls, ratio: float, efficiency: float) -> Transmission:
         return cls(ratio=ratio, efficiency=efficiency)
@@ -113,6 +137,10 @@ class JointDrive:
 
     motor: PMSMParams
     transmission: Transmission
+
+    def __post_init__(self) -> None:
+        check_instance("JointDrive.motor", self.motor, PMSMParams)
+        check_instance("JointDrive.transmission", self.transmission, Transmission)
 
     @property
     def max_joint_speed(self) -> float:

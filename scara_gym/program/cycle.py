@@ -12,10 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from scara_gym._validation import check_choice, check_instance, check_real, check_sequence
 from scara_gym.program import profile as profiles
 from scara_gym.program.kinematics import inverse_kinematics
 
 TABLE_STEP_S = 2.0e-4  # resolution of the cycle's lookup table [nominal s]
+JOINT_ACCEL_UNITS = ("rad/s²", "rad/s²", "m/s²", "rad/s²")  # J1..J4
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,10 @@ class TaughtPoint:
     y_m: float
     depth_m: float
     roll_rad: float
+
+    def __post_init__(self) -> None:
+        for name in ("x_m", "y_m", "depth_m", "roll_rad"):
+            check_real(f"TaughtPoint.{name}", getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -41,8 +47,22 @@ class ProgramParams:
     override_rate_per_s: float = 2.0  # speed-setting change per second
 
     def __post_init__(self) -> None:
-        if self.profile not in profiles.PROFILES:
-            raise ValueError(f"profile must be one of {profiles.PROFILES}, got {self.profile!r}")
+        check_instance("ProgramParams.pick", self.pick, TaughtPoint)
+        check_instance("ProgramParams.place", self.place, TaughtPoint)
+        check_real("ProgramParams.travel_depth_m", self.travel_depth_m, unit="m")
+        check_real("ProgramParams.dwell_s", self.dwell_s, 0.0, low_open=True, unit="s")
+        check_sequence(
+            "ProgramParams.max_accel",
+            self.max_accel,
+            len(JOINT_ACCEL_UNITS),
+            0.0,
+            low_open=True,
+            what=f"at 100 % per joint [{', '.join(JOINT_ACCEL_UNITS)}]",
+        )
+        check_choice("ProgramParams.profile", self.profile, profiles.PROFILES)
+        check_real(
+            "ProgramParams.override_rate_per_s", self.override_rate_per_s, 0.0, low_open=True
+        )
 
 
 @dataclass

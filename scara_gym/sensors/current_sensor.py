@@ -69,6 +69,11 @@ class CurrentSensorBank:
         self._rms_pole = float(np.exp(-sample_period_s / rms.averaging_time_constant_s))
         self._hall_delay_s = 0.0 if ideal else 1.0 / (2.0 * np.pi * hall.bandwidth_hz)
         self._emi_probability = adc.emi_rate_per_s * sample_period_s
+        if self._emi_probability > 1.0:
+            raise ValueError(
+                f"ADCParams.emi_rate_per_s must be at most the ADC rate ({1.0 / sample_period_s:g} "
+                f"per second: one spike per sample), got {adc.emi_rate_per_s:g}"
+            )
         self.reset(np.random.default_rng(0), error_scale=0.0)
 
     @property

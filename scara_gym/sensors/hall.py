@@ -20,6 +20,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from scara_gym._validation import check_instance, check_int, check_real
+
+#: Resolutions a PLC analogue input can have [bits] (12 and 16 are usual).
+ADC_BITS_RANGE = (1, 32)
+
 
 @dataclass(frozen=True)
 class HallSensorParams:
@@ -33,6 +38,15 @@ class HallSensorParams:
     linearity_error: float = 0.001  # cubic deviation at full scale, fraction of full scale
     noise_rms_a: float = 0.005  # white noise at the sampled output
     bandwidth_hz: float = 200e3  # -3 dB, first order
+
+    def __post_init__(self) -> None:
+        check_instance("HallSensorParams.name", self.name, str)
+        for name in ("nominal_current_rms_a", "measuring_range_a", "bandwidth_hz"):
+            check_real(f"HallSensorParams.{name}", getattr(self, name), 0.0, low_open=True)
+        # a relative gain error of 1 or more would read zero or flip the sign
+        check_real("HallSensorParams.gain_error", self.gain_error, 0.0, 1.0, high_open=True)
+        for name in ("offset_a", "linearity_error", "noise_rms_a"):
+            check_real(f"HallSensorParams.{name}", getattr(self, name), 0.0)
 
 
 def closed_loop_hall() -> HallSensorParams:
@@ -64,9 +78,24 @@ class ADCParams:
     emi_min_fraction: float = 0.25  # spike height bounds, fraction of full scale
     emi_max_fraction: float = 1.0
 
+    def __post_init__(self) -> None:
+        check_int("ADCParams.bits", self.bits, *ADC_BITS_RANGE)
+        check_real("ADCParams.emi_rate_per_s", self.emi_rate_per_s, 0.0)
+        check_real("ADCParams.emi_min_fraction", self.emi_min_fraction, 0.0)
+        check_real("ADCParams.emi_max_fraction", self.emi_max_fraction, self.emi_min_fraction)
+
 
 @dataclass(frozen=True)
 class RMSTransducerParams:
     """A true-RMS converter on one phase line per joint (the ``"rms"`` sensor mode)."""
 
     averaging_time_constant_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        check_real(
+            "RMSTransducerParams.averaging_time_constant_s",
+            self.averaging_time_constant_s,
+            0.0,
+            low_open=True,
+            unit="s",
+        )

@@ -16,6 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scara_gym._validation import check_real, check_sequence
+
+N_SERVOS = 4  # one per joint, J1..J4
+
 
 @dataclass(frozen=True)
 class ServoParams:
@@ -25,6 +29,19 @@ class ServoParams:
     damping_ratio: float = 1.0
     nominal_payload_kg: float = 2.0  # the payload the feedforward is tuned for
     friction_smoothing: tuple[float, ...] = (0.02, 0.02, 0.002, 0.05)  # joint speed of sign change
+
+    def __post_init__(self) -> None:
+        for name in ("position_bandwidth_hz", "friction_smoothing"):
+            check_sequence(
+                f"ServoParams.{name}",
+                getattr(self, name),
+                N_SERVOS,
+                0.0,
+                low_open=True,
+                what="one per joint",
+            )
+        check_real("ServoParams.damping_ratio", self.damping_ratio, 0.0, low_open=True)
+        check_real("ServoParams.nominal_payload_kg", self.nominal_payload_kg, 0.0, unit="kg")
 
 
 class ServoBank:
