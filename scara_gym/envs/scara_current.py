@@ -12,6 +12,16 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from scara_gym._validation import (
+    ParameterTypeError,
+    check_bool,
+    check_choice,
+    check_instance,
+    check_int,
+    check_pair,
+    check_real,
+)
+from scara_gym.envs import reset_options
 from scara_gym.envs.maintenance import (
     ACTION_MAINTAIN,
     MaintenanceConfig,
@@ -20,15 +30,23 @@ from scara_gym.envs.maintenance import (
 from scara_gym.faults.config import FaultConfig
 from scara_gym.faults.obstruction import (
     JOINT_NAMES,
+    MAX_OBSTRUCTION_PEAK_MULTIPLE,
     NO_OBSTRUCTION_INFO,
     Obstruction,
     draw_obstructions,
     joint_index,
+    obstruction_limit,
     opposing_direction,
 )
-from scara_gym.faults.sensor_faults import FAULT_KINDS, PHASE_NAMES, SensorFault, draw_sensor_fault
+from scara_gym.faults.sensor_faults import SensorFault, draw_sensor_fault
 from scara_gym.faults.wear import WearConfig, WearState
-from scara_gym.mechanics.robot import N_JOINTS, Mechanics, RobotParams, model_path
+from scara_gym.mechanics.robot import (
+    N_JOINTS,
+    PAYLOAD_RANGE_KG,
+    Mechanics,
+    RobotParams,
+    model_path,
+)
 from scara_gym.motor.pmsm import MotorBank, scale_drive
 from scara_gym.program.cycle import CycleProgram, ProgramParams, ProgramRunner
 from scara_gym.sensors.current_sensor import SENSOR_MODES, CurrentSensorBank, SensorFaultState
@@ -44,14 +62,12 @@ SCENARIOS = {
     "S5": (0.06, "J2"),
     "S6": (0.06, "J4"),
 }
-OPTION_KEYS = ("scenario", "payload_kg", "speed", "obstruction", "wear", "demag", "sensor_fault")
 STATE_LABELS = ("healthy", "worn", "obstructed", "maintenance")
 # the study's reaction force, as a share of the joint's rated torque
 SCENARIO_REACTION_FRACTION = 0.3
 SATURATION_FRACTION = 0.999  # servo force this close to its limit: the drive is current-limited
-CONTACT_OBSTACLE_POSITION_M = np.array(
-    [0.286, 0.137, 0.16]
-)  # box centre, on the transfer path  # centre of the box, on the transfer path
+MIN_RANDOM_SCALE = 1e-6  # smallest lower bound of a randomised scale factor
+CONTACT_OBSTACLE_POSITION_M = np.array([0.286, 0.137, 0.16])  # box centre, on the transfer path
 
 
 @dataclass(frozen=True)
@@ -63,6 +79,16 @@ class RandomizationRanges:
     flux_scale: tuple[float, float] = (0.97, 1.03)
     rotor_inertia_scale: tuple[float, float] = (0.9, 1.1)
     resistance_scale: tuple[float, float] = (0.9, 1.1)
+
+    def __post_init__(self) -> None:
+        check_pair("RandomizationRanges.payload_kg", self.payload_kg, *PAYLOAD_RANGE_KG)
+        for name in ("friction_scale", "flux_scale", "rotor_inertia_scale", "resistance_scale"):
+            # a scale of zero would leave a joint without friction, torque or inertia
+            check_pair(f"RandomizationRanges.{name}", getattr(self, name), MIN_RANDOM_SCALE)
+
+
+class ResetNeeded(gym.error.ResetNeeded, RuntimeError):
+    """``step()`` before the first ``reset()`` or after the episode ended."""
 
 
 class ScaraCurrentEnv(gym.Env):
@@ -107,25 +133,52 @@ class ScaraCurrentEnv(gym.Env):
     of the period: ``sample_times_s`` (samples,), ``joint_torque`` (samples, 4) [N·m; N for J3],
     ``joint_position`` [rad; m], ``joint_velocity`` [rad/s; m/s], ``motor_current_q`` [A].
 
+    ## Episode end
+    The environment never truncates (``gym.make`` adds a ``TimeLimit``). After
+    ``terminated=True`` the episode is over: ``step()`` raises :class:`ResetNeeded` (a
+    ``RuntimeError`` and Gymnasium's ``ResetNeeded``) until ``reset()``, as it does before the
+    first ``reset()``, instead of charging the failure again while time runs on. Gymnasium's
+    and Stable-Baselines3's vector environments reset an ended episode themselves.
+
     ## Reset options
     ``scenario``: ``"S1"``…``"S6"``, the study's states ({no reaction force, on J2, on J4} x
-    {V = 3 %, 6 %}) with every fault process off; ``payload_kg`` (0–4); ``speed`` (nominal
-    speed, (0, 1]); ``obstruction``: ``{"joint": "J2", "magnitude": N·m, "onset_s": 0,
-    "duration_s": inf, "kind": "reaction"|"contact"}``; ``wear``: ``{"J1": 0.5, …}``;
-    ``demag``: ``{"J2": 0.2, …}`` (fractional loss of Psi_f); ``sensor_fault``:
+    {V = 3 %, 6 %}) with every fault process off; ``payload_kg`` ([0, 4] kg); ``speed``
+    (nominal speed, (0, 1]); ``obstruction``: ``{"joint": "J2", "magnitude": N·m, "onset_s": 0,
+    "duration_s": inf, "kind": "reaction"|"contact"}`` (magnitude in [0, 3 x the drive's peak
+    force]: :data:`~scara_gym.faults.obstruction.MAX_OBSTRUCTION_PEAK_MULTIPLE`, per joint in
+    :attr:`obstruction_limit`; onset finite, duration may be ``inf``); ``wear``:
+    ``{"J1": 0.5, …}`` (a dict of joint name to wear in [0, 1], not a sequence); ``demag``:
+    ``{"J2": 0.2, …}`` (fractional loss of Psi_f, [0, 1)); ``sensor_fault``:
     ``{"kind": "drift"|"dropout", "joint": "J1", "phase": "a", "onset_s": 0,
-    "drift_rate_a_per_s": 0.01}``.
+    "drift_rate_a_per_s": 0.01}``. ``seed`` is None or an integer >= 0. Every option is checked
+    before the episode changes: an unknown option or key, a wrong kind, a non-finite or
+    out-of-range number raises a ``ValueError`` naming it, and ``step()`` then needs a reset.
 
     ## Arguments
-    ``sensor_mode`` (``"rms"``, ``"abc"``, ``"dq"``), ``adc_rate`` [Hz], ``physics_rate`` [Hz],
-    ``decision_period`` [s], ``payload_kg``, ``randomize`` (spread of :class:`RandomizationRanges`
+    ``sensor_mode`` (``"rms"``, ``"abc"``, ``"dq"``), ``adc_rate`` [Hz], ``physics_rate`` [Hz,
+    an integer multiple >= 2 of ``adc_rate``], ``decision_period`` [s, a whole number of ADC
+    samples], ``payload_kg`` ([0, 4]), ``randomize`` (spread of :class:`RandomizationRanges`
     per episode, including each sensor's gain and offset errors), ``ideal_sensor`` (every sensor
     error off), ``sensor`` (``"closed_loop"``, ``"open_loop"`` or a :class:`HallSensorParams`),
-    ``faults`` (``True`` for the default :class:`FaultConfig`, ``False`` for none, or a config),
+    ``faults`` (``True`` for the default :class:`FaultConfig`, ``False`` or ``None`` for none,
+    or a config; its obstruction magnitudes must stay within :attr:`obstruction_limit`),
     ``maintenance`` (:class:`MaintenanceConfig`), ``reward`` (:class:`RewardWeights`),
-    ``program``, ``robot``, ``servo``, ``adc`` parameter dataclasses, ``command_observation``
-    (add ``"command_velocity"`` to the observation), ``render_mode``
-    (``"rgb_array"`` or ``"human"``), ``width``, ``height``, ``camera_name``.
+    ``program``, ``robot``, ``servo``, ``adc``, ``randomization`` parameter dataclasses (or
+    None for the defaults), ``command_observation`` (add ``"command_velocity"`` to the
+    observation), ``render_mode`` (``"rgb_array"``, ``"human"`` or None), ``width`` and
+    ``height`` (integer pixels, from 1 up to the model's offscreen framebuffer, 640 x 480),
+    ``camera_name`` (a camera of the model: ``"overview"``, ``"top"``).
+
+    Arguments are checked on construction, and every parameter dataclass checks its fields
+    when built: a wrong kind (a string for a number, ``1`` for a flag), a non-finite number or
+    one out of range raises a ``ValueError`` (a ``TypeError`` too for a wrong kind) naming the
+    parameter and its valid range. Valid input runs exactly as before the checks.
+
+    ## Version history
+    * v0: the initial version: the pick-and-place cycle under a speed override; servo loops,
+      PMSM drives and Hall sensors with a 12-bit ADC (``rms``, ``abc``, ``dq`` modes); wear,
+      demagnetisation, reaction and contact obstructions and sensor faults; maintenance
+      actions and their reward; the study's scenarios S1–S6 as reset options.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
@@ -154,15 +207,13 @@ class ScaraCurrentEnv(gym.Env):
         height: int = 480,
         camera_name: str = "overview",
     ) -> None:
-        if sensor_mode not in SENSOR_MODES:
-            raise ValueError(f"sensor_mode must be one of {SENSOR_MODES}, got {sensor_mode!r}")
-        for name, value in (
-            ("adc_rate", adc_rate),
-            ("physics_rate", physics_rate),
-            ("decision_period", decision_period),
+        check_choice("sensor_mode", sensor_mode, SENSOR_MODES)
+        for name, value, unit in (
+            ("adc_rate", adc_rate, "Hz"),
+            ("physics_rate", physics_rate, "Hz"),
+            ("decision_period", decision_period, "s"),
         ):
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {value}")
+            check_real(name, value, 0.0, low_open=True, unit=unit)
         decimation = physics_rate / adc_rate
         if (
             not np.isfinite(decimation)
@@ -177,20 +228,41 @@ class ScaraCurrentEnv(gym.Env):
             raise ValueError(
                 f"decision_period * adc_rate must be a whole number of samples (>= 1), got {samples}"
             )
-        if not isinstance(command_observation, (bool, np.bool_)):
-            raise ValueError(
-                f"command_observation must be true or false, got {command_observation!r}"
-            )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
-        if isinstance(sensor, str):
-            if sensor not in HALL_PRESETS:
-                raise ValueError(
-                    f"sensor must be one of {tuple(HALL_PRESETS)} or HallSensorParams, got {sensor!r}"
-                )
+        check_real("payload_kg", payload_kg, *PAYLOAD_RANGE_KG, unit="kg")
+        for name, value in (
+            ("randomize", randomize),
+            ("ideal_sensor", ideal_sensor),
+            ("command_observation", command_observation),
+        ):
+            check_bool(name, value)
+        modes = tuple(self.metadata["render_modes"])
+        if render_mode is not None and (
+            not isinstance(render_mode, str) or render_mode not in modes
+        ):
+            raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
+        if isinstance(sensor, str) and sensor in HALL_PRESETS:
             sensor = HALL_PRESETS[sensor]()
+        elif not isinstance(sensor, HallSensorParams):
+            raise ValueError(
+                f"sensor must be one of {tuple(HALL_PRESETS)} or a HallSensorParams, got {sensor!r}"
+            )
+        if isinstance(faults, bool | np.bool_):
+            faults = bool(faults)
+        elif faults is not None and not isinstance(faults, FaultConfig):
+            raise ParameterTypeError(
+                f"faults must be True (the default FaultConfig), False or None (no faults) or a "
+                f"FaultConfig, got {type(faults).__name__} {faults!r}"
+            )
+        for name, value, kind in (
+            ("maintenance", maintenance, MaintenanceConfig),
+            ("reward", reward, RewardWeights),
+            ("program", program, ProgramParams),
+            ("robot", robot, RobotParams),
+            ("servo", servo, ServoParams),
+            ("adc", adc, ADCParams),
+            ("randomization", randomization, RandomizationRanges),
+        ):
+            check_instance(name, value, kind, optional=True)
         self.metadata = {**self.metadata, "render_fps": max(1, int(round(1.0 / decision_period)))}
 
         self.sensor_mode = sensor_mode
@@ -216,6 +288,11 @@ class ScaraCurrentEnv(gym.Env):
         self.servo_params = servo or ServoParams()
 
         self.model = mujoco.MjModel.from_xml_path(model_path())
+        # the offscreen framebuffer (<global offwidth/offheight> of the model) bounds the image
+        check_int("width", width, 1, int(self.model.vis.global_.offwidth))
+        check_int("height", height, 1, int(self.model.vis.global_.offheight))
+        cameras = tuple(self.model.camera(i).name for i in range(self.model.ncam))
+        check_choice("camera_name", camera_name, cameras)
         self.data = mujoco.MjData(self.model)
         self.mechanics = Mechanics(self.model, self.data, self.robot_params)
         max_speed = np.array([d.max_joint_speed for d in self.robot_params.drives])
@@ -241,6 +318,8 @@ class ScaraCurrentEnv(gym.Env):
                 for d in self.robot_params.drives
             ]
         )
+        self.obstruction_limit = np.array([obstruction_limit(d) for d in self.robot_params.drives])
+        self._check_obstruction_config()
         wear_config = (
             self.fault_config.wear if self.fault_config and self.fault_config.wear else WearConfig()
         )
@@ -277,8 +356,25 @@ class ScaraCurrentEnv(gym.Env):
         self._renderer = None
         self._warned_headless = False
         self._episode_ready = False
+        self._episode_ended = False  # the last episode ended in a failure and no reset since
 
     # ----------------------------------------------------------------------------- set-up
+    def _check_obstruction_config(self) -> None:
+        """The drawn obstructions stay within :attr:`obstruction_limit` on every joint."""
+        fc = self.fault_config
+        if fc is None or fc.obstruction is None:
+            return
+        top = fc.obstruction.magnitude_fraction[1]
+        for name in fc.obstruction.joints:
+            j = joint_index(name)
+            most = self.obstruction_limit[j] / self.rated_joint_force[j]
+            if top > most:
+                raise ValueError(
+                    f"ObstructionConfig.magnitude_fraction must stay <= {most:.4g} of the rated "
+                    f"force on {name} ({MAX_OBSTRUCTION_PEAK_MULTIPLE:g} x its drive's peak "
+                    f"force), got {fc.obstruction.magnitude_fraction!r}"
+                )
+
     def _tune_servo(self) -> ServoBank:
         """Gains and feedforward from the drive's nominal model of the robot at home."""
         mech = self.mechanics
@@ -323,20 +419,22 @@ class ScaraCurrentEnv(gym.Env):
 
     # ----------------------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        # Every option is read before anything changes: a refused reset leaves no half-reset
+        # episode behind, and step() asks for a reset that succeeds.
+        self._episode_ready = False
+        seed = reset_options.check_seed(seed)
+        options = reset_options.check_options(options)
+        scenario = reset_options.read_scenario(options.get("scenario"), SCENARIOS)
+        payload = (
+            reset_options.read_payload(options["payload_kg"])
+            if "payload_kg" in options
+            else self.robot_params.payload_kg
+        )
+        speed = reset_options.read_speed(options["speed"]) if "speed" in options else None
+        explicit = self._read_explicit_options(options)
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - set(OPTION_KEYS)
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)}; valid options are {OPTION_KEYS}"
-            )
         rng = self.np_random
-        self.scenario = options.get("scenario")
-        if self.scenario is not None and self.scenario not in SCENARIOS:
-            raise ValueError(f"scenario must be one of {tuple(SCENARIOS)}, got {self.scenario!r}")
-        payload = options.get("payload_kg", self.robot_params.payload_kg)
-        if not (isinstance(payload, (int, float)) and 0.0 <= payload <= 4.0):
-            raise ValueError(f"payload_kg must lie in [0, 4] kg, got {payload!r}")
+        self.scenario = scenario
         self._draw_robot(float(payload))
 
         nominal, slow = self.maintenance_config.nominal_speed, self.maintenance_config.slow_speed
@@ -346,14 +444,9 @@ class ScaraCurrentEnv(gym.Env):
                 v,
                 v * self.maintenance_config.slow_speed / self.maintenance_config.nominal_speed,
             )
-        if "speed" in options:
-            speed = options["speed"]
-            if not (isinstance(speed, (int, float)) and 0.0 < speed <= 1.0):
-                raise ValueError(
-                    f"speed must lie in (0, 1] (fraction of maximum speed), got {speed!r}"
-                )
+        if speed is not None:
             slow = speed * slow / nominal
-            nominal = float(speed)
+            nominal = speed
         self.speed_levels = (float(nominal), float(slow))
 
         processes = self.fault_config is not None and self.scenario is None
@@ -372,7 +465,7 @@ class ScaraCurrentEnv(gym.Env):
                 j = joint_index(joint)
                 magnitude = SCENARIO_REACTION_FRACTION * self.rated_joint_force[j]
                 self.obstructions = [Obstruction("reaction", j, magnitude, 0.0, np.inf)]
-        self._apply_explicit_options(options)
+        self._apply_explicit_options(*explicit)
 
         self.sensor_fault_state.clear()
         self.mechanics.reset(self.program.home)
@@ -388,76 +481,63 @@ class ScaraCurrentEnv(gym.Env):
         self.false_alarms = 0
         self._saturated_run_s = np.zeros(N_JOINTS)
         self._held_direction = np.ones(N_JOINTS)
-        self._episode_ready = True
+        self._episode_ready, self._episode_ended = True, False
         self._last_motor = None
         # One period at rest gives the first observation (the drives energised, holding home).
         obs, info = self._run_period(target_speed=0.0, terms=_zero_terms())
         return obs, info
 
-    def _apply_explicit_options(self, options: dict[str, Any]) -> None:
-        if "obstruction" in options:
-            spec = dict(options["obstruction"])
-            kind = spec.pop("kind", "reaction")
-            if kind not in ("reaction", "contact"):
-                raise ValueError(f"obstruction kind must be 'reaction' or 'contact', got {kind!r}")
-            j = joint_index(spec.pop("joint", "J1"), "obstruction joint")
-            magnitude = float(spec.pop("magnitude", 0.0))
-            onset = float(spec.pop("onset_s", 0.0))
-            duration = float(spec.pop("duration_s", np.inf))
-            if spec:
-                raise ValueError(
-                    f"unknown obstruction keys {sorted(spec)}; valid: kind, joint, magnitude, onset_s, duration_s"
-                )
-            for name, value in (
-                ("obstruction magnitude", magnitude),
-                ("obstruction onset_s", onset),
-                ("obstruction duration_s", duration),
-            ):
-                if not value >= 0:
-                    raise ValueError(f"{name} must be >= 0, got {value}")
-            self.obstructions = [Obstruction(kind, j, magnitude, onset, onset + duration)]
-        if "wear" in options:
-            wear = self.wear.wear.copy()
-            for name, value in dict(options["wear"]).items():
-                j = joint_index(name, "wear joint")
-                if not 0.0 <= float(value) <= 1.0:
-                    raise ValueError(f"wear of {name} must lie in [0, 1], got {value}")
-                wear[j] = float(value)
-            self.wear.set(wear)
-        if "demag" in options:
-            for name, value in dict(options["demag"]).items():
-                j = joint_index(name, "demag joint")
-                if not 0.0 <= float(value) < 1.0:
-                    raise ValueError(
-                        f"demag of {name} must lie in [0, 1) (fraction of Psi_f lost), got {value}"
-                    )
-                self.flux_loss[j] = float(value)
-        if "sensor_fault" in options:
-            spec = dict(options["sensor_fault"])
-            kind = spec.pop("kind", "dropout")
-            if kind not in FAULT_KINDS:
-                raise ValueError(f"sensor_fault kind must be one of {FAULT_KINDS}, got {kind!r}")
-            j = joint_index(spec.pop("joint", "J1"), "sensor_fault joint")
-            phase = spec.pop("phase", "a")
-            if phase not in PHASE_NAMES[: self.sensors.n_phases]:
-                raise ValueError(
-                    f"sensor_fault phase must be one of {PHASE_NAMES[: self.sensors.n_phases]} in sensor mode {self.sensor_mode!r}, got {phase!r}"
-                )
-            onset = float(spec.pop("onset_s", 0.0))
-            rate = float(spec.pop("drift_rate_a_per_s", 0.01))
-            if spec:
-                raise ValueError(
-                    f"unknown sensor_fault keys {sorted(spec)}; valid: kind, joint, phase, onset_s, drift_rate_a_per_s"
-                )
-            if not (onset >= 0 and rate >= 0 and np.isfinite(onset) and np.isfinite(rate)):
-                raise ValueError(
-                    f"sensor_fault onset_s and drift_rate_a_per_s must be finite and >= 0, got {onset}, {rate}"
-                )
-            self.sensor_fault = SensorFault(kind, j, PHASE_NAMES.index(phase), onset, rate)
+    def _read_explicit_options(self, options: dict[str, Any]) -> tuple:
+        """The fault options, checked: (obstruction, wear, demag, sensor fault), None if absent."""
+        ro = reset_options
+        obstruction = (
+            ro.read_obstruction(options["obstruction"], self.obstruction_limit)
+            if "obstruction" in options
+            else None
+        )
+        wear = (
+            ro.read_joint_values("wear", options["wear"], 1.0, False) if "wear" in options else None
+        )
+        demag = (
+            ro.read_joint_values("demag", options["demag"], 1.0, True, "(fraction of Psi_f lost)")
+            if "demag" in options
+            else None
+        )
+        sensor_fault = (
+            ro.read_sensor_fault(options["sensor_fault"], self.sensors.n_phases, self.sensor_mode)
+            if "sensor_fault" in options
+            else None
+        )
+        return obstruction, wear, demag, sensor_fault
+
+    def _apply_explicit_options(
+        self,
+        obstruction: Obstruction | None,
+        wear: dict[int, float] | None,
+        demag: dict[int, float] | None,
+        sensor_fault: SensorFault | None,
+    ) -> None:
+        if obstruction is not None:
+            self.obstructions = [obstruction]
+        if wear is not None:
+            values = self.wear.wear.copy()
+            for j, value in wear.items():
+                values[j] = value
+            self.wear.set(values)
+        if demag is not None:
+            for j, value in demag.items():
+                self.flux_loss[j] = value
+        if sensor_fault is not None:
+            self.sensor_fault = sensor_fault
 
     def step(self, action):
         if not self._episode_ready:
-            raise RuntimeError("call reset() before step()")
+            if self._episode_ended:
+                raise ResetNeeded(
+                    "step() after the episode ended (terminated=True): call reset() before "
+                    "stepping again"
+                )
+            raise ResetNeeded("call reset() before step()")
         if not self.action_space.contains(action):
             raise ValueError(
                 f"action must be an integer in {{0, 1, 2}} (Discrete(3)), got {action!r}"
@@ -475,6 +555,8 @@ class ScaraCurrentEnv(gym.Env):
         obs["maintenance"][0] = self.downtime_left_s
         info["maintenance_left_s"] = self.downtime_left_s
         terminated = info["failure_reason"] is not None
+        if terminated:
+            self._episode_ready, self._episode_ended = False, True
         reward = float(sum(terms.values()))
         return obs, reward, terminated, False, info
 
