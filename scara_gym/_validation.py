@@ -104,7 +104,9 @@ def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
     return value
 
 
-def check_instance(name: str, value: Any, kind: type | tuple[type, ...], optional: bool = False):
+def check_instance(
+    name: str, value: Any, kind: type | tuple[type, ...], optional: bool = False
+) -> Any:
     """``value`` after checking it is an instance of ``kind`` (or ``None`` if ``optional``)."""
     if value is None and optional:
         return value

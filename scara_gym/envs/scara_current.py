@@ -172,7 +172,7 @@ class ScaraCurrentEnv(gym.Env):
     Arguments are checked on construction, and every parameter dataclass checks its fields
     when built: a wrong kind (a string for a number, ``1`` for a flag), a non-finite number or
     one out of range raises a ``ValueError`` (a ``TypeError`` too for a wrong kind) naming the
-    parameter and its valid range. Valid input runs exactly as before the checks.
+    parameter and its valid range. The checks never change a valid value.
 
     ## Version history
     * v0: the initial version: the pick-and-place cycle under a speed override; servo loops,
