@@ -1,0 +1,120 @@
+"""The study's Markdown report, rendered from a results dict alone (so that it can be
+rendered again from ``results.json``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def render_report(results: dict[str, Any]) -> str:
+    """The Markdown report of a results dict."""
+    meta = results["meta"]
+    data = meta["data"]
+    names = meta["models"]
+    lines = [
+        f"# Study report: preset `{meta['preset']['name']}`, seed {meta['seed']}",
+        "",
+        f"Data: {data.get('source')} - {data['n_samples']} samples x "
+        f"{len(data['channel_names'])} channels at {data['sample_rate_hz']:.4g} Hz "
+        f"(train {data['n_train']}, test {data['n_test']}, {data['n_segments']} segments).",
+    ]
+    if data.get("credit"):
+        lines += ["", f"Data set credit: {data['credit']}."]
+    lines += [
+        "",
+        f"Scoring: {meta['scoring']}; test targets: {meta['n_test_targets']}.",
+        f"Wall time: {meta['wall_s']:.0f} s with {meta['machine'].get('torch_threads')} torch "
+        f"thread(s) on {meta['machine']['cpus']} CPUs.",
+        "",
+    ]
+    for note in meta["notes"]:
+        lines.append(f"- {note}")
+    if "classification" in meta["tasks"]:
+        lines += [
+            "",
+            "## State classification (test part)",
+            "",
+            "| model | accuracy | incorrect | balanced acc. | macro F1 | ECE |",
+            "|---|---|---|---|---|---|",
+        ]
+        for n in names:
+            c = results[n].get("classification")
+            if c:
+                lines.append(
+                    f"| {n} | {_fmt(c['accuracy'])} | {c['n_incorrect']} | "
+                    f"{_fmt(c['balanced_accuracy'])} | {_fmt(c['macro_f1'])} | "
+                    f"{_fmt(c['ece'])} |"
+                )
+    if "regression" in meta["tasks"]:
+        chans = data["channel_names"]
+        lines += [
+            "",
+            "## Next-step current regression (test part)",
+            "",
+            "RMSE and MAE in the currents' unit; R² per joint.",
+            "",
+            "| model | "
+            + " | ".join(f"{c} RMSE / MAE / R²" for c in chans)
+            + " | mean R² | mean R² - naive |",
+            "|---|" + "---|" * (len(chans) + 2),
+        ]
+        for n in names:
+            r = results[n].get("regression")
+            if r:
+                cells = [
+                    f"{_fmt(r[c]['rmse'])} / {_fmt(r[c]['mae'])} / {_fmt(r[c]['r2'])}"
+                    for c in chans
+                ]
+                lines.append(
+                    f"| {n} | " + " | ".join(cells) + f" | "
+                    f"{_fmt(results[n]['regression_mean']['r2'])} | "
+                    f"{_fmt(results[n].get('r2_over_naive'))} |"
+                )
+    bo_rows = [
+        (n, t, results[n]["bo"]["per_task"][t])
+        for n in names
+        if "bo" in results[n]
+        for t in results[n]["bo"]["per_task"]
+    ]
+    if bo_rows:
+        lines += [
+            "",
+            "## Bayesian optimisation",
+            "",
+            "Final epochs: epochs the selected model trained (early stopping); the "
+            "hand-tuned twin trains its fixed epochs. Total epochs: over all trials.",
+            "",
+            "| model | task | trials (done / pruned / failed) | best val. loss | "
+            "hand-tuned val. loss | final epochs | hand-tuned epochs | epoch cut | "
+            "total epochs | wall s | best parameters |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for n, t, b in bo_rows:
+            params = ", ".join(
+                f"{k}={_fmt(v, 3) if isinstance(v, float) else v}"
+                for k, v in b["best_params"].items()
+            )
+            lines.append(
+                f"| {n} | {t} | {b['n_complete']} / {b['n_pruned']} / {b['n_failed']} | "
+                f"{_fmt(b['best_val_loss'])} | {_fmt(b['hand_tuned_val_loss'])} | "
+                f"{b['final_epochs']} | {b['hand_tuned_epochs']} | "
+                f"{100 * b['epoch_reduction']:.1f} % | {b['epochs_trained_total']} | "
+                f"{b['wall_s']:.0f} | {params} |"
+            )
+    figs = meta.get("figures") or []
+    if figs:
+        lines += ["", "## Figures", ""]
+        for f in figs:
+            rel = Path(f).name
+            lines.append(f"- ![{rel}](figures/{rel})")
+    lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,102 @@
+"""The objective of a trial: train an estimator with the trial's hyper-parameters, report
+every epoch's validation loss to the pruner, and return the best validation loss."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from predictors.datasets import CurrentDataset
+from predictors.estimator import Estimator, fit_estimator
+from predictors.training import EpochRecord
+from predictors.tuning.settings import TuneSettings
+from predictors.tuning.space import SearchSpace
+
+
+class _StoppedByPruner(Exception):
+    """Raised from the epoch callback to end a trial the pruner judged poor."""
+
+
+@dataclass
+class BestKeeper:
+    """Keeps the best estimator trained in this process (saves a retrain at the end)."""
+
+    value: float = math.inf
+    number: int | None = None
+    estimator: Estimator | None = None
+
+
+def make_objective(
+    datasets: CurrentDataset | Sequence[CurrentDataset],
+    settings: TuneSettings,
+    space: SearchSpace,
+    keeper: BestKeeper | None = None,
+) -> Any:
+    """The Optuna objective: train with the trial's values, report every epoch's validation
+    loss (pruning), return the best validation loss.
+
+    Optuna's GPSampler learns only from completed trials, so a pruned trial would leave no
+    trace and the same point would be proposed again; with ``sampler="gp"`` a trial the
+    pruner stops is therefore completed with its best validation loss so far (a pessimistic
+    value) and marked with the user attribute ``stopped_by_pruner``.
+    """
+    import optuna
+
+    worker_id = f"{socket.gethostname()}:{os.getpid()}"
+    complete_pruned = settings.sampler == "gp"
+
+    def objective(trial: optuna.Trial) -> float:
+        hp = space.suggest(trial)
+        trial.set_user_attr("worker", worker_id)
+        start = time.perf_counter()
+        best_so_far = [math.inf]
+
+        def on_epoch(rec: EpochRecord) -> None:
+            value = rec.val_loss if math.isfinite(rec.val_loss) else 1e30
+            best_so_far[0] = min(best_so_far[0], value)
+            trial.report(value, rec.epoch)
+            if trial.should_prune():
+                trial.set_user_attr("epochs_trained", rec.epoch)
+                trial.set_user_attr("wall_s", time.perf_counter() - start)
+                if complete_pruned:
+                    trial.set_user_attr("stopped_by_pruner", rec.epoch)
+                    raise _StoppedByPruner
+                raise optuna.TrialPruned(f"pruned at epoch {rec.epoch}")
+
+        try:
+            fit = fit_estimator(
+                datasets,
+                settings.layer,
+                settings.task,
+                hp,
+                seed=settings.seed,
+                max_windows=settings.max_windows,
+                train_overrides=settings.train_overrides(),
+                residual=settings.residual,
+                callback=on_epoch,
+            )
+        except _StoppedByPruner:
+            return float(best_so_far[0])
+        res = fit.train
+        trial.set_user_attr("epochs_trained", res.epochs_trained)
+        trial.set_user_attr("best_epoch", res.best_epoch)
+        trial.set_user_attr("wall_s", time.perf_counter() - start)
+        best = res.history[res.best_epoch - 1] if res.best_epoch else None
+        if best is not None and best.val_accuracy is not None:
+            trial.set_user_attr("val_accuracy", best.val_accuracy)
+        if not math.isfinite(res.best_val_loss):
+            return float("nan")  # diverged: Optuna marks the trial FAIL
+        if keeper is not None and res.best_val_loss < keeper.value:
+            keeper.value, keeper.number, keeper.estimator = (
+                res.best_val_loss,
+                trial.number,
+                (fit.estimator),
+            )
+        return float(res.best_val_loss)
+
+    return objective

@@ -1,0 +1,107 @@
+"""How a study is run: model, task, sampler, pruner, trial budget, early stopping and the
+heartbeat settings of RDB storages, validated once."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from predictors.models import validate_layer, validate_task
+
+#: Samplers: Gaussian-process BO (default), TPE, and random search for comparison.
+SAMPLERS: tuple[str, ...] = ("gp", "tpe", "random")
+#: Pruners of poor trials on the intermediate validation loss.
+PRUNERS: tuple[str, ...] = ("median", "none")
+
+
+@dataclass(frozen=True)
+class TuneSettings:
+    """How one study is run.
+
+    ``n_startup_trials`` (random trials before the model-based sampler starts) defaults to a
+    third of ``n_trials`` (2..10); ``n_trials=0`` runs none (only the best estimator is
+    built). ``patience`` [epochs] is each trial's early stopping;
+    ``max_windows`` subsamples the training windows; ``heartbeat_interval`` and
+    ``grace_period`` [s] apply to RDB storages; a heartbeat-stale trial is re-queued up to
+    ``max_retry`` times. ``enqueue`` holds parameter dicts to evaluate first.
+    """
+
+    layer: str = "lstm"
+    task: str = "classification"
+    sampler: str = "gp"
+    n_trials: int = 20
+    seed: int = 0
+    pruner: str = "median"
+    n_startup_trials: int | None = None
+    pruner_startup_trials: int = 3
+    pruner_warmup_epochs: int = 2
+    patience: int = 5
+    max_windows: int | None = None
+    residual: bool = False
+    balanced_classes: bool = False
+    device: str = "auto"
+    heartbeat_interval: int = 10
+    grace_period: int | None = 30
+    max_retry: int = 2
+    timeout_s: float | None = None
+    enqueue: tuple[dict[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "layer", validate_layer(self.layer))
+        validate_task(self.task)
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.pruner not in PRUNERS:
+            raise ValueError(f"pruner must be one of {PRUNERS}, got {self.pruner!r}")
+        for name, lo in (
+            ("n_trials", 0),
+            ("seed", 0),
+            ("pruner_startup_trials", 0),
+            ("pruner_warmup_epochs", 0),
+            ("patience", 0),
+            ("heartbeat_interval", 1),
+            ("max_retry", 0),
+        ):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+        if self.n_startup_trials is not None and (
+            not isinstance(self.n_startup_trials, int) or self.n_startup_trials < 0
+        ):
+            raise ValueError(
+                f"n_startup_trials must be None or >= 0, got {self.n_startup_trials!r}"
+            )
+        if self.grace_period is not None and (
+            not isinstance(self.grace_period, int) or self.grace_period <= self.heartbeat_interval
+        ):
+            raise ValueError(
+                f"grace_period must be None or an integer > heartbeat_interval "
+                f"({self.heartbeat_interval}), got {self.grace_period!r}"
+            )
+        if self.max_windows is not None and (
+            not isinstance(self.max_windows, int) or self.max_windows < 16
+        ):
+            raise ValueError(
+                f"max_windows must be None or an integer >= 16, got {self.max_windows!r}"
+            )
+        if self.timeout_s is not None and not self.timeout_s > 0:
+            raise ValueError(f"timeout_s must be None or > 0, got {self.timeout_s!r}")
+
+    @property
+    def startup_trials(self) -> int:
+        """Random trials before the sampler's model takes over."""
+        if self.n_startup_trials is not None:
+            return self.n_startup_trials
+        return int(min(10, max(2, self.n_trials // 3)))
+
+    def train_overrides(self) -> dict[str, Any]:
+        """The training settings a trial takes from these settings."""
+        return {
+            "patience": self.patience,
+            "device": self.device,
+            "balanced_classes": self.balanced_classes,
+        }
+
+    def default_study_name(self) -> str:
+        """``<layer>-<task>-<sampler>``, e.g. ``lstm-classification-gp``."""
+        return f"{self.layer}-{self.task}-{self.sampler}"

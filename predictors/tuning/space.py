@@ -1,0 +1,110 @@
+"""The search space of a study: the ranges of the tuned hyper-parameters, and how a trial
+draws one point from them."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from predictors.estimator import HyperParams
+from predictors.models import READOUTS
+from predictors.training import OPTIMIZERS
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    """Ranges of the study's tuned quantities (bounds inclusive).
+
+    ``learning_rate`` [1/step] and ``hidden_size`` are sampled on a log scale; ``window`` is
+    the input length in filtered samples.
+    """
+
+    learning_rate: tuple[float, float] = (1e-4, 1e-2)
+    hidden_size: tuple[int, int] = (16, 256)
+    num_layers: tuple[int, int] = (1, 2)
+    dropout: tuple[float, float] = (0.0, 0.5)
+    batch_size: tuple[int, ...] = (32, 64, 128, 256)
+    epochs: tuple[int, int] = (10, 40)
+    optimizers: tuple[str, ...] = ("adam", "adamw", "rmsprop", "sgd")
+    window: tuple[int, int] = (10, 60)
+    readouts: tuple[str, ...] = ("last",)
+    input_diffs: tuple[bool, ...] = (False,)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.learning_rate
+        if not 0 < lo <= hi <= 10:
+            raise ValueError(f"learning_rate range must satisfy 0 < lo <= hi <= 10, got {lo, hi}")
+        for name, minimum in (
+            ("hidden_size", 1),
+            ("num_layers", 1),
+            ("epochs", 1),
+            ("window", 1),
+        ):
+            a, b = getattr(self, name)
+            if not (isinstance(a, int) and isinstance(b, int) and minimum <= a <= b):
+                raise ValueError(f"{name} range must be integers {minimum} <= lo <= hi, got {a, b}")
+        d0, d1 = self.dropout
+        if not 0.0 <= d0 <= d1 < 1.0:
+            raise ValueError(f"dropout range must satisfy 0 <= lo <= hi < 1, got {d0, d1}")
+        if not self.batch_size or any(not isinstance(b, int) or b < 1 for b in self.batch_size):
+            raise ValueError(
+                f"batch_size must be a non-empty tuple of integers >= 1, got {self.batch_size}"
+            )
+        if not self.optimizers or any(o not in OPTIMIZERS for o in self.optimizers):
+            raise ValueError(
+                f"optimizers must be a non-empty subset of {OPTIMIZERS}, got {self.optimizers}"
+            )
+        if not self.readouts or any(r not in READOUTS for r in self.readouts):
+            raise ValueError(
+                f"readouts must be a non-empty subset of {READOUTS}, got {self.readouts}"
+            )
+        if not self.input_diffs or any(not isinstance(d, bool) for d in self.input_diffs):
+            raise ValueError(
+                f"input_diffs must be a non-empty tuple of True/False, got {self.input_diffs}"
+            )
+
+    def suggest(self, trial: Any) -> HyperParams:
+        """Draw one point from an Optuna trial (names equal :class:`HyperParams` fields)."""
+
+        def choose(name: str, values: tuple) -> Any:
+            if len(values) == 1:
+                return values[0]
+            return trial.suggest_categorical(name, list(values))
+
+        def integer(name: str, bounds: tuple[int, int], log: bool = False) -> int:
+            if bounds[0] == bounds[1]:
+                return bounds[0]
+            return trial.suggest_int(name, bounds[0], bounds[1], log=log)
+
+        def real(name: str, bounds: tuple[float, float], log: bool = False) -> float:
+            if bounds[0] == bounds[1]:
+                return float(bounds[0])
+            return trial.suggest_float(name, bounds[0], bounds[1], log=log)
+
+        return HyperParams(
+            learning_rate=real("learning_rate", self.learning_rate, log=True),
+            hidden_size=integer("hidden_size", self.hidden_size, log=True),
+            num_layers=integer("num_layers", self.num_layers),
+            dropout=real("dropout", self.dropout),
+            batch_size=int(choose("batch_size", self.batch_size)),
+            epochs=integer("epochs", self.epochs),
+            optimizer=str(choose("optimizer", self.optimizers)),
+            window=integer("window", self.window),
+            readout=str(choose("readout", self.readouts)),
+            input_diff=bool(choose("input_diff", self.input_diffs)),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form."""
+        return {k: list(v) for k, v in dataclasses.asdict(self).items()}
+
+    def dimensions(self) -> dict[str, tuple]:
+        """The values or bounds of every dimension, keyed by its :class:`HyperParams` name (a
+        dimension with one distinct value is fixed: no trial samples it)."""
+        plural = {
+            "optimizers": "optimizer",
+            "readouts": "readout",
+            "input_diffs": "input_diff",
+        }
+        return {plural.get(k, k): tuple(v) for k, v in dataclasses.asdict(self).items()}
