@@ -5,6 +5,36 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
+from collections.abc import Callable
+
+
+def _integer(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer >= {minimum}, got {text!r}"
+            ) from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def _positive_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}")
+    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -29,14 +59,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--sampler", default="gp", choices=("gp", "tpe", "random"))
     tune.add_argument(
         "--n-trials",
-        type=int,
+        type=_integer(0),
         default=20,
         help="trials to run in this call, shared among --workers (default 20); "
         "0: only save the best estimator of the study so far",
     )
     tune.add_argument(
         "--total-trials",
-        type=int,
+        type=_integer(1),
         default=None,
         help="instead: run only what the study lacks to have this many finished",
     )
@@ -57,7 +87,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="default: MODEL-TASK-SAMPLER, e.g. lstm-classification-gp",
     )
-    tune.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    tune.add_argument(
+        "--workers",
+        type=_integer(1),
+        default=1,
+        help="local worker processes (default 1)",
+    )
     tune.add_argument("--out", default="runs/tune", help="output folder (default runs/tune)")
     tune.add_argument(
         "--space",
@@ -78,11 +113,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="feed the cell each sample's change too: no, yes, or let BO choose "
         "(default: the space's, no)",
     )
-    tune.add_argument("--seed", type=int, default=0)
-    tune.add_argument("--patience", type=int, default=5, help="early-stopping patience [epochs]")
+    tune.add_argument("--seed", type=_integer(0), default=0)
+    tune.add_argument(
+        "--patience", type=_integer(0), default=5, help="early-stopping patience [epochs]"
+    )
     tune.add_argument(
         "--max-windows",
-        type=int,
+        type=_integer(16),
         default=None,
         help="evenly subsample the training windows to at most this many",
     )
@@ -96,19 +133,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="classification: weight the loss by inverse class frequency",
     )
-    tune.add_argument("--heartbeat-interval", type=int, default=10, help="RDB heartbeat [s]")
+    tune.add_argument(
+        "--heartbeat-interval", type=_integer(1), default=10, help="RDB heartbeat [s]"
+    )
     tune.add_argument(
         "--grace-period",
-        type=int,
+        type=_integer(1),
         default=30,
         help="RDB: a RUNNING trial without heartbeat for this long fails [s]",
     )
     tune.add_argument(
-        "--max-retry", type=int, default=2, help="re-queue a dead worker's trial at most this often"
+        "--max-retry",
+        type=_integer(0),
+        default=2,
+        help="re-queue a dead worker's trial at most this often",
     )
-    tune.add_argument("--timeout", type=float, default=None, help="stop after this many seconds")
+    tune.add_argument(
+        "--timeout", type=_positive_seconds, default=None, help="stop after this many seconds"
+    )
     tune.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
-    tune.add_argument("--threads", type=int, default=None, help="torch threads (default: CPUs)")
+    tune.add_argument(
+        "--threads", type=_integer(1), default=None, help="torch threads (default: CPUs)"
+    )
     tune.add_argument(
         "--no-estimator",
         action="store_true",
@@ -133,7 +179,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="'study', 'ur3', or a data set / log file (.npz, .csv, .parquet)",
     )
     study.add_argument("--out", default="runs/study", help="output folder (default runs/study)")
-    study.add_argument("--seed", type=int, default=0)
+    study.add_argument("--seed", type=_integer(0), default=0)
     study.add_argument(
         "--layers", default="rnn,lstm,bilstm", help="comma-separated subset of rnn,lstm,bilstm"
     )
@@ -142,7 +188,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="classification,regression",
         help="comma-separated subset of classification,regression",
     )
-    study.add_argument("--threads", type=int, default=None, help="torch threads (default: CPUs)")
+    study.add_argument(
+        "--threads", type=_integer(1), default=None, help="torch threads (default: CPUs)"
+    )
     study.add_argument("--no-figures", action="store_true")
     study.add_argument("--no-progress", action="store_true")
     study.set_defaults(func=_run_study)
@@ -155,7 +203,7 @@ def _split(text: str) -> list[str]:
 def _run_tune(args: argparse.Namespace) -> int:
     from predictors.study import PRESETS, load_data
     from predictors.training import set_threads
-    from predictors.tuning import TuneSettings, tune
+    from predictors.tuning import TuneSettings, check_tune_inputs, tune
 
     if args.storage is not None and args.journal is not None:
         raise ValueError("give either --storage or --journal, not both")
@@ -168,13 +216,6 @@ def _run_tune(args: argparse.Namespace) -> int:
     if args.input_diff is not None:
         diffs = {"no": (False,), "yes": (True,), "search": (False, True)}[args.input_diff]
         space = dataclasses.replace(space, input_diffs=diffs)
-    ds = load_data(
-        args.data,
-        seed=args.seed,
-        samples_per_state=preset.samples_per_state,
-        cache_dir=args.out,
-        progress=not args.no_progress,
-    )
     settings = TuneSettings(
         layer=args.model,
         task=args.task,
@@ -191,6 +232,22 @@ def _run_tune(args: argparse.Namespace) -> int:
         timeout_s=args.timeout,
         pruner_warmup_epochs=preset.pruner_warmup_epochs,
         balanced_classes=args.balanced,
+    )
+    # a storage that cannot be used, or nothing to build from, fails before the data are read
+    check_tune_inputs(
+        settings,
+        storage=storage,
+        study_name=args.study_name,
+        workers=args.workers,
+        out_dir=args.out,
+        total_trials=args.total_trials,
+    )
+    ds = load_data(
+        args.data,
+        seed=args.seed,
+        samples_per_state=preset.samples_per_state,
+        cache_dir=args.out,
+        progress=not args.no_progress,
     )
     result = tune(
         ds,

@@ -3,6 +3,9 @@ workers on one study; a worker killed by SIGKILL."""
 
 from __future__ import annotations
 
+import importlib.util
+import time
+
 import pytest
 from model_fixtures import (  # noqa: F401
     check_sigkill_worker,
@@ -12,6 +15,7 @@ from model_fixtures import (  # noqa: F401
 )
 from optuna.trial import TrialState
 
+from agents.cli import main
 from predictors.estimator import load_estimator
 from predictors.tuning import (
     SearchSpace,
@@ -203,3 +207,98 @@ def test_sigkilled_worker_trial_is_failed_and_retried(tmp_path) -> None:
 
     trials = load_trials(f"sqlite:///{tmp_path / 'kill.db'}", "killed")
     assert sum(t.state == TrialState.COMPLETE for t in trials) >= 2
+
+
+# --------------------------------------------------------------------------------------
+# Bad input to ``scara-pdm tune``: one line on stderr, exit code 2, before any data or trial
+# --------------------------------------------------------------------------------------
+def run_tune_cli(tmp_path, capsys, *args: str) -> tuple[int, list[str]]:
+    """``scara-pdm tune`` on a data file that does not exist (so an error must come before the
+    data are read); returns the exit code and the lines on stderr."""
+    code = main(
+        [
+            "tune",
+            "--data",
+            str(tmp_path / "never-read.npz"),
+            "--out",
+            str(tmp_path / "out"),
+            "--no-progress",
+            *args,
+        ]
+    )
+    return code, capsys.readouterr().err.strip().splitlines()
+
+
+def test_unreachable_postgres_storage_fails_at_once_in_one_line(tmp_path, capsys) -> None:
+    if importlib.util.find_spec("psycopg2") is None and importlib.util.find_spec("psycopg") is None:
+        pytest.skip("no PostgreSQL driver installed (the postgres extra)")
+    import sqlalchemy  # noqa: F401  (imported before the clock starts)
+
+    start = time.perf_counter()
+    code, err = run_tune_cli(tmp_path, capsys, "--storage", "postgresql://x:secret@127.0.0.1:1/db")
+    # retrying the connection, as for a schema race, would sleep at least 5 s
+    assert time.perf_counter() - start < 4.5
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith("scara-pdm tune: error: storage postgresql")
+    assert "x:***@127.0.0.1:1/db" in err[0] and "cannot connect" in err[0]
+    assert "secret" not in err[0]
+
+
+@pytest.mark.parametrize(
+    "name, option",
+    [("optuna.db", None), ("study.sqlite", "--storage"), ("study.journal", "--journal")],
+)
+def test_a_storage_file_of_another_kind_is_named(tmp_path, capsys, name, option) -> None:
+    folder = tmp_path / "out" if option is None else tmp_path
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / name).write_text("not a study\n")
+    args = () if option is None else (option, str(folder / name))
+    code, err = run_tune_cli(tmp_path, capsys, *args)
+    assert code == 2 and len(err) == 1, err
+    assert str(folder / name) in err[0]
+    kind = "Optuna journal file" if name.endswith(".journal") else "SQLite database / Optuna"
+    assert f"not an {kind}" in err[0]
+
+
+def test_an_unknown_storage_kind_lists_the_accepted_ones(tmp_path, capsys) -> None:
+    code, err = run_tune_cli(tmp_path, capsys, "--storage", "foo://bar")
+    assert code == 2 and len(err) == 1, err
+    assert "'foo://bar'" in err[0]
+    for kind in (".db", "journal:PATH", "sqlite:///PATH", "postgresql://USER@HOST/DB"):
+        assert kind in err[0]
+
+
+def test_zero_trials_on_a_new_study_says_there_is_nothing_to_save(tmp_path, capsys) -> None:
+    code, err = run_tune_cli(tmp_path, capsys, "--n-trials", "0", "--study-name", "fresh")
+    assert code == 2 and len(err) == 1, err
+    assert "'fresh'" in err[0] and "no finished trial" in err[0]
+    assert "no best estimator to save" in err[0] and "--n-trials" in err[0]
+    import optuna
+
+    storage = resolve_storage(None, tmp_path / "out")
+    assert optuna.get_all_study_names(storage=storage) == []  # no empty study left behind
+    with pytest.raises(ValueError, match="no finished trial"):
+        tune([], TuneSettings(n_trials=0), TINY, out_dir=tmp_path / "out", progress=False)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("tune", "--n-trials", "-1"),
+        ("tune", "--total-trials", "0"),
+        ("tune", "--workers", "0"),
+        ("tune", "--timeout", "-5"),
+        ("tune", "--timeout", "nan"),
+        ("tune", "--max-retry", "-1"),
+        ("tune", "--heartbeat-interval", "0"),
+        ("tune", "--seed", "-1"),
+        ("study", "--threads", "0"),
+        ("study", "--seed", "x"),
+    ],
+)
+def test_negative_counts_are_refused_by_the_parser(capsys, args) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(list(args))
+    assert info.value.code == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith(f"scara-pdm {args[0]}: error: argument {args[1]}: must be")
