@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.baselines import Policy
+from scara_gym.episodes import play
 
 
 @dataclass(frozen=True)
@@ -34,22 +35,18 @@ class EpisodeStats:
 
 def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
     """Play one episode of ``policy`` from ``reset(seed=seed)``."""
-    obs, info = env.reset(seed=seed)
     policy.reset()
     total, steps, downtime = 0.0, 0, 0.0
     period = env.unwrapped.decision_period
     wear_at: list[float] = []
-    while True:
-        wear, maintenances = float(np.max(info["health"])), int(info["maintenances"])
-        obs, reward, terminated, truncated, info = env.step(policy.act(obs, info))
-        if int(info["maintenances"]) > maintenances:
-            wear_at.append(wear)
-        total += reward
+    for step in play(env, policy.act, seed):
+        if int(step.next_info["maintenances"]) > int(step.info["maintenances"]):
+            wear_at.append(float(np.max(step.info["health"])))
+        total += step.reward
         steps += 1
-        if info["state"] == "maintenance":
+        if step.next_info["state"] == "maintenance":
             downtime += period
-        if terminated or truncated:
-            break
+    info = step.next_info
     return EpisodeStats(
         seed=seed,
         episode_return=float(total),

@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
+from scara_gym.episodes import play
 from scara_gym.faults.obstruction import (
     check_obstructed_fraction,
     forced_obstruction,
@@ -227,45 +228,49 @@ def collect(
     period_s = float(env.unwrapped.decision_period)
     runs = [(int(s), None) for s in seeds]
     runs += [(int(s), forced_obstruction(env, int(s))) for s in obstructed_seeds]
+    at = config.threshold  # the wear the teacher maintains at: drawn per run and maintenance
+    recent: list[np.ndarray] = []  # the wear of the last periods since a maintenance
+
+    def teach(obs: dict[str, Any], info: dict[str, Any]) -> int:
+        """The teacher's action in one state; records the state and its label."""
+        nonlocal at, recent
+        stopped = float(obs["maintenance"][0]) > 0.0
+        health = np.asarray(info["health"], dtype=np.float64)
+        if recent and np.any(health < recent[-1]):
+            recent = []  # a maintenance restored the wear
+        recent = [*recent, health][-(RATE_PERIODS + 1) :]
+        rate = (recent[-1] - recent[0]) / max(len(recent) - 1, 1)
+        wear = float(np.max(health))
+        lead = config.lead_periods
+        if config.obstruction_lead:
+            lead = np.maximum(lead, obstruction_periods(info, period_s, health.size))
+        due = (
+            wear >= config.threshold
+            or sensor_dropout(info)
+            or failing_soon(health, rate, lead, failure_wear)
+        )
+        label = ACTION_MAINTAIN if not stopped and due else ACTION_NOMINAL
+        act = ACTION_MAINTAIN if not stopped and wear >= at else ACTION_NOMINAL
+        if act == ACTION_MAINTAIN:
+            at = config.threshold + rng.uniform(*config.overshoot)
+        for key, value in obs.items():
+            obs_rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
+        actions.append(label)
+        wear_rows.append(np.asarray(info["health"], dtype=np.float32))
+        if readout:
+            column_rows.append(np.array(env.joint_columns))
+            dead_rows.append(np.array(env.dead_channels))
+        return act
+
     bar = tqdm(total=len(runs) * limit, unit="step", desc="teacher runs", disable=not progress)
     with bar:
         for seed, options in runs:
-            obs, info = env.reset(seed=seed, options=options)
             at = config.threshold + rng.uniform(*config.overshoot)
+            recent = []
             rewards: list[float] = []
-            recent: list[np.ndarray] = []  # the wear of the last periods since a maintenance
-            while True:
-                stopped = float(obs["maintenance"][0]) > 0.0
-                health = np.asarray(info["health"], dtype=np.float64)
-                if recent and np.any(health < recent[-1]):
-                    recent = []  # a maintenance restored the wear
-                recent = [*recent, health][-(RATE_PERIODS + 1) :]
-                rate = (recent[-1] - recent[0]) / max(len(recent) - 1, 1)
-                wear = float(np.max(health))
-                lead = config.lead_periods
-                if config.obstruction_lead:
-                    lead = np.maximum(lead, obstruction_periods(info, period_s, health.size))
-                due = (
-                    wear >= config.threshold
-                    or sensor_dropout(info)
-                    or failing_soon(health, rate, lead, failure_wear)
-                )
-                label = ACTION_MAINTAIN if not stopped and due else ACTION_NOMINAL
-                act = ACTION_MAINTAIN if not stopped and wear >= at else ACTION_NOMINAL
-                if act == ACTION_MAINTAIN:
-                    at = config.threshold + rng.uniform(*config.overshoot)
-                for key, value in obs.items():
-                    obs_rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
-                actions.append(label)
-                wear_rows.append(np.asarray(info["health"], dtype=np.float32))
-                if readout:
-                    column_rows.append(np.array(env.joint_columns))
-                    dead_rows.append(np.array(env.dead_channels))
-                obs, reward, terminated, truncated, info = env.step(act)
-                rewards.append(reward * reward_scale)
+            for step in play(env, teach, seed, options):
+                rewards.append(step.reward * reward_scale)
                 bar.update(1)
-                if terminated or truncated:
-                    break
             g, back = 0.0, []
             for r in reversed(rewards):
                 g = r + gamma * g

@@ -36,16 +36,20 @@ def episode_seed(seed: int, state_index: int, episode: int) -> int:
     return int(np.random.SeedSequence([seed, state_index, episode]).generate_state(1)[0])
 
 
+def _run(obs: dict, info: dict) -> int:
+    """The protocol's policy: always run at the scenario's speed."""
+    return RUN_ACTION
+
+
 def _make_env(env_id: str, env_kwargs: dict | None):
     import gymnasium
 
+    try:
+        import scara_gym  # noqa: F401  (registers ScaraCurrent-v0; its loop plays the episodes)
+    except ImportError as err:
+        raise RuntimeError(f"the simulator scara_gym cannot be imported: {err}") from err
     if env_id not in gymnasium.registry:
-        try:
-            import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-        except ImportError as err:
-            raise RuntimeError(f"the simulator scara_gym cannot be imported: {err}") from err
-        if env_id not in gymnasium.registry:
-            raise ValueError(f"env_id {env_id!r} is not a registered Gymnasium environment")
+        raise ValueError(f"env_id {env_id!r} is not a registered Gymnasium environment")
     kwargs = {"sensor_mode": "rms", **(env_kwargs or {})}
     return gymnasium.make(env_id, **kwargs), kwargs
 
@@ -115,6 +119,8 @@ def record_study_dataset(
     from tqdm.auto import tqdm
 
     env, kwargs = _make_env(env_id, env_kwargs)
+    from scara_gym.episodes import play
+
     try:
         adc_rate, decision_period, channels = _env_facts(env)
         step_raw = max(1, round(decision_period * adc_rate))
@@ -137,24 +143,21 @@ def record_study_dataset(
                 seen = states_seen.setdefault(scenario, [])
                 while collected < samples_per_state:
                     s = episode_seed(seed, k, episode)
-                    env.reset(seed=s, options={"scenario": scenario})
                     chunks, n_raw, ended = [], 0, None
-                    while True:
-                        obs, _reward, terminated, truncated, info = env.step(RUN_ACTION)
-                        cur = _currents(obs, len(channels))
+                    for step in play(env, _run, s, {"scenario": scenario}):
+                        cur = _currents(step.next_obs, len(channels))
                         chunks.append(cur)
                         n_raw += cur.shape[0]
                         bar.update(1)
-                        state = str(info.get("state", scenario))
+                        state = str(step.next_info.get("state", scenario))
                         if state not in seen:
                             seen.append(state)
                         if state != scenario:
                             mismatch_steps += 1
                         if collected + n_raw // filter_n >= samples_per_state:
                             break
-                        if terminated or truncated:
-                            ended = "terminated" if terminated else "truncated"
-                            break
+                        if step.done:
+                            ended = "terminated" if step.terminated else "truncated"
                     take = 0
                     if n_raw >= filter_n:
                         filtered = anti_pulse_average(np.concatenate(chunks), filter_n)
@@ -252,14 +255,14 @@ def record_raw_currents(
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
         raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
     env, _ = _make_env(env_id, env_kwargs)
+    from scara_gym.episodes import play
+
     try:
         adc_rate, _, channels = _env_facts(env)
-        env.reset(seed=seed, options={"scenario": str(scenario)})
         chunks = []
-        for _ in range(int(n_steps)):
-            obs, _r, terminated, truncated, _info = env.step(RUN_ACTION)
-            chunks.append(_currents(obs, len(channels)))
-            if terminated or truncated:
+        for step in play(env, _run, seed, {"scenario": str(scenario)}):
+            chunks.append(_currents(step.next_obs, len(channels)))
+            if len(chunks) >= n_steps:
                 break
     finally:
         env.close()
