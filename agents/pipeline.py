@@ -227,12 +227,12 @@ def run_pipeline(
     the baselines and the evaluation."""
     from agents import seeds as seed_blocks
     from agents.evaluate import DEFAULT_GRIDS, EvaluationSettings, evaluate_all, print_evaluation
-    from agents.training import TeacherRuns, load_config, teacher_runs, train_agent
-    from predictors.maintenance_labels import (
+    from agents.maintenance_data import (
         maintenance_search_space,
         record_maintenance_dataset,
         tune_maintenance_estimator,
     )
+    from agents.training import TeacherRuns, load_config, teacher_runs, train_agent
     from predictors.training import set_threads
 
     p = get_preset(preset)

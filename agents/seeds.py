@@ -6,10 +6,8 @@ apart, far more than any job uses.
 
 from __future__ import annotations
 
-from predictors.maintenance_labels import DEFAULT_FIRST_SEED
-
-#: The estimator's data set (recorded episodes).
-DATASET = DEFAULT_FIRST_SEED  # 1_000_000
+#: The estimator's data set (recorded episodes, :mod:`agents.maintenance_data`).
+DATASET = 1_000_000
 #: Training environments of the RL agents (one sub-block of 1000 per training seed).
 TRAINING = 2_000_000
 #: Validation episodes during training (choice of the best checkpoint).

@@ -31,8 +31,8 @@ def _stand_in(task: str, hidden: int, window: int, seed: int, like=None):
     mode, jitter and self-calibration, else on the four RMS channels."""
     import torch
 
+    from agents.maintenance_data import MAINTENANCE_LABELS
     from predictors.estimator import Estimator, EstimatorSpec, HyperParams, Scaling
-    from predictors.maintenance_labels import MAINTENANCE_LABELS
     from predictors.models import ModelConfig, build_model
 
     torch.manual_seed(seed)

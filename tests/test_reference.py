@@ -11,8 +11,8 @@ import pytest
 from test_wrappers import make_estimator
 
 import scara_gym  # noqa: F401
+from agents.maintenance_data import BehaviourConfig, record_maintenance_dataset
 from predictors.estimator import Estimator, load_estimator, save_estimator
-from predictors.maintenance_labels import BehaviourConfig, record_maintenance_dataset
 from predictors.reference import LEVEL_FLOOR_A, ReferenceLevels, channel_levels, self_calibrate
 from predictors.wrappers import EstimatorObservation
 

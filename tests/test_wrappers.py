@@ -13,6 +13,16 @@ import numpy as np
 import pytest
 import torch
 
+from agents.maintenance_data import (
+    MAINTENANCE_LABELS,
+    BehaviourConfig,
+    WearBands,
+    jitter_channels,
+    maintenance_label,
+    maintenance_search_space,
+    record_maintenance_dataset,
+    tune_maintenance_estimator,
+)
 from predictors.datasets import CurrentDataset
 from predictors.estimator import (
     Estimator,
@@ -23,16 +33,6 @@ from predictors.estimator import (
     save_estimator,
 )
 from predictors.filters import anti_pulse_average, estimator_inputs
-from predictors.maintenance_labels import (
-    MAINTENANCE_LABELS,
-    BehaviourConfig,
-    WearBands,
-    jitter_channels,
-    maintenance_label,
-    maintenance_search_space,
-    record_maintenance_dataset,
-    tune_maintenance_estimator,
-)
 from predictors.models import ModelConfig, build_model
 from predictors.wrappers import EstimatorObservation
 

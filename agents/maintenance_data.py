@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.seeds import DATASET
 from predictors.datasets.container import CurrentDataset, json_safe, package_version
 from predictors.filters import (
     STUDY_FILTER_N,
@@ -38,6 +39,8 @@ from predictors.filters import (
     validate_filter_n,
 )
 from predictors.reference import ReferenceLevels, self_calibrate
+from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL, ACTION_SLOW
+from scara_gym.episodes import play
 from scara_gym.faults.obstruction import (
     JOINT_NAMES,
     check_obstructed_fraction,
@@ -53,8 +56,8 @@ MAINTENANCE_LABELS: tuple[str, ...] = ("healthy", "worn", "critical") + tuple(
 )
 #: The environment the data set is recorded from.
 DEFAULT_ENV_ID = "ScaraCurrent-v0"
-#: The first reset seed of the recording; the agents keep their seeds apart from this block.
-DEFAULT_FIRST_SEED = 1_000_000
+#: The first reset seed of the recording: the estimator's data set block of :mod:`agents.seeds`.
+DEFAULT_FIRST_SEED = DATASET
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,29 @@ def _period_inputs(
     if levels is None:
         return x
     return self_calibrate(x, float(obs["speed"][0]), float(obs["maintenance"][0]), levels)
+
+
+class _Behaviour:
+    """The recording's behaviour policy in one episode: runs slow in runs of ``run_steps``
+    periods, each slow with probability ``slow_share``, and maintains once the true largest
+    wear reaches ``maintain_at`` (unless the robot is already stopped)."""
+
+    def __init__(
+        self, run_steps: int, slow_share: float, maintain_at: float, rng: np.random.Generator
+    ) -> None:
+        self.run_steps, self.slow_share, self.maintain_at = run_steps, slow_share, maintain_at
+        self.rng = rng
+        self.steps = 0
+        self.slow = False
+
+    def __call__(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
+        if self.steps % self.run_steps == 0:
+            self.slow = bool(self.rng.random() < self.slow_share)
+        self.steps += 1
+        in_stop = float(obs["maintenance"][0]) > 0.0
+        if not in_stop and float(np.max(info["health"])) >= self.maintain_at:
+            return ACTION_MAINTAIN
+        return ACTION_SLOW if self.slow else ACTION_NOMINAL
 
 
 def record_maintenance_dataset(
@@ -263,28 +289,21 @@ def record_maintenance_dataset(
             for seed, options, is_test in runs:
                 slow_share = rng.uniform(*behaviour.slow_share)
                 maintain_at = rng.uniform(*behaviour.maintain_wear)
-                obs, info = env.reset(seed=seed, options=options)
                 levels = ReferenceLevels(reference_steps) if reference_steps else None
-                _period_inputs(obs, filter_n, levels, spread)  # the wrappers see it too
-                slow = False
+                behave = _Behaviour(behaviour.run_steps, slow_share, maintain_at, rng)
                 steps, ended = 0, "time_limit"
                 labels: list[int] = []
                 chunks: list[np.ndarray] = []
-                while steps < limit:
-                    if steps % behaviour.run_steps == 0:
-                        slow = bool(rng.random() < slow_share)
-                    in_stop = float(obs["maintenance"][0]) > 0.0
-                    if not in_stop and float(np.max(info["health"])) >= maintain_at:
-                        action = 2
-                    else:
-                        action = 1 if slow else 0
-                    obs, _r, terminated, truncated, info = env.step(action)
-                    chunks.append(_period_inputs(obs, filter_n, levels, spread))
-                    labels.append(maintenance_label(info, bands))
+                for step in play(env, behave, seed, options):
+                    if steps == 0:
+                        _period_inputs(step.obs, filter_n, levels, spread)  # as the wrappers do
+                    chunks.append(_period_inputs(step.next_obs, filter_n, levels, spread))
+                    labels.append(maintenance_label(step.next_info, bands))
                     steps += 1
                     bar.update(1)
-                    if terminated or truncated:
-                        ended = "failure" if terminated else "truncated"
+                    if step.done:
+                        ended = "failure" if step.terminated else "truncated"
+                    elif steps >= limit:
                         break
                 bar.update(limit - steps)
                 x = np.concatenate(chunks)
