@@ -24,7 +24,7 @@ the observation alone (never from ``info``):
   from robot to robot. At a wear of 0.9 the wrist's log-ratio of the RMS lies between 0.35
   and 1.7 over robots of the class, that of its 95th percentile between 1.3 and 1.7, and the
   spread over robots falls to a third on the vertical axis too
-  (``benchmarks/wear_signatures.py``);
+  (``studies/wear_signatures.py``);
 * ``current_rise`` (4 x len(``rise_quantiles``),), only with ``rise_quantiles`` set (none by
   default: agents trained with it did worse, see ``docs/maintenance_agent_runs.md``): by joint,
   then quantile, how much each ``rise_quantiles`` quantile of the joint's filtered absolute
@@ -34,7 +34,7 @@ the observation alone (never from ``info``):
   slow stretches, while demagnetisation scales every current of the joint: the low quantiles
   move unlike the peak, which tells the two apart. At a wear of 0.9 the wrist's median rises by
   0.14 ± 0.02 A over robots of the class; a shoulder's median falls by 0.04 A when its motor is
-  sound and rises by 0.18 A when it demagnetises (``benchmarks/wear_signatures.py``);
+  sound and rises by 0.18 A when it demagnetises (``studies/wear_signatures.py``);
 * ``wear_index`` (2,), with ``peak_sensitivity`` set (the warm start fits it on its teacher's
   runs, :func:`agents.pretrain.fit_peak_sensitivity`): the largest over the joints of each
   peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
@@ -62,7 +62,7 @@ the observation alone (never from ``info``):
   ``ema_steps`` periods) to the same fitted on its reference periods, floored
   (:data:`RATIO_FLOOR`); the read-out reads it too. The peak and the RMS weigh the inertia of
   the arm and the payload, which differ from robot to robot, so on J1-J3 they read a joint's
-  wear less well than its friction does (``benchmarks/wear_signatures.py``);
+  wear less well than its friction does (``studies/wear_signatures.py``);
 * with ``ripple`` (as ``drag``): ``ripple_rise`` and ``ripple_rise_fast`` (4,) each, how much
   the :data:`RIPPLE_QUANTILE` of each joint's absolute sample-to-sample change of its raw q
   current where the joint moves (:func:`moving_changes`), pooled over the last ``ema_steps``
@@ -73,12 +73,12 @@ the observation alone (never from ``info``):
   features averages away and the RMS transducer's averaging hides. It reads the wear itself,
   not a ratio to the robot's own friction or inertia: at a wear of 0.9 its rise spreads over
   robots of the class by 0.02-0.03 of its mean on J1-J4, the drag ratio by 0.08-0.18 and the
-  RMS sensor's peak ratio by 0.13-0.39 (``benchmarks/wear_signatures.py``, rows ``ripple``);
+  RMS sensor's peak ratio by 0.13-0.39 (``studies/wear_signatures.py``, rows ``ripple``);
 * with a ``"dq"`` sensor, every feature reads each joint's q channel alone: field-oriented
   control holds the d current near 0, so it carries no torque, and pooled with the q samples
   it would lower every quantile and dilute the RMS (at a wear of 0.9 the elbow's 95th
   percentile of the pooled samples reads a log-ratio of 0.02 ± 0.21 over robots of the
-  class, that of the q channel alone 0.15 ± 0.12: ``benchmarks/wear_signatures.py --robots
+  class, that of the q channel alone 0.15 ± 0.12: ``studies/wear_signatures.py --robots
   24``, rows ``peak, dq``);
 * ``operating`` (2,): periods run at nominal and at slow speed since the last maintenance,
   over ``horizon_steps``;

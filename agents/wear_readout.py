@@ -7,7 +7,7 @@ is not linear: a shoulder whose magnet weakens reads, at a wear of 0.35, what a 
 reads at 0.9, and the rise of its median tells the two apart only jointly with the ratios.
 A linear read-out fitted over all wears splits that difference, so its largest-joint value
 serves a threshold rule well only in a narrow band of thresholds; boosted trees follow the
-joint's own curve and give a broad band (``benchmarks/maintenance_rules.py``).
+joint's own curve and give a broad band (``studies/maintenance_rules.py``).
 
 The trees are fitted with scikit-learn's :class:`~sklearn.ensemble.HistGradientBoostingRegressor`
 and kept as plain arrays (:class:`JointTrees`), so an agent file stores them as JSON numbers
@@ -278,7 +278,7 @@ def fit_wear_readout(
     a few robots can read a rising level with a rising ripple as less wear (on one held-out
     robot a worn wrist's read-out fell from 0.85 to 0.76 while its true wear rose to 0.94); on
     average over robots the constraint changes the error little
-    (``benchmarks/wear_readout_error.py``)."""
+    (``studies/wear_readout_error.py``)."""
     from sklearn.ensemble import HistGradientBoostingRegressor
 
     s = settings or TreeSettings()

@@ -13,7 +13,7 @@ obstruction's reaction force can make one period ten times as loud as the others
 over squares would follow it. The quartile, not the median: on the wrist, whose current is a
 few per cent of the sensor's full scale, two EMI spikes of one filter block of opposite
 polarity survive the anti-pulse filter, and one period in five reads more than twice as loud
-(``benchmarks/reference_levels.py``); three such periods out of five moved a median. The
+(``studies/reference_levels.py``); three such periods out of five moved a median. The
 RMS-threshold baseline, the agents' features and the estimators' self-calibrated input all
 take their reference from it, so they agree on what "as after maintenance" means.
 
@@ -31,7 +31,7 @@ LEVEL_FLOOR_A = 1e-3
 #: A period louder than this times :data:`OUTLIER_ANCHOR_QUANTILE` of the reference periods is
 #: an event, not the robot's condition: where in the cycle a period falls moves its level by
 #: less than 2.2x over the lower quartile of five periods but in one window in a thousand (the
-#: elbow, J2, up to 2.25x; 60 randomised robots, ``benchmarks/reference_levels.py``), while
+#: elbow, J2, up to 2.25x; 60 randomised robots, ``studies/reference_levels.py``), while
 #: the wrist's EMI-loud periods read 2.3-6x.
 OUTLIER_RATIO = 2.2
 #: The quantile of the reference periods' levels that :data:`OUTLIER_RATIO` is taken over: the

@@ -1568,7 +1568,7 @@ def test_a_policy_named_twice_plays_once(monkeypatch):
 
 
 def test_the_warm_start_spread_reclones_a_run(tmp_path, capsys, classifier_file):
-    """benchmarks/warm_start_spread.py on a run folder: its clone 0 is the run's own warm
+    """studies/warm_start_spread.py on a run folder: its clone 0 is the run's own warm
     start, which plays the held-out episodes as the run's file does; clone 1, from the next
     seed, is another draw; each row's gap_closed is against the run's baselines and oracle on
     the same episodes."""
@@ -1577,7 +1577,7 @@ def test_the_warm_start_spread_reclones_a_run(tmp_path, capsys, classifier_file)
     from agents.evaluate import PolicySpec, run_specs
 
     spec = importlib.util.spec_from_file_location(
-        "warm_start_spread", REPO_ROOT / "benchmarks" / "warm_start_spread.py"
+        "warm_start_spread", REPO_ROOT / "studies" / "warm_start_spread.py"
     )
     spread_script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(spread_script)

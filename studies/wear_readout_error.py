@@ -25,7 +25,7 @@ as in the agents; references are not checked for obstructions (no bound is fitte
 The last line is ``readout_rmse_high: X``, the as-fitted read-out's RMSE at a true largest wear
 of 0.8-1.0.
 
-    python benchmarks/wear_readout_error.py [--config ppo_ripple] [--seed 1] [--episodes 60] [--held 50]
+    python studies/wear_readout_error.py [--config ppo_ripple] [--seed 1] [--episodes 60] [--held 50]
 """
 
 from __future__ import annotations
@@ -39,38 +39,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-#: Bands of the true largest wear the error is split by: (low, high).
-BANDS = ((0.0, 0.5), (0.5, 0.7), (0.7, 0.8), (0.8, 0.9), (0.9, 1.0))
-#: The band of the last line and of the worst episodes: where maintenance is decided.
-HIGH = (0.8, 1.0)
+from agents.wear_readout_error import BANDS, HIGH, band_errors, worst_episodes  # noqa: E402
+
 #: Offset of the judged episodes in the tuning seed block (the baselines search from 0).
 HELD_START = 20_000
-#: Worst episodes listed per read-out.
-WORST = 4
-
-
-def band_errors(fitted: np.ndarray, truth: np.ndarray) -> list[tuple[float, float, int]]:
-    """Per band of :data:`BANDS` (by ``truth``), the mean and RMSE of ``fitted - truth`` and
-    the periods it rests on (NaN where the band is empty)."""
-    rows = []
-    for lo, hi in BANDS:
-        error = (fitted - truth)[(truth >= lo) & (truth < hi)]
-        if error.size == 0:
-            rows.append((float("nan"), float("nan"), 0))
-        else:
-            rows.append((float(error.mean()), float(np.sqrt(np.mean(error**2))), error.size))
-    return rows
-
-
-def worst_episodes(
-    fitted: np.ndarray, truth: np.ndarray, episode: np.ndarray, n: int = WORST
-) -> list[tuple[int, float]]:
-    """The ``n`` episodes whose mean error at a true wear in :data:`HIGH` is lowest."""
-    use = (truth >= HIGH[0]) & (truth < HIGH[1])
-    ids, at = np.unique(episode[use], return_inverse=True)
-    means = np.bincount(at, weights=(fitted - truth)[use]) / np.bincount(at)
-    order = np.argsort(means)[:n]
-    return [(int(ids[i]), float(means[i])) for i in order]
 
 
 def main() -> int:

@@ -19,7 +19,7 @@ robot's level lies above the warm starts' reference bound: it reads as tainted b
 obstruction (:func:`agents.features.tainted_references`), the wrist's wear as unseen, and the
 agent maintains a sound robot; the ``> 0.7`` column counts those.
 
-    python benchmarks/reference_levels.py [--robots 60] [--periods 40]
+    python studies/reference_levels.py [--robots 60] [--periods 40]
 """
 
 from __future__ import annotations

@@ -43,7 +43,7 @@ bearing defect's ripple (an absolute share of the rated torque) add current at t
 slow stretches, while demagnetisation scales every current of the joint, so a low quantile's
 rise moves unlike the peak's, on the shoulder even the other way.
 
-    python benchmarks/wear_signatures.py [--robots 12] [--periods 10] [--quantile 0.95]
+    python studies/wear_signatures.py [--robots 12] [--periods 10] [--quantile 0.95]
         [--rise-quantile 0.5]
 """
 

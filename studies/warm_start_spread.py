@@ -15,7 +15,7 @@ and every clone's episodes. With ``--teacher-episodes N`` the clones learn from 
 teacher episodes of the run's seed block (and as many obstructed ones as its config adds)
 instead of the run's own: what more or fewer teacher runs would do to the same run.
 
-    python benchmarks/warm_start_spread.py runs/bench_agent_s0 [--clones 4] [--episodes N]
+    python studies/warm_start_spread.py runs/bench_agent_s0 [--clones 4] [--episodes N]
         [--teacher-episodes N] [--workers 2] [--out RUN/warm_start_spread]
 """
 

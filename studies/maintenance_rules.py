@@ -4,15 +4,11 @@ Plays the first maintenance cycle of each seed to failure at nominal speed, in t
 observation stack (:func:`agents.features.observation_wrappers`: an agent file's estimator and
 features with ``--agent``, else the features of ``--config``, by default ``ppo.toml``, whose
 ``[env]`` the cycles run in either way), and records per period the
-features, the true wear and which joints demagnetise. Nothing before a rule's first
-"maintain" depends on the rule, so that first maintain is exact on these records for every
-rule at once: rules are compared on the very same cycles, far more cheaply and with less noise
-than by playing episodes. An episode's return is then estimated by renewal: cycles drawn from
-the rule's (life, failed) pairs until the horizon, each earning the throughput per period of
-the records, each maintenance costing its downtime and cost, a failure its cost and the rest
-of the episode. That is an approximation (cycles after a maintenance start afresh, a policy's
-later cycles are drawn from its first ones): compare rules with it, and quote
-``benchmarks/maintenance_agent.py`` for the returns of played episodes.
+features, the true wear and which joints demagnetise. Each rule's first "maintain" is exact on
+these records (:func:`agents.maintenance_rules.first_maintain`), and an episode's return is
+estimated by renewal (:func:`agents.maintenance_rules.renewal_return`, an approximation):
+compare rules with it, and quote ``benchmarks/maintenance_agent.py`` for the returns of played
+episodes.
 
 Rules, each threshold searched on the fit cycles (training seed block; the best mean return
 with its two neighbours, so that a threshold at the edge of a failure is not chosen by luck)
@@ -33,13 +29,14 @@ and reported on the check cycles (tuning seed block):
   fitted with every period alike (``TreeSettings(balance=0)``), which read high wear low;
   ``fitted wear, ripple free``: without the ripple's constraint;
 * ``linear read-out``: the same with a least-squares line per joint instead of the trees
-  (:func:`linear_readout`, what ``fitted_wear`` was before): a line over all wears splits the
-  difference between magnet states, so its rule holds only in a narrow band of thresholds;
+  (:func:`agents.maintenance_rules.linear_readout`, what ``fitted_wear`` was before): a line
+  over all wears splits the difference between magnet states, so its rule holds only in a
+  narrow band of thresholds;
 * with the features' ``drag_ratio`` (``--config ppo_drag``): ``drag_index``, the wear index of
   the drag ratios (each joint's over its drag per unit of wear, fitted alike), and
   ``drag_index, J4 by its peak``, the same with the wrist's peak ratio over its sensitivity
   instead (the wrist's drag spreads more between robots than its peak,
-  ``benchmarks/wear_signatures.py``); with the ``ripple_rise`` too (``--config ppo_ripple``):
+  ``studies/wear_signatures.py``); with the ``ripple_rise`` too (``--config ppo_ripple``):
   ``ripple_index, J3 by its drag``, the ripple rises over their rise per unit of wear, with the
   vertical axis's drag ratio instead (its screw shows almost no ripple);
 * ``fitted_wear feature``, where the agent's features have one: that feature itself, with the
@@ -53,20 +50,21 @@ how much a policy that puts its threshold a little off loses.
 
 Then, per joint and magnet state, the fitted wear's error (as the warm start fits it, and with
 each of its choices undone) on the check cycles where the joint is worn
-(:func:`readout_errors`): its bias, its spread between robots (a cycle's mean error,
-which a threshold cannot undo) and within a cycle (what smoothing over time could undo).
+(:func:`agents.wear_readout_error.readout_errors`): its bias, its spread between robots (a
+cycle's mean error, which a threshold cannot undo) and within a cycle (what smoothing over time
+could undo).
 
 The last lines give the returns of the wear index and of the agent (at the first offset, 0 by
 default) over the oracle's: ``wear_index_over_oracle: X``, ``agent_over_oracle: Y``.
 
-    python benchmarks/maintenance_rules.py [--cycles 60] [--config ppo_drag] [--agent runs/demo/agents/ppo_estimator/best.zip]
+    python studies/maintenance_rules.py [--cycles 60] [--config ppo_drag] [--agent runs/demo/agents/ppo_estimator/best.zip]
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -74,39 +72,24 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.maintenance_rules import (  # noqa: E402
+    Records,
+    demag_aware_index,
+    first_maintain,
+    linear_readout,
+    renewal_return,
+)
+from agents.wear_readout_error import ERROR_MIN_WEAR, readout_errors  # noqa: E402
+
 #: Thresholds searched for the wear-based rules (largest joint wear or wear index).
 THRESHOLDS = tuple(np.round(np.arange(0.30, 1.301, 0.025), 3))
 #: How far off a rule's threshold is moved for the returns beside it.
 BAND = 0.05
-#: Monte Carlo episodes of the renewal estimate.
-RENEWAL_EPISODES = 4000
 #: The quantiles whose rise the ``fitted wear`` rule reads where the features set none.
 READOUT_QUANTILES = (0.5,)
 #: Where the fit cycles start in the training seed block and the check cycles in the tuning
 #: block: after what the warm start and the baselines' search use.
 FIT_START, CHECK_START = 900, 300
-
-
-@dataclass
-class Records:
-    """Per period of the recorded cycles: features (key -> (periods, n)), the wear read-out's
-    columns (periods, 4, n), true wear (periods, 4), demagnetising joints (periods, 4) and the
-    cycle each period belongs to; per cycle its length [periods] and whether it ended in a
-    failure (else it reached the horizon)."""
-
-    features: dict[str, np.ndarray]
-    columns: np.ndarray
-    wear: np.ndarray
-    demag: np.ndarray
-    cycle: np.ndarray
-    length: np.ndarray
-    failed: np.ndarray
-    throughput_per_period: float
-
-    @property
-    def starts(self) -> np.ndarray:
-        """The row of each cycle's first period."""
-        return np.searchsorted(self.cycle, np.arange(len(self.length)))
 
 
 def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
@@ -116,26 +99,32 @@ def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
     from tqdm.auto import tqdm
 
     from scara_gym.envs.maintenance import ACTION_NOMINAL
+    from scara_gym.episodes import play
 
     rows: dict[str, list[np.ndarray]] = {}
     columns, wear, demag, cycle, length, failed = [], [], [], [], [], []
     throughput, periods = 0.0, 0
-    for i, seed in enumerate(tqdm(seeds, desc=label, unit="cycle", disable=not progress)):
-        obs, info = env.reset(seed=int(seed))
-        flags = env.unwrapped.wear.demag.astype(np.float32)
-        n = 0
-        while True:
-            for key, value in obs.items():
-                rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
-            columns.append(np.array(env.joint_columns))
-            wear.append(np.asarray(info["health"], dtype=np.float32))
-            demag.append(flags)
-            cycle.append(i)
-            obs, _, terminated, truncated, info = env.step(ACTION_NOMINAL)
-            throughput += float(info["reward_terms"]["throughput"])
+    flags: np.ndarray | None = None  # the cycle's demagnetising joints, read at its reset
+
+    def nominal(obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
+        """Runs at nominal speed; records the period's features, columns and true state."""
+        nonlocal flags
+        if flags is None:
+            flags = env.unwrapped.wear.demag.astype(np.float32)
+        for key, value in obs.items():
+            rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
+        columns.append(np.array(env.joint_columns))
+        wear.append(np.asarray(info["health"], dtype=np.float32))
+        demag.append(flags)
+        cycle.append(len(length))
+        return ACTION_NOMINAL
+
+    for seed in tqdm(seeds, desc=label, unit="cycle", disable=not progress):
+        n, terminated, flags = 0, False, None
+        for step in play(env, nominal, int(seed)):
+            throughput += float(step.next_info["reward_terms"]["throughput"])
             n += 1
-            if terminated or truncated:
-                break
+            terminated = step.terminated
         periods += n
         length.append(n)
         failed.append(bool(terminated))
@@ -149,109 +138,6 @@ def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
         failed=np.asarray(failed),
         throughput_per_period=throughput / max(periods, 1),
     )
-
-
-def first_maintain(records: Records, fire: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per cycle, (life [periods], failed) of a rule that maintains at its first ``fire``."""
-    first = np.full(len(records.length), -1)
-    hits = np.flatnonzero(fire)
-    # hits are in period order: the first of each cycle is its first fire
-    uniq, at = np.unique(records.cycle[hits], return_index=True)
-    first[uniq] = hits[at] - records.starts[uniq]
-    maintained = first >= 0
-    life = np.where(maintained, first, records.length)
-    return life, ~maintained & records.failed
-
-
-def renewal_return(
-    life: np.ndarray,
-    failed: np.ndarray,
-    records: Records,
-    horizon: int,
-    downtime_periods: int,
-    maintenance_cost: float,
-    failure_cost: float,
-    rng: np.random.Generator,
-) -> float:
-    """Mean episode return of a rule whose cycles are drawn from its (life, failed) pairs."""
-    total = 0.0
-    for _ in range(RENEWAL_EPISODES):
-        t, gain = 0, 0.0
-        while t < horizon:
-            i = rng.integers(len(life))
-            run = min(int(life[i]), horizon - t)
-            gain += records.throughput_per_period * run
-            t += run
-            if t >= horizon:
-                break
-            if failed[i]:
-                gain -= failure_cost
-                break
-            gain -= maintenance_cost
-            t += downtime_periods
-        total += gain
-    return total / RENEWAL_EPISODES
-
-
-def demag_aware_index(records: Records, sound: np.ndarray, demag: np.ndarray) -> np.ndarray:
-    """The slow wear index with each joint's sensitivity taken by its true demagnetisation
-    (a joint whose sensitivity is 0 is left out, as in :func:`agents.features.wear_index`)."""
-    scale = np.where(records.demag > 0, demag, sound)
-    used = scale > 0
-    per_joint = np.divide(
-        records.features["peak_ratio"], scale, where=used, out=np.zeros(scale.shape)
-    )
-    return per_joint.max(axis=1)
-
-
-#: The wear from which :func:`readout_errors` splits the read-out's error.
-ERROR_MIN_WEAR = 0.85
-
-
-def readout_errors(
-    records: Records, per_joint: np.ndarray, min_wear: float = ERROR_MIN_WEAR
-) -> list[dict[str, Any]]:
-    """Per joint and magnet state (sound, demagnetising), the error of a per-joint wear
-    estimate ``per_joint`` (periods, joints) over the periods whose true wear of that joint is
-    at least ``min_wear``: its mean (``bias``), its spread over the cycles' means
-    (``between_sd``: robot to robot, which no threshold can undo) and within the cycles
-    (``within_sd``: what smoothing could), and the ``cycles`` and ``periods`` it rests on."""
-    rows = []
-    for j in range(per_joint.shape[1]):
-        for demag in (False, True):
-            use = (records.wear[:, j] >= min_wear) & ((records.demag[:, j] > 0) == demag)
-            if not use.any():
-                continue
-            error = per_joint[use, j] - records.wear[use, j]
-            cycles = records.cycle[use]
-            ids, at = np.unique(cycles, return_inverse=True)
-            means = np.bincount(at, weights=error) / np.bincount(at)
-            rows.append(
-                {
-                    "joint": f"J{j + 1}",
-                    "demag": demag,
-                    "bias": float(error.mean()),
-                    "between_sd": float(means.std()),
-                    "within_sd": float(np.sqrt(np.mean((error - means[at]) ** 2))),
-                    "cycles": len(ids),
-                    "periods": int(use.sum()),
-                }
-            )
-    return rows
-
-
-def linear_readout(columns: np.ndarray, wear: np.ndarray) -> np.ndarray:
-    """Per joint, the least-squares coefficients (joints, n) of its true wear on its read-out
-    ``columns`` (periods, joints, n; the constant last) over the periods whose references are
-    complete."""
-    from agents.wear_readout import readout_ready
-
-    out = np.zeros(columns.shape[1:])
-    for j in range(columns.shape[1]):
-        ready = readout_ready(columns[:, j])
-        if ready.any():
-            out[j] = np.linalg.lstsq(columns[ready, j], wear[ready, j], rcond=None)[0]
-    return out
 
 
 def agent_margins(model: Any, records: Records) -> np.ndarray:
