@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: demo test test-slow lint docs bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
@@ -25,9 +25,20 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow || [ $$? -eq 5 ]
 
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
+
+# the quick benchmarks (minutes); the long ones are run by hand (docs/benchmarks.md)
+bench: $(STAMP)
+	$(PY) benchmarks/env_step.py
+	$(PY) benchmarks/vector_scaling.py
+	$(PY) benchmarks/recording_overhead.py
+	$(PY) benchmarks/estimator_overhead.py
+	$(PY) benchmarks/bo_vs_random.py
+
 lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs site .pytest_cache

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
+
+from agents.record_cli import _positive_int
 
 
 def _agent_item(text: str) -> tuple[str, str]:
@@ -77,6 +80,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--regressor", default=None, help="a regression estimator (anomaly score)")
     train.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")
     train.add_argument("--n-envs", type=int, default=None, help="override n_envs")
+    train.add_argument(
+        "--eval-episodes",
+        type=_positive_int,
+        default=None,
+        help="override eval_episodes: validation episodes at each validation",
+    )
+    train.add_argument(
+        "--teacher-episodes",
+        type=_positive_int,
+        default=None,
+        help="override [pretrain] episodes: teacher-labelled episodes of the warm start",
+    )
+    train.add_argument(
+        "--max-episode-steps",
+        type=_positive_int,
+        default=None,
+        help="override max_episode_steps: the episodes' length limit [decision periods]",
+    )
     train.add_argument("--seed", type=int, default=None, help="override seed (0..999)")
     train.add_argument("--name", default=None, help="the agent's name (default from the inputs)")
     train.add_argument("--out", default="runs/train", help="output folder (default runs/train)")
@@ -113,6 +134,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="episodes for the baselines' parameter search (default 12)",
     )
     ev.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    ev.add_argument(
+        "--max-episode-steps",
+        type=_positive_int,
+        default=600,
+        help="the episodes' length limit [decision periods] (default 600)",
+    )
     ev.add_argument("--out", default="runs/evaluate", help="output folder (default runs/evaluate)")
     ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(func=_evaluate)
@@ -146,7 +173,13 @@ def _train(args: argparse.Namespace) -> int:
         total_timesteps=args.timesteps,
         n_envs=args.n_envs,
         seed=args.seed,
+        eval_episodes=args.eval_episodes,
+        max_episode_steps=args.max_episode_steps,
     )
+    if args.teacher_episodes is not None:
+        if not cfg.pretrain.enabled:
+            raise ValueError("--teacher-episodes needs a config with a [pretrain] warm start")
+        cfg = replace(cfg, pretrain=replace(cfg.pretrain, episodes=args.teacher_episodes))
     files = {}
     if args.classifier:
         files["classifier"] = args.classifier
@@ -186,7 +219,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     from agents.evaluate import EvaluationSettings, evaluate_all, print_evaluation
 
     settings = EvaluationSettings(
-        episodes=args.episodes, tuning_episodes=args.tuning_episodes, workers=args.workers
+        episodes=args.episodes,
+        tuning_episodes=args.tuning_episodes,
+        workers=args.workers,
+        max_episode_steps=args.max_episode_steps,
     )
     agents = dict(args.agent)
     if len(agents) != len(args.agent):

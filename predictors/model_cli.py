@@ -191,6 +191,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     study.add_argument(
         "--threads", type=_integer(1), default=None, help="torch threads (default: CPUs)"
     )
+    study.add_argument(
+        "--n-trials",
+        type=_integer(1),
+        default=None,
+        help="override the preset's BO trials per model",
+    )
+    study.add_argument(
+        "--max-windows",
+        type=_integer(16),
+        default=None,
+        help="override the preset's cap on training windows (an even subsample)",
+    )
+    study.add_argument(
+        "--samples-per-state",
+        type=_integer(100),
+        default=None,
+        help="override the preset's filtered samples per state (--data study only)",
+    )
     study.add_argument("--no-figures", action="store_true")
     study.add_argument("--no-progress", action="store_true")
     study.set_defaults(func=_run_study)
@@ -268,10 +286,18 @@ def _run_tune(args: argparse.Namespace) -> int:
 
 
 def _run_study(args: argparse.Namespace) -> int:
-    from predictors.study import run_study
+    from predictors.study import get_preset, run_study
 
+    sizes = {
+        "n_trials": args.n_trials,
+        "max_train_windows": args.max_windows,
+        "samples_per_state": args.samples_per_state,
+    }
+    preset = dataclasses.replace(
+        get_preset(args.preset), **{k: v for k, v in sizes.items() if v is not None}
+    )
     results = run_study(
-        args.preset,
+        preset,
         args.data,
         args.out,
         args.seed,
