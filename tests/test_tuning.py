@@ -4,7 +4,6 @@ workers on one study; a worker killed by SIGKILL."""
 from __future__ import annotations
 
 import importlib.util
-import time
 
 import pytest
 from model_fixtures import (  # noqa: F401
@@ -229,15 +228,17 @@ def run_tune_cli(tmp_path, capsys, *args: str) -> tuple[int, list[str]]:
     return code, capsys.readouterr().err.strip().splitlines()
 
 
-def test_unreachable_postgres_storage_fails_at_once_in_one_line(tmp_path, capsys) -> None:
+def test_unreachable_postgres_storage_fails_at_once_in_one_line(
+    tmp_path, capsys, monkeypatch
+) -> None:
     if importlib.util.find_spec("psycopg2") is None and importlib.util.find_spec("psycopg") is None:
         pytest.skip("no PostgreSQL driver installed (the postgres extra)")
-    import sqlalchemy  # noqa: F401  (imported before the clock starts)
+    import predictors.tuning.storage as storage
 
-    start = time.perf_counter()
+    pauses: list[float] = []
+    monkeypatch.setattr(storage.time, "sleep", pauses.append)
     code, err = run_tune_cli(tmp_path, capsys, "--storage", "postgresql://x:secret@127.0.0.1:1/db")
-    # retrying the connection, as for a schema race, would sleep at least 5 s
-    assert time.perf_counter() - start < 4.5
+    assert pauses == []  # no retry, as for a schema race: a refused connection is final
     assert code == 2 and len(err) == 1, err
     assert err[0].startswith("scara-pdm tune: error: storage postgresql")
     assert "x:***@127.0.0.1:1/db" in err[0] and "cannot connect" in err[0]
