@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -13,20 +13,17 @@ import numpy as np
 from gymnasium import spaces
 
 from scara_gym._validation import (
-    ParameterTypeError,
-    check_bool,
     check_choice,
-    check_instance,
     check_int,
-    check_pair,
-    check_real,
 )
 from scara_gym.envs import reset_options
+from scara_gym.envs.arguments import check_arguments
 from scara_gym.envs.maintenance import (
     ACTION_MAINTAIN,
     MaintenanceConfig,
     RewardWeights,
 )
+from scara_gym.envs.randomization import RandomizationRanges, draw_robot
 from scara_gym.faults.config import FaultConfig
 from scara_gym.faults.obstruction import (
     JOINT_NAMES,
@@ -42,15 +39,14 @@ from scara_gym.faults.sensor_faults import SensorFault, draw_sensor_fault
 from scara_gym.faults.wear import WearConfig, WearState
 from scara_gym.mechanics.robot import (
     N_JOINTS,
-    PAYLOAD_RANGE_KG,
     Mechanics,
     RobotParams,
     model_path,
 )
-from scara_gym.motor.pmsm import MotorBank, scale_drive
+from scara_gym.motor.pmsm import MotorBank
 from scara_gym.program.cycle import CycleProgram, ProgramParams, ProgramRunner
-from scara_gym.sensors.current_sensor import SENSOR_MODES, CurrentSensorBank, SensorFaultState
-from scara_gym.sensors.hall import HALL_PRESETS, ADCParams, HallSensorParams, RMSTransducerParams
+from scara_gym.sensors.current_sensor import CurrentSensorBank, SensorFaultState
+from scara_gym.sensors.hall import ADCParams, HallSensorParams, RMSTransducerParams
 from scara_gym.servo.drive_loops import ServoBank, ServoParams
 
 SCENARIOS = {
@@ -66,25 +62,7 @@ STATE_LABELS = ("healthy", "worn", "obstructed", "maintenance")
 # the study's reaction force, as a share of the joint's rated torque
 SCENARIO_REACTION_FRACTION = 0.3
 SATURATION_FRACTION = 0.999  # servo force this close to its limit: the drive is current-limited
-MIN_RANDOM_SCALE = 1e-6  # smallest lower bound of a randomised scale factor
 CONTACT_OBSTACLE_POSITION_M = np.array([0.286, 0.137, 0.16])  # box centre, on the transfer path
-
-
-@dataclass(frozen=True)
-class RandomizationRanges:
-    """Per-episode spread of a robot of the class when ``randomize=True`` (uniform draws)."""
-
-    payload_kg: tuple[float, float] = (0.0, 4.0)
-    friction_scale: tuple[float, float] = (0.8, 1.25)
-    flux_scale: tuple[float, float] = (0.97, 1.03)
-    rotor_inertia_scale: tuple[float, float] = (0.9, 1.1)
-    resistance_scale: tuple[float, float] = (0.9, 1.1)
-
-    def __post_init__(self) -> None:
-        check_pair("RandomizationRanges.payload_kg", self.payload_kg, *PAYLOAD_RANGE_KG)
-        for name in ("friction_scale", "flux_scale", "rotor_inertia_scale", "resistance_scale"):
-            # a scale of zero would leave a joint without friction, torque or inertia
-            check_pair(f"RandomizationRanges.{name}", getattr(self, name), MIN_RANDOM_SCALE)
 
 
 class ResetNeeded(gym.error.ResetNeeded, RuntimeError):
@@ -207,62 +185,29 @@ class ScaraCurrentEnv(gym.Env):
         height: int = 480,
         camera_name: str = "overview",
     ) -> None:
-        check_choice("sensor_mode", sensor_mode, SENSOR_MODES)
-        for name, value, unit in (
-            ("adc_rate", adc_rate, "Hz"),
-            ("physics_rate", physics_rate, "Hz"),
-            ("decision_period", decision_period, "s"),
-        ):
-            check_real(name, value, 0.0, low_open=True, unit=unit)
+        sensor, faults = check_arguments(
+            sensor_mode=sensor_mode,
+            adc_rate=adc_rate,
+            physics_rate=physics_rate,
+            decision_period=decision_period,
+            payload_kg=payload_kg,
+            randomize=randomize,
+            ideal_sensor=ideal_sensor,
+            sensor=sensor,
+            faults=faults,
+            maintenance=maintenance,
+            reward=reward,
+            program=program,
+            robot=robot,
+            servo=servo,
+            adc=adc,
+            randomization=randomization,
+            command_observation=command_observation,
+            render_mode=render_mode,
+            render_modes=tuple(self.metadata["render_modes"]),
+        )
         decimation = physics_rate / adc_rate
-        if (
-            not np.isfinite(decimation)
-            or abs(decimation - round(decimation)) > 1e-9
-            or round(decimation) < 2
-        ):
-            raise ValueError(
-                f"physics_rate must be an integer multiple (>= 2) of adc_rate, got {physics_rate} / {adc_rate}"
-            )
         samples = decision_period * adc_rate
-        if abs(samples - round(samples)) > 1e-9 or round(samples) < 1:
-            raise ValueError(
-                f"decision_period * adc_rate must be a whole number of samples (>= 1), got {samples}"
-            )
-        check_real("payload_kg", payload_kg, *PAYLOAD_RANGE_KG, unit="kg")
-        for name, value in (
-            ("randomize", randomize),
-            ("ideal_sensor", ideal_sensor),
-            ("command_observation", command_observation),
-        ):
-            check_bool(name, value)
-        modes = tuple(self.metadata["render_modes"])
-        if render_mode is not None and (
-            not isinstance(render_mode, str) or render_mode not in modes
-        ):
-            raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
-        if isinstance(sensor, str) and sensor in HALL_PRESETS:
-            sensor = HALL_PRESETS[sensor]()
-        elif not isinstance(sensor, HallSensorParams):
-            raise ValueError(
-                f"sensor must be one of {tuple(HALL_PRESETS)} or a HallSensorParams, got {sensor!r}"
-            )
-        if isinstance(faults, bool | np.bool_):
-            faults = bool(faults)
-        elif faults is not None and not isinstance(faults, FaultConfig):
-            raise ParameterTypeError(
-                f"faults must be True (the default FaultConfig), False or None (no faults) or a "
-                f"FaultConfig, got {type(faults).__name__} {faults!r}"
-            )
-        for name, value, kind in (
-            ("maintenance", maintenance, MaintenanceConfig),
-            ("reward", reward, RewardWeights),
-            ("program", program, ProgramParams),
-            ("robot", robot, RobotParams),
-            ("servo", servo, ServoParams),
-            ("adc", adc, ADCParams),
-            ("randomization", randomization, RandomizationRanges),
-        ):
-            check_instance(name, value, kind, optional=True)
         self.metadata = {**self.metadata, "render_fps": max(1, int(round(1.0 / decision_period)))}
 
         self.sensor_mode = sensor_mode
@@ -390,23 +335,11 @@ class ScaraCurrentEnv(gym.Env):
 
     def _draw_robot(self, payload_kg: float) -> None:
         """This episode's robot of the class: payload, friction and motor constants."""
-        rng, r = self.np_random, self.randomization
+        rng = self.np_random
         drives = self.robot_params.drives
         self.friction_scale = np.ones(N_JOINTS)
         if self.randomize:
-            payload_kg = rng.uniform(*r.payload_kg)
-            self.friction_scale = rng.uniform(*r.friction_scale, N_JOINTS)
-            drives = tuple(
-                scale_drive(
-                    d,
-                    flux_linkage_wb=d.motor.flux_linkage_wb * rng.uniform(*r.flux_scale),
-                    rotor_inertia_kgm2=d.motor.rotor_inertia_kgm2
-                    * rng.uniform(*r.rotor_inertia_scale),
-                    stator_resistance_ohm=d.motor.stator_resistance_ohm
-                    * rng.uniform(*r.resistance_scale),
-                )
-                for d in drives
-            )
+            payload_kg, self.friction_scale, drives = draw_robot(rng, self.randomization, drives)
         self.payload_kg = float(payload_kg)
         self.drives = drives
         self.motors = MotorBank(drives, self.physics_dt)
