@@ -92,10 +92,10 @@ class AgentConfig:
     the start instead of first unlearning a maintenance every third period.
     ``estimator_jitter``: the pipeline's maintenance estimator (:mod:`agents.pipeline`) reads
     the sample-to-sample jitter within the filter's blocks of the channels that carry the
-    torque besides the averaged currents (:func:`predictors.maintenance_labels.jitter_channels`);
+    torque besides the averaged currents (:func:`agents.maintenance_data.jitter_channels`);
     the agents read what it outputs. ``estimator_obstructed_fraction`` (in [0, 1]): its
     recording adds that share of episodes again, each meeting an obstruction for certain
-    (:func:`predictors.maintenance_labels.record_maintenance_dataset`).
+    (:func:`agents.maintenance_data.record_maintenance_dataset`).
     """
 
     algorithm: str = "ppo"
