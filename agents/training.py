@@ -243,6 +243,7 @@ def load_config(source: str | os.PathLike = "ppo", **overrides: Any) -> AgentCon
     """
     path = config_path(source)
     raw = _toml_load(path)
+    overrides = {k: v for k, v in overrides.items() if v is not None}  # None: not given
     algorithm = overrides.get("algorithm", raw.get("algorithm", "ppo"))
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
@@ -250,7 +251,7 @@ def load_config(source: str | os.PathLike = "ppo", **overrides: Any) -> AgentCon
     data["hyperparams"] = dict(raw.get(algorithm, {}))
     if algorithm != "ppo":
         data.pop("pretrain", None)  # the warm start is PPO's, like the [ppo] table
-    data.update({k: v for k, v in overrides.items() if v is not None})
+    data.update(overrides)
     try:
         return AgentConfig.from_dict(data)
     except TypeError as err:
