@@ -187,7 +187,7 @@ def _rewrite(path, tensors: dict, meta_update: dict | None = None, digest: bool 
     another kind, not a tampered one)."""
     from safetensors import safe_open
 
-    from predictors import estimator as mod
+    from predictors import estimator_file
 
     with safe_open(str(path), "pt") as f:
         meta = json.loads(f.metadata()["scara_pdm"])
@@ -195,7 +195,7 @@ def _rewrite(path, tensors: dict, meta_update: dict | None = None, digest: bool 
     text = json.dumps(meta, sort_keys=True)
     md = {"scara_pdm": text}
     if digest:
-        md["sha256"] = mod._digest(text, tensors)
+        md["sha256"] = estimator_file.digest(text, tensors)
     path.write_bytes(save(tensors, metadata=md))
 
 

@@ -64,6 +64,18 @@ def window_ends(segment: np.ndarray, length: int, horizon: int = 0) -> np.ndarra
     return idx[ok]
 
 
+def split_window_ends(
+    ds: CurrentDataset, length: int, horizon: int = 0, split: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The run id of every row of ``ds`` (a run: equal segment and split) and the
+    :func:`window_ends` of its windows within one run, of one ``split`` (both when None)."""
+    runs = run_ids(ds.segment, ds.split)
+    ends = window_ends(runs, length, horizon)
+    if split is not None:
+        ends = ends[ds.split[ends] == _check_split(split)]
+    return runs, ends
+
+
 def make_windows(
     ds: CurrentDataset,
     length: int,
@@ -89,10 +101,7 @@ def make_windows(
         horizon = 1
     else:
         raise ValueError(f"target must be 'label' or 'next', got {target!r}")
-    runs = run_ids(ds.segment, ds.split)
-    ends = window_ends(runs, length, horizon)
-    if split is not None:
-        ends = ends[ds.split[ends] == _check_split(split)]
+    runs, ends = split_window_ends(ds, length, horizon, split)
     if stride > 1 and ends.size:
         first = np.concatenate([[True], runs[ends[1:]] != runs[ends[:-1]]])
         pos = np.arange(ends.size)

@@ -1,0 +1,115 @@
+"""The estimator file: one ``.safetensors`` file with the weights and the
+:class:`~predictors.estimator_spec.EstimatorSpec`, written atomically and loaded without pickle.
+
+The file's string metadata holds ``"scara_pdm"``: the spec's JSON, and ``"sha256"``: a digest
+of that JSON and every tensor's bytes, so that a tampered or truncated file is refused instead
+of giving silently wrong predictions.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from predictors.datasets.atomic import atomic_write
+from predictors.estimator_spec import FORMAT_NAME, EstimatorSpec
+from predictors.inference import Estimator
+from predictors.models import build_model, validate_layer, validate_task
+from predictors.training import resolve_device
+
+_META_KEY = "scara_pdm"
+_DIGEST_KEY = "sha256"
+
+
+def digest(meta_json: str, tensors: dict[str, torch.Tensor]) -> str:
+    """The SHA-256 (hex) of the spec's JSON and of every tensor's name, shape and bytes, in
+    name order."""
+    h = hashlib.sha256(meta_json.encode("utf-8"))
+    for name in sorted(tensors):
+        t = tensors[name].detach().cpu().contiguous()
+        h.update(name.encode("utf-8"))
+        h.update(str(tuple(t.shape)).encode("ascii"))
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
+
+
+def save_estimator(path: str | os.PathLike, estimator: Estimator) -> Path:
+    """Write ``estimator`` to one ``.safetensors`` file; a temporary file is renamed onto
+    ``path`` only once complete."""
+    from safetensors.torch import save
+
+    path = Path(path)
+    tensors = {k: v.detach().cpu().contiguous() for k, v in estimator.model.state_dict().items()}
+    meta_json = estimator.spec.to_json()
+    blob = save(tensors, metadata={_META_KEY: meta_json, _DIGEST_KEY: digest(meta_json, tensors)})
+    with atomic_write(path) as handle:
+        handle.write(blob)
+    return path
+
+
+def load_estimator(
+    path: str | os.PathLike,
+    *,
+    layer: str | None = None,
+    task: str | None = None,
+    device: str = "cpu",
+) -> Estimator:
+    """Load and verify an estimator file; no pickled code is executed.
+
+    ``layer``/``task``, when given, must match the file's. Raises FileNotFoundError for a
+    missing file and ValueError for a corrupt or tampered file, another format or version, or
+    a mismatch of architecture.
+    """
+    from safetensors import SafetensorError
+    from safetensors.torch import load
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"estimator file not found: {path}")
+    data = path.read_bytes()
+    try:
+        tensors = load(data)
+        header_len = int.from_bytes(data[:8], "little")
+        header = json.loads(data[8 : 8 + header_len])
+    except (SafetensorError, ValueError, OverflowError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path} is not a readable safetensors file (corrupt?): {err}") from err
+    meta = header.get("__metadata__") or {}
+    if _META_KEY not in meta:
+        raise ValueError(f"{path} is not a {FORMAT_NAME} file (no '{_META_KEY}' metadata)")
+    try:
+        spec = EstimatorSpec.from_json(meta[_META_KEY])
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from err
+    if meta.get(_DIGEST_KEY) != digest(meta[_META_KEY], tensors):
+        raise ValueError(f"{path} fails its integrity check (sha256): the file was altered")
+    if layer is not None and validate_layer(layer) != spec.model.layer:
+        raise ValueError(f"{path} holds a {spec.model.layer!r} estimator, not {layer!r}")
+    if task is not None and validate_task(task) != spec.task:
+        raise ValueError(f"{path} holds a {spec.task!r} estimator, not {task!r}")
+    model = build_model(spec.model)
+    expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    found = {k: tuple(v.shape) for k, v in tensors.items()}
+    if expected != found:
+        missing = sorted(set(expected) - set(found))
+        extra = sorted(set(found) - set(expected))
+        wrong = sorted(k for k in set(expected) & set(found) if expected[k] != found[k])
+        raise ValueError(
+            f"{path}: weights do not fit the declared {spec.model.layer!r} architecture "
+            f"(missing {missing}, unexpected {extra}, wrong shape {wrong})"
+        )
+    model.load_state_dict(tensors)
+    return Estimator(model.to(resolve_device(device)), spec)
+
+
+def check_estimator_file(
+    path: str | os.PathLike, *, layer: str | None = None, task: str | None = None
+) -> EstimatorSpec:
+    """Refuse a bad estimator file before any work starts: every check of
+    :func:`load_estimator` (format, metadata, digest, the weights against the declared
+    architecture, ``layer``/``task`` when given), at the cost of loading a small network.
+    Returns the file's spec; raises FileNotFoundError or a ValueError naming the file."""
+    return load_estimator(path, layer=layer, task=task).spec

@@ -1,0 +1,136 @@
+"""Fitting an estimator: data sets to a trained :class:`~predictors.inference.Estimator`,
+with the scaling from the training rows, windows for the task, the chronological validation
+split with a gap against overlapping windows, and the data sets' filter and sensor facts in
+its spec."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from predictors.datasets import CurrentDataset
+from predictors.estimator_spec import EstimatorSpec
+from predictors.hyperparams import HyperParams
+from predictors.inference import Estimator
+from predictors.models import ModelConfig, validate_layer, validate_task
+from predictors.scaling import as_dataset_list, fit_scaling
+from predictors.task_windows import build_windows, overlap_gap
+from predictors.training import EpochCallback, TrainResult, train_model
+
+
+def _dataset_facts(
+    ds: CurrentDataset,
+) -> tuple[int | None, str | None, int | None, tuple[str, ...]]:
+    """Filter block length, sensor mode, self-calibration reference steps and the channels
+    whose jitter follows the averaged ones, of a data set."""
+    meta = ds.meta or {}
+    filt = meta.get("filter")
+    n = filt.get("n") if isinstance(filt, dict) else meta.get("filter_n")
+    jitter = tuple(str(c) for c in filt.get("jitter") or ()) if isinstance(filt, dict) else ()
+    env = meta.get("env_config") if isinstance(meta.get("env_config"), dict) else {}
+    mode = env.get("sensor_mode", meta.get("sensor_mode"))
+    calibration = meta.get("self_calibration")
+    steps = calibration.get("reference_steps") if isinstance(calibration, dict) else None
+    return (
+        int(n) if isinstance(n, int | np.integer) else None,
+        str(mode) if mode is not None else None,
+        int(steps) if isinstance(steps, int | np.integer) else None,
+        jitter,
+    )
+
+
+@dataclass
+class FitResult:
+    """A fitted estimator and its training record."""
+
+    estimator: Estimator
+    train: TrainResult
+
+
+def fit_estimator(
+    datasets: CurrentDataset | Sequence[CurrentDataset],
+    layer: str,
+    task: str,
+    hyperparams: HyperParams,
+    *,
+    seed: int = 0,
+    max_windows: int | None = None,
+    train_overrides: dict[str, Any] | None = None,
+    residual: bool = False,
+    callback: EpochCallback | None = None,
+    progress: bool = False,
+    desc: str | None = None,
+) -> FitResult:
+    """Train an estimator on the training part (split 0) of ``datasets``.
+
+    The validation split is the chronological tail of each training segment; scaling comes
+    from the training rows. ``max_windows`` subsamples the training windows evenly.
+    """
+    layer = validate_layer(layer)
+    task = validate_task(task)
+    items = as_dataset_list(datasets)
+    if task == "classification" and any(ds.y is None for ds in items):
+        raise ValueError("task='classification' needs labelled data sets (y is None)")
+    scaling = fit_scaling(items)
+    X, y, groups, keys = build_windows(
+        items, hyperparams.window, task, 0, max_windows=max_windows, return_keys=True
+    )
+    if X.shape[0] < 4:
+        raise ValueError(
+            f"only {X.shape[0]} training windows of length {hyperparams.window}: too few"
+        )
+    Xs = scaling.apply(X)
+    ys = y if task == "classification" else scaling.apply(y)
+    first = items[0]
+    n_ch = first.n_channels
+    model_cfg = ModelConfig(
+        layer=layer,
+        task=task,
+        n_inputs=n_ch,
+        n_outputs=len(first.label_names) if task == "classification" else n_ch,
+        hidden_size=hyperparams.hidden_size,
+        num_layers=hyperparams.num_layers,
+        dropout=hyperparams.dropout,
+        residual=residual,
+        readout=hyperparams.readout,
+        input_diff=hyperparams.input_diff,
+    )
+    train_cfg = hyperparams.train_config(seed=seed, **(train_overrides or {}))
+    result = train_model(
+        model_cfg,
+        Xs,
+        ys,
+        train_cfg,
+        groups=groups,
+        gap=overlap_gap(groups, keys, X.shape[1]),
+        callback=callback,
+        progress=progress,
+        desc=desc or f"{layer} {task}",
+    )
+    filter_n, sensor_mode, reference_steps, jitter = _dataset_facts(first)
+    spec = EstimatorSpec(
+        model=model_cfg,
+        hyperparams=hyperparams,
+        scaling=scaling,
+        channel_names=tuple(first.channel_names),
+        label_names=tuple(first.label_names),
+        sample_rate_hz=float(first.sample_rate_hz),
+        filter_n=filter_n,
+        sensor_mode=sensor_mode,
+        reference_steps=reference_steps,
+        jitter=jitter,
+        info={
+            "seed": seed,
+            "best_epoch": result.best_epoch,
+            "epochs_trained": result.epochs_trained,
+            "best_val_loss": result.best_val_loss if math.isfinite(result.best_val_loss) else None,
+            "n_train_windows": int(X.shape[0]),
+            "train_overrides": dict(train_overrides or {}),
+            "source": (first.meta or {}).get("source"),
+        },
+    )
+    return FitResult(Estimator(result.model, spec), result)
