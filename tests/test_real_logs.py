@@ -16,13 +16,13 @@ from predictors.datasets import (
     load_current_log,
     load_ur3_cobotops,
     make_windows,
-    real_logs,
 )
+from predictors.datasets import ur3 as ur3_log
 
 
 def _ur3_path():
     try:
-        return real_logs.find_ur3_file()
+        return ur3_log.find_ur3_file()
     except FileNotFoundError:
         return None
 
@@ -101,18 +101,18 @@ def test_ur3_split_is_chronological(ur3):
 
 @needs_ur3
 def test_ur3_found_through_environment_variable(tmp_path, monkeypatch):
-    shutil.copy(UR3, tmp_path / real_logs.UR3_FILENAME)
-    monkeypatch.setenv(real_logs.UR3_ENV_VAR, str(tmp_path))
-    assert real_logs.find_ur3_file() == tmp_path / real_logs.UR3_FILENAME
+    shutil.copy(UR3, tmp_path / ur3_log.UR3_FILENAME)
+    monkeypatch.setenv(ur3_log.UR3_ENV_VAR, str(tmp_path))
+    assert ur3_log.find_ur3_file() == tmp_path / ur3_log.UR3_FILENAME
 
 
 def test_ur3_missing_file_says_where_it_looked(tmp_path, monkeypatch):
-    monkeypatch.setenv(real_logs.UR3_ENV_VAR, str(tmp_path / "nowhere.csv"))
-    monkeypatch.setattr(real_logs, "_REPO_ROOT", tmp_path / "repo")
+    monkeypatch.setenv(ur3_log.UR3_ENV_VAR, str(tmp_path / "nowhere.csv"))
+    monkeypatch.setattr(ur3_log, "_REPO_ROOT", tmp_path / "repo")
     monkeypatch.chdir(tmp_path)
     with pytest.raises(FileNotFoundError, match="looked in") as err:
         load_ur3_cobotops()
-    assert "nowhere.csv" in str(err.value) and real_logs.UR3_ENV_VAR in str(err.value)
+    assert "nowhere.csv" in str(err.value) and ur3_log.UR3_ENV_VAR in str(err.value)
     with pytest.raises(FileNotFoundError):
         load_ur3_cobotops(tmp_path / "absent.csv")
 
