@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from agents.record_cli import _positive_int
+from predictors.cli import integer_at_least
 
 
 def _agent_item(text: str) -> tuple[str, str]:
@@ -82,19 +82,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--n-envs", type=int, default=None, help="override n_envs")
     train.add_argument(
         "--eval-episodes",
-        type=_positive_int,
+        type=integer_at_least(1),
         default=None,
         help="override eval_episodes: validation episodes at each validation",
     )
     train.add_argument(
         "--teacher-episodes",
-        type=_positive_int,
+        type=integer_at_least(1),
         default=None,
         help="override [pretrain] episodes: teacher-labelled episodes of the warm start",
     )
     train.add_argument(
         "--max-episode-steps",
-        type=_positive_int,
+        type=integer_at_least(1),
         default=None,
         help="override max_episode_steps: the episodes' length limit [decision periods]",
     )
@@ -136,7 +136,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ev.add_argument(
         "--max-episode-steps",
-        type=_positive_int,
+        type=integer_at_least(1),
         default=600,
         help="the episodes' length limit [decision periods] (default 600)",
     )

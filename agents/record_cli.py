@@ -22,16 +22,7 @@ import time
 from pathlib import Path
 
 from agents.policies import BASELINE_NAMES
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
+from predictors.cli import integer_at_least
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -55,7 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     record.add_argument(
         "--max-steps",
-        type=_positive_int,
+        type=integer_at_least(1),
         default=None,
         help="end the episode after N steps (default: the environment's limit)",
     )

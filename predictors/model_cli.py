@@ -5,36 +5,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
-from collections.abc import Callable
 
-
-def _integer(minimum: int) -> Callable[[str], int]:
-    """An argparse type: an integer >= ``minimum``."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"must be an integer >= {minimum}, got {text!r}"
-            ) from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {value}")
-        return value
-
-    return parse
-
-
-def _positive_seconds(text: str) -> float:
-    """An argparse type: a finite number of seconds > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}")
-    return value
+from predictors.cli import integer_at_least, positive_seconds
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -59,14 +31,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--sampler", default="gp", choices=("gp", "tpe", "random"))
     tune.add_argument(
         "--n-trials",
-        type=_integer(0),
+        type=integer_at_least(0),
         default=20,
         help="trials to run in this call, shared among --workers (default 20); "
         "0: only save the best estimator of the study so far",
     )
     tune.add_argument(
         "--total-trials",
-        type=_integer(1),
+        type=integer_at_least(1),
         default=None,
         help="instead: run only what the study lacks to have this many finished",
     )
@@ -89,7 +61,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     tune.add_argument(
         "--workers",
-        type=_integer(1),
+        type=integer_at_least(1),
         default=1,
         help="local worker processes (default 1)",
     )
@@ -113,13 +85,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="feed the cell each sample's change too: no, yes, or let BO choose "
         "(default: the space's, no)",
     )
-    tune.add_argument("--seed", type=_integer(0), default=0)
+    tune.add_argument("--seed", type=integer_at_least(0), default=0)
     tune.add_argument(
-        "--patience", type=_integer(0), default=5, help="early-stopping patience [epochs]"
+        "--patience", type=integer_at_least(0), default=5, help="early-stopping patience [epochs]"
     )
     tune.add_argument(
         "--max-windows",
-        type=_integer(16),
+        type=integer_at_least(16),
         default=None,
         help="evenly subsample the training windows to at most this many",
     )
@@ -134,26 +106,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="classification: weight the loss by inverse class frequency",
     )
     tune.add_argument(
-        "--heartbeat-interval", type=_integer(1), default=10, help="RDB heartbeat [s]"
+        "--heartbeat-interval", type=integer_at_least(1), default=10, help="RDB heartbeat [s]"
     )
     tune.add_argument(
         "--grace-period",
-        type=_integer(1),
+        type=integer_at_least(1),
         default=30,
         help="RDB: a RUNNING trial without heartbeat for this long fails [s]",
     )
     tune.add_argument(
         "--max-retry",
-        type=_integer(0),
+        type=integer_at_least(0),
         default=2,
         help="re-queue a dead worker's trial at most this often",
     )
     tune.add_argument(
-        "--timeout", type=_positive_seconds, default=None, help="stop after this many seconds"
+        "--timeout", type=positive_seconds, default=None, help="stop after this many seconds"
     )
     tune.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     tune.add_argument(
-        "--threads", type=_integer(1), default=None, help="torch threads (default: CPUs)"
+        "--threads", type=integer_at_least(1), default=None, help="torch threads (default: CPUs)"
     )
     tune.add_argument(
         "--no-estimator",
@@ -179,7 +151,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="'study', 'ur3', or a data set / log file (.npz, .csv, .parquet)",
     )
     study.add_argument("--out", default="runs/study", help="output folder (default runs/study)")
-    study.add_argument("--seed", type=_integer(0), default=0)
+    study.add_argument("--seed", type=integer_at_least(0), default=0)
     study.add_argument(
         "--layers", default="rnn,lstm,bilstm", help="comma-separated subset of rnn,lstm,bilstm"
     )
@@ -189,23 +161,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="comma-separated subset of classification,regression",
     )
     study.add_argument(
-        "--threads", type=_integer(1), default=None, help="torch threads (default: CPUs)"
+        "--threads", type=integer_at_least(1), default=None, help="torch threads (default: CPUs)"
     )
     study.add_argument(
         "--n-trials",
-        type=_integer(1),
+        type=integer_at_least(1),
         default=None,
         help="override the preset's BO trials per model",
     )
     study.add_argument(
         "--max-windows",
-        type=_integer(16),
+        type=integer_at_least(16),
         default=None,
         help="override the preset's cap on training windows (an even subsample)",
     )
     study.add_argument(
         "--samples-per-state",
-        type=_integer(100),
+        type=integer_at_least(100),
         default=None,
         help="override the preset's filtered samples per state (--data study only)",
     )

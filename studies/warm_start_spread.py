@@ -42,7 +42,7 @@ from agents.evaluate import (  # noqa: E402
     summarise,
 )
 from agents.evaluation import EpisodeStats  # noqa: E402
-from agents.record_cli import _positive_int  # noqa: E402
+from predictors.cli import integer_at_least  # noqa: E402
 
 AGENT = "ppo_estimator"
 
@@ -128,18 +128,18 @@ def _policy_weights(path: Path) -> bytes:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="an --out folder of maintenance_agent.py")
-    parser.add_argument("--clones", type=_positive_int, default=4, help="clones (default 4)")
+    parser.add_argument("--clones", type=integer_at_least(1), default=4, help="clones (default 4)")
     parser.add_argument(
         "--episodes",
-        type=_positive_int,
+        type=integer_at_least(1),
         default=None,
         help="the first held-out episodes (default all)",
     )
-    parser.add_argument("--workers", type=_positive_int, default=2, help="worker processes")
+    parser.add_argument("--workers", type=integer_at_least(1), default=2, help="worker processes")
     parser.add_argument("--out", type=Path, default=None, help="default RUN/warm_start_spread")
     parser.add_argument(
         "--teacher-episodes",
-        type=_positive_int,
+        type=integer_at_least(1),
         default=None,
         help="clone from this many ordinary teacher episodes instead of the run's own runs",
     )
