@@ -1,4 +1,5 @@
-"""Shared test set-up: headless MuJoCo rendering and small env factories."""
+"""Shared test set-up: headless MuJoCo rendering, small env factories, and the estimator file
+and small trained agent that several agent test files share."""
 
 from __future__ import annotations
 
@@ -25,3 +26,26 @@ def make_env():
     yield factory
     for env in envs:
         env.close()
+
+
+@pytest.fixture(scope="module")
+def classifier_file(tmp_path_factory):
+    from test_wrappers import make_estimator
+
+    from predictors.estimator import save_estimator
+
+    return save_estimator(tmp_path_factory.mktemp("est") / "cls.safetensors", make_estimator())
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, classifier_file):
+    """A PPO agent with the estimator, trained for 256 steps."""
+    from agent_helpers import tiny_config
+
+    from agents.training import train_agent
+
+    out = tmp_path_factory.mktemp("agent")
+    cfg = tiny_config(eval_freq=128, eval_episodes=1, checkpoint_freq=128)
+    return train_agent(
+        cfg, out, estimator_files={"classifier": classifier_file}, progress=False, tensorboard=False
+    )
