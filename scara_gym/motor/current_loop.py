@@ -27,6 +27,8 @@ from scara_gym._validation import check_bool, check_choice, check_real
 ANTI_WINDUP_MODES = ("back_calculation", "none")
 # RK4 micro-step: step * (fastest rate of the loop) at most this (truncation ~3e-3 of a transient per micro-step; exact in steady state)
 _RK4_STEP_RATE = 0.8
+# classical RK4 as (weight of the stage's rate, where the next stage evaluates: a fraction of h)
+_RK4_STAGES = ((1.0, 0.5), (2.0, 0.5), (2.0, 1.0), (1.0, 0.0))
 
 
 @dataclass(frozen=True)
@@ -128,16 +130,29 @@ def integrate_sequential(
             ud != ud_star or uq != uq_star,
         )
 
-    def q_rates(i_q, z_q, ref, w):
-        ud = w * ind * i_q  # minus u_d; inside the limit by the caller's check
-        rest = math.sqrt(max(lim * lim - ud * ud, 0.0))
-        uq_star = kp * (ref - i_q) + z_q + w * psi_c
-        uq = min(max(uq_star, -rest), rest)
-        return (
-            (uq - r * i_q - w * flux_plant) / ind,
-            ki * (ref - i_q) + kt * (uq - uq_star),
-            uq != uq_star,
-        )
+    def q_step(i_q: float, z_q: float, ref: float, w: float) -> tuple[float, float, bool]:
+        """One step of the q axis alone (RK4, straight-line code: this is the hot loop)."""
+        wl, lim2 = w * ind, lim * lim
+        emf_c, emf_p = kp * ref + w * psi_c, w * flux_plant
+        saturated = False
+        for _ in range(micro):
+            i, z = i_q, z_q
+            ki_sum = kz_sum = 0.0
+            for weight, frac in _RK4_STAGES:
+                ud = wl * i
+                rest = math.sqrt(lim2 - ud * ud) if lim2 > ud * ud else 0.0
+                uq_star = emf_c - kp * i + z
+                uq = rest if uq_star > rest else (-rest if uq_star < -rest else uq_star)
+                saturated = saturated or uq != uq_star
+                di = (uq - r * i - emf_p) / ind
+                dz = ki * (ref - i) + kt * (uq - uq_star)
+                ki_sum += weight * di
+                kz_sum += weight * dz
+                if frac:
+                    i, z = i_q + frac * h * di, z_q + frac * h * dz
+            i_q += sixth * ki_sum
+            z_q += sixth * kz_sum
+        return i_q, z_q, saturated
 
     k = start
     while k < n:
@@ -146,14 +161,7 @@ def integrate_sequential(
         # the d axis at rest, and u_d = -w L i_q inside the limit for any current the step reaches
         d_at_rest = dec == 1.0 and i_d == 0.0 and z_d == 0.0
         if d_at_rest and abs(w) * ind * (abs(i_q) + abs(ref) + abs(z_q) / kp) < lim:
-            for _ in range(micro):
-                a1, b1, s1 = q_rates(i_q, z_q, ref, w)
-                a2, b2, s2 = q_rates(i_q + half * a1, z_q + half * b1, ref, w)
-                a3, b3, s3 = q_rates(i_q + half * a2, z_q + half * b2, ref, w)
-                a4, b4, s4 = q_rates(i_q + h * a3, z_q + h * b3, ref, w)
-                i_q += sixth * (a1 + 2.0 * (a2 + a3) + a4)
-                z_q += sixth * (b1 + 2.0 * (b2 + b3) + b4)
-                saturated = saturated or s1 or s2 or s3 or s4
+            i_q, z_q, saturated = q_step(i_q, z_q, ref, w)
         else:
             for _ in range(micro):
                 a1, b1, c1, d1, s1 = rates(i_d, i_q, z_d, z_q, ref, w)
