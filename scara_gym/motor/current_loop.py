@@ -25,7 +25,8 @@ import numpy as np
 from scara_gym._validation import check_bool, check_choice, check_real
 
 ANTI_WINDUP_MODES = ("back_calculation", "none")
-# RK4 micro-step: step * (fastest rate of the loop) at most this (truncation ~3e-3 of a transient per micro-step; exact in steady state)
+# RK4 micro-step: micro-step * (fastest rate of the loop) at most this; the truncation is
+# ~3e-3 of a transient per micro-step, and none in steady state
 _RK4_STEP_RATE = 0.8
 # classical RK4 as (weight of the stage's rate, where the next stage evaluates: a fraction of h)
 _RK4_STAGES = ((1.0, 0.5), (2.0, 0.5), (2.0, 1.0), (1.0, 0.0))
