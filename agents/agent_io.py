@@ -39,6 +39,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
 from predictors.datasets.atomic import atomic_write
 
 #: The metadata member and its format tag and version.
@@ -314,7 +315,7 @@ def predict_action(model: Any, observation: dict[str, np.ndarray]) -> int:
 
 def estimators_from_bytes(estimator_bytes: dict[str, bytes]) -> dict[str, Any]:
     """Load the estimators stored in an agent file (verified as any estimator file)."""
-    from predictors.estimator import load_estimator
+    from predictors.estimator import load_estimator  # torch loads only for stored estimators
 
     out = {}
     with tempfile.TemporaryDirectory(prefix="scara-pdm-agent-") as tmp:
@@ -342,8 +343,6 @@ class AgentPolicy:
         features: Any,
         name: str = "agent",
     ) -> None:
-        from agents.features import ObservationPipeline, observation_wrappers
-
         self.model = model
         self.name = name
         self.estimators = dict(estimators or {})
@@ -365,8 +364,6 @@ class AgentPolicy:
 def load_policy(path: str | os.PathLike, env: gym.Env, name: str | None = None) -> AgentPolicy:
     """Load an agent file as a policy acting in ``env`` (a ScaraCurrent-v0 environment that is
     not wrapped by the agent's observation stack); no pickled code is executed."""
-    from agents.features import FeatureConfig, observation_wrappers
-
     cache: dict[str, Any] = {}
 
     def space_for(meta: dict[str, Any], estimator_bytes: dict[str, bytes]) -> gym.Space:

@@ -31,7 +31,7 @@ def check_estimator_inputs(files: dict[str, str], env_kwargs: dict[str, Any]) ->
     import gymnasium as gym
 
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-    from predictors.estimator import check_estimator_file
+    from predictors.estimator import check_estimator_file  # torch stays off --help
     from predictors.wrappers import EstimatorObservation
 
     for role, path in files.items():
@@ -165,7 +165,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from agents.training import load_config, train_agent
+    from agents.training import load_config, train_agent  # the simulator stays off --help
 
     cfg = load_config(
         args.config,
@@ -216,7 +216,11 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from agents.evaluate import EvaluationSettings, evaluate_all, print_evaluation
+    from agents.evaluate import (  # the simulator stays off --help
+        EvaluationSettings,
+        evaluate_all,
+        print_evaluation,
+    )
 
     settings = EvaluationSettings(
         episodes=args.episodes,
@@ -242,7 +246,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from agents.pipeline import run_pipeline
+    from agents.pipeline import run_pipeline  # the simulator stays off --help
     from agents.training import load_config
 
     load_config(args.config)  # a bad --config is refused before the output folder is made

@@ -37,6 +37,8 @@ import numpy as np
 from scipy.special import expit, logit
 
 from agents import seeds as seed_blocks
+from agents.agent_io import check_agent_file, load_policy
+from agents.baselines import ConstantAction, CurrentRMSThreshold, FixedInterval, Oracle
 from agents.evaluation import EpisodeStats, evaluate
 from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
 from predictors.datasets.atomic import atomic_write
@@ -155,7 +157,7 @@ _CACHE: dict[Any, Any] = {}
 def _cached_env(env_kwargs: dict[str, Any], max_steps: int) -> gym.Env:
     key = ("env", json.dumps(env_kwargs, sort_keys=True), max_steps)
     if key not in _CACHE:
-        import scara_gym  # noqa: F401
+        import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
 
         _CACHE[key] = gym.make("ScaraCurrent-v0", max_episode_steps=max_steps, **env_kwargs)
     return _CACHE[key]
@@ -163,8 +165,6 @@ def _cached_env(env_kwargs: dict[str, Any], max_steps: int) -> gym.Env:
 
 def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
     """The policy of ``spec`` acting in ``env``."""
-    from agents.baselines import ConstantAction, CurrentRMSThreshold, FixedInterval, Oracle
-
     if spec.kind == "run_to_failure":
         return ConstantAction(0, name=spec.name)
     if spec.kind == "always_slow":
@@ -178,12 +178,10 @@ def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
     if spec.kind == "estimator_threshold":
         key = ("estimator", spec.path)
         if key not in _CACHE:
-            from predictors.estimator import load_estimator
+            from predictors.estimator import load_estimator  # torch only for an estimator
 
             _CACHE[key] = load_estimator(spec.path, task="classification")
         return EstimatorThreshold(float(spec.value), _CACHE[key], env, name=spec.name)
-    from agents.agent_io import load_policy
-
     return load_policy(spec.path, env, name=spec.name)
 
 
@@ -459,8 +457,7 @@ def check_input_files(
     completely (:func:`predictors.estimator.check_estimator_file`,
     :func:`agents.agent_io.check_agent_file`) and fitted to the evaluation's environment."""
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-    from agents.agent_io import check_agent_file
-    from predictors.estimator import check_estimator_file, load_estimator
+    from predictors.estimator import check_estimator_file, load_estimator  # torch only for files
 
     if classifier is not None:
         if not Path(classifier).is_file():

@@ -862,7 +862,7 @@ def observation_wrappers(
     stack: list[gym.ObservationWrapper] = []
     inner = env
     if estimators:
-        from predictors.wrappers import EstimatorObservation
+        from predictors.wrappers import EstimatorObservation  # torch only with estimators
 
         unknown = sorted(set(estimators) - {"classifier", "regressor"})
         if unknown:

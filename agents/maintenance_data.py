@@ -404,7 +404,7 @@ MAINTENANCE_START_POINT: dict[str, Any] = {
 
 def maintenance_search_space(**changes: Any) -> Any:
     """The :class:`predictors.tuning.SearchSpace` of the maintenance estimator."""
-    from predictors.tuning import SearchSpace
+    from predictors.tuning import SearchSpace  # torch and Optuna: not for recording
 
     return SearchSpace(**{**MAINTENANCE_SPACE_BOUNDS, **changes})
 
@@ -430,7 +430,7 @@ def tune_maintenance_estimator(
     obstructed periods are rare). Writes ``best-<layer>-classification.safetensors`` and its
     summary into ``out_dir``; returns the :class:`predictors.tuning.TuneResult`.
     """
-    from predictors.tuning import TuneSettings, tune
+    from predictors.tuning import TuneSettings, tune  # torch and Optuna: not for recording
 
     if tuple(dataset.label_names) != MAINTENANCE_LABELS:
         raise ValueError(

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.wear_readout import readout_ready
+
 #: Monte Carlo episodes of the renewal estimate.
 RENEWAL_EPISODES = 4000
 
@@ -137,8 +139,6 @@ def linear_readout(columns: np.ndarray, wear: np.ndarray) -> np.ndarray:
     on its read-out ``columns`` (periods, joints, n; the constant last) over the periods whose
     references are complete: the read-out before the boosted trees of
     :mod:`agents.wear_readout`."""
-    from agents.wear_readout import readout_ready
-
     columns, wear = np.asarray(columns), np.asarray(wear)
     if columns.ndim != 3 or wear.shape != columns.shape[:2]:
         raise ValueError(

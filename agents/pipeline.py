@@ -17,7 +17,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
+from agents import seeds as seed_blocks
+from agents.agent_io import load_policy
+from agents.evaluate import (
+    DEFAULT_GRIDS,
+    EvaluationSettings,
+    evaluate_all,
+    print_evaluation,
+    report_console,
+)
+from agents.evaluation import run_episode
+from agents.maintenance_data import (
+    maintenance_search_space,
+    record_maintenance_dataset,
+    tune_maintenance_estimator,
+)
+from agents.training import TeacherRuns, load_config, teacher_runs, train_agent
 from predictors.datasets.atomic import atomic_write
+from predictors.filters import anti_pulse_average
+from scara_gym.recording import RerunRecorder
 
 
 @dataclass(frozen=True)
@@ -143,8 +163,6 @@ class Stages:
     """Announces each stage with a rule and reports its wall time (rich console)."""
 
     def __init__(self, total: int, console: Any = None) -> None:
-        from agents.evaluate import report_console
-
         self.console = console or report_console()
         self.total = total
         self.number = 0
@@ -171,18 +189,8 @@ def _record_episode(
     env_kwargs: dict[str, Any],
 ) -> Path | None:
     """One held-out episode of the agent as a Rerun recording, if the recorder is available."""
-    try:
-        from predictors.filters import anti_pulse_average
-        from scara_gym.recording import RerunRecorder
-    except ImportError as err:
-        console.print(f"[yellow]no Rerun recording: scara_gym.recording is unavailable ({err})")
-        return None
-    import gymnasium as gym
-
-    import scara_gym  # noqa: F401
-    from agents.agent_io import load_policy
-    from agents.evaluation import run_episode
-    from predictors.wrappers import EstimatorObservation
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+    from predictors.wrappers import EstimatorObservation  # torch only when the stage runs
 
     env = gym.make("ScaraCurrent-v0", max_episode_steps=steps, **env_kwargs)
     try:
@@ -225,15 +233,7 @@ def run_pipeline(
     ``config`` (a name in ``agents/configs`` or a path) sets the agents' training and, through
     its ``[env]`` table, the environment of every stage: the estimator's data set, the agents,
     the baselines and the evaluation."""
-    from agents import seeds as seed_blocks
-    from agents.evaluate import DEFAULT_GRIDS, EvaluationSettings, evaluate_all, print_evaluation
-    from agents.maintenance_data import (
-        maintenance_search_space,
-        record_maintenance_dataset,
-        tune_maintenance_estimator,
-    )
-    from agents.training import TeacherRuns, load_config, teacher_runs, train_agent
-    from predictors.training import set_threads
+    from predictors.training import set_threads  # torch only when the pipeline runs
 
     p = get_preset(preset)
     out = Path(out_dir)

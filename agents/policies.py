@@ -31,7 +31,7 @@ BASELINE_NAMES: tuple[str, ...] = (
 def _baselines() -> dict[str, tuple[Callable[..., Policy], Any, type]]:
     """Per name: how to build it from its parameter, the default parameter (None: none), its type."""
     from agents.baselines import ConstantAction, CurrentRMSThreshold, FixedInterval, Oracle
-    from scara_gym.envs.maintenance import ACTION_NOMINAL, ACTION_SLOW
+    from scara_gym.envs.maintenance import ACTION_NOMINAL, ACTION_SLOW  # not at --help: see top
 
     return {
         "run_to_failure": (lambda: ConstantAction(ACTION_NOMINAL), None, int),

@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.features import RATIO_FLOOR, nominal_references
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 from scara_gym.episodes import play
 from scara_gym.faults.obstruction import (
@@ -329,8 +330,6 @@ def fit_reference_bound(features: dict[str, np.ndarray]) -> tuple[float, ...] | 
     floor). The median and the deviation pass over the few runs whose reference an obstruction
     tainted; :func:`agents.features.tainted_references` reads the bound. None (no bound) where
     a joint has fewer than :data:`SENSITIVITY_MIN_PERIODS` such periods."""
-    from agents.features import RATIO_FLOOR, nominal_references
-
     level, ratio = np.shape(features["level"]), np.shape(features["level_ratio"])
     if level != ratio or len(level) != 2:
         raise ValueError(

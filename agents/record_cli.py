@@ -21,7 +21,7 @@ import threading
 import time
 from pathlib import Path
 
-from agents.policies import BASELINE_NAMES
+from agents.policies import BASELINE_NAMES, resolve_policy
 from predictors.cli import integer_at_least
 
 
@@ -77,8 +77,7 @@ def _record(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-    from agents.evaluation import run_episode
-    from agents.policies import resolve_policy
+    from agents.evaluation import run_episode  # the simulator and numpy stay off --help
     from predictors.filters import anti_pulse_average
     from scara_gym.recording import DEFAULT_VIEWER_URL, RerunRecorder
 
@@ -146,7 +145,7 @@ def _record_interruptible(args: argparse.Namespace) -> int:
 
 def _interrupted(out: Path, started_s: float, why: str) -> str:
     """One line on what an interrupted ``record`` left on disk."""
-    from scara_gym.recording import partial_path
+    from scara_gym.recording import partial_path  # the simulator stays off --help
 
     def written(path: Path) -> bool:  # by this command, not before it
         return path.is_file() and path.stat().st_mtime >= started_s
@@ -161,7 +160,7 @@ def _interrupted(out: Path, started_s: float, why: str) -> str:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from scara_gym.envs.scara_current import display_available
+    from scara_gym.envs.scara_current import display_available  # the simulator stays off --help
     from scara_gym.recording import describe_rrd, read_rrd
 
     contents = read_rrd(args.file)

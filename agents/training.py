@@ -27,11 +27,23 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents import pretrain
 from agents import seeds as seed_blocks
-from agents.agent_io import ALGORITHMS, AgentPolicy, save_agent
-from agents.features import ESTIMATOR_FEATURES, FeatureConfig, observation_wrappers
+from agents.agent_io import ALGORITHMS, AgentPolicy, _algorithm_class, save_agent
+from agents.evaluate import PolicySpec, run_specs
+from agents.evaluation import evaluate
+from agents.features import (
+    ESTIMATOR_FEATURES,
+    FeatureConfig,
+    observation_wrappers,
+    tainted_references,
+    wear_index,
+    wear_readout,
+)
 from agents.pretrain import PretrainConfig
+from agents.wear_readout import fit_wear_readout
 from predictors.datasets.atomic import atomic_write
+from predictors.datasets.container import package_version
 from scara_gym.faults.obstruction import check_obstructed_fraction
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -175,8 +187,6 @@ class AgentConfig:
         self._check_hyperparams()
 
     def _check_hyperparams(self) -> None:
-        from agents.agent_io import _algorithm_class
-
         params = inspect.signature(_algorithm_class(self.algorithm).__init__).parameters
         allowed = set(params) - _RESERVED - {"self"}
         bad = sorted(set(self.hyperparams) - allowed)
@@ -330,9 +340,6 @@ def _callbacks(
     label: str,
 ) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback
-
-    from agents.evaluate import PolicySpec, run_specs
-    from agents.evaluation import evaluate
 
     class Checkpoints(BaseCallback):
         """Every ``checkpoint_freq`` steps: ``checkpoints/agent_<steps>.zip`` (atomic)."""
@@ -540,10 +547,6 @@ def teacher_runs(
     ``peak_sensitivity`` and, with ``readout_quantiles`` set, the wear ``readout`` and the
     ``reference_bound`` fitted on them (unless the config sets them); the runs' observations
     get those features too, and their labels say "maintain" where a joint is unseen."""
-    from agents import pretrain
-    from agents.features import tainted_references, wear_index, wear_readout
-    from agents.wear_readout import fit_wear_readout
-
     source, files = config, {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
     if not files:
         config = currents_alone(config)
@@ -588,8 +591,6 @@ def _warm_start(
 ) -> Path:
     """Behaviour cloning of the teacher (:mod:`agents.pretrain`) on its runs; writes
     ``pretrained.zip`` (the cloned agent before RL) and ``pretrain.json``."""
-    from agents import pretrain
-
     report = pretrain.clone(model, data, config.pretrain, seed=config.seed)
     report["peak_sensitivity"] = list(config.features.peak_sensitivity or ())
     report["reference_bound"] = list(config.features.reference_bound or ())
@@ -606,8 +607,6 @@ def _policy_kwargs(config: AgentConfig) -> dict[str, Any]:
 
 def agent_meta(config: AgentConfig, name: str, timesteps: int) -> dict[str, Any]:
     """The metadata stored in an agent file (see :mod:`agents.agent_io`)."""
-    from predictors.datasets.container import package_version
-
     return {
         "name": name,
         "algorithm": config.algorithm,
@@ -630,8 +629,6 @@ def build_model(
     drawn from ``seed`` (default ``config.seed``) and its action bias set from
     ``initial_action_probs``."""
     from stable_baselines3.common.utils import set_random_seed
-
-    from agents.agent_io import _algorithm_class
 
     seed = config.seed if seed is None else seed
     set_random_seed(seed)
@@ -705,7 +702,7 @@ def train_agent(
 
     def policy_for(model: Any, env: gym.Env) -> AgentPolicy:
         if files and not loaded_estimators:
-            from predictors.estimator import load_estimator
+            from predictors.estimator import load_estimator  # torch only with estimator files
 
             loaded_estimators.update({r: load_estimator(f) for r, f in files.items()})
         return AgentPolicy(model, env, loaded_estimators or None, config.features, name=label)

@@ -38,7 +38,7 @@ def positive_seconds(text: str) -> float:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the predictors' sub-commands to ``scara-pdm``."""
-    from predictors import dataset_cli, model_cli
+    from predictors import dataset_cli, model_cli  # a cycle at the top: both import this module
 
     dataset_cli.register(subparsers)
     model_cli.register(subparsers)

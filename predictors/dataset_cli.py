@@ -92,7 +92,7 @@ def run_dataset(args: argparse.Namespace) -> int:
     import warnings
     from pathlib import Path
 
-    from predictors.datasets import (
+    from predictors.datasets import (  # here, not at the top: keeps numpy off --help
         DroppedRowsWarning,
         load_current_log,
         load_ur3_cobotops,

@@ -191,7 +191,7 @@ def _split(text: str) -> list[str]:
 
 
 def _run_tune(args: argparse.Namespace) -> int:
-    from predictors.study import PRESETS, load_data
+    from predictors.study import PRESETS, load_data  # torch: loaded by the command, not --help
     from predictors.training import set_threads
     from predictors.tuning import TuneSettings, check_tune_inputs, tune
 
@@ -258,7 +258,7 @@ def _run_tune(args: argparse.Namespace) -> int:
 
 
 def _run_study(args: argparse.Namespace) -> int:
-    from predictors.study import get_preset, run_study
+    from predictors.study import get_preset, run_study  # torch: loaded by the command, not --help
 
     sizes = {
         "n_trials": args.n_trials,

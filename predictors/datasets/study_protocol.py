@@ -119,7 +119,7 @@ def record_study_dataset(
     from tqdm.auto import tqdm
 
     env, kwargs = _make_env(env_id, env_kwargs)
-    from scara_gym.episodes import play
+    from scara_gym.episodes import play  # predictors.datasets loads without the simulator
 
     try:
         adc_rate, decision_period, channels = _env_facts(env)
@@ -255,7 +255,7 @@ def record_raw_currents(
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
         raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
     env, _ = _make_env(env_id, env_kwargs)
-    from scara_gym.episodes import play
+    from scara_gym.episodes import play  # predictors.datasets loads without the simulator
 
     try:
         adc_rate, _, channels = _env_facts(env)

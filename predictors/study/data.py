@@ -7,7 +7,12 @@ import os
 from pathlib import Path
 from typing import Any
 
-from predictors.datasets import CurrentDataset
+from predictors.datasets import (
+    CurrentDataset,
+    load_current_log,
+    load_ur3_cobotops,
+    record_study_dataset,
+)
 
 #: Data set credit required wherever results on the UR3 log appear.
 UR3_CREDIT_LINE = (
@@ -26,8 +31,6 @@ def load_data(
     """``"study"`` records the study protocol from the simulator (cached as
     ``cache_dir/dataset.npz`` when given), ``"ur3"`` loads the UR3 CobotOps log, anything else
     is a log file (CSV, Parquet, NPZ) or a saved data set."""
-    from predictors.datasets import load_current_log, load_ur3_cobotops, record_study_dataset
-
     if isinstance(data, CurrentDataset):
         return data
     text = os.fspath(data)

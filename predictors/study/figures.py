@@ -6,7 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from predictors.datasets import CurrentDataset
+from predictors import figures_models as fm
+from predictors.datasets import CurrentDataset, record_raw_currents
+from predictors.figures_data import plot_raw_vs_filtered
 from predictors.study.data import UR3_CREDIT_LINE, is_ur3
 from predictors.study.runs import BASELINE_FORECASTER, ModelRun
 
@@ -15,8 +17,6 @@ def write_figures(
     ds: CurrentDataset, runs: list[ModelRun], results: dict[str, Any], out: Path, seed: int
 ) -> list[str]:
     """Write the figures into ``out/figures``; returns their paths."""
-    from predictors import figures_models as fm
-
     written: list[str] = []
     fig_dir = out / "figures"
     reg = [r for r in runs if r.task == "regression"]
@@ -92,11 +92,6 @@ def _credit_suffix(ds: CurrentDataset) -> str:
 def _figure4(ds: CurrentDataset, path: Path, seed: int) -> str | None:
     """Raw vs. filtered currents (Fig. 4): only for simulator data, where raw samples exist."""
     if (ds.meta or {}).get("source") != "simulator":
-        return None
-    try:
-        from predictors.datasets import record_raw_currents
-        from predictors.figures_data import plot_raw_vs_filtered
-    except ImportError:
         return None
     env_kwargs = ds.meta.get("env_kwargs") or None
     try:
