@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from predictors.limits import MAX_SAMPLES_PER_STATE
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``dataset`` to ``scara-pdm``."""
@@ -29,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=int,
         default=10_000,
         metavar="N",
-        help="filtered samples per state (default 10000)",
+        help=f"filtered samples per state, 1..{MAX_SAMPLES_PER_STATE:,} (default 10000)",
     )
     study.add_argument("--seed", type=int, default=0, help="base seed of the resets (default 0)")
     study.add_argument(
@@ -90,7 +92,6 @@ def run_dataset(args: argparse.Namespace) -> int:
     """Build the data set the arguments ask for, save it, print a summary; return the exit code."""
     import sys
     import warnings
-    from pathlib import Path
 
     from predictors.datasets import (  # here, not at the top: keeps numpy off --help
         DroppedRowsWarning,
@@ -98,8 +99,9 @@ def run_dataset(args: argparse.Namespace) -> int:
         load_ur3_cobotops,
         record_study_dataset,
     )
+    from predictors.datasets.atomic import check_output_path
 
-    out = Path(args.out)
+    out = check_output_path(args.out)  # before the recording or conversion, not after it
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DroppedRowsWarning)
         if args.protocol == "study":

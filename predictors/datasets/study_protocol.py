@@ -20,6 +20,7 @@ from predictors.datasets.container import (
     package_version,
 )
 from predictors.filters import STUDY_FILTER_N, anti_pulse_average, validate_filter_n
+from predictors.limits import MAX_SAMPLES_PER_STATE
 
 #: The scenario names of ``ScaraCurrent-v0`` that make the study's six states, in label order.
 STUDY_SCENARIOS: tuple[str, ...] = ("S1", "S2", "S3", "S4", "S5", "S6")
@@ -29,6 +30,8 @@ DEFAULT_ENV_ID = "ScaraCurrent-v0"
 RUN_ACTION = 0
 #: An episode that yields no filtered sample this many times in a row means a broken setup.
 _MAX_EMPTY_EPISODES = 20
+#: What the recording reads from ``env.unwrapped`` (ScaraCurrent-v0 reports all three).
+_ENV_FACTS = ("adc_rate", "decision_period", "channel_names")
 
 
 def episode_seed(seed: int, state_index: int, episode: int) -> int:
@@ -51,7 +54,31 @@ def _make_env(env_id: str, env_kwargs: dict | None):
     if env_id not in gymnasium.registry:
         raise ValueError(f"env_id {env_id!r} is not a registered Gymnasium environment")
     kwargs = {"sensor_mode": "rms", **(env_kwargs or {})}
-    return gymnasium.make(env_id, **kwargs), kwargs
+    try:
+        env = gymnasium.make(env_id, **kwargs)
+    except TypeError as err:
+        reason = str(err).split(" was raised from the environment creator")[0]
+        raise ValueError(
+            f"env_id {env_id!r} does not take the arguments {kwargs!r} ({reason}); the study "
+            "protocol records from ScaraCurrent-v0 or an environment with its arguments"
+        ) from err
+    _check_current_env(env, env_id)
+    return env, kwargs
+
+
+def _check_current_env(env, env_id: str) -> None:
+    """Refuse (closing it) an environment that lacks what the recording reads: the facts of
+    :data:`_ENV_FACTS` and a Dict observation with ``"currents"``."""
+    missing = [a for a in _ENV_FACTS if not hasattr(env.unwrapped, a)]
+    space = env.observation_space
+    if not missing and hasattr(space, "spaces") and "currents" in space.spaces:
+        return
+    env.close()
+    lacks = f"it reports no {missing}" if missing else "its observation has no 'currents'"
+    raise ValueError(
+        f"env_id {env_id!r} is not a ScaraCurrent-v0 environment ({type(env.unwrapped).__name__}"
+        f"): {lacks}; the study protocol records from ScaraCurrent-v0"
+    )
 
 
 def _env_facts(env) -> tuple[float, float, tuple[str, ...]]:
@@ -99,14 +126,20 @@ def record_study_dataset(
     a fresh reset with the next seed, as a new segment). Samples are filtered per segment,
     so no filter block spans a reset. ``t`` is the time at which each filtered sample is
     complete (the end of its block) on one clock running through the whole recording.
+    ``samples_per_state`` is at most :data:`~predictors.limits.MAX_SAMPLES_PER_STATE`, and
+    ``env_id`` must name a ScaraCurrent-v0-like environment (ValueError otherwise, before any
+    recording).
     """
     seed = _check_seed(seed)
     if (
         isinstance(samples_per_state, bool)
         or not isinstance(samples_per_state, (int, np.integer))
-        or samples_per_state < 1
+        or not 1 <= samples_per_state <= MAX_SAMPLES_PER_STATE
     ):
-        raise ValueError(f"samples_per_state must be an integer >= 1, got {samples_per_state!r}")
+        raise ValueError(
+            f"samples_per_state must be an integer in 1..{MAX_SAMPLES_PER_STATE:,}, "
+            f"got {samples_per_state!r}"
+        )
     samples_per_state = int(samples_per_state)
     filter_n = validate_filter_n(filter_n)
     scenarios = tuple(str(s) for s in scenarios)
