@@ -25,6 +25,25 @@ def integer_at_least(minimum: int) -> Callable[[str], int]:
     return parse
 
 
+def integer_in(minimum: int, maximum: int) -> Callable[[str], int]:
+    """An argparse type: an integer in ``minimum..maximum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer in {minimum}..{maximum}, got {text!r}"
+            ) from None
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer in {minimum}..{maximum}, got {value}"
+            )
+        return value
+
+    return parse
+
+
 def positive_seconds(text: str) -> float:
     """An argparse type: a finite number of seconds > 0."""
     try:

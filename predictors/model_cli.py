@@ -5,8 +5,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 
-from predictors.cli import integer_at_least, positive_seconds
+from predictors.cli import integer_at_least, integer_in, positive_seconds
+from predictors.limits import MAX_SAMPLES_PER_STATE
+
+#: The most torch threads a command takes: the machine's CPUs (more only slow it down).
+MAX_THREADS = os.cpu_count() or 1
+THREADS_HELP = (
+    f"torch threads, 1..{MAX_THREADS} (this machine's CPUs; default: the CPUs not busy, at most 8)"
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -125,7 +133,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     tune.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     tune.add_argument(
-        "--threads", type=integer_at_least(1), default=None, help="torch threads (default: CPUs)"
+        "--threads",
+        type=integer_in(1, MAX_THREADS),
+        default=None,
+        help=THREADS_HELP,
     )
     tune.add_argument(
         "--no-estimator",
@@ -161,7 +172,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="comma-separated subset of classification,regression",
     )
     study.add_argument(
-        "--threads", type=integer_at_least(1), default=None, help="torch threads (default: CPUs)"
+        "--threads",
+        type=integer_in(1, MAX_THREADS),
+        default=None,
+        help=THREADS_HELP,
     )
     study.add_argument(
         "--n-trials",
@@ -177,9 +191,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     study.add_argument(
         "--samples-per-state",
-        type=integer_at_least(100),
+        type=integer_in(100, MAX_SAMPLES_PER_STATE),
         default=None,
-        help="override the preset's filtered samples per state (--data study only)",
+        help=f"override the preset's filtered samples per state, 100..{MAX_SAMPLES_PER_STATE:,} "
+        "(--data study only)",
     )
     study.add_argument("--no-figures", action="store_true")
     study.add_argument("--no-progress", action="store_true")

@@ -13,7 +13,7 @@ import numpy as np
 from predictors.datasets import CurrentDataset
 from predictors.datasets.atomic import atomic_write
 from predictors.estimator import fit_estimator
-from predictors.tuning.objective import BestKeeper
+from predictors.tuning.objective import FAIL_REASON_ATTR, BestKeeper
 from predictors.tuning.result import TuneResult, best_hyperparams, trial_history
 from predictors.tuning.settings import TuneSettings
 from predictors.tuning.space import SearchSpace
@@ -39,10 +39,16 @@ def finish_study(
     trials = study.get_trials(deepcopy=False)
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
     if not complete:
-        n_failed = sum(t.state == TrialState.FAIL for t in trials)
+        failed = [t for t in trials if t.state == TrialState.FAIL]
+        reasons = [
+            t.user_attrs.get(FAIL_REASON_ATTR) or t.system_attrs.get(FAIL_REASON_ATTR)
+            for t in failed
+        ]
+        reasons = [r for r in reasons if r]
+        advice = f"the last failed trial's error: {reasons[-1]}" if reasons else "run more trials"
         raise ValueError(
-            f"study {name!r} has no completed trial ({len(trials)} trials, {n_failed} failed), "
-            "so there is no best estimator to save; run more trials"
+            f"study {name!r} has no completed trial ({len(trials)} trials, {len(failed)} failed), "
+            f"so there is no best estimator to save; {advice}"
         )
     best = study.best_trial
     hp = best_hyperparams(best.params, space)

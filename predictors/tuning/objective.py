@@ -17,6 +17,15 @@ from predictors.training import EpochRecord
 from predictors.tuning.settings import TuneSettings
 from predictors.tuning.space import SearchSpace
 
+#: The user attribute that holds why a trial failed, in one line (Optuna keeps no reason).
+FAIL_REASON_ATTR = "fail_reason"
+
+
+def first_line(err: BaseException) -> str:
+    """``Type: message`` of an exception, its first line only."""
+    lines = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {lines[0]}" if lines else type(err).__name__
+
 
 class _StoppedByPruner(Exception):
     """Raised from the epoch callback to end a trial the pruner judged poor."""
@@ -82,6 +91,9 @@ def make_objective(
             )
         except _StoppedByPruner:
             return float(best_so_far[0])
+        except ValueError as err:  # the study catches it: the trial fails, the reason is kept
+            trial.set_user_attr(FAIL_REASON_ATTR, first_line(err))
+            raise
         res = fit.train
         trial.set_user_attr("epochs_trained", res.epochs_trained)
         trial.set_user_attr("best_epoch", res.best_epoch)
@@ -90,6 +102,7 @@ def make_objective(
         if best is not None and best.val_accuracy is not None:
             trial.set_user_attr("val_accuracy", best.val_accuracy)
         if not math.isfinite(res.best_val_loss):
+            trial.set_user_attr(FAIL_REASON_ATTR, "the validation loss diverged (not finite)")
             return float("nan")  # diverged: Optuna marks the trial FAIL
         if keeper is not None and res.best_val_loss < keeper.value:
             keeper.value, keeper.number, keeper.estimator = (

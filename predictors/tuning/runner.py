@@ -9,6 +9,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from predictors.datasets import CurrentDataset
+from predictors.scaling import as_dataset_list, fit_scaling
+from predictors.training import resolve_device
 from predictors.tuning.final_fit import finish_study
 from predictors.tuning.objective import BestKeeper
 from predictors.tuning.optuna_study import (
@@ -37,7 +39,9 @@ def check_tune_inputs(
 ) -> tuple[str, str]:
     """Check what :func:`tune` is given before any data are read or trial runs: the worker
     count, the trial target, that the storage opens and, where no trial would run, that the
-    study has a completed trial. Returns the storage URL and the study name."""
+    study has a completed trial, and that the device is there (``"cuda"`` with no GPU fails
+    here, not inside every trial). Returns the storage URL and the study name."""
+    resolve_device(settings.device)
     if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
         raise ValueError(f"workers must be an integer in 1..{MAX_WORKERS}, got {workers!r}")
     if total_trials is not None and (not isinstance(total_trials, int) or total_trials < 1):
@@ -54,6 +58,18 @@ def check_tune_inputs(
             max_retry=settings.max_retry,
         )
     return url, name
+
+
+def check_tune_data(
+    datasets: CurrentDataset | Sequence[CurrentDataset], settings: TuneSettings
+) -> None:
+    """Check, before the study starts, what every trial would otherwise fail on inside its
+    objective: data sets that agree, labels for classification and enough training rows to
+    fit the scaling on."""
+    items = as_dataset_list(datasets)
+    if settings.task == "classification" and any(ds.y is None for ds in items):
+        raise ValueError("task='classification' needs labelled data sets (y is None)")
+    fit_scaling(items)
 
 
 def tune(
@@ -89,6 +105,8 @@ def tune(
         out_dir=out_dir,
         total_trials=total_trials,
     )
+    if settings.n_trials > 0 or total_trials is not None or build_estimator:
+        check_tune_data(datasets, settings)
     out = Path(out_dir)
     start = time.perf_counter()
     keeper = BestKeeper()

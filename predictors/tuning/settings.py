@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from predictors.models import validate_layer, validate_task
+from predictors.training import DEVICES
 
 #: Samplers: Gaussian-process BO (default), TPE, and random search for comparison.
 SAMPLERS: tuple[str, ...] = ("gp", "tpe", "random")
@@ -23,7 +24,8 @@ class TuneSettings:
     built). ``patience`` [epochs] is each trial's early stopping;
     ``max_windows`` subsamples the training windows; ``heartbeat_interval`` and
     ``grace_period`` [s] apply to RDB storages; a heartbeat-stale trial is re-queued up to
-    ``max_retry`` times. ``enqueue`` holds parameter dicts to evaluate first.
+    ``max_retry`` times. ``enqueue`` holds parameter dicts to evaluate first. ``residual``
+    needs the regression task and ``balanced_classes`` the classification task.
     """
 
     layer: str = "lstm"
@@ -86,6 +88,14 @@ class TuneSettings:
             )
         if self.timeout_s is not None and not self.timeout_s > 0:
             raise ValueError(f"timeout_s must be None or > 0, got {self.timeout_s!r}")
+        for name, task in (("residual", "regression"), ("balanced_classes", "classification")):
+            value = getattr(self, name)
+            if not isinstance(value, bool):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
+            if value and self.task != task:
+                raise ValueError(f"{name}=True needs task={task!r}, got task={self.task!r}")
+        if self.device not in DEVICES:
+            raise ValueError(f"device must be one of {DEVICES}, got {self.device!r}")
 
     @property
     def startup_trials(self) -> int:

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import codecs
 import importlib.util
 import json
 import os
@@ -203,8 +204,11 @@ def _check_sqlite_file(path: Path) -> None:
 
 
 def _check_journal_file(path: Path) -> None:
-    """A journal storage file must be new, empty or start with an Optuna journal record (a
-    first line still being written, or longer than the probe, is not judged)."""
+    """A journal storage file must be new, empty or start with an Optuna journal record: a
+    JSON object on its first line, UTF-8 text. A first line still being written (no newline
+    yet, or longer than the probe) must at least begin as one: ``{`` and UTF-8 so far. Only
+    reads the file (in binary), so that a file of another kind is refused before Optuna
+    opens it and appends to it."""
     if path.is_dir():
         raise ValueError(f"storage {path}: a folder, not an Optuna journal file")
     try:
@@ -212,13 +216,24 @@ def _check_journal_file(path: Path) -> None:
             first = handle.readline(_JOURNAL_PROBE_BYTES)
     except FileNotFoundError:
         return
-    if not first.endswith(b"\n"):
+    except OSError as err:
+        raise ValueError(f"storage {path}: cannot be read ({err.strerror or err})") from err
+    if not first:
         return
-    try:
-        record = json.loads(first)
-    except ValueError:
-        record = None
-    if not isinstance(record, dict) or "op_code" not in record:
+    if first.endswith(b"\n"):
+        try:
+            record = json.loads(first)
+        except ValueError:  # UnicodeDecodeError too
+            record = None
+        ok = isinstance(record, dict) and "op_code" in record
+    else:
+        try:
+            codecs.getincrementaldecoder("utf-8")().decode(first, final=False)
+        except UnicodeDecodeError:
+            ok = False
+        else:
+            ok = first.startswith(b"{")
+    if not ok:
         raise ValueError(
             f"storage {path}: not an Optuna journal file (its first line is no journal "
             "record); give a new file or one Optuna wrote"
