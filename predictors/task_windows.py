@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from predictors.datasets import CurrentDataset, make_windows
-from predictors.datasets.windows import split_window_ends
+from predictors.datasets.windows import longest_segment, split_window_ends
 from predictors.models import validate_task
 from predictors.scaling import as_dataset_list
 
@@ -42,8 +42,16 @@ def build_windows(
     xs, ys, gs, ks = [], [], [], []
     offset = 0
     for i, ds in enumerate(as_dataset_list(datasets)):
-        X, y = make_windows(ds, window, target=target, split=split)
         runs, ends = split_window_ends(ds, window, horizon, split)
+        if window > longest_segment(ds):  # one data set too short for the window adds none
+            X = np.zeros((0, window, ds.n_channels), dtype=np.float32)
+            y = (
+                np.zeros(0, np.int64)
+                if target == "label"
+                else np.zeros((0, ds.n_channels), np.float32)
+            )
+        else:
+            X, y = make_windows(ds, window, target=target, split=split)
         xs.append(X)
         ys.append(y)
         gs.append(runs[ends] + offset)

@@ -108,9 +108,14 @@ def jitter_indices(spec: Any, facts: dict[str, Any]) -> tuple[int, ...]:
     return tuple(channels.index(c) for c in spec.jitter)
 
 
-def _load(source: Estimator | str | os.PathLike | None, task: str) -> Estimator | None:
+def _load(source: Estimator | str | os.PathLike | None, task: str, role: str) -> Estimator | None:
     if source is None:
         return None
+    if not isinstance(source, Estimator | str | os.PathLike):
+        raise TypeError(
+            f"{role} must be a path to a .safetensors estimator file or an Estimator, got "
+            f"{type(source).__name__}"
+        )
     est = source if isinstance(source, Estimator) else load_estimator(source)
     if est.task != task:
         raise ValueError(f"the {task} estimator must have task {task!r}, got {est.task!r}")
@@ -135,8 +140,8 @@ class EstimatorObservation(gym.ObservationWrapper, gym.utils.RecordConstructorAr
         gym.ObservationWrapper.__init__(self, env)
         if reduce not in REDUCTIONS:
             raise ValueError(f"reduce must be one of {REDUCTIONS}, got {reduce!r}")
-        self.classifier = _load(classifier, "classification")
-        self.regressor = _load(regressor, "regression")
+        self.classifier = _load(classifier, "classification", "classifier")
+        self.regressor = _load(regressor, "regression", "regressor")
         if self.classifier is None and self.regressor is None:
             raise ValueError("EstimatorObservation needs a classifier, a regressor or both")
         space = env.observation_space

@@ -64,6 +64,14 @@ def window_ends(segment: np.ndarray, length: int, horizon: int = 0) -> np.ndarra
     return idx[ok]
 
 
+def longest_segment(ds: CurrentDataset) -> int:
+    """Rows in the longest segment of ``ds`` (a run of equal consecutive segment ids): no
+    window longer than this fits anywhere in it."""
+    if ds.segment.size == 0:
+        return 0
+    return int(np.bincount(run_ids(ds.segment)).max())
+
+
 def split_window_ends(
     ds: CurrentDataset, length: int, horizon: int = 0, split: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -89,9 +97,16 @@ def make_windows(
     ``target="label"`` gives ``y[e]`` (N,) int64, the state at the window's last sample;
     ``target="next"`` gives ``x[e + 1]`` (N, C) float32, the next-step currents. ``split``
     selects train (0) or test (1) windows, or both when None. ``stride`` keeps every
-    stride-th window of each run.
+    stride-th window of each run. A ``length`` longer than every segment
+    (:func:`longest_segment`) raises ValueError: no window could ever come out.
     """
     length = _check_positive_int("length", length, 1)
+    longest = longest_segment(ds)
+    if length > longest:
+        raise ValueError(
+            f"length must be at most the longest segment of the data set ({longest} rows), "
+            f"got {length}"
+        )
     stride = _check_positive_int("stride", stride, 1)
     if target == "label":
         if ds.y is None:
