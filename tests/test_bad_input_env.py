@@ -69,8 +69,15 @@ def env():
         ({"payload_kg": "2"}, r"payload_kg must be a real number and lie in \[0, 4\] kg"),
         ({"payload_kg": NAN}, r"payload_kg must lie in \[0, 4\]"),
         ({"decision_period": "1"}, "decision_period must be a real number"),
-        ({"decision_period": INF}, "decision_period must be > 0 s and finite"),
-        ({"adc_rate": NAN}, "adc_rate must be > 0 Hz and finite"),
+        ({"decision_period": INF}, r"decision_period must lie in \(0, 3600\] s"),
+        ({"adc_rate": NAN}, r"adc_rate must lie in \(0, 100000\] Hz"),
+        ({"decision_period": 1e9}, r"decision_period must lie in \(0, 3600\] s, got 1000000000.0"),
+        ({"adc_rate": 1e6, "physics_rate": 2e6}, r"adc_rate must lie in \(0, 100000\] Hz"),
+        ({"physics_rate": 1e6}, r"physics_rate must lie in \(0, 200000\] Hz"),
+        (
+            {"decision_period": 3600.0, "adc_rate": 2400.0, "physics_rate": 4800.0},
+            "decision_period \\* physics_rate must be at most 4,000,000 physics steps",
+        ),
         ({"faults": "yes"}, "faults must be True .* or a FaultConfig"),
         ({"faults": 1}, "faults must be True .* or a FaultConfig"),
         ({"randomize": "no"}, "randomize must be true or false"),
@@ -88,6 +95,11 @@ def env():
 def test_bad_constructor_arguments_raise_naming_the_argument(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ScaraCurrentEnv(**kwargs)
+
+
+def test_gym_make_refuses_a_decision_period_beyond_an_hour_before_allocating():
+    with pytest.raises(ValueError, match=r"decision_period must lie in \(0, 3600\] s"):
+        gym.make("ScaraCurrent-v0", decision_period=1e9)
 
 
 def test_gym_make_refuses_a_zero_width_image():
@@ -180,15 +192,21 @@ def test_every_number_of_every_parameter_dataclass_refuses_a_bad_value(instance,
             "obstruction magnitude must be a real number",
         ),
         (
-            {"obstruction": {"joint": "J2", "onset_s": INF}},
+            {"obstruction": {"joint": "J2", "magnitude": 1.0, "onset_s": INF}},
             "obstruction onset_s must be >= 0 s and finite",
         ),
         (
-            {"obstruction": {"joint": "J2", "duration_s": NAN}},
+            {"obstruction": {"joint": "J2", "magnitude": 1.0, "duration_s": NAN}},
             "obstruction duration_s must be >= 0",
         ),
+        ({"obstruction": {"joint": "J2"}}, "a reaction obstruction needs 'magnitude'"),
+        ({"obstruction": {"magnitude": 3.0}}, "a reaction obstruction needs 'joint'"),
+        (
+            {"obstruction": {"kind": "reaction", "onset_s": 1.0}},
+            "a reaction obstruction needs 'joint' and 'magnitude'",
+        ),
         ({"obstruction": {"joint": "J2", "force": 1.0}}, r"unknown obstruction keys \['force'\]"),
-        ({"obstruction": {"joint": "J9"}}, "obstruction joint must be one of"),
+        ({"obstruction": {"joint": "J9", "magnitude": 1.0}}, "obstruction joint must be one of"),
         ({"obstruction": ["J2", 1.0]}, "obstruction option must be a dict"),
         ({"wear": [0.5, 0.5, 0.5, 0.5]}, "wear option must be a dict such as"),
         ({"wear": {"J1": "0.5"}}, "wear of J1 must be a real number"),
@@ -267,8 +285,16 @@ def test_valid_edge_values_are_accepted():
     obs, info = env.reset(seed=np.int64(3), options=options)
     assert env.payload_kg == 0.0
     assert info["obstruction"]["magnitude"] == limit
+    _, info = env.reset(seed=0, options={"obstruction": {"kind": "contact"}})  # no joint/force
+    assert info["obstruction"]["kind"] == "contact"
     assert env.render().shape == (1, 1, 3)
     env.close()
+    longest = ScaraCurrentEnv(decision_period=3600.0)  # an hour per decision: the upper bound
+    assert longest.samples_per_step == 3600 * 240 and longest.physics_steps == 3600 * 960
+    longest.close()
+    fastest = ScaraCurrentEnv(adc_rate=100e3, physics_rate=200e3, decision_period=0.01)
+    assert fastest.samples_per_step == 1000
+    fastest.close()
     for config in (
         WearConfig(life_work_j=[1.0, 2.0, 3.0, 4.0], demag_fraction=0.0, failure_threshold=1.0),
         ObstructionConfig(probability=1.0, joints=(), magnitude_fraction=(0.0, 0.0)),

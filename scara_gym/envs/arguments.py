@@ -27,6 +27,16 @@ from scara_gym.sensors.current_sensor import SENSOR_MODES
 from scara_gym.sensors.hall import HALL_PRESETS, ADCParams, HallSensorParams
 from scara_gym.servo.drive_loops import ServoParams
 
+#: The longest decision period [s]: an hour between the agent's decisions.
+MAX_DECISION_PERIOD_S = 3600.0
+#: The fastest current sampling [Hz]: a PLC's fast analog input or a drive's current ADC.
+MAX_ADC_RATE_HZ = 100e3
+#: The fastest physics (drive loop) rate [Hz]: twice the fastest ADC, the least decimation.
+MAX_PHYSICS_RATE_HZ = 2 * MAX_ADC_RATE_HZ
+#: The most physics steps one decision period may take (``decision_period * physics_rate``):
+#: an hour at the default 960 Hz fits (one step then takes about a minute and 2.5 GB).
+MAX_PHYSICS_STEPS_PER_PERIOD = 4_000_000
+
 
 def check_arguments(
     *,
@@ -54,12 +64,12 @@ def check_arguments(
     those); returns the sensor's parameters (a preset name resolved) and ``faults`` as a bool,
     None or a :class:`FaultConfig`."""
     check_choice("sensor_mode", sensor_mode, SENSOR_MODES)
-    for name, value, unit in (
-        ("adc_rate", adc_rate, "Hz"),
-        ("physics_rate", physics_rate, "Hz"),
-        ("decision_period", decision_period, "s"),
+    for name, value, high, unit in (
+        ("adc_rate", adc_rate, MAX_ADC_RATE_HZ, "Hz"),
+        ("physics_rate", physics_rate, MAX_PHYSICS_RATE_HZ, "Hz"),
+        ("decision_period", decision_period, MAX_DECISION_PERIOD_S, "s"),
     ):
-        check_real(name, value, 0.0, low_open=True, unit=unit)
+        check_real(name, value, 0.0, high, low_open=True, unit=unit)
     decimation = physics_rate / adc_rate
     if (
         not np.isfinite(decimation)
@@ -73,6 +83,13 @@ def check_arguments(
     if abs(samples - round(samples)) > 1e-9 or round(samples) < 1:
         raise ValueError(
             f"decision_period * adc_rate must be a whole number of samples (>= 1), got {samples}"
+        )
+    physics_steps = round(samples) * round(decimation)
+    if physics_steps > MAX_PHYSICS_STEPS_PER_PERIOD:
+        raise ValueError(
+            f"decision_period * physics_rate must be at most {MAX_PHYSICS_STEPS_PER_PERIOD:,} "
+            f"physics steps per decision period, got {decision_period} s x {physics_rate} Hz = "
+            f"{physics_steps:,}"
         )
     check_real("payload_kg", payload_kg, *PAYLOAD_RANGE_KG, unit="kg")
     for name, value in (

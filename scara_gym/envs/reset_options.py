@@ -20,6 +20,9 @@ from scara_gym.mechanics.robot import JOINT_NAMES, PAYLOAD_RANGE_KG
 OPTION_KEYS = ("scenario", "payload_kg", "speed", "obstruction", "wear", "demag", "sensor_fault")
 OBSTRUCTION_KINDS = ("reaction", "contact")
 OBSTRUCTION_KEYS = ("kind", "joint", "magnitude", "onset_s", "duration_s")
+#: The keys a reaction obstruction must give (``kind``, ``onset_s`` and ``duration_s`` have
+#: defaults: reaction, 0 s, inf).
+OBSTRUCTION_REQUIRED_KEYS = ("joint", "magnitude")
 SENSOR_FAULT_KEYS = ("kind", "joint", "phase", "onset_s", "drift_rate_a_per_s")
 JOINT_UNITS = ("N·m", "N·m", "N", "N·m")  # of a reaction obstruction on J1..J4
 DEFAULT_DRIFT_RATE_A_PER_S = 0.01
@@ -75,12 +78,20 @@ def read_speed(value: Any) -> float:
 
 
 def read_obstruction(value: Any, limits: np.ndarray) -> Obstruction:
-    """The ``obstruction`` option; ``limits`` (4,) are the largest magnitudes per joint."""
+    """The ``obstruction`` option; ``limits`` (4,) are the largest magnitudes per joint. A
+    reaction obstruction must name its ``joint`` and ``magnitude``; a contact needs neither."""
     spec = _mapping("obstruction", value, "{'joint': 'J2', 'magnitude': 3.0}")
     _no_other_keys("obstruction", spec, OBSTRUCTION_KEYS)
     kind = spec.get("kind", "reaction")
     if not isinstance(kind, str) or kind not in OBSTRUCTION_KINDS:
         raise ValueError(f"obstruction kind must be 'reaction' or 'contact', got {kind!r}")
+    if kind == "reaction":  # a contact strikes with J1 and its force comes from the contact
+        missing = [k for k in OBSTRUCTION_REQUIRED_KEYS if k not in spec]
+        if missing:
+            raise ValueError(
+                f"a reaction obstruction needs {' and '.join(map(repr, missing))} (the joint "
+                "it opposes and its force, N·m or N): e.g. {'joint': 'J2', 'magnitude': 3.0}"
+            )
     j = joint_index(spec.get("joint", "J1"), "obstruction joint")
     magnitude = check_real("obstruction magnitude", spec.get("magnitude", 0.0), allow_inf=True)
     if not 0.0 <= magnitude <= limits[j]:

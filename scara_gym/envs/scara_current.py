@@ -122,8 +122,10 @@ class ScaraCurrentEnv(gym.Env):
     ``scenario``: ``"S1"``…``"S6"``, the study's states ({no reaction force, on J2, on J4} x
     {V = 3 %, 6 %}) with every fault process off; ``payload_kg`` ([0, 4] kg); ``speed``
     (nominal speed, (0, 1]); ``obstruction``: ``{"joint": "J2", "magnitude": N·m, "onset_s": 0,
-    "duration_s": inf, "kind": "reaction"|"contact"}`` (magnitude in [0, 3 x the drive's peak
-    force]: :data:`~scara_gym.faults.obstruction.MAX_OBSTRUCTION_PEAK_MULTIPLE`, per joint in
+    "duration_s": inf, "kind": "reaction"|"contact"}`` (a reaction must give ``joint`` and
+    ``magnitude``, a contact neither; ``kind``, ``onset_s`` and ``duration_s`` default as shown;
+    magnitude in [0, 3 x the drive's peak force]:
+    :data:`~scara_gym.faults.obstruction.MAX_OBSTRUCTION_PEAK_MULTIPLE`, per joint in
     :attr:`obstruction_limit`; onset finite, duration may be ``inf``); ``wear``:
     ``{"J1": 0.5, …}`` (a dict of joint name to wear in [0, 1], not a sequence); ``demag``:
     ``{"J2": 0.2, …}`` (fractional loss of Psi_f, [0, 1)); ``sensor_fault``:
@@ -133,11 +135,13 @@ class ScaraCurrentEnv(gym.Env):
     out-of-range number raises a ``ValueError`` naming it, and ``step()`` then needs a reset.
 
     ## Arguments
-    ``sensor_mode`` (``"rms"``, ``"abc"``, ``"dq"``), ``adc_rate`` [Hz], ``physics_rate`` [Hz,
-    an integer multiple >= 2 of ``adc_rate``], ``decision_period`` [s, a whole number of ADC
-    samples], ``payload_kg`` ([0, 4]), ``randomize`` (spread of :class:`RandomizationRanges`
-    per episode, including each sensor's gain and offset errors), ``ideal_sensor`` (every sensor
-    error off), ``sensor`` (``"closed_loop"``, ``"open_loop"`` or a :class:`HallSensorParams`),
+    ``sensor_mode`` (``"rms"``, ``"abc"``, ``"dq"``), ``adc_rate`` [Hz, (0, 100 kHz]: a PLC's
+    fast analog input or a drive's current ADC], ``physics_rate`` [Hz, (0, 200 kHz], an integer
+    multiple >= 2 of ``adc_rate``], ``decision_period`` [s, (0, 3600], a whole number of ADC
+    samples, and ``decision_period * physics_rate`` at most 4,000,000 physics steps],
+    ``payload_kg`` ([0, 4]), ``randomize`` (spread of :class:`RandomizationRanges` per episode,
+    including each sensor's gain and offset errors), ``ideal_sensor`` (every sensor error off),
+    ``sensor`` (``"closed_loop"``, ``"open_loop"`` or a :class:`HallSensorParams`),
     ``faults`` (``True`` for the default :class:`FaultConfig`, ``False`` or ``None`` for none,
     or a config; its obstruction magnitudes must stay within :attr:`obstruction_limit`),
     ``maintenance`` (:class:`MaintenanceConfig`), ``reward`` (:class:`RewardWeights`),
