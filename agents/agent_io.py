@@ -24,6 +24,7 @@ temporary name in the same folder and renamed once complete.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import io
 import json
 import os
@@ -41,6 +42,7 @@ import numpy as np
 
 from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
 from predictors.datasets.atomic import atomic_write
+from scara_gym.envs.scara_current import ScaraCurrentEnv
 
 #: The metadata member and its format tag and version.
 META_MEMBER = "scara_pdm_agent.json"
@@ -71,6 +73,16 @@ RUNTIME_STATE = (
     "ep_success_buffer",
 )
 ALGORITHMS = ("ppo", "dqn")
+#: ScaraCurrent-v0 arguments that change what an observation holds or means (the channels,
+#: their samples per period, the commanded motion): an agent acts only in an environment that
+#: agrees with its own on each, even where the observation's shape happens to match.
+OBSERVATION_ARGUMENTS = (
+    "sensor_mode",
+    "command_observation",
+    "adc_rate",
+    "physics_rate",
+    "decision_period",
+)
 
 
 def _algorithm_class(name: str) -> Any:
@@ -361,6 +373,28 @@ class AgentPolicy:
         return predict_action(self.model, self.pipeline(obs))
 
 
+def check_environment(path: str | os.PathLike, meta: dict[str, Any], env: gym.Env) -> None:
+    """Refuse ``env`` where it differs from the agent's own environment (its stored
+    ``env_kwargs``, defaults where not given) in one of :data:`OBSERVATION_ARGUMENTS`; the
+    ``ValueError`` names the file, the argument and both values. Other environments than
+    ScaraCurrent-v0 are left to the observation-space check."""
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, ScaraCurrentEnv):
+        return
+    saved = meta.get("env_kwargs") or {}
+    if not isinstance(saved, dict):
+        raise ValueError(f"{path}: its env_kwargs are not a table of arguments")
+    defaults = inspect.signature(ScaraCurrentEnv.__init__).parameters
+    for key in OBSERVATION_ARGUMENTS:
+        trained = saved.get(key, defaults[key].default)
+        given = getattr(base, key)
+        if trained != given:
+            raise ValueError(
+                f"{path}: the agent was trained with {key}={trained!r}, the environment has "
+                f"{key}={given!r}; give it an environment with {key}={trained!r}"
+            )
+
+
 def load_policy(path: str | os.PathLike, env: gym.Env, name: str | None = None) -> AgentPolicy:
     """Load an agent file as a policy acting in ``env`` (a ScaraCurrent-v0 environment that is
     not wrapped by the agent's observation stack); no pickled code is executed."""
@@ -373,6 +407,7 @@ def load_policy(path: str | os.PathLike, env: gym.Env, name: str | None = None) 
             -1
         ].observation_space
 
+    check_environment(path, read_agent_meta(path), env)
     agent = load_agent(path, space_for)
     label = name or str(agent.meta.get("name") or Path(path).stem)
     try:
@@ -413,7 +448,9 @@ __all__ = [
     "FORMAT_VERSION",
     "META_MEMBER",
     "LoadedAgent",
+    "OBSERVATION_ARGUMENTS",
     "check_agent_file",
+    "check_environment",
     "estimators_from_bytes",
     "load_agent",
     "load_policy",

@@ -32,14 +32,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The exit code of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED = 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``scara-pdm`` console script."""
+    """Entry point of the ``scara-pdm`` console script: bad input (a ``ValueError``) or a
+    file that cannot be read or written (an ``OSError``, which names it) ends in one line on
+    stderr and exit code 2; Ctrl-C in one line and exit code 130 (commands with more to say,
+    ``train`` and ``record``, say it themselves)."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, FileExistsError, PermissionError) as err:
+    except (ValueError, OSError) as err:
         print(f"scara-pdm {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"scara-pdm {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

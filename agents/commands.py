@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from agents.workers import WORKERS_PER_CPU, check_workers, max_workers
 from predictors.cli import integer_at_least
 
 
@@ -19,6 +20,21 @@ def _agent_item(text: str) -> tuple[str, str]:
         )
     return name, path
 
+
+def worker_count(text: str) -> int:
+    """An argparse type: a number of worker processes, 1..:func:`agents.workers.max_workers`."""
+    try:
+        return check_workers(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer in 1..{max_workers()} ({WORKERS_PER_CPU} per CPU), got {text!r}"
+        ) from None
+
+
+#: Worker processes' help text: the default and the bound.
+WORKERS_HELP = (
+    f"worker processes, 1..{max_workers()} ({WORKERS_PER_CPU} per CPU on this machine; default 2)"
+)
 
 #: The task each estimator role's file must hold.
 ROLE_TASKS = {"classifier": "classification", "regressor": "regression"}
@@ -56,7 +72,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Train an SB3 agent (MultiInputPolicy) on ScaraCurrent-v0 from current features and, "
             "with --classifier, a saved estimator's state probabilities. Writes agent.zip, "
             "best.zip (best on validation episodes), checkpoints/, validation.json and "
-            "TensorBoard logs (tb/) into --out."
+            "TensorBoard logs (tb/) into --out. Where --out holds an earlier run, it stays "
+            "whole until the new run is complete."
         ),
     )
     train.add_argument(
@@ -124,7 +141,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=_agent_item,
         default=[],
         metavar="NAME=PATH",
-        help="a trained agent to include (repeatable), e.g. ppo_estimator=runs/a/best.zip",
+        help="a trained agent to include (repeatable), e.g. ppo_estimator=runs/a/best.zip; "
+        "NAME must differ from the policies' (run_to_failure, always_slow, fixed_interval, "
+        "rms_threshold, estimator_threshold, oracle) and from the other agents'",
     )
     ev.add_argument("--episodes", type=int, default=50, help="held-out episodes (default 50)")
     ev.add_argument(
@@ -133,7 +152,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=12,
         help="episodes for the baselines' parameter search (default 12)",
     )
-    ev.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    ev.add_argument("--workers", type=worker_count, default=2, help=WORKERS_HELP)
     ev.add_argument(
         "--max-episode-steps",
         type=integer_at_least(1),
@@ -157,7 +176,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     demo.add_argument("--preset", default="demo", choices=("demo", "small", "full"))
     demo.add_argument("--out", default=None, help="output folder (default runs/<preset>)")
     demo.add_argument("--config", default="ppo", help="agent config (default ppo)")
-    demo.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    demo.add_argument("--workers", type=worker_count, default=2, help=WORKERS_HELP)
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
     demo.add_argument("--no-progress", action="store_true")
@@ -165,7 +184,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from agents.training import load_config, train_agent  # the simulator stays off --help
+    from agents.training import (  # the simulator stays off --help
+        TrainingInterrupted,
+        load_config,
+        train_agent,
+    )
 
     cfg = load_config(
         args.config,
@@ -195,12 +218,19 @@ def _train(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             tensorboard=not args.no_tensorboard,
         )
-    except KeyboardInterrupt:
-        print(
-            f"interrupted: every file in {args.out} is complete (checkpoints, best.zip); "
-            "the final agent.zip was not written",
-            file=sys.stderr,
-        )
+    except TrainingInterrupted as stop:
+        if stop.partial == stop.out:
+            print(
+                f"interrupted: every file in {stop.out} is complete (checkpoints, best.zip); "
+                "the final agent.zip was not written",
+                file=sys.stderr,
+            )
+        else:
+            print(
+                f"interrupted: the earlier run in {stop.out} is kept as it was; this run's "
+                f"complete files (checkpoints, best.zip) are in {stop.partial}",
+                file=sys.stderr,
+            )
         return 130
     print(f"trained {outcome.timesteps} steps in {outcome.wall_s:.0f} s")
     for h in outcome.validation:
@@ -211,7 +241,8 @@ def _train(args: argparse.Namespace) -> int:
     print(f"final agent: {outcome.final}")
     if outcome.best is not None:
         print(f"best agent:  {outcome.best}")
-    print(f"TensorBoard: tensorboard --logdir {outcome.out_dir / 'tb'}")
+    if not args.no_tensorboard:
+        print(f"TensorBoard: tensorboard --logdir {outcome.out_dir / 'tb'}")
     return 0
 
 

@@ -25,6 +25,7 @@ import io
 import json
 import math
 import os
+import signal
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -41,6 +42,7 @@ from agents.agent_io import check_agent_file, load_policy
 from agents.baselines import ConstantAction, CurrentRMSThreshold, FixedInterval, Oracle
 from agents.evaluation import EpisodeStats, evaluate
 from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
+from agents.workers import check_workers
 from predictors.datasets.atomic import atomic_write
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 
@@ -70,6 +72,8 @@ BASELINES = (
     "rms_threshold",
     "estimator_threshold",
 )
+#: Every policy an evaluation plays besides the agents: an agent may not take one's name.
+POLICY_NAMES = (*BASELINES, "oracle")
 EVALUATION_FORMAT = "scara-pdm-evaluation"
 
 
@@ -191,12 +195,28 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
+def _pool_worker_init() -> None:
+    """A pool worker: one torch thread, and Ctrl-C left to the parent, which stops the pool
+    (a worker's own KeyboardInterrupt would print its traceback)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _worker_init()
+
+
 def _run_task(
     spec: PolicySpec, env_kwargs: dict[str, Any], max_steps: int, seeds: list[int]
 ) -> list[dict[str, Any]]:
     env = _cached_env(env_kwargs, max_steps)
     policy = build_policy(spec, env)
     return [s.as_dict() for s in evaluate(env, policy, seeds)]
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Stop ``pool`` now: its queued tasks cancelled, its workers (which ignore Ctrl-C)
+    terminated rather than waited for."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # no public handle;
+    pool.shutdown(wait=False, cancel_futures=True)  # and shutdown lets go of it
+    for proc in workers:
+        proc.terminate()
 
 
 def _chunks(seeds: Sequence[int], size: int) -> list[list[int]]:
@@ -220,8 +240,7 @@ def run_specs(
     once: the policies are deterministic, so their episodes would be the same."""
     from tqdm.auto import tqdm
 
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    check_workers(workers)
     seeds = [int(s) for s in seeds]
     first: dict[tuple[Any, ...], int] = {}
     played = [first.setdefault((s.kind, s.value, s.path), i) for i, s in enumerate(specs)]
@@ -238,21 +257,27 @@ def run_specs(
                 bar.update(len(part))
         else:
             import multiprocessing as mp
+            from concurrent.futures import as_completed
 
-            with ProcessPoolExecutor(
-                workers, mp_context=mp.get_context("spawn"), initializer=_worker_init
-            ) as pool:
+            pool = ProcessPoolExecutor(
+                min(workers, len(tasks)),
+                mp_context=mp.get_context("spawn"),
+                initializer=_pool_worker_init,
+            )
+            try:
                 futures = {
                     pool.submit(_run_task, specs[i], env_kwargs, max_steps, part): (i, part)
                     for i, part in tasks
                 }
-                from concurrent.futures import as_completed
-
                 for fut in as_completed(futures):
                     i, part = futures[fut]
                     for row in fut.result():
                         results[i][row["seed"]] = row
                     bar.update(len(part))
+            except BaseException:
+                _stop(pool)
+                raise
+            pool.shutdown()
     return [[EpisodeStats(**results[played[i]][s]) for s in seeds] for i in range(len(specs))]
 
 
@@ -434,13 +459,13 @@ class EvaluationSettings:
         for name, lo in (
             ("episodes", 2),
             ("tuning_episodes", 1),
-            ("workers", 1),
             ("max_episode_steps", 1),
             ("search_rounds", 0),
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+        check_workers(self.workers)
         for kind, grid in self.grids.items():
             if kind not in DEFAULT_GRIDS:
                 raise ValueError(f"grids keys must be among {sorted(DEFAULT_GRIDS)}, got {kind!r}")
@@ -494,6 +519,12 @@ def evaluate_all(
     s = settings or EvaluationSettings()
     out = Path(out_dir)
     agents = {k: str(v) for k, v in (agents or {}).items()}
+    taken = sorted(set(agents) & set(POLICY_NAMES))
+    if taken:
+        raise ValueError(
+            f"agent names {taken} are those of policies the evaluation plays; name each agent "
+            f"other than {list(POLICY_NAMES)}"
+        )
     check_input_files(classifier, agents, s.env)
     start = time.perf_counter()
     tuning = seed_blocks.seeds(seed_blocks.TUNING, s.tuning_episodes)
@@ -717,6 +748,7 @@ def names_of(specs: Iterable[PolicySpec]) -> list[str]:
 
 __all__ = [
     "BASELINES",
+    "POLICY_NAMES",
     "DEFAULT_GRIDS",
     "SEARCH_SCALES",
     "KINDS",

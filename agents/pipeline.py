@@ -34,7 +34,8 @@ from agents.maintenance_data import (
     record_maintenance_dataset,
     tune_maintenance_estimator,
 )
-from agents.training import TeacherRuns, load_config, teacher_runs, train_agent
+from agents.training import TeacherRuns, check_training, load_config, teacher_runs, train_agent
+from agents.workers import check_workers
 from predictors.datasets.atomic import atomic_write
 from predictors.filters import anti_pulse_average
 from scara_gym.recording import RerunRecorder
@@ -236,14 +237,7 @@ def run_pipeline(
     from predictors.training import set_threads  # torch only when the pipeline runs
 
     p = get_preset(preset)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    n_stages = 5 + int(p.ablation) + int(record)
-    stages = Stages(n_stages, console)
-    console = stages.console
-    console.print(f"[bold]scara-pdm pipeline[/bold], preset {p.name!r}: {p.notes}")
-    console.print(f"output folder: {out.resolve()}")
-    paths: dict[str, str] = {}
+    check_workers(workers)
     cfg = load_config(
         config,
         total_timesteps=p.timesteps,
@@ -252,6 +246,19 @@ def run_pipeline(
         checkpoint_freq=p.checkpoint_freq,
         seed=seed,
     )
+    if p.ppo and cfg.algorithm == "ppo":
+        cfg = cfg.replace(hyperparams={**cfg.hyperparams, **p.ppo})
+    if cfg.pretrain.enabled:
+        cfg = cfg.replace(pretrain=dataclasses.replace(cfg.pretrain, episodes=p.pretrain_episodes))
+    check_training(cfg)  # a config that fails in training fails here, before the first stage
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    n_stages = 5 + int(p.ablation) + int(record)
+    stages = Stages(n_stages, console)
+    console = stages.console
+    console.print(f"[bold]scara-pdm pipeline[/bold], preset {p.name!r}: {p.notes}")
+    console.print(f"output folder: {out.resolve()}")
+    paths: dict[str, str] = {}
     env_kwargs = {"randomize": True, **cfg.env}
 
     def dataset() -> tuple[Path, Any]:
@@ -293,10 +300,6 @@ def run_pipeline(
     classifier = stages.run(f"tune the estimator ({p.bo_trials} BO trials)", estimator)
     paths["classifier"] = str(classifier)
 
-    if p.ppo and cfg.algorithm == "ppo":
-        cfg = cfg.replace(hyperparams={**cfg.hyperparams, **p.ppo})
-    if cfg.pretrain.enabled:
-        cfg = cfg.replace(pretrain=dataclasses.replace(cfg.pretrain, episodes=p.pretrain_episodes))
     agents: dict[str, str] = {}
 
     warm_starts: dict[str, str] = {}

@@ -17,6 +17,8 @@ import inspect
 import json
 import math
 import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -40,26 +42,28 @@ from agents.features import (
     wear_index,
     wear_readout,
 )
+from agents.hyperparams import check_hyperparams
 from agents.pretrain import PretrainConfig
 from agents.wear_readout import fit_wear_readout
 from predictors.datasets.atomic import atomic_write
 from predictors.datasets.container import package_version
+from scara_gym.envs.scara_current import ScaraCurrentEnv
 from scara_gym.faults.obstruction import check_obstructed_fraction
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 VEC_ENVS = ("auto", "subproc", "dummy")
 ENV_ID = "ScaraCurrent-v0"
-#: Algorithm arguments a config may not set (the trainer sets them).
-_RESERVED = {
-    "policy",
-    "env",
-    "seed",
-    "tensorboard_log",
-    "verbose",
-    "device",
-    "policy_kwargs",
-    "_init_setup_model",
-}
+#: What a training run writes into its folder besides ``tb/``: a folder holding any of them
+#: holds an earlier run, which a new run leaves whole until the new one is complete.
+RUN_FILES = (
+    "config.json",
+    "pretrain.json",
+    "pretrained.zip",
+    "validation.json",
+    "best.zip",
+    "checkpoints",
+    "agent.zip",  # last: a run is published file by file, and agent.zip marks it complete
+)
 
 
 def _toml_load(path: Path) -> dict[str, Any]:
@@ -77,6 +81,10 @@ def _toml_load(path: Path) -> dict[str, Any]:
             return tomllib.load(handle)
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path} is not valid TOML: {err}") from err
+    except UnicodeDecodeError as err:
+        raise ValueError(
+            f"{path} is not a UTF-8 TOML file ({err.reason} at byte {err.start})"
+        ) from err
 
 
 def _positive_int(name: str, value: object, minimum: int = 1) -> int:
@@ -168,6 +176,12 @@ class AgentConfig:
         )
         if not isinstance(self.env, dict):
             raise ValueError(f"env must be a table of ScaraCurrent-v0 arguments, got {self.env!r}")
+        valid = set(inspect.signature(ScaraCurrentEnv.__init__).parameters) - {"self"}
+        unknown = sorted(set(self.env) - valid)
+        if unknown:
+            raise ValueError(
+                f"[env] has unknown ScaraCurrent-v0 arguments {unknown}; valid: {sorted(valid)}"
+            )
         if not isinstance(self.features, FeatureConfig):
             raise ValueError("features must be a FeatureConfig")
         if not isinstance(self.pretrain, PretrainConfig):
@@ -184,20 +198,11 @@ class AgentConfig:
             if self.algorithm != "ppo":
                 raise ValueError("initial_action_probs applies to PPO only")
             object.__setattr__(self, "initial_action_probs", p)
-        self._check_hyperparams()
-
-    def _check_hyperparams(self) -> None:
-        params = inspect.signature(_algorithm_class(self.algorithm).__init__).parameters
-        allowed = set(params) - _RESERVED - {"self"}
-        bad = sorted(set(self.hyperparams) - allowed)
-        if bad:
+        if not isinstance(self.hyperparams, dict):
             raise ValueError(
-                f"[{self.algorithm}] has unknown or reserved settings {bad}; allowed: "
-                f"{sorted(allowed)}"
+                f"hyperparams must be a table of {self.algorithm} settings, got {self.hyperparams!r}"
             )
-        for key, value in self.hyperparams.items():
-            if not isinstance(value, (int, float, str, bool, type(None), list)):
-                raise ValueError(f"[{self.algorithm}] {key} must be a plain value, got {value!r}")
+        check_hyperparams(self.algorithm, self.hyperparams)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -251,6 +256,8 @@ def load_config(source: str | os.PathLike = "ppo", **overrides: Any) -> AgentCon
     The table named by ``algorithm`` (``[ppo]`` or ``[dqn]``) gives ``hyperparams``; the other
     algorithm's table is ignored, so one file can hold both (``[pretrain]`` applies to PPO).
     """
+    if not isinstance(source, (str, os.PathLike)):
+        raise ValueError(f"config must be a config name (ppo, dqn) or a .toml path, got {source!r}")
     path = config_path(source)
     raw = _toml_load(path)
     overrides = {k: v for k, v in overrides.items() if v is not None}  # None: not given
@@ -258,7 +265,10 @@ def load_config(source: str | os.PathLike = "ppo", **overrides: Any) -> AgentCon
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
     data = {k: v for k, v in raw.items() if k not in ALGORITHMS}
-    data["hyperparams"] = dict(raw.get(algorithm, {}))
+    table = raw.get(algorithm, {})
+    if not isinstance(table, dict):
+        raise ValueError(f"{path}: [{algorithm}] must be a table of settings, got {table!r}")
+    data["hyperparams"] = dict(table)
     if algorithm != "ppo":
         data.pop("pretrain", None)  # the warm start is PPO's, like the [ppo] table
     data.update(overrides)
@@ -651,6 +661,72 @@ def build_model(
     return model
 
 
+class _SpacesOnly(gym.Env):
+    """An environment that has only its spaces: enough to construct an SB3 model on."""
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space) -> None:
+        self.observation_space = observation_space
+        self.action_space = action_space
+
+    def step(self, action: Any) -> Any:
+        raise RuntimeError("a spaces-only environment cannot step")
+
+
+def check_training(config: AgentConfig, estimator_files: dict[str, str] | None = None) -> None:
+    """Refuse what would fail once training started, before anything is written: the ``[env]``
+    table by building the environment with the observation stack, and the algorithm's table by
+    constructing the untrained model (on spaces-only copies of it, ``n_envs`` of them). A
+    second of work; a ``ValueError`` naming the table."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    try:
+        env = make_env(config)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"[env]: {err}") from err
+    try:
+        policy_env = observation_wrappers(env, estimator_files or None, config.features)[-1]
+        spaces = (policy_env.observation_space, policy_env.action_space)
+    finally:
+        env.close()
+    vec = DummyVecEnv([partial(_SpacesOnly, *spaces) for _ in range(config.n_envs)])
+    try:
+        build_model(config, vec)
+    except (AssertionError, ValueError, TypeError) as err:
+        raise ValueError(f"[{config.algorithm}]: the model cannot be built ({err})") from err
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """A training run stopped by Ctrl-C: ``out`` is the run folder, ``partial`` the folder
+    holding the interrupted run's complete files (``out`` itself unless ``out`` held an
+    earlier run, which stays whole)."""
+
+    def __init__(self, out: Path, partial: Path) -> None:
+        super().__init__(str(partial))
+        self.out = out
+        self.partial = partial
+
+
+def _holds_run(out: Path) -> bool:
+    return any((out / name).exists() for name in RUN_FILES)
+
+
+def _publish(work: Path, out: Path) -> None:
+    """Move a completed run from ``work`` into ``out`` over an earlier run: each file by a
+    rename (``agent.zip`` last), the earlier run's files this one did not write removed
+    (checkpoints of other step counts stay), then ``work`` removed."""
+    for name in RUN_FILES:
+        new, old = work / name, out / name
+        if new.is_dir():
+            old.mkdir(exist_ok=True)
+            for f in sorted(new.iterdir()):
+                os.replace(f, old / f.name)
+        elif new.exists():
+            os.replace(new, old)
+        elif old.is_file():
+            old.unlink()
+    shutil.rmtree(work)
+
+
 def train_agent(
     config: AgentConfig,
     out_dir: str | os.PathLike,
@@ -670,29 +746,54 @@ def train_agent(
     (:func:`teacher_runs`, collected with the same config) spares the warm start its own
     collection: an agent and its ablation can share one (:meth:`TeacherRuns.for_agent`).
 
-    An interruption (Ctrl-C, a kill) leaves only complete files: each is written to a
-    temporary name and renamed.
+    The config is checked first (:func:`check_training`): a bad one writes nothing. An
+    interruption (Ctrl-C, a kill) leaves only complete files: each is written to a temporary
+    name and renamed. Where ``out_dir`` holds an earlier run, the new run is written into a
+    hidden folder in it and moved over the earlier one once complete; until then the earlier
+    run stays whole (an interrupted or failed run's complete files stay in that folder;
+    :class:`TrainingInterrupted` says where).
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"the output folder {out} is a file, not a folder")
     files = {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
     for role, f in files.items():
         if not Path(f).is_file():
             raise FileNotFoundError(f"{role} estimator file not found: {f}")
+    if teacher is not None and not config.pretrain.enabled:
+        raise ValueError("teacher runs were given, but the config has no warm start (pretrain)")
     label = name or (f"{config.algorithm}_estimator" if files else f"{config.algorithm}_currents")
     if threads:
         import torch
 
         torch.set_num_threads(threads)
+    check_training(config, files)
+    out.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(dir=out, prefix=".run-")) if _holds_run(out) else out
+    try:
+        return _train(config, out, work, files, label, progress, tensorboard, teacher)
+    except KeyboardInterrupt as err:
+        raise TrainingInterrupted(out, work) from err
+
+
+def _train(
+    config: AgentConfig,
+    out: Path,
+    work: Path,
+    files: dict[str, str],
+    label: str,
+    progress: bool,
+    tensorboard: bool,
+    teacher: TeacherRuns | None,
+) -> TrainOutcome:
+    """:func:`train_agent`'s run, written into ``work`` and published into ``out``."""
     start = time.perf_counter()
-    if teacher is not None and not config.pretrain.enabled:
-        raise ValueError("teacher runs were given, but the config has no warm start (pretrain)")
     data = None
     if config.pretrain.enabled:  # before the environments: it calibrates their features
         runs = teacher or teacher_runs(config, files, progress)
         config, data = runs.for_agent(config, files)
     _write_json(
-        out / "config.json", {"name": label, "estimator_files": files, "config": config.to_dict()}
+        work / "config.json", {"name": label, "estimator_files": files, "config": config.to_dict()}
     )
     history: list[dict[str, Any]] = []
     loaded_estimators: dict[str, Any] = {}
@@ -712,20 +813,24 @@ def train_agent(
         model = build_model(config, vec, tensorboard_log=str(out / "tb") if tensorboard else None)
         pretrained = None
         if data is not None:
-            pretrained = _warm_start(model, config, data, out, save)
+            pretrained = _warm_start(model, config, data, work, save)
         # SB3 seeded the environments with config.seed + i; move them to their own block.
         vec.seed(seed_blocks.training_seed(config.seed))
-        callbacks = _callbacks(config, out, save, policy_for, history, label)
+        callbacks = _callbacks(config, work, save, policy_for, history, label)
         model.learn(
             config.total_timesteps, callback=callbacks, progress_bar=progress, tb_log_name=label
         )
-        final = save(model, out / "agent.zip")
+        save(model, work / "agent.zip")
     finally:
         vec.close()
+    if work != out:
+        _publish(work, out)
     best = out / "best.zip"
+    if pretrained is not None:
+        pretrained = out / pretrained.name
     return TrainOutcome(
         out,
-        final,
+        out / "agent.zip",
         best if best.is_file() else None,
         history,
         time.perf_counter() - start,
@@ -739,8 +844,10 @@ __all__ = [
     "AgentConfig",
     "TeacherRuns",
     "TrainOutcome",
+    "TrainingInterrupted",
     "agent_meta",
     "build_model",
+    "check_training",
     "config_path",
     "currents_alone",
     "load_config",
