@@ -73,16 +73,16 @@ RUNTIME_STATE = (
     "ep_success_buffer",
 )
 ALGORITHMS = ("ppo", "dqn")
-#: ScaraCurrent-v0 arguments that change what an observation holds or means (the channels,
-#: their samples per period, the commanded motion): an agent acts only in an environment that
-#: agrees with its own on each, even where the observation's shape happens to match.
-OBSERVATION_ARGUMENTS = (
-    "sensor_mode",
-    "command_observation",
-    "adc_rate",
-    "physics_rate",
-    "decision_period",
-)
+#: ScaraCurrent-v0 arguments that change what an observation holds or means, and what each
+#: changes: an agent acts only in an environment that agrees with its own on each, even where
+#: the observation's shape happens to match.
+OBSERVATION_ARGUMENTS = {
+    "sensor_mode": "the current channels",
+    "command_observation": "the commanded-motion observation",
+    "adc_rate": "the current samples per period",
+    "physics_rate": "the current samples per period",
+    "decision_period": "the current samples per period",
+}
 
 
 def _algorithm_class(name: str) -> Any:
@@ -391,7 +391,8 @@ def check_environment(path: str | os.PathLike, meta: dict[str, Any], env: gym.En
         if trained != given:
             raise ValueError(
                 f"{path}: the agent was trained with {key}={trained!r}, the environment has "
-                f"{key}={given!r}; give it an environment with {key}={trained!r}"
+                f"{key}={given!r} ({OBSERVATION_ARGUMENTS[key]} differ); give it an environment "
+                f"with {key}={trained!r}"
             )
 
 

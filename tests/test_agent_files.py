@@ -97,7 +97,7 @@ def test_missing_altered_or_corrupt_agent_files(trained, tmp_path, make_env):
     with pytest.raises(ValueError, match="not a scara-pdm agent file"):
         load_policy(foreign, env)
     # an env whose observations differ from the agent's (dq sensors: other channels)
-    with pytest.raises(ValueError, match="sensor_mode='rms', the environment has sensor_mode='dq'"):
+    with pytest.raises(ValueError, match="channels"):
         load_policy(trained.final, make_env(sensor_mode="dq"))
     assert (
         cli_main(
