@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -143,7 +144,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="NAME=PATH",
         help="a trained agent to include (repeatable), e.g. ppo_estimator=runs/a/best.zip; "
         "NAME must differ from the policies' (run_to_failure, always_slow, fixed_interval, "
-        "rms_threshold, estimator_threshold, oracle) and from the other agents'",
+        "rms_threshold, estimator_threshold, oracle) and from the other agents'; every policy "
+        "plays on the environment the agents were trained on",
     )
     ev.add_argument("--episodes", type=int, default=50, help="held-out episodes (default 50)")
     ev.add_argument(
@@ -253,15 +255,17 @@ def _evaluate(args: argparse.Namespace) -> int:
         print_evaluation,
     )
 
+    agents = dict(args.agent)
+    if len(agents) != len(args.agent):
+        raise ValueError("each --agent NAME must be different")
+    env = agents_environment(agents)
     settings = EvaluationSettings(
         episodes=args.episodes,
         tuning_episodes=args.tuning_episodes,
         workers=args.workers,
         max_episode_steps=args.max_episode_steps,
+        **({} if env is None else {"env": env}),
     )
-    agents = dict(args.agent)
-    if len(agents) != len(args.agent):
-        raise ValueError("each --agent NAME must be different")
     result = evaluate_all(
         args.out,
         classifier=args.classifier,
@@ -274,6 +278,23 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(f"gap_closed: {result['gap_closed']:.3f}")
     print(f"wrote {Path(args.out) / 'evaluation.json'} and {Path(args.out) / 'evaluation.png'}")
     return 0
+
+
+def agents_environment(agents: dict[str, str]) -> dict[str, Any] | None:
+    """The ScaraCurrent-v0 arguments the given agent files were trained on, which the
+    evaluation then plays every policy on (None without agents: the evaluation's default);
+    agents of different environments cannot share one evaluation."""
+    from agents.agent_io import read_agent_meta  # the simulator stays off --help
+
+    kinds = {name: read_agent_meta(path).get("env_kwargs") or {} for name, path in agents.items()}
+    distinct = {json.dumps(k, sort_keys=True) for k in kinds.values()}
+    if len(distinct) > 1:
+        listed = "; ".join(f"{name}: {kwargs}" for name, kwargs in kinds.items())
+        raise ValueError(
+            f"--agent: the agents were trained on different environments ({listed}); "
+            "evaluate them separately"
+        )
+    return next(iter(kinds.values())) if kinds else None
 
 
 def _demo(args: argparse.Namespace) -> int:

@@ -17,3 +17,29 @@ def test_cli_lists_the_agent_commands(capsys):
         assert info.value.code == 0
     assert "--preset" in capsys.readouterr().out
     assert cli_main(["train", "--config", "nope"]) == 2
+
+
+def test_evaluate_plays_on_the_environment_its_agents_were_trained_on(tmp_path, capsys):
+    """A dq agent is evaluated on dq robots (the baselines too), without an option to say so;
+    agents of two environments are refused before any episode."""
+    import json
+
+    from agent_helpers import tiny_config
+
+    from agents.training import train_agent
+
+    env = {"randomize": True, "sensor_mode": "dq", "command_observation": True}
+    dq = train_agent(tiny_config(env=env), tmp_path / "dq", progress=False, tensorboard=False)
+    rms = train_agent(tiny_config(), tmp_path / "rms", progress=False, tensorboard=False)
+    sizes = ["--episodes", "2", "--tuning-episodes", "1", "--workers", "1"]
+    sizes += ["--max-episode-steps", "5", "--no-progress"]
+    out = tmp_path / "evaluation"
+    assert cli_main(["evaluate", *sizes, "--agent", f"dq={dq.final}", "--out", str(out)]) == 0
+    result = json.loads((out / "evaluation.json").read_text())
+    assert result["settings"]["env"] == env
+    mixed = ["--agent", f"dq={dq.final}", "--agent", f"rms={rms.final}"]
+    capsys.readouterr()
+    assert cli_main(["evaluate", *sizes, *mixed, "--out", str(tmp_path / "mixed")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "different environments" in err[0]
+    assert not (tmp_path / "mixed").exists()
