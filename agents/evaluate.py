@@ -45,6 +45,7 @@ from agents.features import FeatureConfig, ObservationPipeline, observation_wrap
 from agents.workers import check_workers
 from predictors.datasets.atomic import atomic_write
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
+from scara_gym.envs.scara_current import check_env_kwargs
 
 #: Policies whose parameter is searched, and their default candidate grids.
 DEFAULT_GRIDS: dict[str, tuple[float, ...]] = {
@@ -61,6 +62,14 @@ SEARCH_SCALES: dict[str, tuple[Callable[[float], float], Callable[[float], float
     "rms_threshold": (lambda v: math.log(v - 1.0), lambda t: 1.0 + math.exp(t)),
     "estimator_threshold": (logit, expit),
     "oracle": (logit, expit),
+}
+#: The open range of each searched parameter (the search's scale maps it onto the reals):
+#: a positive interval [periods], an RMS ratio above 1, thresholds on a probability and a wear.
+GRID_RANGES: dict[str, tuple[float, float]] = {
+    "fixed_interval": (0.0, math.inf),
+    "rms_threshold": (1.0, math.inf),
+    "estimator_threshold": (0.0, 1.0),
+    "oracle": (0.0, 1.0),
 }
 #: Significant digits of a searched threshold past its grid (a table shows 0.9757, not more).
 SEARCH_DIGITS = 4
@@ -466,11 +475,27 @@ class EvaluationSettings:
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
         check_workers(self.workers)
+        check_env_kwargs(self.env, "env")
+        if not isinstance(self.grids, dict):
+            raise ValueError(
+                f"grids must be a dict of policy kind to candidates, got {self.grids!r}"
+            )
         for kind, grid in self.grids.items():
             if kind not in DEFAULT_GRIDS:
                 raise ValueError(f"grids keys must be among {sorted(DEFAULT_GRIDS)}, got {kind!r}")
-            if not grid:
-                raise ValueError(f"the {kind} grid must hold at least one candidate")
+            if isinstance(grid, str) or not isinstance(grid, Sequence) or not grid:
+                raise ValueError(f"the {kind} grid must be a sequence of candidates, got {grid!r}")
+            lo, hi = GRID_RANGES[kind]
+            for value in grid:
+                if (
+                    isinstance(value, bool)
+                    or not isinstance(value, int | float)
+                    or not lo < value < hi
+                ):
+                    raise ValueError(
+                        f"the {kind} grid's candidates must be numbers in ({lo:g}, {hi:g}), "
+                        f"got {value!r}"
+                    )
 
 
 def check_input_files(

@@ -13,7 +13,6 @@ Hyper-parameters live in TOML files (``agents/configs/``).
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import json
 import math
 import os
@@ -47,7 +46,7 @@ from agents.pretrain import PretrainConfig
 from agents.wear_readout import fit_wear_readout
 from predictors.datasets.atomic import atomic_write
 from predictors.datasets.container import package_version
-from scara_gym.envs.scara_current import ScaraCurrentEnv
+from scara_gym.envs.scara_current import check_env_kwargs
 from scara_gym.faults.obstruction import check_obstructed_fraction
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -174,14 +173,7 @@ class AgentConfig:
         check_obstructed_fraction(
             "estimator_obstructed_fraction", self.estimator_obstructed_fraction
         )
-        if not isinstance(self.env, dict):
-            raise ValueError(f"env must be a table of ScaraCurrent-v0 arguments, got {self.env!r}")
-        valid = set(inspect.signature(ScaraCurrentEnv.__init__).parameters) - {"self"}
-        unknown = sorted(set(self.env) - valid)
-        if unknown:
-            raise ValueError(
-                f"[env] has unknown ScaraCurrent-v0 arguments {unknown}; valid: {sorted(valid)}"
-            )
+        check_env_kwargs(self.env, "[env]")
         if not isinstance(self.features, FeatureConfig):
             raise ValueError("features must be a FeatureConfig")
         if not isinstance(self.pretrain, PretrainConfig):

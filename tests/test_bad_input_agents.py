@@ -349,3 +349,23 @@ def test_an_output_path_that_is_a_folder_is_one_line(tmp_path, capsys):
     assert main([*args, "--time-column", "time", "--out", str(target)]) == 2
     one_line_error(capsys, "scara-pdm dataset: error:", str(target))
     assert target.is_dir() and not list(target.iterdir())
+
+
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        ({"grids": {"fixed_interval": (float("nan"),)}}, "fixed_interval grid's candidates"),
+        ({"grids": {"fixed_interval": (-5, 0)}}, r"fixed_interval grid's candidates .*\(0, inf\)"),
+        ({"grids": {"oracle": (7.0,)}}, r"oracle grid's candidates .*\(0, 1\)"),
+        ({"grids": {"rms_threshold": (0.5,)}}, r"rms_threshold grid's candidates .*\(1, inf\)"),
+        ({"grids": {"oracle": "0.9"}}, "oracle grid must be a sequence"),
+        ({"env": {"sensor_mode": "rms", "warp": 1}}, r"env has unknown .*\['warp'\]"),
+        ({"env": "rms"}, "env must be a table of ScaraCurrent-v0 arguments"),
+    ],
+)
+def test_evaluation_settings_refuse_grids_and_environments_out_of_range(changes, match):
+    from agents.evaluate import EvaluationSettings
+
+    with pytest.raises(ValueError, match=match):
+        EvaluationSettings(**changes)
+    EvaluationSettings(grids={"oracle": (0.9, 0.95), "fixed_interval": (1, 80)})

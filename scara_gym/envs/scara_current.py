@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 import sys
 from dataclasses import replace
@@ -682,6 +683,20 @@ class ScaraCurrentEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
         self.mechanics.close()
+
+
+def check_env_kwargs(kwargs: Any, where: str) -> dict[str, Any]:
+    """``kwargs`` as a dict of ScaraCurrent-v0 argument names (their values are checked when
+    the environment is built); ``where`` names the table or parameter in the message."""
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"{where} must be a table of ScaraCurrent-v0 arguments, got {kwargs!r}")
+    valid = set(inspect.signature(ScaraCurrentEnv.__init__).parameters) - {"self"}
+    unknown = sorted(set(kwargs) - valid)
+    if unknown:
+        raise ValueError(
+            f"{where} has unknown ScaraCurrent-v0 arguments {unknown}; valid: {sorted(valid)}"
+        )
+    return kwargs
 
 
 def display_available() -> bool:
