@@ -251,6 +251,7 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from agents.evaluate import (  # the simulator stays off --help
         EvaluationSettings,
+        check_agent_names,
         evaluate_all,
         print_evaluation,
     )
@@ -258,6 +259,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     agents = dict(args.agent)
     if len(agents) != len(args.agent):
         raise ValueError("each --agent NAME must be different")
+    check_agent_names(agents)  # before any file is read
     env = agents_environment(agents)
     settings = EvaluationSettings(
         episodes=args.episodes,

@@ -26,9 +26,11 @@ import json
 import math
 import os
 import signal
+import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -219,13 +221,28 @@ def _run_task(
     return [s.as_dict() for s in evaluate(env, policy, seeds)]
 
 
+@contextmanager
+def _ctrl_c_ignored() -> Iterator[None]:
+    """Ctrl-C ignored in the main thread for the block: a process started in it starts with
+    Ctrl-C ignored (a terminal's Ctrl-C reaches the whole process group, and a spawned worker
+    not yet past its initializer would print a traceback). A Ctrl-C in the block is lost."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _stop(pool: ProcessPoolExecutor) -> None:
     """Stop ``pool`` now: its queued tasks cancelled, its workers (which ignore Ctrl-C)
     terminated rather than waited for."""
     workers = list((getattr(pool, "_processes", None) or {}).values())  # no public handle;
-    pool.shutdown(wait=False, cancel_futures=True)  # and shutdown lets go of it
-    for proc in workers:
+    for proc in workers:  # first, so that no worker still starting up reads a closed pipe
         proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)  # and shutdown lets go of it
 
 
 def _chunks(seeds: Sequence[int], size: int) -> list[list[int]]:
@@ -273,11 +290,15 @@ def run_specs(
                 mp_context=mp.get_context("spawn"),
                 initializer=_pool_worker_init,
             )
+            # the workers start (at the submissions) with Ctrl-C ignored, as the parent's
+            # handler is then: a terminal's Ctrl-C reaches them too, and before their
+            # initializer runs it would print a traceback in each
             try:
-                futures = {
-                    pool.submit(_run_task, specs[i], env_kwargs, max_steps, part): (i, part)
-                    for i, part in tasks
-                }
+                with _ctrl_c_ignored():  # the workers start at the submissions
+                    futures = {
+                        pool.submit(_run_task, specs[i], env_kwargs, max_steps, part): (i, part)
+                        for i, part in tasks
+                    }
                 for fut in as_completed(futures):
                     i, part = futures[fut]
                     for row in fut.result():
@@ -526,6 +547,17 @@ def check_input_files(
         check_agent_file(path, env_kwargs)
 
 
+def check_agent_names(agents: dict[str, Any]) -> None:
+    """Refuse agent names that are those of the policies an evaluation plays itself (one
+    result would overwrite the other)."""
+    taken = sorted(set(agents) & set(POLICY_NAMES))
+    if taken:
+        raise ValueError(
+            f"agent names {taken} are those of policies the evaluation plays; name each agent "
+            f"other than {list(POLICY_NAMES)}"
+        )
+
+
 def evaluate_all(
     out_dir: str | os.PathLike,
     *,
@@ -544,12 +576,7 @@ def evaluate_all(
     s = settings or EvaluationSettings()
     out = Path(out_dir)
     agents = {k: str(v) for k, v in (agents or {}).items()}
-    taken = sorted(set(agents) & set(POLICY_NAMES))
-    if taken:
-        raise ValueError(
-            f"agent names {taken} are those of policies the evaluation plays; name each agent "
-            f"other than {list(POLICY_NAMES)}"
-        )
+    check_agent_names(agents)
     check_input_files(classifier, agents, s.env)
     start = time.perf_counter()
     tuning = seed_blocks.seeds(seed_blocks.TUNING, s.tuning_episodes)
@@ -774,6 +801,7 @@ def names_of(specs: Iterable[PolicySpec]) -> list[str]:
 __all__ = [
     "BASELINES",
     "POLICY_NAMES",
+    "check_agent_names",
     "DEFAULT_GRIDS",
     "SEARCH_SCALES",
     "KINDS",
