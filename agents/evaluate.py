@@ -222,18 +222,26 @@ def _run_task(
 
 
 @contextmanager
-def _ctrl_c_ignored() -> Iterator[None]:
-    """Ctrl-C ignored in the main thread for the block: a process started in it starts with
-    Ctrl-C ignored (a terminal's Ctrl-C reaches the whole process group, and a spawned worker
-    not yet past its initializer would print a traceback). A Ctrl-C in the block is lost."""
-    if threading.current_thread() is not threading.main_thread():
+def _ctrl_c_deferred() -> Iterator[None]:
+    """Ctrl-C held back for the block and raised after it. A process started in the block
+    inherits the blocked signal (a terminal's Ctrl-C reaches the whole process group, and a
+    spawned worker not yet past its initializer would print a traceback), and a Ctrl-C that
+    another thread takes meanwhile is remembered instead of interrupting a worker's start."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not (
+        threading.main_thread()
+    ):
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    pending: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a held-back one arrives here
+        signal.signal(signal.SIGINT, handler)
+    if pending:
+        raise KeyboardInterrupt
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -294,7 +302,7 @@ def run_specs(
             # handler is then: a terminal's Ctrl-C reaches them too, and before their
             # initializer runs it would print a traceback in each
             try:
-                with _ctrl_c_ignored():  # the workers start at the submissions
+                with _ctrl_c_deferred():  # the workers start at the submissions
                     futures = {
                         pool.submit(_run_task, specs[i], env_kwargs, max_steps, part): (i, part)
                         for i, part in tasks
