@@ -12,8 +12,7 @@ import numpy as np
 
 from predictors.datasets import CurrentDataset
 from predictors.datasets.atomic import atomic_write
-from predictors.estimator import fit_estimator
-from predictors.tuning.objective import FAIL_REASON_ATTR, BestKeeper
+from predictors.tuning.objective import FAIL_REASON_ATTR, BestKeeper, fit_with_settings
 from predictors.tuning.result import TuneResult, best_hyperparams, trial_history
 from predictors.tuning.settings import TuneSettings
 from predictors.tuning.space import SearchSpace
@@ -41,10 +40,8 @@ def finish_study(
     if not complete:
         failed = [t for t in trials if t.state == TrialState.FAIL]
         reasons = [
-            t.user_attrs.get(FAIL_REASON_ATTR) or t.system_attrs.get(FAIL_REASON_ATTR)
-            for t in failed
+            t.user_attrs[FAIL_REASON_ATTR] for t in failed if t.user_attrs.get(FAIL_REASON_ATTR)
         ]
-        reasons = [r for r in reasons if r]
         advice = f"the last failed trial's error: {reasons[-1]}" if reasons else "run more trials"
         raise ValueError(
             f"study {name!r} has no completed trial ({len(trials)} trials, {len(failed)} failed), "
@@ -53,21 +50,10 @@ def finish_study(
     best = study.best_trial
     hp = best_hyperparams(best.params, space)
     estimator = None
-    if not build_estimator:
-        pass
-    elif keeper.number == best.number and keeper.estimator is not None:
+    if build_estimator and keeper.number == best.number and keeper.estimator is not None:
         estimator = keeper.estimator
-    else:  # trained elsewhere: the same seed and data give the same weights again
-        estimator = fit_estimator(
-            datasets,
-            settings.layer,
-            settings.task,
-            hp,
-            seed=settings.seed,
-            max_windows=settings.max_windows,
-            train_overrides=settings.train_overrides(),
-            residual=settings.residual,
-        ).estimator
+    elif build_estimator:  # trained elsewhere: the same seed and data give the same weights again
+        estimator = fit_with_settings(datasets, settings, hp).estimator
     epochs_total = sum(int(t.user_attrs.get("epochs_trained", 0)) for t in trials)
     result = TuneResult(
         study_name=name,

@@ -21,6 +21,27 @@ from predictors.tuning.space import SearchSpace
 FAIL_REASON_ATTR = "fail_reason"
 
 
+def fit_with_settings(
+    datasets: CurrentDataset | Sequence[CurrentDataset],
+    settings: TuneSettings,
+    hp: Any,
+    callback: Any = None,
+) -> Any:
+    """:func:`fit_estimator` with the study's layer, task, seed, window cap, training overrides
+    and residual flag: a trial's fit, and the best trial's again where it was trained elsewhere."""
+    return fit_estimator(
+        datasets,
+        settings.layer,
+        settings.task,
+        hp,
+        seed=settings.seed,
+        max_windows=settings.max_windows,
+        train_overrides=settings.train_overrides(),
+        residual=settings.residual,
+        callback=callback,
+    )
+
+
 def first_line(err: BaseException) -> str:
     """``Type: message`` of an exception, its first line only."""
     lines = str(err).strip().splitlines()
@@ -78,17 +99,7 @@ def make_objective(
                 raise optuna.TrialPruned(f"pruned at epoch {rec.epoch}")
 
         try:
-            fit = fit_estimator(
-                datasets,
-                settings.layer,
-                settings.task,
-                hp,
-                seed=settings.seed,
-                max_windows=settings.max_windows,
-                train_overrides=settings.train_overrides(),
-                residual=settings.residual,
-                callback=on_epoch,
-            )
+            fit = fit_with_settings(datasets, settings, hp, callback=on_epoch)
         except _StoppedByPruner:
             return float(best_so_far[0])
         except ValueError as err:  # the study catches it: the trial fails, the reason is kept
