@@ -15,9 +15,20 @@ import numpy as np
 from scara_gym._validation import ParameterTypeError, check_choice, check_real
 from scara_gym.faults.obstruction import MAX_OBSTRUCTION_PEAK_MULTIPLE, Obstruction, joint_index
 from scara_gym.faults.sensor_faults import FAULT_KINDS, PHASE_NAMES, SensorFault
+from scara_gym.faults.winding import WindingFault
 from scara_gym.mechanics.robot import JOINT_NAMES, PAYLOAD_RANGE_KG
+from scara_gym.motor.winding_faults import WINDING_FAULT_KINDS
 
-OPTION_KEYS = ("scenario", "payload_kg", "speed", "obstruction", "wear", "demag", "sensor_fault")
+OPTION_KEYS = (
+    "scenario",
+    "payload_kg",
+    "speed",
+    "obstruction",
+    "wear",
+    "demag",
+    "sensor_fault",
+    "winding_fault",
+)
 OBSTRUCTION_KINDS = ("reaction", "contact")
 OBSTRUCTION_KEYS = ("kind", "joint", "magnitude", "onset_s", "duration_s")
 #: The keys a reaction obstruction must give (``kind``, ``onset_s`` and ``duration_s`` have
@@ -26,6 +37,23 @@ OBSTRUCTION_REQUIRED_KEYS = ("joint", "magnitude")
 SENSOR_FAULT_KEYS = ("kind", "joint", "phase", "onset_s", "drift_rate_a_per_s")
 JOINT_UNITS = ("N·m", "N·m", "N", "N·m")  # of a reaction obstruction on J1..J4
 DEFAULT_DRIFT_RATE_A_PER_S = 0.01
+WINDING_FAULT_KEYS = (
+    "kind",
+    "joint",
+    "phase",
+    "shorted_fraction",
+    "fault_resistance_ohm",
+    "onset_s",
+)
+#: The keys each kind of winding fault must give; ``phase`` ("a"), ``onset_s`` (0 s) and an
+#: inter-turn short's ``fault_resistance_ohm`` have defaults.
+WINDING_FAULT_REQUIRED_KEYS = {
+    "inter_turn": ("joint", "shorted_fraction"),
+    "open_phase": ("joint",),
+}
+#: The keys that describe an inter-turn short only; an open phase refuses them.
+INTER_TURN_ONLY_KEYS = ("shorted_fraction", "fault_resistance_ohm")
+DEFAULT_FAULT_RESISTANCE_OHM = 0.5  # R_f of a low-resistance short (turn insulation broken down)
 
 
 def check_seed(seed: Any) -> int | None:
@@ -140,6 +168,59 @@ def read_sensor_fault(value: Any, n_phases: int, sensor_mode: str) -> SensorFaul
         if check_real(f"sensor_fault {name}", v) < 0:
             raise ValueError(f"sensor_fault {name} must be finite and >= 0, got {v!r}")
     return SensorFault(kind, j, PHASE_NAMES.index(phase), float(onset), float(rate))
+
+
+def read_winding_fault(value: Any) -> WindingFault:
+    """The ``winding_fault`` option: ``{"kind": "inter_turn" | "open_phase", "joint": "J2",
+    "phase": "a", "shorted_fraction": 0.05, "fault_resistance_ohm": 0.5, "onset_s": 0}``.
+
+    ``kind`` and ``joint`` are required, ``phase`` defaults to "a" and ``onset_s`` to 0 s. An
+    inter-turn short needs ``shorted_fraction`` in (0, 1); ``fault_resistance_ohm`` (>= 0,
+    default :data:`DEFAULT_FAULT_RESISTANCE_OHM`) is optional. An open phase refuses both
+    (rather than ignoring them, so a misspelt kind of fault never runs silently as another).
+    """
+    example = "{'kind': 'inter_turn', 'joint': 'J2', 'phase': 'a', 'shorted_fraction': 0.05}"
+    spec = _mapping("winding_fault", value, example)
+    _no_other_keys("winding_fault", spec, WINDING_FAULT_KEYS)
+    kind = spec.get("kind")
+    if not isinstance(kind, str) or kind not in WINDING_FAULT_KINDS:
+        raise ValueError(f"winding_fault kind must be one of {WINDING_FAULT_KINDS}, got {kind!r}")
+    if kind == "open_phase":
+        given = [k for k in INTER_TURN_ONLY_KEYS if k in spec]
+        if given:
+            raise ValueError(
+                f"winding_fault {' and '.join(given)} apply to an inter_turn fault only; an "
+                "open_phase takes kind, joint, phase and onset_s"
+            )
+    missing = [k for k in WINDING_FAULT_REQUIRED_KEYS[kind] if k not in spec]
+    if missing:
+        raise ValueError(
+            f"a winding_fault of kind {kind!r} needs {' and '.join(map(repr, missing))}: e.g. "
+            f"{example}"
+        )
+    j = joint_index(spec["joint"], "winding_fault joint")
+    phase = spec.get("phase", "a")
+    if not isinstance(phase, str) or phase not in PHASE_NAMES:
+        raise ValueError(f"winding_fault phase must be one of {PHASE_NAMES}, got {phase!r}")
+    onset = check_real("winding_fault onset_s", spec.get("onset_s", 0.0), 0.0, unit="s")
+    if kind == "open_phase":
+        return WindingFault(kind, j, PHASE_NAMES.index(phase), start_s=onset)
+    shorted = check_real(
+        "winding_fault shorted_fraction",
+        spec["shorted_fraction"],
+        0.0,
+        1.0,
+        low_open=True,
+        high_open=True,
+        unit="(fraction of the phase's turns)",
+    )
+    resistance = check_real(
+        "winding_fault fault_resistance_ohm",
+        spec.get("fault_resistance_ohm", DEFAULT_FAULT_RESISTANCE_OHM),
+        0.0,
+        unit="ohm",
+    )
+    return WindingFault(kind, j, PHASE_NAMES.index(phase), shorted, resistance, onset)
 
 
 def read_scenario(value: Any, scenarios: Mapping) -> str | None:
