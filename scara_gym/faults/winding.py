@@ -24,12 +24,16 @@ class WindingFaultConfig:
     ``shorted_fraction`` and ``fault_resistance_ohm`` are the uniform ranges of an inter-turn
     short's shorted-turn fraction (in (0, 1)) and fault-loop resistance [ohm];
     ``open_phase_share`` is the share of the drawn faults that are an open phase instead.
+    The default ranges run from an incipient short (1 % of the turns through 2 ohm: a loop
+    current of about 0.6 A and a negative-sequence ratio below 0.1 % on a 100 W motor at
+    6000 rpm) to a developed one (10 % through 0.2 ohm: some 19 A in the loop, a ratio near
+    25 % and about half the torque lost at 6000 rpm and 1.2 A).
     """
 
     probability: float = 0.05
     onset_s: tuple[float, float] = (20.0, 500.0)
-    shorted_fraction: tuple[float, float] = (0.02, 0.15)
-    fault_resistance_ohm: tuple[float, float] = (0.1, 2.0)
+    shorted_fraction: tuple[float, float] = (0.01, 0.1)
+    fault_resistance_ohm: tuple[float, float] = (0.2, 2.0)
     open_phase_share: float = 0.2
 
     def __post_init__(self) -> None:
