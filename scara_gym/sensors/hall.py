@@ -10,10 +10,19 @@ Figures of the two transducer classes the study compared (per phase line, 6 A no
   bandwidth DC–50 kHz, offset about ±1 % of I_PN, output noise several times higher.
 
 The PLC input is of the 12-bit class (e.g. a ±10 V analogue input module: 4096 codes over the
-transducer's full range, one code ≈ 9.4 mA here). Electromagnetic interference from the drives'
-switching couples into the analogue lines as rare, large, one-sample spikes (by default two per
-second per channel, 25–100 % of full scale): the pulses that the study's anti-pulse filter
-removes.
+transducer's full range, one code ≈ 9.4 mA at ±19.2 A). Electromagnetic interference from the
+drives' switching couples into the analogue lines as rare, large, one-sample spikes (by default
+two per second per channel, 25–100 % of full scale): the pulses that the study's anti-pulse
+filter removes.
+
+The figures above are the transducer's own range. A channel whose full scale is matched to its
+motor (the sensor bank's default, see :func:`~scara_gym.sensors.current_sensor.full_scales`)
+is the same class wound for a smaller nominal current (an LTS 6-NP takes 1–3 primary turns for
+I_PN = 6, 3 or 2 A): datasheets give offset and noise as fractions of I_PN, so a range k times
+smaller has k times smaller absolute offset and noise; gain and linearity errors are relative
+and stay.
+
+:data:`ADC_RATE_PRESETS` names the sampling rates of the inputs the environment models.
 """
 
 from __future__ import annotations
@@ -83,6 +92,17 @@ class ADCParams:
         check_real("ADCParams.emi_rate_per_s", self.emi_rate_per_s, 0.0)
         check_real("ADCParams.emi_min_fraction", self.emi_min_fraction, 0.0)
         check_real("ADCParams.emi_max_fraction", self.emi_max_fraction, self.emi_min_fraction)
+
+
+#: Sampling rates [Hz] by name (the environment's ``adc_rate`` takes a name too). Each needs a
+#: ``physics_rate`` that is an integer multiple >= 2 of it:
+#:
+#: * ``"plc"``: 240 Hz, the study's PLC sampling (the default; physics 960 Hz, 4 x);
+#: * ``"plc_fast"``: 1 kHz, a fast PLC analog input module (1 ms per conversion; physics
+#:   e.g. 4 kHz);
+#: * ``"drive"``: 16 kHz, a servo drive's current sampling, once per PWM period of a 16 kHz
+#:   inverter (physics 32 kHz, 2 x, or more).
+ADC_RATE_PRESETS = {"plc": 240.0, "plc_fast": 1000.0, "drive": 16000.0}
 
 
 @dataclass(frozen=True)
