@@ -42,6 +42,7 @@ import numpy as np
 
 from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
 from predictors.datasets.atomic import atomic_write
+from scara_gym.envs.arguments import resolve_adc_rate
 from scara_gym.envs.scara_current import ScaraCurrentEnv
 
 #: The metadata member and its format tag and version.
@@ -82,6 +83,7 @@ OBSERVATION_ARGUMENTS = {
     "adc_rate": "the current samples per period",
     "physics_rate": "the current samples per period",
     "decision_period": "the current samples per period",
+    "sensor_range": "the current channels' full scales",
 }
 
 
@@ -388,6 +390,10 @@ def check_environment(path: str | os.PathLike, meta: dict[str, Any], env: gym.En
     for key in OBSERVATION_ARGUMENTS:
         trained = saved.get(key, defaults[key].default)
         given = getattr(base, key)
+        if key == "adc_rate":
+            trained = resolve_adc_rate(trained)  # a preset name stands for its rate
+        elif key == "sensor_range" and not isinstance(trained, str):
+            trained = tuple(trained)  # JSON gives a list
         if trained != given:
             raise ValueError(
                 f"{path}: the agent was trained with {key}={trained!r}, the environment has "

@@ -32,8 +32,6 @@ from scara_gym.motor.inverter import InverterParams, q_current_envelope, steady_
 from scara_gym.motor.pmsm import (
     TWO_PI,
     JointDrive,
-    JointMotion,
-    MotorBank,
     PMSMParams,
     Transmission,
     default_drives,
@@ -219,14 +217,6 @@ def stage_cost(repeats: int) -> None:
         ),
     }
     print(f"\nstage cost per decision period ({n} sub-steps x 4 joints), CPU time, median")
-    reference_bank = MotorBank(drives, PHYSICS_DT)
-    motion = JointMotion(*(np.zeros((4, n)) for _ in range(4)))
-    times = []
-    for _ in range(repeats):
-        t0 = time.thread_time()
-        reference_bank.run(motion, motion.q, motion.qd)
-        times.append(time.thread_time() - t0)
-    print(f"for scale, MotorBank.run on the same {n} sub-steps: {1e3 * np.median(times):.3f} ms")
     for name, ((ref, omega), inverter, flux) in cases.items():
         bank = ElectricalBank(drives, PHYSICS_DT, inverter=inverter)
         times = []

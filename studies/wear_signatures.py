@@ -155,7 +155,7 @@ def main() -> int:
 
     def frozen_env(demag_probability: float, sensor_mode: str = "rms") -> gym.Env:
         frozen = WearConfig(rate=(1e-9, 1e-9), demag_probability=demag_probability)
-        faults = FaultConfig(None, frozen, None)  # wear stays where it is set
+        faults = FaultConfig(None, frozen, None, winding=None)  # wear stays where it is set
         return gym.make(
             "ScaraCurrent-v0",
             randomize=True,

@@ -44,7 +44,9 @@ def test_drag_ratio_reads_a_worn_shoulder_on_a_real_robot(make_env):
     from scara_gym.faults.config import FaultConfig
     from scara_gym.faults.wear import WearConfig
 
-    frozen = FaultConfig(None, WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0), None)
+    frozen = FaultConfig(
+        None, WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0), None, winding=None
+    )
     config = FeatureConfig(drag=True, reference_skip=1)
     env = PolicyFeatures(
         make_env(sensor_mode="dq", command_observation=True, randomize=True, faults=frozen),
@@ -100,7 +102,9 @@ def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
     from scara_gym.faults.config import FaultConfig
     from scara_gym.faults.wear import WearConfig
 
-    frozen = FaultConfig(None, WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0), None)
+    frozen = FaultConfig(
+        None, WearConfig(rate=(1e-9, 1e-9), demag_probability=0.0), None, winding=None
+    )
     config = FeatureConfig(ripple=True, reference_skip=1, readout_quantiles=(0.5,))
     assert config.readout_ratios[-2:] == RIPPLE_RISES
     base = make_env(sensor_mode="dq", command_observation=True, randomize=True, faults=frozen)

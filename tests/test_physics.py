@@ -8,7 +8,8 @@ import pytest
 
 from scara_gym import ScaraCurrentEnv
 from scara_gym.mechanics.robot import JointFriction, RobotParams, default_friction
-from scara_gym.motor.pmsm import default_drives, scale_drive
+from scara_gym.motor.pmsm import JointMotion, default_drives, scale_drive
+from scara_gym.sensors.anti_alias import AntiAliasParams
 
 STUDY_SPEED = 0.03
 
@@ -26,15 +27,21 @@ def stacked(records, key):
     return np.concatenate([info[key] for _, info in records])
 
 
-def test_phase_currents_balance_and_amplitude_equals_iq():
-    env = ScaraCurrentEnv(sensor_mode="abc", ideal_sensor=True, faults=False)
+def test_phase_currents_balance_and_amplitude_equals_the_dq_current():
+    env = ScaraCurrentEnv(
+        sensor_mode="abc",
+        ideal_sensor=True,
+        faults=False,
+        anti_alias=AntiAliasParams(enabled=False),
+    )
     env.reset(seed=0)
     records = run(env, 4)
     phases = np.concatenate([obs["currents"] for obs, _ in records]).reshape(-1, 4, 3)
     i_q = stacked(records, "motor_current_q")
+    i_d = stacked(records, "motor_current_d")
     assert np.abs(phases.sum(axis=-1)).max() < 1e-5
     amplitude = np.sqrt(2.0 / 3.0 * (phases**2).sum(axis=-1))
-    np.testing.assert_allclose(amplitude, np.abs(i_q), atol=1e-5)
+    np.testing.assert_allclose(amplitude, np.hypot(i_d, i_q), atol=1e-5)
     assert np.abs(i_q).max() > 0.5  # the robot is really working
     env.close()
 
@@ -48,9 +55,11 @@ def test_dominant_electrical_frequency_matches_joint_speed():
     motors = env.motors
     checked = 0
     for j in range(4):
-        # the longest stretch at this joint's top (constant) speed
+        # the longest stretch at this joint's top (constant) speed, over the speed ripple the
+        # uncancelled cogging leaves (averaged over 0.1 s)
         speed = qd[:, j]
-        steady = np.abs(speed) >= 0.995 * np.abs(speed).max()
+        smooth = np.convolve(np.abs(speed), np.ones(24) / 24, mode="same")
+        steady = smooth >= 0.995 * smooth.max()
         edges = np.flatnonzero(np.diff(np.concatenate(([0], steady.astype(int), [0]))))
         runs = list(zip(edges[::2], edges[1::2], strict=True))
         start, stop = max(runs, key=lambda r: r[1] - r[0])
@@ -99,53 +108,50 @@ def test_quill_holding_current_equals_gravity_through_the_screw(payload_kg):
     env.close()
 
 
-def test_current_implied_torque_matches_inverse_dynamics():
-    """Invert the motor model on the delivered i_q and compare with MuJoCo's mj_inverse.
+def test_delivered_torque_matches_inverse_dynamics_through_the_ledger():
+    """MuJoCo's inverse dynamics of the motion, put through the torque ledger, against the
+    torque the delivered current makes.
 
-    The current loop delivers each demand tau_c = 0.4 ms late, so the current at a sample answers
-    the motion tau_c earlier (interpolated within one physics step); inverse dynamics runs in
-    MuJoCo's discrete-time form (``invdiscrete``), consistent with the implicit integrator.
-    Tolerance 2 % of each joint's peak force: the linear interpolation across a step that holds
-    an acceleration jump of the trapezoidal profile, J·Δa·(step share), stays below it; every
-    modelled motor term (inertia, friction, cogging, efficiency) is inverted exactly.
+    Inverse dynamics runs in MuJoCo's discrete-time form (``invdiscrete``), consistent with the
+    implicit integrator. Tolerance 2 % of each drive's peak torque: the current at a sample
+    instant ends the sub-step before it, held against that step's demand, and the current loop
+    (0.4 ms) leaves 7 % of a step's change in demand still to come; every
+    modelled term (inertia, friction, efficiency) is inverted exactly. Cogging is off so that
+    no periodic force goes to MuJoCo besides the actuator's.
     """
-    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+    drives = tuple(scale_drive(d, cogging_fraction=0.0) for d in default_drives())
+    env = ScaraCurrentEnv(
+        sensor_mode="dq", ideal_sensor=True, faults=False, robot=RobotParams(drives=drives)
+    )
     env.reset(seed=0)
     model, data = env.model, mujoco.MjData(env.model)
     model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_INVDISCRETE
     motors = env.motors
+    peak_torque = (motors.peak_current * motors.torque_constant)[:, 0]
     errors, peaks = [], []
     for _ in range(3):
         env.step(0)
         out = env._last_motor
-        _, answered = env.mechanics.sample(env._sample_rows, motors.delay_steps)
-        torque = out.i_q_a * motors.torque_constant
-        motor_side = (
-            motors._inertia_gain * answered.qdd
-            + motors.viscous * motors.ratio * answered.qd
-            + motors.coulomb * np.clip(motors._speed_to_clip * answered.qd, -1, 1)
-            + motors.cogging * np.sin(6.0 * out.theta_e_rad)
-        )
-        through = torque - motor_side
-        implied = (
-            through / motors.transmission_gain(through, answered.qd)
-            + motors.armature * answered.qdd
-        )
-        inverse = np.empty_like(implied)
-        for k in range(implied.shape[1]):
+        # the current at a sample instant ended the sub-step before it: compare that step's demand
+        motion = env.mechanics.motion().columns(env._sample_rows - 1)
+        inverse = np.empty_like(motion.force)
+        for k in range(inverse.shape[1]):
             data.qpos[:4], data.qvel[:4], data.qacc[:4] = (
-                answered.q[:, k],
-                answered.qd[:, k],
-                answered.qdd[:, k],
+                motion.q[:, k],
+                motion.qd[:, k],
+                motion.qdd[:, k],
             )
             mujoco.mj_inverse(model, data)
             inverse[:, k] = data.qfrc_inverse[:4]
-        errors.append(np.abs(implied - inverse).max(axis=1))
-        peaks.append(np.abs(inverse).max(axis=1))
+        implied = motors.ledger.account(
+            JointMotion(motion.q, motion.qd, motion.qdd, inverse), *env._joint_friction, None, None
+        ).demand
+        delivered = out.i_q_a * motors.torque_constant
+        errors.append(np.abs(implied - delivered).max(axis=1))
+        peaks.append(np.abs(implied).max(axis=1))
     error, peak = np.max(errors, axis=0), np.max(peaks, axis=0)
-    limit = env.mechanics.actuator_force_limit
-    assert np.all(error <= 0.02 * limit), (error, limit)
-    assert np.all(peak[:3] > 0.05 * limit[:3])  # the comparison covers real load
+    assert np.all(error <= 0.02 * peak_torque), (error, peak_torque)
+    assert np.all(peak[:3] > 0.05 * peak_torque[:3])  # the comparison covers real load
     env.close()
 
 

@@ -51,6 +51,7 @@ def constant_speed(f_e_hz, i_q, n=480, rate=RATE_HZ, i_d=0.0, theta0=0.3, t0=0.0
     omega = 2.0 * np.pi * np.asarray(f_e_hz, dtype=float)[:, None] * np.ones(n)
     ones = np.ones((4, n))
     return types.SimpleNamespace(
+        negative_sequence_a=None,
         i_d_a=np.asarray(i_d, dtype=float).reshape(-1, 1) * ones,
         i_q_a=np.asarray(i_q, dtype=float).reshape(-1, 1) * ones,
         theta_e_rad=omega * t + theta0,
@@ -149,13 +150,21 @@ def test_rms_mode_passes_the_level_and_filters_the_converter_ripple():
 
 def test_ideal_sensors_keep_the_filter_unless_it_is_switched_off():
     motor = constant_speed([300.0] * 4, [1.0] * 4)
-    ideal = bank("dq", ideal=True).measure(motor, np.random.default_rng(0))
-    magnitude = np.hypot(ideal[:, 0::2], ideal[:, 1::2])
+    ideal = bank("abc", ideal=True).measure(motor, np.random.default_rng(0)).reshape(-1, 4, 3)
+    magnitude = np.sqrt(2.0 / 3.0 * (ideal**2).sum(axis=-1))
     gain = butterworth_gain(300.0, 0.4 * RATE_HZ, 2)
     np.testing.assert_allclose(magnitude, gain, rtol=1e-5)
-    off = bank("dq", ideal=True, anti_alias=OFF).measure(motor, np.random.default_rng(0))
-    np.testing.assert_allclose(off[:, 1::2], 1.0, atol=1e-6)  # exactly i_q back
-    np.testing.assert_allclose(off[:, 0::2], 0.0, atol=1e-6)
+    off = bank("abc", ideal=True, anti_alias=OFF).measure(motor, np.random.default_rng(0))
+    np.testing.assert_allclose(np.sqrt(2.0 / 3.0 * (off.reshape(-1, 4, 3) ** 2).sum(-1)), 1.0)
+
+
+def test_the_drives_dq_report_has_no_plc_filter():
+    """"dq" is the drive's own report, sampled at its PWM rate: i_q comes back whole at 300 Hz,
+    where the PLC's filter would pass a tenth of it."""
+    motor = constant_speed([300.0] * 4, [1.0] * 4)
+    dq = bank("dq", ideal=True).measure(motor, np.random.default_rng(0))
+    np.testing.assert_allclose(dq[:, 1::2], 1.0, atol=1e-6)  # exactly i_q back
+    np.testing.assert_allclose(dq[:, 0::2], 0.0, atol=1e-6)
 
 
 # ----------------------------------------------------------------------------- the chain off
@@ -175,6 +184,7 @@ def _legacy_input(n=48):
     t = (np.arange(n) + 1) / RATE_HZ
     omega = 2 * np.pi * np.array([30.0, -55.0, 5.0, 170.0])[:, None] * np.ones(n)
     return types.SimpleNamespace(
+        negative_sequence_a=None,
         i_d_a=np.array([0.05, -0.02, 0.0, 0.1])[:, None] * np.ones(n),
         i_q_a=np.array([3.0, -1.5, 0.8, 2.5])[:, None] + 0.3 * np.sin(2 * np.pi * 2.0 * t),
         theta_e_rad=omega * t + np.array([0.1, 1.0, 2.0, 3.0])[:, None],

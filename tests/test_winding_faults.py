@@ -589,3 +589,115 @@ def test_the_reset_option_reads_the_documented_form():
 def test_a_bad_reset_option_raises_naming_the_key_and_its_range(option, match):
     with pytest.raises(ValueError, match=match):
         read_winding_fault(option)
+
+
+# ----------------------------------------------------------------------------- in the environment
+def faulted_env(option: dict | None, sensor_mode: str = "abc", **kwargs):
+    from scara_gym import ScaraCurrentEnv
+    from scara_gym.sensors.anti_alias import AntiAliasParams
+
+    env = ScaraCurrentEnv(
+        sensor_mode=sensor_mode,
+        ideal_sensor=True,
+        faults=False,
+        anti_alias=AntiAliasParams(enabled=False),
+        **kwargs,
+    )
+    env.reset(seed=0, options={"winding_fault": option} if option else None)
+    return env
+
+
+def phases_of(env, joint: int, periods: int = 2) -> tuple[np.ndarray, dict]:
+    records = [env.step(0) for _ in range(periods)]
+    currents = np.concatenate([r[0]["currents"] for r in records]).reshape(-1, 4, 3)
+    return currents[:, joint], records[-1][4]
+
+
+def test_env_open_phase_reads_zero_on_its_line_and_the_phases_sum_to_zero():
+    env = faulted_env({"kind": "open_phase", "joint": "J2", "phase": "b"})
+    phases, info = phases_of(env, 1)
+    assert info["winding_fault"]["kind"] == "open_phase"
+    assert np.abs(phases[:, 1]).max() < 1e-6
+    assert np.abs(phases.sum(axis=1)).max() < 1e-5
+    assert np.sqrt((phases[:, [0, 2]] ** 2).mean()) > 0.3
+    env.close()
+
+
+def test_env_inter_turn_imbalance_grows_with_the_shorted_fraction():
+    ratios, imbalance = [], []
+    for fraction in (0.02, 0.05, 0.1):
+        env = faulted_env(
+            {"kind": "inter_turn", "joint": "J1", "phase": "a", "shorted_fraction": fraction}
+        )
+        phases, info = phases_of(env, 0)
+        ratios.append(info["winding_fault"]["negative_sequence_ratio"])
+        rms = np.sqrt((phases**2).mean(axis=0))
+        imbalance.append((rms.max() - rms.min()) / rms.mean())
+        assert np.abs(phases.sum(axis=1)).max() < 1e-5
+        env.close()
+    assert ratios == sorted(ratios) and ratios[0] > 0
+    assert imbalance[-1] > imbalance[0]
+
+
+def test_env_inter_turn_shows_twice_the_electrical_frequency_in_dq():
+    """At 10 % speed (2 f_e below the ADC's Nyquist) a shorted J1 winding puts a 2 f_e line
+    into its q current."""
+    option = {"kind": "inter_turn", "joint": "J1", "phase": "a", "shorted_fraction": 0.1}
+    spectra = {}
+    for name, opt in (("healthy", None), ("faulted", option)):
+        env = faulted_env(opt, sensor_mode="dq")
+        env.reset(seed=0, options={"speed": 0.1, **({"winding_fault": opt} if opt else {})})
+        records = [env.step(0) for _ in range(20)]
+        i_q = np.concatenate([r[0]["currents"] for r in records])[:, 1]
+        speed = np.concatenate([r[4]["joint_velocity"] for r in records])[:, 0]
+        smooth = np.convolve(np.abs(speed), np.ones(24) / 24, mode="same")  # over the ripple
+        fast = smooth >= 0.995 * smooth.max()
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], fast.astype(int), [0]))))
+        start, stop = max(zip(edges[::2], edges[1::2], strict=True), key=lambda r: r[1] - r[0])
+        steady = slice(start, stop)  # the longest cruise
+        assert stop - start > 100
+        f_e = env.motors.pole_pairs[0, 0] * env.motors.ratio[0, 0] * np.abs(speed[steady]).mean()
+        f_e /= 2 * np.pi
+        signal = i_q[steady] - i_q[steady].mean()
+        spectrum = np.abs(np.fft.rfft(signal * np.hanning(signal.size), 8 * signal.size))
+        freqs = np.fft.rfftfreq(8 * signal.size, 1.0 / env.adc_rate)
+        near = np.abs(freqs - 2 * f_e) < 1.0
+        spectra[name] = spectrum[near].max() / signal.size
+        env.close()
+    assert spectra["faulted"] > 20 * spectra["healthy"]
+
+
+def test_env_draws_winding_faults_episodically_and_maintenance_clears_them():
+    from scara_gym import ScaraCurrentEnv
+
+    config = FaultConfig(
+        obstruction=None,
+        wear=None,
+        sensor=None,
+        winding=WindingFaultConfig(probability=1.0, onset_s=(3.0, 4.0)),
+    )
+    env = ScaraCurrentEnv(faults=config)
+    env.reset(seed=3)
+    assert env.winding_fault is not None
+    infos = [env.step(0)[4] for _ in range(3)]
+    assert infos[0]["winding_fault"] is None  # the period from 1 s to 2 s, before its onset
+    assert infos[-1]["winding_fault"]["joint"] == f"J{env.winding_fault.joint + 1}"
+    _, _, _, _, info = env.step(2)  # maintain: the motor is replaced, not a false alarm
+    assert env.winding_fault is None and info["false_alarms"] == 0
+    env.close()
+    none = ScaraCurrentEnv(faults=FaultConfig(winding=None))
+    none.reset(seed=3)
+    assert none.winding_fault is None
+    none.close()
+
+
+def test_env_refuses_a_bad_winding_fault_option_before_the_episode_changes():
+    from scara_gym import ScaraCurrentEnv
+
+    env = ScaraCurrentEnv(faults=False)
+    with pytest.raises(ValueError, match="shorted_fraction"):
+        env.reset(
+            seed=0,
+            options={"winding_fault": {"kind": "inter_turn", "joint": "J2", "shorted_fraction": 2}},
+        )
+    env.close()

@@ -17,14 +17,16 @@ from scara_gym._validation import (
     check_choice,
     check_instance,
     check_real,
+    check_sequence,
 )
 from scara_gym.envs.maintenance import MaintenanceConfig, RewardWeights
 from scara_gym.envs.randomization import RandomizationRanges
 from scara_gym.faults.config import FaultConfig
 from scara_gym.mechanics.robot import PAYLOAD_RANGE_KG, RobotParams
 from scara_gym.program.cycle import ProgramParams
-from scara_gym.sensors.current_sensor import SENSOR_MODES
-from scara_gym.sensors.hall import HALL_PRESETS, ADCParams, HallSensorParams
+from scara_gym.sensors.anti_alias import AntiAliasParams
+from scara_gym.sensors.current_sensor import SENSOR_MODES, SENSOR_RANGES
+from scara_gym.sensors.hall import ADC_RATE_PRESETS, HALL_PRESETS, ADCParams, HallSensorParams
 from scara_gym.servo.drive_loops import ServoParams
 
 #: The longest decision period [s]: an hour between the agent's decisions.
@@ -36,6 +38,45 @@ MAX_PHYSICS_RATE_HZ = 2 * MAX_ADC_RATE_HZ
 #: The most physics steps one decision period may take (``decision_period * physics_rate``):
 #: an hour at the default 960 Hz fits (one step then takes about a minute and 2.5 GB).
 MAX_PHYSICS_STEPS_PER_PERIOD = 4_000_000
+#: Joints whose sensors ``sensor_range`` sets, one full scale each.
+N_SENSOR_RANGES = 4
+
+
+def resolve_adc_rate(adc_rate: Any) -> Any:
+    """``adc_rate`` with a preset name of :data:`~scara_gym.sensors.hall.ADC_RATE_PRESETS`
+    replaced by its rate [Hz]; a number is returned as given (:func:`check_arguments` checks
+    it), any other string raises a ``ValueError`` naming the presets."""
+    if isinstance(adc_rate, str):
+        if adc_rate not in ADC_RATE_PRESETS:
+            rates = ", ".join(f"{k}: {v:g} Hz" for k, v in ADC_RATE_PRESETS.items())
+            raise ValueError(
+                f"adc_rate must be a rate in (0, {MAX_ADC_RATE_HZ:g}] Hz or one of the presets "
+                f"{tuple(ADC_RATE_PRESETS)} ({rates}), got {adc_rate!r}"
+            )
+        return ADC_RATE_PRESETS[adc_rate]
+    return adc_rate
+
+
+def check_sensor_range(sensor_range: Any) -> str | tuple[float, ...]:
+    """``sensor_range``: one of :data:`~scara_gym.sensors.current_sensor.SENSOR_RANGES` or one
+    finite full scale > 0 A per joint (a tuple, list or 1-D array)."""
+    if isinstance(sensor_range, str):
+        if sensor_range not in SENSOR_RANGES:
+            raise ValueError(
+                f"sensor_range must be one of {SENSOR_RANGES} or a sequence of "
+                f"{N_SENSOR_RANGES} full scales > 0 A (one per joint), got {sensor_range!r}"
+            )
+        return sensor_range
+    if isinstance(sensor_range, np.ndarray) and sensor_range.ndim == 1:
+        sensor_range = sensor_range.tolist()
+    return check_sequence(
+        "sensor_range",
+        sensor_range,
+        N_SENSOR_RANGES,
+        0.0,
+        low_open=True,
+        what=f"full scales in A, one per joint; or one of {SENSOR_RANGES}",
+    )
 
 
 def check_arguments(
@@ -59,11 +100,17 @@ def check_arguments(
     command_observation: Any,
     render_mode: Any,
     render_modes: tuple[str, ...],
+    sensor_range: Any = "matched",
+    anti_alias: Any = None,
 ) -> tuple[HallSensorParams, FaultConfig | bool | None]:
     """Check every argument (the image size and camera need the model: the environment checks
     those); returns the sensor's parameters (a preset name resolved) and ``faults`` as a bool,
-    None or a :class:`FaultConfig`."""
+    None or a :class:`FaultConfig`. ``adc_rate`` may be a preset name (see
+    :func:`resolve_adc_rate`, which the environment applies first)."""
     check_choice("sensor_mode", sensor_mode, SENSOR_MODES)
+    adc_rate = resolve_adc_rate(adc_rate)
+    check_sensor_range(sensor_range)
+    check_instance("anti_alias", anti_alias, AntiAliasParams, optional=True)
     for name, value, high, unit in (
         ("adc_rate", adc_rate, MAX_ADC_RATE_HZ, "Hz"),
         ("physics_rate", physics_rate, MAX_PHYSICS_RATE_HZ, "Hz"),

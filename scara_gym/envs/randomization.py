@@ -1,8 +1,8 @@
 """The spread of a robot of the class: what ``randomize=True`` draws for each episode.
 
 A current-based estimator that works must work across robots of the class, so each episode
-may draw its own payload, friction and motor constants (and, in the sensor bank, each
-sensor's gain and offset errors).
+may draw its own payload, friction, motor constants, current-loop bandwidths and DC-link
+voltage (and, in the sensor bank, each sensor's gain and offset errors).
 """
 
 from __future__ import annotations
@@ -27,19 +27,39 @@ class RandomizationRanges:
     flux_scale: tuple[float, float] = (0.97, 1.03)
     rotor_inertia_scale: tuple[float, float] = (0.9, 1.1)
     resistance_scale: tuple[float, float] = (0.9, 1.1)
+    #: the drives' tuning spread (each drive's current-loop bandwidth)
+    current_loop_bandwidth_scale: tuple[float, float] = (0.8, 1.2)
+    #: the supply's tolerance (200 V mains -10 % / +5 %, the DC link with it)
+    dc_link_scale: tuple[float, float] = (0.9, 1.05)
 
     def __post_init__(self) -> None:
         check_pair("RandomizationRanges.payload_kg", self.payload_kg, *PAYLOAD_RANGE_KG)
-        for name in ("friction_scale", "flux_scale", "rotor_inertia_scale", "resistance_scale"):
+        for name in (
+            "friction_scale",
+            "flux_scale",
+            "rotor_inertia_scale",
+            "resistance_scale",
+            "current_loop_bandwidth_scale",
+            "dc_link_scale",
+        ):
             # a scale of zero would leave a joint without friction, torque or inertia
             check_pair(f"RandomizationRanges.{name}", getattr(self, name), MIN_RANDOM_SCALE)
 
 
-def draw_robot(
-    rng: np.random.Generator, ranges: RandomizationRanges, drives: tuple
-) -> tuple[float, np.ndarray, tuple]:
-    """One robot of the class: its payload [kg], per-joint friction scale and drives with
-    scaled flux linkage, rotor inertia and stator resistance (uniform draws from ``ranges``)."""
+@dataclass(frozen=True)
+class DrawnRobot:
+    """One robot of the class."""
+
+    payload_kg: float
+    friction_scale: np.ndarray  # per joint
+    drives: tuple  # JointDrive per joint, with the drawn motor constants
+    dc_link_scale: float
+
+
+def draw_robot(rng: np.random.Generator, ranges: RandomizationRanges, drives: tuple) -> DrawnRobot:
+    """One robot of the class: its payload [kg], per-joint friction scale, drives with scaled
+    flux linkage, rotor inertia, stator resistance and current-loop bandwidth, and its DC link
+    (uniform draws from ``ranges``)."""
     payload_kg = float(rng.uniform(*ranges.payload_kg))
     friction_scale = rng.uniform(*ranges.friction_scale, N_JOINTS)
     scaled = tuple(
@@ -53,4 +73,13 @@ def draw_robot(
         )
         for d in drives
     )
-    return payload_kg, friction_scale, scaled
+    # drawn after the rest, so a robot's other constants are those of earlier versions
+    scaled = tuple(
+        scale_drive(
+            d,
+            current_loop_bandwidth_hz=d.motor.current_loop_bandwidth_hz
+            * rng.uniform(*ranges.current_loop_bandwidth_scale),
+        )
+        for d in scaled
+    )
+    return DrawnRobot(payload_kg, friction_scale, scaled, float(rng.uniform(*ranges.dc_link_scale)))

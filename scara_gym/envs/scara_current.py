@@ -18,7 +18,7 @@ from scara_gym._validation import (
     check_int,
 )
 from scara_gym.envs import reset_options
-from scara_gym.envs.arguments import check_arguments
+from scara_gym.envs.arguments import check_arguments, resolve_adc_rate
 from scara_gym.envs.maintenance import (
     ACTION_MAINTAIN,
     MaintenanceConfig,
@@ -38,15 +38,17 @@ from scara_gym.faults.obstruction import (
 )
 from scara_gym.faults.sensor_faults import SensorFault, draw_sensor_fault
 from scara_gym.faults.wear import WearConfig, WearState
+from scara_gym.faults.winding import WindingFault, draw_winding_fault
 from scara_gym.mechanics.robot import (
     N_JOINTS,
     Mechanics,
     RobotParams,
     model_path,
 )
-from scara_gym.motor.pmsm import MotorBank
+from scara_gym.motor.motor_bank import MotorBank
 from scara_gym.program.cycle import CycleProgram, ProgramParams, ProgramRunner
-from scara_gym.sensors.current_sensor import CurrentSensorBank, SensorFaultState
+from scara_gym.sensors.anti_alias import AntiAliasParams
+from scara_gym.sensors.current_sensor import CurrentSensorBank, SensorFaultState, full_scales
 from scara_gym.sensors.hall import ADCParams, HallSensorParams, RMSTransducerParams
 from scara_gym.servo.drive_loops import ServoBank, ServoParams
 
@@ -62,7 +64,11 @@ SCENARIOS = {
 STATE_LABELS = ("healthy", "worn", "obstructed", "maintenance")
 # the study's reaction force, as a share of the joint's rated torque
 SCENARIO_REACTION_FRACTION = 0.3
-SATURATION_FRACTION = 0.999  # servo force this close to its limit: the drive is current-limited
+#: a drive torque shortfall above this fraction of the largest peak torque is fed back to
+#: the mechanics (the period runs again, less the torque the drives could not give)
+SHORTFALL_TOLERANCE = 0.005
+#: the torque ledger's terms in ``info["motor_torque_nm"]``
+TORQUE_TERM_NAMES = ("demand", "inertia", "friction", "cogging", "bearing_ripple", "load")
 CONTACT_OBSTACLE_POSITION_M = np.array([0.286, 0.137, 0.16])  # box centre, on the transfer path
 
 
@@ -76,8 +82,10 @@ class ScaraCurrentEnv(gym.Env):
     Each step is one decision period (``decision_period`` s, default 1 s): the program runs the
     pick-and-place cycle at the speed the action selects, the drives' servo loops and the
     MuJoCo mechanics run at ``physics_rate`` (960 Hz, an integer multiple of the ADC rate), the
-    PMSM model turns joint torques into phase currents and the Hall sensors + PLC ADC sample
-    them at ``adc_rate``.
+    torque ledger turns the motion into each motor's torque demand, the drives' current loops
+    and inverters deliver it through each PMSM's dq voltage equations at the same rate (what a
+    drive cannot deliver is taken from the mechanics, which then run the period again), and the
+    Hall sensors + PLC ADC sample the phase currents at ``adc_rate``.
 
     ## Action space
     ``Discrete(3)``: ``0`` run at the nominal speed, ``1`` slow down, ``2`` flag maintenance
@@ -107,10 +115,18 @@ class ScaraCurrentEnv(gym.Env):
     ## Info (ground truth, never in the observation)
     ``state`` (a scenario name, else one of ``healthy``, ``worn``, ``obstructed``,
     ``maintenance``), ``health`` (4,) wear in [0, 1], ``obstruction`` (dict), ``sensor_fault``,
+    ``winding_fault`` (None, or the fault's fields with ``fault_current_peak_a`` and
+    ``negative_sequence_ratio`` over the period),
     ``cycles_done``, ``reward_terms``, ``failure_reason`` (``None``, ``"wear:J2"``,
     ``"overcurrent:J1"``), ``maintenances``, ``false_alarms``, ``sim_time_s``, and per ADC sample
     of the period: ``sample_times_s`` (samples,), ``joint_torque`` (samples, 4) [N·m; N for J3],
-    ``joint_position`` [rad; m], ``joint_velocity`` [rad/s; m/s], ``motor_current_q`` [A].
+    ``joint_position`` [rad; m], ``joint_velocity`` [rad/s; m/s], ``motor_current_d`` and
+    ``motor_current_q`` [A] (delivered, phase amplitude), ``motor_voltage_dq`` (samples, 4, 2)
+    the stator voltages the inverters apply [V, phase peak; the limit is
+    ``env.motors.electrical.voltage_limit``], and ``motor_torque_nm``, the torque ledger per
+    joint (a dict of (samples, 4) arrays [N·m, motor side]: ``demand`` = ``inertia`` +
+    ``friction`` + ``cogging`` + ``bearing_ripple`` + ``load``, see
+    :mod:`scara_gym.motor.torque_ledger`).
 
     ## Episode end
     The environment never truncates (``gym.make`` adds a ``TimeLimit``). After
@@ -131,18 +147,37 @@ class ScaraCurrentEnv(gym.Env):
     ``{"J1": 0.5, …}`` (a dict of joint name to wear in [0, 1], not a sequence); ``demag``:
     ``{"J2": 0.2, …}`` (fractional loss of Psi_f, [0, 1)); ``sensor_fault``:
     ``{"kind": "drift"|"dropout", "joint": "J1", "phase": "a", "onset_s": 0,
-    "drift_rate_a_per_s": 0.01}``. ``seed`` is None or an integer >= 0. Every option is checked
+    "drift_rate_a_per_s": 0.01}``; ``winding_fault``: ``{"kind": "inter_turn"|"open_phase",
+    "joint": "J2", "phase": "a", "shorted_fraction": 0.05, "onset_s": 0,
+    "fault_resistance_ohm": 0.5}`` (a stator fault of one motor, through the electrical model:
+    :mod:`scara_gym.motor.winding_faults`; ``shorted_fraction`` in (0, 1) and
+    ``fault_resistance_ohm`` >= 0 for an inter-turn short only). ``seed`` is None or an integer
+    >= 0. Every option is checked
     before the episode changes: an unknown option or key, a wrong kind, a non-finite or
     out-of-range number raises a ``ValueError`` naming it, and ``step()`` then needs a reset.
 
     ## Arguments
     ``sensor_mode`` (``"rms"``, ``"abc"``, ``"dq"``), ``adc_rate`` [Hz, (0, 100 kHz]: a PLC's
-    fast analog input or a drive's current ADC], ``physics_rate`` [Hz, (0, 200 kHz], an integer
+    fast analog input or a drive's current ADC; or a preset name of
+    :data:`~scara_gym.sensors.hall.ADC_RATE_PRESETS`: ``"plc"`` 240 Hz (the study's, with the
+    default ``physics_rate`` 960), ``"plc_fast"`` 1 kHz (needs e.g. ``physics_rate=4000``),
+    ``"drive"`` 16 kHz (needs ``physics_rate=32000`` or another multiple >= 2)],
+    ``physics_rate`` [Hz, (0, 200 kHz], an integer
     multiple >= 2 of ``adc_rate``], ``decision_period`` [s, (0, 3600], a whole number of ADC
     samples, and ``decision_period * physics_rate`` at most 4,000,000 physics steps],
     ``payload_kg`` ([0, 4]), ``randomize`` (spread of :class:`RandomizationRanges` per episode,
-    including each sensor's gain and offset errors), ``ideal_sensor`` (every sensor error off),
-    ``sensor`` (``"closed_loop"``, ``"open_loop"`` or a :class:`HallSensorParams`),
+    including each sensor's gain and offset errors), ``ideal_sensor`` (every sensor error off;
+    the anti-alias filter and the RMS converter's averaging stay: they are the instrument's
+    physics), ``sensor`` (``"closed_loop"``, ``"open_loop"`` or a :class:`HallSensorParams`),
+    ``sensor_range`` (each joint's ± full scale: ``"matched"``, the default, 1.25 x the
+    joint motor's peak current, J1 ±10.3 A and J2–J4 ±5.1 A, so the 12-bit ADC's codes cover
+    the currents the motor can carry with room for overshoot; ``"transducer"``, the Hall
+    class's own ±``measuring_range_a`` on every joint (±19.2 A, the behaviour before the
+    matched ranges); or 4 full scales > 0 A. The transducer's offset and noise, datasheet
+    fractions of its nominal current, scale with the range; the ``"currents"`` bounds are
+    per channel), ``anti_alias`` (:class:`~scara_gym.sensors.anti_alias.AntiAliasParams`, the
+    analog low-pass in front of the ADC; default on, 2nd-order Butterworth at 0.4 x
+    ``adc_rate``, -5.4 dB at Nyquist; ``AntiAliasParams(enabled=False)`` removes it),
     ``faults`` (``True`` for the default :class:`FaultConfig`, ``False`` or ``None`` for none,
     or a config; its obstruction magnitudes must stay within :attr:`obstruction_limit`),
     ``maintenance`` (:class:`MaintenanceConfig`), ``reward`` (:class:`RewardWeights`),
@@ -162,6 +197,12 @@ class ScaraCurrentEnv(gym.Env):
       PMSM drives and Hall sensors with a 12-bit ADC (``rms``, ``abc``, ``dq`` modes); wear,
       demagnetisation, reaction and contact obstructions and sensor faults; maintenance
       actions and their reward; the study's scenarios S1–S6 as reset options.
+    * v0, revised with the electrical machine: dq voltage equations under PI current loops on
+      an SVPWM inverter (the delivered current, the voltage margin and the torque–speed
+      envelope come out of the model), one torque ledger (motor friction and cogging act on
+      the mechanics, the gear's efficiency counted once, the current and speed limits bind in
+      the drive and the torque they leave is what moves the robot), 100 % program speed at
+      97 % of the motors' maximum; currents differ from the first v0 in every mode.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
@@ -169,7 +210,7 @@ class ScaraCurrentEnv(gym.Env):
     def __init__(
         self,
         sensor_mode: str = "rms",
-        adc_rate: float = 240.0,
+        adc_rate: float | str = 240.0,
         physics_rate: float = 960.0,
         decision_period: float = 1.0,
         payload_kg: float = 2.0,
@@ -189,7 +230,10 @@ class ScaraCurrentEnv(gym.Env):
         width: int = 640,
         height: int = 480,
         camera_name: str = "overview",
+        sensor_range: str | tuple[float, ...] = "matched",
+        anti_alias: AntiAliasParams | None = None,
     ) -> None:
+        adc_rate = resolve_adc_rate(adc_rate)  # a preset name to its rate [Hz], before any use
         sensor, faults = check_arguments(
             sensor_mode=sensor_mode,
             adc_rate=adc_rate,
@@ -210,6 +254,8 @@ class ScaraCurrentEnv(gym.Env):
             command_observation=command_observation,
             render_mode=render_mode,
             render_modes=tuple(self.metadata["render_modes"]),
+            sensor_range=sensor_range,
+            anti_alias=anti_alias,
         )
         decimation = physics_rate / adc_rate
         samples = decision_period * adc_rate
@@ -224,6 +270,7 @@ class ScaraCurrentEnv(gym.Env):
         self.physics_steps = self.samples_per_step * self.decimation
         self.physics_dt = 1.0 / self.physics_rate
         self._sample_rows = np.arange(self.decimation - 1, self.physics_steps, self.decimation)
+        self._substep_ends = (np.arange(self.physics_steps) + 1.0) * self.physics_dt
         self.randomize = bool(randomize)
         self.command_observation = bool(command_observation)
         self.fault_config = FaultConfig() if faults is True else (faults or None)
@@ -256,12 +303,17 @@ class ScaraCurrentEnv(gym.Env):
             N_JOINTS,
             1.0 / self.adc_rate,
             ideal=ideal_sensor,
+            full_scale_a=full_scales(sensor_range, sensor, self.robot_params.drives),
+            anti_alias=anti_alias,
+        )
+        self.sensor_range = (  # as given: a name, or the full scales [A]
+            sensor_range if isinstance(sensor_range, str) else tuple(map(float, sensor_range))
         )
         self._fixed_unit_rng_seed = (
             0  # the sensor errors of the one unit a non-randomised robot has
         )
         self.servo = self._tune_servo()
-        self.motors = MotorBank(self.robot_params.drives, self.physics_dt)
+        self.motors = self._motor_bank(self.robot_params.drives, 1.0)
         self.rated_joint_force = np.array(
             [
                 d.motor.rated_torque_nm * d.transmission.ratio * d.transmission.efficiency
@@ -276,14 +328,12 @@ class ScaraCurrentEnv(gym.Env):
         self.wear = WearState(wear_config, N_JOINTS)
         self.sensor_fault_state = SensorFaultState()
 
-        bound = self.sensors.bound_a
+        bound = np.tile(self.sensors.bound_a, (self.samples_per_step, 1)).astype(np.float32)
         self.channel_names = self.sensors.channel_names
         self.action_space = spaces.Discrete(3)
         self.observation_space = spaces.Dict(
             {
-                "currents": spaces.Box(
-                    -bound, bound, (self.samples_per_step, self.sensors.n_channels), np.float32
-                ),
+                "currents": spaces.Box(-bound, bound, dtype=np.float32),
                 "speed": spaces.Box(0.0, 1.0, (1,), np.float32),
                 "maintenance": spaces.Box(
                     0.0, self.maintenance_config.downtime_s, (1,), np.float32
@@ -334,20 +384,44 @@ class ScaraCurrentEnv(gym.Env):
         inertia = mech.joint_inertia()
         gravity = mech.gravity_force()
         mech.set_payload(self.robot_params.payload_kg)
-        servo = ServoBank(self.servo_params, inertia, mech.base_viscous, mech.base_coulomb, gravity)
+        servo = ServoBank(
+            self.servo_params,
+            inertia,
+            mech.base_viscous + mech.motor_viscous,
+            mech.base_coulomb + mech.motor_coulomb,
+            gravity,
+        )
         mech.set_servo_gains(servo.kp, servo.kv)
         return servo
 
+    def _motor_bank(self, drives: tuple, dc_link_scale: float) -> MotorBank:
+        robot = self.robot_params
+        return MotorBank(
+            drives,
+            self.physics_dt,
+            np.asarray(self.servo_params.friction_smoothing),
+            robot.drive_limits,
+            replace(robot.inverter, dc_link_v=robot.inverter.dc_link_v * dc_link_scale),
+            robot.current_loop,
+        )
+
     def _draw_robot(self, payload_kg: float) -> None:
-        """This episode's robot of the class: payload, friction and motor constants."""
+        """This episode's robot of the class: payload, friction, motor constants, DC link."""
         rng = self.np_random
         drives = self.robot_params.drives
         self.friction_scale = np.ones(N_JOINTS)
+        dc_link_scale = 1.0
         if self.randomize:
-            payload_kg, self.friction_scale, drives = draw_robot(rng, self.randomization, drives)
+            robot = draw_robot(rng, self.randomization, drives)
+            payload_kg, self.friction_scale, drives = (
+                robot.payload_kg,
+                robot.friction_scale,
+                robot.drives,
+            )
+            dc_link_scale = robot.dc_link_scale
         self.payload_kg = float(payload_kg)
         self.drives = drives
-        self.motors = MotorBank(drives, self.physics_dt)
+        self.motors = self._motor_bank(drives, dc_link_scale)
         self.model.dof_armature[:N_JOINTS] = self.motors.armature[:, 0]
         self.mechanics.set_payload(self.payload_kg)
         if self.randomize:
@@ -397,6 +471,10 @@ class ScaraCurrentEnv(gym.Env):
         if processes and fc.sensor is not None:
             self.sensor_fault = draw_sensor_fault(fc.sensor, self.sensors.n_phases, rng)
         self.flux_loss = np.zeros(N_JOINTS)
+        # drawn after the other processes, so their draws are those of earlier versions
+        self.winding_fault: WindingFault | None = None
+        if processes and fc.winding is not None:
+            self.winding_fault = draw_winding_fault(fc.winding, rng)
         if self.scenario is not None:
             _, joint = SCENARIOS[self.scenario]
             if joint is not None:
@@ -421,12 +499,14 @@ class ScaraCurrentEnv(gym.Env):
         self._held_direction = np.ones(N_JOINTS)
         self._episode_ready, self._episode_ended = True, False
         self._last_motor = None
+        self._last_reference = (self.program.home.copy(), np.zeros(N_JOINTS))
         # One period at rest gives the first observation (the drives energised, holding home).
         obs, info = self._run_period(target_speed=0.0, terms=_zero_terms())
         return obs, info
 
     def _read_explicit_options(self, options: dict[str, Any]) -> tuple:
-        """The fault options, checked: (obstruction, wear, demag, sensor fault), None if absent."""
+        """The fault options, checked: (obstruction, wear, demag, sensor fault, winding fault),
+        None where absent."""
         ro = reset_options
         obstruction = (
             ro.read_obstruction(options["obstruction"], self.obstruction_limit)
@@ -446,7 +526,10 @@ class ScaraCurrentEnv(gym.Env):
             if "sensor_fault" in options
             else None
         )
-        return obstruction, wear, demag, sensor_fault
+        winding_fault = (
+            ro.read_winding_fault(options["winding_fault"]) if "winding_fault" in options else None
+        )
+        return obstruction, wear, demag, sensor_fault, winding_fault
 
     def _apply_explicit_options(
         self,
@@ -454,6 +537,7 @@ class ScaraCurrentEnv(gym.Env):
         wear: dict[int, float] | None,
         demag: dict[int, float] | None,
         sensor_fault: SensorFault | None,
+        winding_fault: WindingFault | None,
     ) -> None:
         if obstruction is not None:
             self.obstructions = [obstruction]
@@ -467,6 +551,8 @@ class ScaraCurrentEnv(gym.Env):
                 self.flux_loss[j] = value
         if sensor_fault is not None:
             self.sensor_fault = sensor_fault
+        if winding_fault is not None:
+            self.winding_fault = winding_fault
 
     def step(self, action):
         if not self._episode_ready:
@@ -504,6 +590,7 @@ class ScaraCurrentEnv(gym.Env):
             np.all(self.wear.wear < self.maintenance_config.healthy_wear)
             and not any(o.active(self.time_s) for o in self.obstructions)
             and not self.sensor_fault_state.active
+            and not self._winding_fault_present()
             and not np.any(self.flux_loss > 0)
         )
 
@@ -521,6 +608,8 @@ class ScaraCurrentEnv(gym.Env):
         self.obstructions = [o for o in self.obstructions if o.start_s > self.time_s]
         if self.sensor_fault is not None and self.sensor_fault.start_s <= self.time_s:
             self.sensor_fault = None
+        if self._winding_fault_present():
+            self.winding_fault = None  # the motor is replaced
         self.sensor_fault_state.clear()
 
     def _apply_faults(self) -> tuple[Obstruction | None, np.ndarray]:
@@ -534,6 +623,7 @@ class ScaraCurrentEnv(gym.Env):
                 active = o
                 contact = contact or o.kind == "contact"
         self.mechanics.set_friction(viscous, coulomb)
+        self._joint_friction = (viscous, coulomb)
         self.mechanics.place_obstacle(CONTACT_OBSTACLE_POSITION_M if contact else None)
         if self.sensor_fault is not None:
             self.sensor_fault.apply(self.sensor_fault_state, self.time_s)
@@ -545,21 +635,38 @@ class ScaraCurrentEnv(gym.Env):
         period = 1.0 / self.adc_rate
         ref = self.runner.advance(target_speed, self.samples_per_step, period)
         command = self.servo.command(ref.q, ref.qd, ref.qdd)
-        mech = self.mechanics
-        mech.run(
-            self.servo.slopes(command, mech.command, period, self.decimation),
-            self._reaction_force(obstruction, ref),
-        )
-        now, delayed = mech.sample(self._sample_rows, self.motors.delay_steps)
-        ripple = self.wear.ripple_torque(self.motors.ratio * now.q, self.motors.rated_torque)
-        out = self.motors.run(
-            delayed, now.q, now.qd, flux_scale=flux_scale[:, None], disturbance_nm=ripple
-        )
+        mech, motors = self.mechanics, self.motors
+        ctrl = self.servo.slopes(command, mech.command, period, self.decimation)
+        bearing = self.wear.bearing_torque(motors.rated_torque)
+        applied = motors.ledger.uncancelled_torques(*self._substep_reference(ref), bearing)
+        external = self._reaction_force(obstruction, ref)
+        if applied is not None:
+            ripple_force = motors.ledger.joint_force(applied[0] + applied[1])
+            external = ripple_force if external is None else external + ripple_force
+        winding = (self.winding_fault, self.time_s + self._substep_ends)
+        start = motors.snapshot()
+        mech.run(ctrl, external)
+        motion = mech.motion()
+        drive = motors.run(motion, *self._joint_friction, applied, bearing, flux_scale, *winding)
+        shortfall = drive.shortfall_nm
+        if shortfall is not None and np.abs(shortfall).max() > SHORTFALL_TOLERANCE * np.max(
+            motors.peak_current * motors.torque_constant
+        ):
+            # what a drive could not give does not move the robot: the period once more, less it
+            correction = motors.ledger.joint_force(-shortfall)
+            mech.run(ctrl, correction if external is None else external + correction, again=True)
+            motors.restore(start)
+            motion = mech.motion()
+            drive = motors.run(
+                motion, *self._joint_friction, applied, bearing, flux_scale, *winding
+            )
+        out = drive.at_samples(self._sample_rows)
+        now = motion.columns(self._sample_rows)
         currents = self.sensors.measure(out, self.np_random, self.sensor_fault_state)
 
         work = np.abs(now.force * now.qd).sum(axis=1) * period
         self.wear.accumulate(work)
-        failure = self._check_failure(out.i_q_command_a, now.force)
+        failure = self._check_failure(drive.i_q_demand_a)
         self.time_s += self.decision_period
         terms["throughput"] = self.reward_weights.throughput_per_cycle * ref.cycles_advanced
         if failure is not None:
@@ -586,6 +693,9 @@ class ScaraCurrentEnv(gym.Env):
             "sensor_fault": self.sensor_fault.info()
             if self.sensor_fault and self.sensor_fault_state.active
             else None,
+            "winding_fault": {**self.winding_fault.info(), **drive.winding}
+            if drive.winding is not None
+            else None,
             "cycles_done": self.runner.cycles_done,
             "reward_terms": dict(terms),
             "failure_reason": failure,
@@ -597,11 +707,14 @@ class ScaraCurrentEnv(gym.Env):
             "joint_torque": now.force.T,
             "joint_position": now.q.T,
             "joint_velocity": now.qd.T,
+            "motor_current_d": out.i_d_a.T,
             "motor_current_q": out.i_q_a.T,
+            "motor_voltage_dq": np.stack((out.u_d_v, out.u_q_v), axis=-1).transpose(1, 0, 2),
+            "motor_torque_nm": {name: getattr(out.terms, name).T for name in TORQUE_TERM_NAMES},
             "payload_kg": self.payload_kg,
         }
         self._event = None
-        self._last_motor = out
+        self._last_motor, self._last_drive = out, drive
         return obs, info
 
     def _reaction_force(self, obstruction: Obstruction | None, ref) -> np.ndarray | None:
@@ -614,21 +727,35 @@ class ScaraCurrentEnv(gym.Env):
         force[:, j] = -obstruction.magnitude * np.repeat(direction, self.decimation)
         return force
 
-    def _check_failure(self, i_q_command: np.ndarray, joint_force: np.ndarray) -> str | None:
+    def _winding_fault_present(self) -> bool:
+        return self.winding_fault is not None and self.winding_fault.start_s <= self.time_s
+
+    def _substep_reference(self, ref) -> tuple[np.ndarray, np.ndarray]:
+        """The reference position and velocity (joints, physics steps) the drives interpolate
+        between the command instants (the end of each sample's sub-steps)."""
+        q_before, qd_before = self._last_reference
+        self._last_reference = (ref.q[:, -1].copy(), ref.qd[:, -1].copy())
+        fraction = (np.arange(self.decimation) + 1.0) / self.decimation
+
+        def between(before: np.ndarray, knots: np.ndarray) -> np.ndarray:
+            start = np.hstack((before[:, None], knots[:, :-1]))
+            steps = start[:, :, None] + (knots - start)[:, :, None] * fraction
+            return steps.reshape(N_JOINTS, -1)
+
+        return between(q_before, ref.q), between(qd_before, ref.qd)
+
+    def _check_failure(self, i_q_demand: np.ndarray) -> str | None:
         """A drive at its current limit for ``overcurrent_s`` trips first; then worn-out joints.
 
-        At the limit either the current demand reaches the peak current or the servo force sits
-        at the force that current gives (``joint_force`` is (joints, samples)).
+        ``i_q_demand`` (joints, physics steps): the q current the drives were asked for.
         """
         if self.fault_config is not None:
-            limit = SATURATION_FRACTION * self.mechanics.actuator_force_limit[:, None]
-            saturated = (np.abs(i_q_command) >= self.motors.peak_current) | (
-                np.abs(joint_force) >= limit
-            )
+            saturated = np.abs(i_q_demand) >= self.motors.peak_current
             if saturated.any():
+                dt = self.physics_dt
                 for j in range(N_JOINTS):
                     longest, self._saturated_run_s[j] = _saturation_runs(
-                        saturated[j], self._saturated_run_s[j], 1.0 / self.adc_rate
+                        saturated[j], self._saturated_run_s[j], dt
                     )
                     if longest >= self.fault_config.overcurrent_s:
                         return f"overcurrent:{JOINT_NAMES[j]}"

@@ -21,6 +21,7 @@ import numpy as np
 
 from scara_gym._validation import check_pair, check_real, check_sequence
 from scara_gym.mechanics.robot import N_JOINTS
+from scara_gym.motor.torque_ledger import PeriodicTorque
 
 #: Smallest wear rate multiplier: the rate is drawn log-uniformly, so it must be positive.
 MIN_WEAR_RATE = 1e-9
@@ -112,14 +113,14 @@ class WearState:
     def flux_scale(self) -> np.ndarray:
         return 1.0 - self.config.demag_fraction * self.wear * self.demag
 
-    def ripple_torque(self, motor_angle: np.ndarray, rated_torque: np.ndarray) -> np.ndarray | None:
-        """Bearing-defect torque (joints, n) [N·m] at motor angles (joints, n), or None if no wear.
-
-        ``rated_torque`` is (joints, 1).
-        """
+    def bearing_torque(self, rated_torque: np.ndarray) -> PeriodicTorque | None:
+        """The bearing defect's torque on each rotor (``bearing_order`` per motor revolution,
+        amplitude ``ripple_fraction`` * w of ``rated_torque`` (joints, 1)), or None if no wear."""
         if not np.any(self.wear > 0.0):
             return None
         amplitude = self.config.ripple_fraction * self.wear[:, None] * rated_torque
-        return amplitude * np.sin(
-            self.config.bearing_order * motor_angle + self.bearing_phase[:, None]
+        return PeriodicTorque(
+            amplitude=amplitude,
+            order=np.full_like(amplitude, self.config.bearing_order),
+            phase=self.bearing_phase[:, None],
         )

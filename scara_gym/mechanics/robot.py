@@ -15,6 +15,9 @@ import numpy as np
 from mujoco import rollout
 
 from scara_gym._validation import check_instance, check_real
+from scara_gym.motor.current_loop import CurrentLoopParams
+from scara_gym.motor.inverter import InverterParams
+from scara_gym.motor.motor_bank import DriveLimitParams
 from scara_gym.motor.pmsm import JointDrive, JointMotion, default_drives
 
 N_JOINTS = 4
@@ -53,6 +56,9 @@ class RobotParams:
     friction: tuple[JointFriction, ...] = field(default_factory=default_friction)
     drives: tuple[JointDrive, ...] = field(default_factory=default_drives)
     physics_rate_hz: float = 960.0
+    inverter: InverterParams = field(default_factory=InverterParams)  # the drives' DC link
+    current_loop: CurrentLoopParams = field(default_factory=CurrentLoopParams)
+    drive_limits: DriveLimitParams = field(default_factory=DriveLimitParams)
 
     def __post_init__(self) -> None:
         check_real("RobotParams.payload_kg", self.payload_kg, *PAYLOAD_RANGE_KG, unit="kg")
@@ -68,6 +74,9 @@ class RobotParams:
                 )
             for j, entry in enumerate(entries):
                 check_instance(f"RobotParams.{name}[{j}]", entry, kind)
+        check_instance("RobotParams.inverter", self.inverter, InverterParams)
+        check_instance("RobotParams.current_loop", self.current_loop, CurrentLoopParams)
+        check_instance("RobotParams.drive_limits", self.drive_limits, DriveLimitParams)
 
 
 def model_path() -> str:
@@ -95,11 +104,22 @@ class Mechanics:
         self.obstacle_mocap = model.body_mocapid[model.body("obstacle").id]
         self.base_armature = np.array([d.reflected_inertia for d in params.drives])
         model.dof_armature[:N_JOINTS] = self.base_armature
-        self.actuator_force_limit = np.array([d.peak_joint_force for d in params.drives])
+        # The drive's current limit binds in the torque ledger (scara_gym.motor.motor_bank);
+        # MuJoCo's force range is a backstop at the most the gear passes at peak current.
+        self.actuator_force_limit = np.array(
+            [d.peak_joint_force / d.transmission.efficiency**2 for d in params.drives]
+        )
         model.actuator_forcerange[:, 0] = -self.actuator_force_limit
         model.actuator_forcerange[:, 1] = self.actuator_force_limit
         self.base_viscous = np.array([f.viscous for f in params.friction])
         self.base_coulomb = np.array([f.coulomb for f in params.friction])
+        # the motors' own friction, reflected through the gear (the ledger counts it motor side)
+        self.motor_viscous = np.array(
+            [d.motor.viscous_friction_nms * d.transmission.ratio**2 for d in params.drives]
+        )
+        self.motor_coulomb = np.array(
+            [d.motor.coulomb_friction_nm * d.transmission.ratio for d in params.drives]
+        )
         self.set_friction(self.base_viscous, self.base_coulomb)
         self._payload_inertia_per_kg = (
             model.body_inertia[self.payload_body] / model.body_mass[self.payload_body]
@@ -122,8 +142,9 @@ class Mechanics:
         )
 
     def set_friction(self, viscous: np.ndarray, coulomb: np.ndarray) -> None:
-        self.model.dof_damping[:N_JOINTS] = viscous
-        self.model.dof_frictionloss[:N_JOINTS] = coulomb
+        """The joints' own friction (the motors' reflected friction is added to it)."""
+        self.model.dof_damping[:N_JOINTS] = viscous + self.motor_viscous
+        self.model.dof_frictionloss[:N_JOINTS] = coulomb + self.motor_coulomb
 
     def set_servo_gains(self, kp: np.ndarray, kv: np.ndarray) -> None:
         self.model.actuator_biasprm[:, 1] = -kp
@@ -169,10 +190,14 @@ class Mechanics:
     def command(self) -> np.ndarray:
         return self.data.act[:N_JOINTS].copy()
 
-    def run(self, ctrl: np.ndarray, external_force: np.ndarray | None = None) -> None:
+    def run(
+        self, ctrl: np.ndarray, external_force: np.ndarray | None = None, again: bool = False
+    ) -> None:
         """Step once per row of ``ctrl`` (n, 4) in compiled code, recording the sensors.
 
-        ``external_force`` (n, 4): generalised force on each joint per step (an obstruction).
+        ``external_force`` (n, 4): generalised force on each joint per step (an obstruction,
+        the torque a drive could not give). ``again``: run the last run's stretch once more from
+        the state it started from.
         """
         n, nu, nv = ctrl.shape[0], self.model.nu, self.model.nv
         if self._out_state is None or self._out_state.shape[1] != n:
@@ -184,7 +209,8 @@ class Mechanics:
             self._control[0, :, nu : nu + nv] = 0.0 if external_force is None else external_force
             self._force_written = external_force is not None
         self._control[0, :, nu + nv :] = self.data.mocap_pos[self.obstacle_mocap]
-        mujoco.mj_getState(self.model, self.data, self._state, self.STATE_SPEC)
+        if not again:
+            mujoco.mj_getState(self.model, self.data, self._state, self.STATE_SPEC)
         self._rollout.rollout(
             [self.model],
             [self.data],
@@ -198,25 +224,16 @@ class Mechanics:
         )
         mujoco.mj_setState(self.model, self.data, self._out_state[0, -1], self.STATE_SPEC)
 
-    def sample(self, rows: np.ndarray, delay_steps: np.ndarray) -> tuple[JointMotion, JointMotion]:
-        """Motion (joints, rows) at the recorded steps ``rows`` (each >= 1) of the last :meth:`run`,
-        and ``delay_steps`` (per joint, at most 1) physics steps before them, interpolated.
+    def motion(self) -> JointMotion:
+        """Motion and actuator force (joints, steps) at the start of each step of the last
+        :meth:`run`, with the acceleration each step applied.
 
-        A sensor row holds the state a step started from; the state row after it gives the
-        velocity the step ended with, hence the acceleration the integrator applied.
+        A sensor row holds the state a step started from; the state row of the same step holds
+        the velocity it ended with.
         """
-        sensors = self._out_sensor[0]
+        sensors = self._out_sensor[0].T.copy()  # the buffers are the next run's
         j = N_JOINTS
-        rate = self.params.physics_rate_hz
-        now, before = sensors[rows].T.copy(), sensors[rows - 1].T.copy()
-        qd_now, qd_before = now[j : 2 * j], before[j : 2 * j]
-        qd_next = self._out_state[0, rows, self._qvel_column : self._qvel_column + j].T
-        qdd_now = (qd_next - qd_now) * rate
-        qdd_before = (qd_now - qd_before) * rate
-        w = delay_steps.reshape(j, 1)
-        delayed = now - np.tile(w, (3, 1)) * (now - before)
-        delayed_qdd = qdd_now - w * (qdd_now - qdd_before)
-        return (
-            JointMotion(now[:j], qd_now, qdd_now, now[2 * j :]),
-            JointMotion(delayed[:j], delayed[j : 2 * j], delayed_qdd, delayed[2 * j :]),
-        )
+        qd = sensors[j : 2 * j]
+        qd_next = self._out_state[0, :, self._qvel_column : self._qvel_column + j].T
+        qdd = (qd_next - qd) * self.params.physics_rate_hz
+        return JointMotion(sensors[:j], qd, qdd, sensors[2 * j : 3 * j])

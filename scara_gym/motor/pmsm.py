@@ -1,18 +1,10 @@
-"""Surface-mounted PMSM joint drives under field-oriented control (i_d = 0).
+"""Surface-mounted PMSM joint drives: the motors, their transmissions and what they report.
 
-Stage 4 of the signal chain: from the joint-side force of each servo (MuJoCo's actuator force)
-to the motor's q-axis current, the electrical angle and the stator phase currents.
-
-* Motor torque = link torque through the transmission (divided by the efficiency when the
-  motor drives the load, multiplied when the load drives the motor, blended through
-  standstill, where a held load costs no transmission loss) + rotor inertia and motor-side
-  friction + disturbances the current loop compensates (cogging / ripple, and the
-  fault-driven bearing ripple).
-* ``i_q`` from T_e = 3/2 * n_p * Psi_f * i_q (the study's Eq. 2 with L_d = L_q), limited to the
-  drive's peak current; the current loop is a first-order lag of bandwidth
-  ``current_loop_bandwidth_hz``, whose time constant (0.4 ms) is far below the ADC period, so
-  it enters as its delay.
-* ``theta_e = n_p * ratio * q`` and the phase currents by the inverse of the study's Eq. 1.
+Stage 4 of the signal chain starts here: the motor and transmission parameters
+(:class:`PMSMParams`, :class:`Transmission`, :class:`JointDrive`), the motion MuJoCo hands on
+(:class:`JointMotion`) and the motor quantities the sensors sample (:class:`MotorOutput`). The
+torque account is :mod:`scara_gym.motor.torque_ledger`, the electrical machine
+:mod:`scara_gym.motor.electrical`, both driven by :mod:`scara_gym.motor.motor_bank`.
 
 Currents are amplitudes (peak values of the phase current) unless a name says ``rms``.
 """
@@ -20,6 +12,7 @@ Currents are amplitudes (peak values of the phase current) unless a name says ``
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -187,109 +180,30 @@ class JointMotion:
     qdd: np.ndarray
     force: np.ndarray  # servo force at the joint [N·m; N]
 
+    def columns(self, index: np.ndarray | slice) -> JointMotion:
+        """The motion at some instants (column ``index``)."""
+        return JointMotion(
+            self.q[:, index], self.qd[:, index], self.qdd[:, index], self.force[:, index]
+        )
+
 
 @dataclass
 class MotorOutput:
     """Motor quantities at the ADC's sample instants, arrays (joints, samples)."""
 
     torque_nm: np.ndarray  # electromagnetic torque demand T_e [N·m]
-    i_q_command_a: np.ndarray  # before the current limit
+    i_q_command_a: np.ndarray  # the demand as q current, before the drive's limits
     i_q_a: np.ndarray  # q-axis current (phase amplitude) delivered by the current loop
     i_d_a: np.ndarray
     theta_e_rad: np.ndarray
     omega_e_rad_s: np.ndarray  # electrical speed
+    u_d_v: np.ndarray | None = None  # stator voltage the inverter applies (phase peak) [V]
+    u_q_v: np.ndarray | None = None
+    terms: Any = None  # the torque ledger's terms (scara_gym.motor.torque_ledger.TorqueTerms)
+    #: a winding fault's negative sequence: the complex coefficient of e^(-j theta_e) in
+    #: i_alpha + j i_beta [A] (None for a healthy motor)
+    negative_sequence_a: np.ndarray | None = None
 
     def phase_currents(self) -> np.ndarray:
         """Phase currents (joints, samples, 3) [A]."""
         return dq_to_abc(np.stack((self.i_d_a, self.i_q_a), axis=-1), self.theta_e_rad)
-
-
-class MotorBank:
-    """The four joint motors as one vectorised stage.
-
-    The current loop (first order, time constant tau_c well below the ADC period) is applied as
-    its delay: the current at a sample instant t answers the demand at t - tau_c
-    (``delay_steps`` physics steps earlier, interpolated by the caller).
-    """
-
-    def __init__(self, drives: tuple[JointDrive, ...], physics_dt: float) -> None:
-        self.drives = drives
-        self.physics_dt = physics_dt
-
-        def column(values) -> np.ndarray:
-            # Per-joint constants as (joints, 1): the stage works on (joints, samples) arrays.
-            return np.array(values, dtype=float)[:, None]
-
-        m = [d.motor for d in drives]
-        t = [d.transmission for d in drives]
-        self.ratio = column([x.ratio for x in t])
-        self.efficiency = column([x.efficiency for x in t])
-        self.pole_pairs = column([x.pole_pairs for x in m])
-        self.flux_linkage = column([x.flux_linkage_wb for x in m])
-        self.rotor_inertia = column([x.rotor_inertia_kgm2 for x in m])
-        self.armature = self.rotor_inertia * self.ratio**2
-        self.viscous = column([x.viscous_friction_nms for x in m])
-        self.coulomb = column([x.coulomb_friction_nm for x in m])
-        self.friction_smoothing = column([x.friction_smoothing_rad_s for x in m])
-        self.rated_torque = column([x.rated_torque_nm for x in m])
-        self.cogging = column([x.cogging_fraction for x in m]) * self.rated_torque
-        self.peak_current = column([x.peak_current_a for x in m])
-        tau = column([x.current_loop_time_constant_s for x in m])
-        self.delay_steps = np.minimum(tau / physics_dt, 1.0)
-        self._log_efficiency = np.log(self.efficiency)
-        self._angle_gain = self.pole_pairs * self.ratio
-        self._inertia_gain = self.rotor_inertia * self.ratio
-        self._speed_to_clip = self.ratio / self.friction_smoothing
-
-    @property
-    def torque_constant(self) -> np.ndarray:
-        return 1.5 * self.pole_pairs * self.flux_linkage
-
-    def electrical_angle(self, q: np.ndarray) -> np.ndarray:
-        """theta_e = n_p * ratio * q [rad]."""
-        return self._angle_gain * q
-
-    def transmission_gain(self, link_force: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Motor torque per unit link force: 1 / (ratio * eta) driving the load, eta / ratio
-        driven by it, 1 / ratio at standstill (blended over the friction smoothing speed)."""
-        power_flow = np.clip(np.sign(link_force) * qd * self._speed_to_clip, -1.0, 1.0)
-        return np.exp(-power_flow * self._log_efficiency) / self.ratio
-
-    def run(
-        self,
-        delayed: JointMotion,
-        q_now: np.ndarray,
-        qd_now: np.ndarray,
-        flux_scale: np.ndarray | None = None,
-        disturbance_nm: np.ndarray | None = None,
-    ) -> MotorOutput:
-        """Currents at the sample instants.
-
-        ``delayed`` is the motion a current-loop delay before the instants (what the delivered
-        current answers); ``q_now``/``qd_now`` give the rotor angle and speed at the instants.
-        ``flux_scale`` (joints, 1) scales Psi_f (demagnetisation); ``disturbance_nm`` is extra
-        motor-side torque the current loop supplies (a bearing defect's ripple).
-        """
-        qd, qdd = delayed.qd, delayed.qdd
-        link_force = delayed.force - self.armature * qdd
-        theta_e = self._angle_gain * q_now
-        torque = (
-            link_force * self.transmission_gain(link_force, qd)
-            + self._inertia_gain * qdd
-            + self.viscous * self.ratio * qd
-            + self.coulomb * np.clip(self._speed_to_clip * qd, -1.0, 1.0)
-            + self.cogging * np.sin(6.0 * theta_e)
-        )
-        if disturbance_nm is not None:
-            torque += disturbance_nm
-        kt = self.torque_constant if flux_scale is None else self.torque_constant * flux_scale
-        i_q_command = torque / kt
-        i_q = np.clip(i_q_command, -self.peak_current, self.peak_current)
-        return MotorOutput(
-            torque_nm=torque,
-            i_q_command_a=i_q_command,
-            i_q_a=i_q,
-            i_d_a=np.zeros_like(i_q),
-            theta_e_rad=theta_e,
-            omega_e_rad_s=self._angle_gain * qd_now,
-        )

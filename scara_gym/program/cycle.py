@@ -45,6 +45,9 @@ class ProgramParams:
     max_accel: tuple[float, ...] = (40.0, 80.0, 10.0, 300.0)  # at 100 % [rad/s², m/s²]
     profile: str = "trapezoid"
     override_rate_per_s: float = 2.0  # speed-setting change per second
+    #: 100 % moves each joint at this fraction of its motor's maximum speed: the headroom a
+    #: robot controller keeps below the drive's speed limit for the servo's overshoot
+    max_speed_fraction: float = 0.97
 
     def __post_init__(self) -> None:
         check_instance("ProgramParams.pick", self.pick, TaughtPoint)
@@ -63,6 +66,9 @@ class ProgramParams:
         check_real(
             "ProgramParams.override_rate_per_s", self.override_rate_per_s, 0.0, low_open=True
         )
+        check_real(
+            "ProgramParams.max_speed_fraction", self.max_speed_fraction, 0.0, 1.0, low_open=True
+        )
 
 
 @dataclass
@@ -79,8 +85,9 @@ class CycleProgram:
     """The cycle as segments on a nominal (100 %-speed) clock, evaluated vectorised."""
 
     def __init__(self, params: ProgramParams, max_speed: np.ndarray) -> None:
+        """``max_speed``: each joint's speed at its motor's maximum [rad/s; m/s]."""
         self.params = params
-        self.max_speed = np.asarray(max_speed, dtype=float)
+        self.max_speed = np.asarray(max_speed, dtype=float) * params.max_speed_fraction
         max_accel = np.asarray(params.max_accel, dtype=float)
         travel = params.travel_depth_m
         above_pick = inverse_kinematics(

@@ -4,7 +4,9 @@
   study's four input columns);
 * ``"abc"``: instantaneous phase currents, 12 channels ``J1_a, J1_b, J1_c, J2_a, …``;
 * ``"dq"``: what a drive would report if it were open, 8 channels ``J1_d, J1_q, …``: the
-  sampled phases rotated by the encoder's electrical angle.
+  sampled phases rotated by the encoder's electrical angle. The drive samples its phases with
+  its own current ADC at the PWM rate, far above the electrical frequency, so its report has
+  no PLC anti-alias filter in front.
 
 Every channel goes through its Hall transducer (gain error, offset, nonlinearity, bandwidth),
 the analog anti-alias low-pass (:mod:`scara_gym.sensors.anti_alias`) and the PLC's ADC (white
@@ -95,10 +97,12 @@ class CurrentSensorBank:
         :func:`full_scales`). It sets each joint's ADC step, clipping and EMI spike heights,
         and scales the transducer's offset and noise bounds by full scale / measuring range.
     :param anti_alias: the filter in front of the ADC (default: ``AntiAliasParams()``, on).
-        In ``"abc"`` and ``"dq"`` modes it multiplies each joint's current vector i_d + j·i_q by
-        H(j·ω_e) at the electrical speed (phase currents are Re{(i_d + j·i_q)·e^{jθ}}): exact
-        for a constant dq vector at constant speed, and close while the vector and the speed
-        change slowly against the filter's response time (about 1 / cut-off). In ``"rms"``
+        In ``"abc"`` mode it multiplies each joint's current vector i_d + j·i_q by H(j·ω_e) at
+        the electrical speed (phase currents are Re{(i_d + j·i_q)·e^{jθ}}), and a winding
+        fault's negative sequence (which turns at -ω_e) by H(-j·ω_e): exact for constant
+        sequences at constant speed, and close while they and the speed change slowly against
+        the filter's response time (about 1 / cut-off). ``"dq"`` is the drive's own report,
+        without the PLC's filter. In ``"rms"``
         mode it filters the converter's output: the slow RMS level passes at the DC gain 1
         (the converter's output bandwidth 1/(2π·tau) = 3.2 Hz lies 30 x below the default
         96 Hz cut-off at 240 Hz; the filter's group delay there, about 2 ms, is not
@@ -243,16 +247,28 @@ class CurrentSensorBank:
             return np.ascontiguousarray(self._digitise(rms, rng).T, dtype=np.float32)
         delayed = motor.theta_e_rad - motor.omega_e_rad_s * self._hall_delay_s
         i_d, i_q = motor.i_d_a, motor.i_q_a
-        if self.anti_alias.enabled:
-            # the filter as a complex gain on i_d + j·i_q at the (signed) electrical speed
-            gain = electrical_response(self.anti_alias, motor.omega_e_rad_s, self.adc_rate_hz)
-            i_d, i_q = i_d * gain.real - i_q * gain.imag, i_d * gain.imag + i_q * gain.real
+        if self.anti_alias.enabled and self.mode == "abc":
+            i_d, i_q = self._filtered(motor)
         dq = np.stack((i_d, i_q), axis=-1)
         samples = self._digitise(self._transduce(dq_to_abc(dq, delayed), faults), rng)
         if self.mode == "dq":
             samples = abc_to_dq(samples, motor.theta_e_rad)
         n = samples.shape[1]
         return np.ascontiguousarray(samples.transpose(1, 0, 2).reshape(n, -1), dtype=np.float32)
+
+    def _filtered(self, motor: MotorOutput) -> tuple[np.ndarray, np.ndarray]:
+        """The dq current (i_d, i_q) of the filtered phases: the positive sequence through
+        H(j·ω_e), a negative one (``motor.negative_sequence_a``) through H(-j·ω_e)."""
+        omega = motor.omega_e_rad_s
+        current = motor.i_d_a + 1j * motor.i_q_a
+        filtered = electrical_response(self.anti_alias, omega, self.adc_rate_hz) * current
+        negative = motor.negative_sequence_a
+        if negative is not None:
+            turned = negative * np.exp(-2j * motor.theta_e_rad)  # the sequence seen in dq
+            change = electrical_response(self.anti_alias, -omega, self.adc_rate_hz)
+            change = change - electrical_response(self.anti_alias, omega, self.adc_rate_hz)
+            filtered = filtered + change * turned
+        return filtered.real, filtered.imag
 
     def _true_rms(self, motor: MotorOutput, faults: SensorFaultState | None) -> np.ndarray:
         """True-RMS of phase a (joints, samples): a first-order mean-square converter.

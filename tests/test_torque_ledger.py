@@ -1,0 +1,227 @@
+"""The torque ledger and the drive limits in the environment: identities, energy, envelope.
+
+Ideal sensors and fault processes off unless a test says otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+
+from scara_gym import ScaraCurrentEnv
+from scara_gym.envs.scara_current import TORQUE_TERM_NAMES
+from scara_gym.mechanics.robot import RobotParams
+from scara_gym.motor.inverter import InverterParams
+from scara_gym.program.cycle import ProgramParams
+
+PARTS = [name for name in TORQUE_TERM_NAMES if name != "demand"]
+
+
+def steps(env: ScaraCurrentEnv, n: int) -> list[dict]:
+    return [env.step(0)[4] for _ in range(n)]
+
+
+def test_torque_terms_add_up_to_the_demand_sample_by_sample():
+    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True)
+    env.reset(seed=0, options={"wear": {"J2": 0.5, "J4": 0.4}})
+    for info in steps(env, 3):
+        terms = info["motor_torque_nm"]
+        assert set(terms) == set(TORQUE_TERM_NAMES)
+        assert all(terms[name].shape == (env.samples_per_step, 4) for name in terms)
+        np.testing.assert_allclose(sum(terms[p] for p in PARTS), terms["demand"], atol=1e-12)
+        # the worn bearings' ripple is in the account of the worn joints only
+        ripple = np.abs(terms["bearing_ripple"]).max(axis=0)
+        assert ripple[1] > 0 and ripple[3] > 0 and ripple[0] == 0 and ripple[2] == 0
+    env.close()
+
+
+def test_motor_voltages_are_reported_per_sample_and_stay_in_the_inverter_circle():
+    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+    env.reset(seed=0)
+    limit = env.motors.electrical.voltage_limit
+    for info in steps(env, 3):
+        voltage = info["motor_voltage_dq"]
+        assert voltage.shape == (env.samples_per_step, 4, 2)
+        assert np.linalg.norm(voltage, axis=-1).max() <= limit * (1 + 1e-9)
+    # at cruise the q voltage is mostly back-EMF: J1 at 97 % of 6000 rpm needs > 110 V
+    assert np.abs(voltage[:, 0, 1]).max() > 110.0
+    env.close()
+
+
+def test_steady_state_voltages_solve_the_dq_equations():
+    """Where the currents are still (|di/dt| L below 0.5 V), u_d = R i_d - w L i_q and
+    u_q = R i_q + w (L i_d + Psi_f) hold to the residual L di/dt."""
+    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+    env.reset(seed=0)
+    env.step(0)
+    drive = env._last_drive
+    e, m = drive.electrical, env.motors.electrical
+    r, ind, psi = (x[:, None] for x in (m.resistance, m.inductance, m.flux_linkage))
+    w = drive.omega_e_rad_s
+    change = np.abs(np.diff(e.i_q_a, axis=1, prepend=e.i_q_a[:, :1])) * ind / env.physics_dt
+    still = (change < 0.5) & ~e.voltage_saturated
+    u_d = r * e.i_d_a - w * ind * e.i_q_a
+    u_q = r * e.i_q_a + w * (ind * e.i_d_a + psi)
+    assert still.sum() > 1000
+    assert np.abs(u_d - e.u_d_v)[still].max() < 1.0
+    assert np.abs(u_q - e.u_q_v)[still].max() < 1.0
+    env.close()
+
+
+def test_electrical_input_is_copper_loss_plus_air_gap_power():
+    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(0)
+        drive, m = env._last_drive, env.motors
+        e, dt = drive.electrical, env.physics_dt
+        r = m.electrical.resistance[:, None]
+        ind = m.electrical.inductance[:, None]
+        p_in = 1.5 * (e.u_d_v * e.i_d_a + e.u_q_v * e.i_q_a)
+        p_cu = 1.5 * r * (e.i_d_a**2 + e.i_q_a**2)
+        p_gap = m.torque_constant * e.i_q_a * drive.omega_e_rad_s / m.pole_pairs
+        stored = 0.75 * ind * (e.i_d_a**2 + e.i_q_a**2)
+        balance = (p_in - p_cu - p_gap).sum(axis=1) * dt - (stored[:, -1] - stored[:, 0])
+        # tolerance: the speed is held over each sub-step while the current moves in it
+        assert np.all(np.abs(balance) <= 1e-3 * np.abs(p_in).sum(axis=1) * dt), balance
+    env.close()
+
+
+def test_energy_over_a_cycle_from_rest_to_rest_balances():
+    """Electrical input = copper loss + gear mesh loss + what MuJoCo dissipates (joint and
+    reflected motor friction), between two instants one cycle apart in the grip dwell, where
+    the robot is at rest in the same pose. Tolerance 2 %: the ledger's smooth friction model
+    stands for MuJoCo's friction-loss constraint where it sticks."""
+    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+    env.reset(seed=0)
+    m, model = env.motors, env.model
+    data = mujoco.MjData(model)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    dt = env.physics_dt
+    parts = {k: [] for k in ("p_in", "p_cu", "gear", "dissipated", "s", "qd")}
+    for _ in range(6):
+        env.step(0)
+        drive, motion = env._last_drive, env.mechanics.motion()
+        e, t = drive.electrical, drive.terms
+        parts["p_in"].append(1.5 * (e.u_d_v * e.i_d_a + e.u_q_v * e.i_q_a).sum(axis=0))
+        parts["p_cu"].append(
+            1.5 * (m.electrical.resistance[:, None] * (e.i_d_a**2 + e.i_q_a**2)).sum(axis=0)
+        )
+        output = motion.force - m.armature * motion.qdd - m.ratio * t.friction
+        parts["gear"].append(((m.ratio * t.load - output) * motion.qd).sum(axis=0))
+        states = env.mechanics._out_state[0]
+        dissipated = np.empty(states.shape[0])
+        for k, state in enumerate(states):
+            mujoco.mj_setState(model, data, state, spec)
+            mujoco.mj_forward(model, data)
+            dissipated[k] = -(data.qfrc_passive[:4] + data.qfrc_constraint[:4]) @ data.qvel[:4]
+        parts["dissipated"].append(dissipated)
+        n = states.shape[0]
+        parts["s"].append(env.runner.s_nominal - dt * (n - np.arange(n)))
+        parts["qd"].append(motion.qd)
+    c = {k: np.concatenate(v, axis=-1) for k, v in parts.items()}
+    grip = next(s for s in env.program.segments if s.name == "grip")
+    phase = np.mod(c["s"], env.program.cycle_s)
+    settled = int(2.0 / dt)  # the override has reached 100 %
+    one_cycle = slice(settled, settled + int(env.program.cycle_s / dt))
+    n0 = settled + int(np.argmin(np.abs(phase[one_cycle] - (grip.start_s + grip.duration_s / 2))))
+    n1 = n0 + int(round(env.program.cycle_s / dt))
+    assert n1 < c["s"].size
+    assert np.abs(c["qd"][:, [n0, n1]]).max() < 0.01  # at rest at both ends
+    w = slice(n0, n1)
+    e_in = c["p_in"][w].sum() * dt
+    losses = (c["p_cu"][w].sum() + c["gear"][w].sum() + c["dissipated"][w].sum()) * dt
+    assert c["gear"][w].sum() > 0 and c["dissipated"][w].sum() > 0
+    assert losses == pytest.approx(e_in, rel=0.02)
+    env.close()
+
+
+def max_motor_speed_fraction(infos: list[dict], env: ScaraCurrentEnv) -> np.ndarray:
+    qd = np.concatenate([i["joint_velocity"] for i in infos])
+    return np.abs(qd).max(axis=0) * env.motors.ratio[:, 0] / env.motors.max_speed[:, 0]
+
+
+def test_where_the_voltage_limit_bites_the_torque_left_is_what_moves_the_robot():
+    """On a sagging DC link J1 cannot reach its speed: the current loop saturates, the torque
+    the drive cannot give is taken from the mechanics, and the arm runs slower."""
+    speeds, saturated = {}, {}
+    for dc_link_v in (283.0, 170.0):
+        robot = RobotParams(inverter=InverterParams(dc_link_v=dc_link_v))
+        env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False, robot=robot)
+        env.reset(seed=0)
+        infos, fractions = [], []
+        for _ in range(4):
+            infos.append(env.step(0)[4])
+            fractions.append(env._last_drive.electrical.saturated_fraction)
+        speeds[dc_link_v] = max_motor_speed_fraction(infos, env)
+        saturated[dc_link_v] = np.max(fractions, axis=0)
+        limit = env.motors.electrical.voltage_limit
+        voltage = np.concatenate([i["motor_voltage_dq"] for i in infos])
+        assert np.linalg.norm(voltage, axis=-1).max() <= limit * (1 + 1e-9)
+        env.close()
+    assert saturated[283.0][0] == 0.0 and saturated[170.0][0] > 0.05
+    # 170 V / sqrt(3) = 98 V of back-EMF: J1 tops out near 83 % of its maximum speed
+    assert speeds[170.0][0] < 0.9 < speeds[283.0][0]
+
+
+def test_the_motor_speed_limit_holds_when_the_program_asks_for_more():
+    """A program without headroom asks the drive for its full speed; the overshoot the servo
+    would add is folded back at the speed limit."""
+    program = ProgramParams(max_speed_fraction=1.0)
+    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False, program=program)
+    env.reset(seed=0)
+    infos = steps(env, 4)
+    band = env.motors.limits.overspeed_band
+    fraction = max_motor_speed_fraction(infos, env)
+    assert fraction[0] > 0.99  # it does run at the limit
+    assert np.all(fraction <= 1.0 + band)
+    env.close()
+
+
+def test_the_current_limit_binds_once_and_the_motion_answers_it():
+    """Against a reaction beyond the drive the delivered current stays at the peak, and the
+    stalled joint's servo force is the force the peak current gives, not the servo's wish."""
+    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+    j = 1
+    beyond = 1.5 * env.robot_params.drives[j].peak_joint_force
+    env.reset(seed=0, options={"obstruction": {"joint": "J2", "magnitude": beyond}})
+    infos = steps(env, 2)
+    peak = env.motors.peak_current[j, 0]
+    i_q = np.concatenate([i["motor_current_q"] for i in infos])[:, j]
+    demand = np.concatenate([i["motor_torque_nm"]["demand"] for i in infos])[:, j]
+    assert np.abs(i_q).max() <= peak * (1 + 1e-9)
+    assert np.abs(demand).max() > 1.2 * peak * env.motors.torque_constant[j, 0]
+    assert np.mean(np.abs(i_q) > 0.99 * peak) > 0.3  # held at the limit, not above it
+    env.close()
+
+
+def test_randomised_robots_draw_their_dc_link_and_loop_bandwidths():
+    env = ScaraCurrentEnv(randomize=True)
+    limits, bandwidths = set(), set()
+    for seed in range(3):
+        env.reset(seed=seed)
+        limits.add(round(env.motors.electrical.voltage_limit, 6))
+        bandwidths.add(tuple(np.round(env.motors.electrical.bandwidth, 3)))
+    assert len(limits) == 3 and len(bandwidths) == 3
+    nominal = InverterParams().voltage_limit_v
+    ranges = env.randomization
+    assert all(
+        ranges.dc_link_scale[0] * nominal <= v <= ranges.dc_link_scale[1] * nominal for v in limits
+    )
+    env.close()
+
+
+def test_drive_limit_parameters_refuse_bad_values():
+    from scara_gym.motor.motor_bank import DriveLimitParams
+
+    with pytest.raises(ValueError, match="overspeed_band"):
+        DriveLimitParams(overspeed_band=0.0)
+    with pytest.raises(ValueError, match="speed_loop_bandwidth_hz"):
+        DriveLimitParams(speed_loop_bandwidth_hz=-1.0)
+    with pytest.raises(ValueError, match="max_speed_fraction"):
+        ProgramParams(max_speed_fraction=1.2)
+    with pytest.raises((ValueError, TypeError), match="RobotParams.inverter"):
+        replace(RobotParams(), inverter=283.0)
