@@ -133,7 +133,8 @@ def test_delivered_torque_matches_inverse_dynamics_through_the_ledger():
         env.step(0)
         out = env._last_motor
         # the current at a sample instant ended the sub-step before it: compare that step's demand
-        motion = env.mechanics.motion().columns(env._sample_rows - 1)
+        rows = env._sample_rows
+        motion = env.mechanics.motion().columns(slice(rows.start - 1, None, rows.step))
         inverse = np.empty_like(motion.force)
         for k in range(inverse.shape[1]):
             data.qpos[:4], data.qvel[:4], data.qacc[:4] = (

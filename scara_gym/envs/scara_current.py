@@ -269,7 +269,8 @@ class ScaraCurrentEnv(gym.Env):
         self.decimation = int(round(decimation))
         self.physics_steps = self.samples_per_step * self.decimation
         self.physics_dt = 1.0 / self.physics_rate
-        self._sample_rows = np.arange(self.decimation - 1, self.physics_steps, self.decimation)
+        # the sub-steps that start at a sample instant (a slice: the samples are views)
+        self._sample_rows = slice(self.decimation - 1, None, self.decimation)
         self._substep_ends = (np.arange(self.physics_steps) + 1.0) * self.physics_dt
         self.randomize = bool(randomize)
         self.command_observation = bool(command_observation)
@@ -638,7 +639,12 @@ class ScaraCurrentEnv(gym.Env):
         mech, motors = self.mechanics, self.motors
         ctrl = self.servo.slopes(command, mech.command, period, self.decimation)
         bearing = self.wear.bearing_torque(motors.rated_torque)
-        applied = motors.ledger.uncancelled_torques(*self._substep_reference(ref), bearing)
+        before, self._last_reference = self._last_reference, (ref.q[:, -1], ref.qd[:, -1])
+        applied = None
+        if motors.ledger.resolves_any(np.hstack((before[1][:, None], ref.qd)), bearing):
+            applied = motors.ledger.uncancelled_torques(
+                *self._substep_reference(before, ref), bearing
+            )
         external = self._reaction_force(obstruction, ref)
         if applied is not None:
             ripple_force = motors.ledger.joint_force(applied[0] + applied[1])
@@ -730,11 +736,11 @@ class ScaraCurrentEnv(gym.Env):
     def _winding_fault_present(self) -> bool:
         return self.winding_fault is not None and self.winding_fault.start_s <= self.time_s
 
-    def _substep_reference(self, ref) -> tuple[np.ndarray, np.ndarray]:
+    def _substep_reference(self, before, ref) -> tuple[np.ndarray, np.ndarray]:
         """The reference position and velocity (joints, physics steps) the drives interpolate
-        between the command instants (the end of each sample's sub-steps)."""
-        q_before, qd_before = self._last_reference
-        self._last_reference = (ref.q[:, -1].copy(), ref.qd[:, -1].copy())
+        between the command instants (the end of each sample's sub-steps), from ``before``,
+        the last period's last (q, qd)."""
+        q_before, qd_before = before
         fraction = (np.arange(self.decimation) + 1.0) / self.decimation
 
         def between(before: np.ndarray, knots: np.ndarray) -> np.ndarray:

@@ -59,10 +59,10 @@ class DriveResult:
     winding: dict | None = None  # a winding fault's summary (fault-loop current, imbalance)
     negative_sequence_a: np.ndarray | None = None  # its negative sequence, complex [A]
 
-    def at_samples(self, rows: np.ndarray) -> MotorOutput:
-        """The motor at the sample instants: the start of the sub-steps ``rows`` (each >= 1),
-        where the current is the one the previous sub-step ended with."""
-        before = rows - 1
+    def at_samples(self, rows: slice) -> MotorOutput:
+        """The motor at the sample instants: the start of the sub-steps ``rows`` (a slice from
+        1 on, stepping forward), where the current is the one the previous sub-step ended with."""
+        before = slice(rows.start - 1, rows.stop and rows.stop - 1, rows.step)
         e = self.electrical
         return MotorOutput(
             torque_nm=self.terms.demand[:, rows],

@@ -125,6 +125,18 @@ class TorqueLedger:
             self._motor_smoothing_gain * qd, -1.0, 1.0
         )
 
+    def resolves_any(self, qd: np.ndarray, bearing: PeriodicTorque | None) -> bool:
+        """Whether a periodic torque at joint speeds ``qd`` (joints, n) would reach the
+        mechanics: turning (the speed loop cancels a static torque whole) and slower than
+        the physics step resolves."""
+        omega_m = np.abs(self.ratio * qd)
+        fastest = 2.0 * self._resolved_rad_s
+        return any(
+            np.any((omega_m > 0.0) & (part.order * omega_m < fastest))
+            for part in (self.cogging, bearing)
+            if part is not None
+        )
+
     def uncancelled_torques(
         self, q: np.ndarray, qd: np.ndarray, bearing: PeriodicTorque | None
     ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -138,7 +150,10 @@ class TorqueLedger:
                 parts.append(None)
                 continue
             frequency = np.abs(part.order * omega_m)
-            weight = np.clip(2.0 - frequency / self._resolved_rad_s, 0.0, 1.0)
+            # a static torque (frequency 0) is cancelled whole: nothing is left of it
+            weight = np.where(
+                frequency > 0.0, np.clip(2.0 - frequency / self._resolved_rad_s, 0.0, 1.0), 0.0
+            )
             resolved = np.flatnonzero(weight.any(axis=0))
             if not resolved.size:
                 parts.append(None)
