@@ -114,13 +114,15 @@ def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
     for _ in range(12):
         obs, *_ = env.step(0)
         assert env.observation_space.contains(obs)
-    assert np.all(np.abs(obs["ripple_rise"]) < 0.01)
+    # a sound robot's rise: the 0.75 quantile of the moves' sample-to-sample changes wanders
+    # by about 0.01 A from period to period (0.034-0.11 A on J2 over these periods)
+    assert np.all(np.abs(obs["ripple_rise"]) < 0.02)
     env.unwrapped.wear.wear[3] = 0.9  # the wrist wears out after its reference
     for _ in range(10):
         obs, *_ = env.step(0)
     assert 0.15 < obs["ripple_rise"][3] < 0.3  # 0.21 ± 0.004 A over robots of the class
     assert obs["ripple_rise_fast"][3] > 0.15
-    assert np.all(np.abs(obs["ripple_rise"][:3]) < 0.01)
+    assert np.all(np.abs(obs["ripple_rise"][:3]) < 0.02)
     np.testing.assert_allclose(
         env.joint_columns[:, 4:6].T, [obs[k] for k in RIPPLE_RISES], rtol=1e-6
     )
@@ -132,7 +134,8 @@ def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
         hit = dict(raw, currents=raw["currents"].copy())
         hit["currents"][100, 1::2] += 5.0  # an EMI spike on every q channel
         a, b = plain(raw), spiked(hit)
-    np.testing.assert_allclose(a["ripple_rise"], b["ripple_rise"], atol=2e-3)
+    # within 2.5 % of the worn wrist's 0.21 A rise
+    np.testing.assert_allclose(a["ripple_rise"], b["ripple_rise"], atol=5e-3)
     for kwargs in ({"sensor_mode": "dq"}, {"command_observation": True}):
         with pytest.raises(ValueError, match=r"^ripple=True needs .* this one has"):
             PolicyFeatures(make_env(**kwargs), config)

@@ -32,7 +32,10 @@
 
   <default>
     <geom contype="0" conaffinity="0" condim="3"/>
-    <joint limited="true"/>
+    <!-- dry friction (frictionloss) as a constraint with a 5 ms time constant: MuJoCo's
+         default 20 ms lets a slow joint slip at a fraction of its friction (J4 at the study's
+         V = 3 % drew 35 % of it); 5 ms is above twice the 960 Hz step -->
+    <joint limited="true" solreffriction="0.005 1"/>
     <default class="collider">
       <geom contype="1" conaffinity="2" solref="0.02 1" solimp="0.9 0.95 0.002"/>
     </default>
