@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from scara_gym.motor.current_loop import CurrentLoopParams
+import scara_gym.motor.electrical as electrical
+from scara_gym.motor.current_loop import CurrentLoopParams, SubSteps, solve_sub_steps
 from scara_gym.motor.electrical import ElectricalBank
 from scara_gym.motor.inverter import (
     InverterParams,
@@ -26,6 +27,17 @@ PSI = np.array([m.flux_linkage_wb for m in MOTORS])[:, None]
 W_C = TWO_PI * np.array([m.current_loop_bandwidth_hz for m in MOTORS])[:, None]
 HALF_SPEED_E = 0.5 * MOTORS[0].max_speed_rad_s * MOTORS[0].pole_pairs  # 3000 rpm [rad/s]
 LOW_LINK = InverterParams(dc_link_v=240.0)  # a sagging DC link, where the limit binds at speed
+PEAK = np.array([m.peak_current_a for m in MOTORS])
+TOP_SPEED_E = np.array([m.pole_pairs * m.max_speed_rad_s for m in MOTORS])  # 6000 rpm [rad/s]
+# The fast path through the voltage limit against the exact solution, per sub-step: 1e-6 A
+# is ~2.5e-7 of the peak current, 5000x below the Hall sensor's noise (5 mA rms) and ~9000x
+# below one ADC step (9.4 mA), while the current moves by up to amperes in one 1.04 ms
+# sub-step where the limit binds (the RK4 fallback it replaces erred by up to 2e-3 A there).
+FAST_PATH_TOLERANCE_A = 1e-6
+# the RK4 reference integrator (REFERENCE_STEP_RATE) itself errs by up to ~3e-5 A, at the kinks
+# where the limit starts or stops binding inside a micro-step
+REFERENCE_TOLERANCE_A = 5e-5
+VOLTS_PER_AMP = 40.0  # bounds |R - K_p| + w_e L of these motors up to 6000 rpm [V/A]
 
 
 def constant(value, steps: int, joints: int = 4) -> np.ndarray:
@@ -115,7 +127,9 @@ def test_saturated_stretch_matches_numerical_integration_of_the_limited_loop():
     out = bank.run(refs[None, :], speeds[None, :])
     assert out.voltage_saturated[0, :20].all()
     rates = continuous_loop(0, 1.0, LOW_LINK.voltage_limit_v, anti_windup=True)
-    np.testing.assert_allclose(out.i_q_a[0], integrate_reference(rates, refs, speeds), atol=5e-3)
+    exact = integrate_reference(rates, np.minimum(refs, PEAK[0]), speeds)
+    # the stretch (from rest to the envelope), and the recovery after it
+    np.testing.assert_allclose(out.i_q_a[0], exact, rtol=0, atol=FAST_PATH_TOLERANCE_A)
 
 
 @pytest.mark.parametrize("flux_scale", [1.0, 0.8])
@@ -247,3 +261,163 @@ def test_state_carries_over_between_periods():
 def test_bad_parameters_raise_value_error_naming_the_field(build, field):
     with pytest.raises(ValueError, match=field):
         build()
+
+
+def no_reference_steps(monkeypatch) -> None:
+    """Make any step through the reference integrator fail the test (the fast path must hold)."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a step went through the reference integrator")
+
+    monkeypatch.setattr(electrical, "integrate_sequential", refuse)
+
+
+def test_isolated_saturated_steps_at_full_speed_match_numerical_integration(monkeypatch):
+    # the environment's case: 283 V at 6000 rpm, where a step up of the reference binds the
+    # limit for part of one sub-step (the current leaves the limit mid-step)
+    steps = 40
+    refs = np.where((np.arange(steps) // 10) % 2 == 1, 1.0, 0.2) * PEAK[1]
+    speeds = np.full(steps, TOP_SPEED_E[1])
+    no_reference_steps(monkeypatch)
+    out = ElectricalBank(DRIVES[1:2], DT).run(refs[None, :], speeds[None, :])
+    assert out.voltage_saturated[0].sum() == 2  # one sub-step after each step up
+    rates = continuous_loop(1, 1.0, InverterParams().voltage_limit_v, anti_windup=True)
+    exact = integrate_reference(rates, refs, speeds)
+    np.testing.assert_allclose(out.i_q_a[0], exact, rtol=0, atol=FAST_PATH_TOLERANCE_A)
+
+
+def test_braking_and_reversed_speed_through_the_limit_match_numerical_integration(monkeypatch):
+    # negative speed, the reference reversing between the peaks: both sides of the limit
+    steps = 36
+    refs = np.where((np.arange(steps) // 6) % 2 == 1, 1.0, -1.0) * PEAK[0]
+    speeds = np.full(steps, -0.9 * TOP_SPEED_E[0])
+    no_reference_steps(monkeypatch)
+    out = ElectricalBank(DRIVES[:1], DT, inverter=LOW_LINK).run(refs[None, :], speeds[None, :])
+    assert out.voltage_saturated.mean() > 0.2
+    rates = continuous_loop(0, 1.0, LOW_LINK.voltage_limit_v, anti_windup=True)
+    exact = integrate_reference(rates, refs, speeds)
+    np.testing.assert_allclose(out.i_q_a[0], exact, rtol=0, atol=FAST_PATH_TOLERANCE_A)
+
+
+def test_demagnetised_motor_on_the_envelope_with_varying_speed_matches_numerical_integration(
+    monkeypatch,
+):
+    # Psi_f at 90 %: the integrator's deviation drifts inside each step while the limit binds
+    steps = 48
+    k = np.arange(steps)
+    speeds = TOP_SPEED_E[1] * (0.97 + 0.03 * np.sin(2.0 * np.pi * k / 24.0))
+    refs = np.where(k < 40, 1.0, 0.3) * PEAK[1]
+    no_reference_steps(monkeypatch)
+    bank = ElectricalBank(DRIVES[1:2], DT, inverter=LOW_LINK)
+    out = bank.run(refs[None, :], speeds[None, :], flux_scale=np.array([0.9]))
+    assert out.voltage_saturated[0, :40].mean() > 0.5 and not out.voltage_saturated[0, -4:].any()
+    rates = continuous_loop(1, 0.9, LOW_LINK.voltage_limit_v, anti_windup=True)
+    exact = integrate_reference(rates, refs, speeds)
+    np.testing.assert_allclose(out.i_q_a[0], exact, rtol=0, atol=FAST_PATH_TOLERANCE_A)
+
+
+def test_sub_steps_through_the_limit_match_numerical_integration():
+    # random single sub-steps: inside, entering, leaving, held, both sides, drifting command
+    rng = np.random.default_rng(3)
+    count = 200
+    j = rng.integers(0, 2, count)
+    r_s, ind, psi, w_c = R[j, 0], L[j, 0], PSI[j, 0], W_C[j, 0]
+    direction = rng.choice([-1.0, 1.0], count)
+    speed = direction * TOP_SPEED_E[j] * rng.uniform(0.3, 1.0, count)
+    i0 = rng.uniform(-1.0, 1.0, count) * PEAK[j]
+    ref = rng.uniform(-1.0, 1.0, count) * PEAK[j]
+    # half of them at high speed, the reference at the peak beyond the envelope: held steps
+    held = np.arange(count) % 2 == 0
+    speed[held] = direction[held] * TOP_SPEED_E[j[held]] * rng.uniform(0.8, 1.0, held.sum())
+    ref[held] = direction[held] * PEAK[j[held]]
+    i0[held] = direction[held] * PEAK[j[held]] * rng.uniform(-0.2, 1.0, held.sum())
+    flux = rng.choice([1.0, 0.9], count)
+    x = speed * psi * (flux - 1.0)
+    dw = rng.choice([0.0, 1.0], count) * rng.uniform(-2.0, 2.0, count)
+    limit = LOW_LINK.voltage_limit_v
+    table = SubSteps.of(
+        i0=i0, ref=ref, c_inf=W_C[j, 0] * ind * ref + speed * psi + x, dw=dw,
+        b2=(speed * ind) ** 2, emf=speed * psi * flux, r_s=r_s, ind=ind, kp=w_c * ind, wc=w_c,
+        rate=r_s / ind,
+    )  # fmt: skip
+    result = solve_sub_steps(table, DT, limit)
+    assert result.ok.all()
+    assert 40 < result.saturated.sum() < count and 20 < (result.end_sign != 0).sum()
+    for n in range(count):
+        rates = continuous_loop(j[n], flux[n], limit, anti_windup=True)
+        state = [0.0, i0[n], 0.0, x[n] + dw[n] + r_s[n] * i0[n]]
+        sol = solve_ivp(rates, (0.0, DT), state, args=(ref[n], speed[n]), rtol=1e-11, atol=1e-12,
+                        method="DOP853")  # fmt: skip
+        assert abs(result.i_end[n] - sol.y[1, -1]) < FAST_PATH_TOLERANCE_A, n
+
+
+def test_fast_path_matches_the_reference_integrator_over_periods(monkeypatch):
+    # all joints: a move at full speed with the reference at the peaks, a sagging link, Psi_f
+    # lowered on one joint; two periods, so the state carries over through saturation
+    steps = 96
+    k = np.arange(steps)
+    speeds = TOP_SPEED_E[:, None] * np.sin(np.pi * (k + 24) / 120.0) ** 2
+    refs = PEAK[:, None] * np.where((k // 16) % 2 == 1, 1.0, -0.6)
+    flux = np.array([1.0, 0.9, 1.0, 1.0])
+    slow = ElectricalBank(DRIVES, DT, inverter=LOW_LINK)
+    expected = [slow.run_reference(refs, speeds, flux) for _ in range(2)]
+    fast = ElectricalBank(DRIVES, DT, inverter=LOW_LINK)
+    no_reference_steps(monkeypatch)
+    for want in expected:
+        got = fast.run(refs, speeds, flux)
+        assert got.voltage_saturated.mean() > 0.05
+        np.testing.assert_array_equal(got.voltage_saturated, want.voltage_saturated)
+        np.testing.assert_allclose(got.i_q_a, want.i_q_a, rtol=0, atol=REFERENCE_TOLERANCE_A)
+        # a current error moves the voltages by at most |R - K_p| + w_e L per ampere
+        volts = VOLTS_PER_AMP * REFERENCE_TOLERANCE_A
+        np.testing.assert_allclose(got.u_d_v, want.u_d_v, rtol=0, atol=volts)
+        np.testing.assert_allclose(got.u_q_v, want.u_q_v, rtol=0, atol=volts)
+        np.testing.assert_array_equal(got.i_d_a, 0.0)
+
+
+def test_fully_saturated_period_stays_on_the_envelope_without_the_reference_integrator(
+    monkeypatch,
+):
+    steps = 960
+    no_reference_steps(monkeypatch)
+    bank = ElectricalBank(DRIVES, DT, inverter=LOW_LINK)
+    out = bank.run(constant(100.0, steps), np.repeat(TOP_SPEED_E[:, None], steps, axis=1))
+    assert out.voltage_saturated.all()
+    for j, m in enumerate(MOTORS):
+        _, high = q_current_envelope(m, LOW_LINK, TOP_SPEED_E[j])
+        np.testing.assert_allclose(out.i_q_a[j, 20:], high, rtol=1e-12)
+    np.testing.assert_allclose(np.hypot(out.u_d_v, out.u_q_v), LOW_LINK.voltage_limit_v)
+
+
+def test_a_period_split_inside_a_saturated_stretch_equals_it_whole():
+    steps = 60
+    refs = constant(100.0, steps)
+    refs[:, 40:] = 0.5
+    speeds = np.repeat(TOP_SPEED_E[:, None], steps, axis=1)
+    whole = ElectricalBank(DRIVES, DT, inverter=LOW_LINK).run(refs, speeds)
+    split = ElectricalBank(DRIVES, DT, inverter=LOW_LINK)
+    parts = [split.run(refs[:, s], speeds[:, s]) for s in (slice(0, 7), slice(7, steps))]
+    np.testing.assert_allclose(np.hstack([p.i_q_a for p in parts]), whole.i_q_a, atol=1e-9)
+    assert whole.voltage_saturated[:, :40].all() and not whole.voltage_saturated[:, 45:].any()
+
+
+def test_where_u_d_itself_is_limited_the_joint_goes_through_the_reference_integrator():
+    # far over speed the q current's cross-coupling voltage w_e L i_q exceeds the whole limit:
+    # the d axis leaves rest, which the fast path does not model
+    steps = 20
+    calls = []
+    original = electrical.integrate_sequential
+
+    def counting(*args, **kwargs):
+        calls.append(args[6])
+        return original(*args, **kwargs)
+
+    speeds = np.full((1, steps), 1.6 * TOP_SPEED_E[1])
+    bank = ElectricalBank(DRIVES[1:2], DT)
+    try:
+        electrical.integrate_sequential = counting
+        out = bank.run(np.full((1, steps), PEAK[1]), speeds)
+    finally:
+        electrical.integrate_sequential = original
+    assert calls and np.abs(out.i_d_a).max() > 1.0
+    assert np.all(np.hypot(out.u_d_v, out.u_q_v) <= InverterParams().voltage_limit_v * (1 + 1e-9))
