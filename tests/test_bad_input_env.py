@@ -307,10 +307,13 @@ def test_valid_edge_values_are_accepted():
 def test_step_after_termination_raises_until_reset(env):
     with pytest.raises(ResetNeeded, match=r"call reset\(\) before step\(\)"):
         env.step(0)
-    beyond = float(env.obstruction_limit[1])  # more than the drive can meet: it trips at once
+    beyond = float(env.obstruction_limit[1])  # more than the drive can meet: it soon trips
     env.reset(seed=0, options={"obstruction": {"joint": "J2", "magnitude": beyond}})
-    _, _, terminated, _, info = env.step(0)
-    assert terminated and info["failure_reason"] == "overcurrent:J2"
+    for _ in range(3):
+        _, _, terminated, _, info = env.step(0)
+        if terminated:
+            break
+    assert terminated and info["failure_reason"] in ("overcurrent:J2", "overspeed:J2")
     time_at_end = env.time_s
     for _ in range(2):
         with pytest.raises(ResetNeeded, match=r"episode ended \(terminated=True\)"):
@@ -324,7 +327,10 @@ def test_a_vector_env_resets_a_terminated_episode_itself():
     envs = gym.vector.SyncVectorEnv([lambda: gym.make("ScaraCurrent-v0")])
     beyond = float(envs.envs[0].unwrapped.obstruction_limit[1])
     envs.reset(seed=0, options={"obstruction": {"joint": "J2", "magnitude": beyond}})
-    _, _, terminated, _, _ = envs.step(np.array([0]))
+    for _ in range(3):
+        _, _, terminated, _, _ = envs.step(np.array([0]))
+        if terminated[0]:
+            break
     assert terminated[0]
     envs.step(np.array([0]))  # the next-step autoreset: no ResetNeeded
     _, _, terminated, _, _ = envs.step(np.array([0]))

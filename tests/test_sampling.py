@@ -159,7 +159,7 @@ def test_ideal_sensors_keep_the_filter_unless_it_is_switched_off():
 
 
 def test_the_drives_dq_report_has_no_plc_filter():
-    """"dq" is the drive's own report, sampled at its PWM rate: i_q comes back whole at 300 Hz,
+    """ "dq" is the drive's own report, sampled at its PWM rate: i_q comes back whole at 300 Hz,
     where the PLC's filter would pass a tenth of it."""
     motor = constant_speed([300.0] * 4, [1.0] * 4)
     dq = bank("dq", ideal=True).measure(motor, np.random.default_rng(0))

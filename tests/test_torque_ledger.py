@@ -13,6 +13,7 @@ import pytest
 
 from scara_gym import ScaraCurrentEnv
 from scara_gym.envs.scara_current import TORQUE_TERM_NAMES
+from scara_gym.faults.config import FaultConfig
 from scara_gym.mechanics.robot import RobotParams
 from scara_gym.motor.inverter import InverterParams
 from scara_gym.program.cycle import ProgramParams
@@ -178,23 +179,50 @@ def test_the_motor_speed_limit_holds_when_the_program_asks_for_more():
     fraction = max_motor_speed_fraction(infos, env)
     assert fraction[0] > 0.99  # it does run at the limit
     assert np.all(fraction <= 1.0 + band)
+    # the program ran ahead of the joint: the drive, not the program, set the speed
+    reference = np.concatenate([i["joint_velocity"] for i in infos])[:, 0]
+    assert (
+        np.abs(reference).max() < (1.0 + band) * env.motors.max_speed[0, 0] / env.motors.ratio[0, 0]
+    )
     env.close()
 
 
 def test_the_current_limit_binds_once_and_the_motion_answers_it():
-    """Against a reaction beyond the drive the delivered current stays at the peak, and the
-    stalled joint's servo force is the force the peak current gives, not the servo's wish."""
-    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+    """Against a reaction near the drive's peak force J2's demand passes the peak current:
+    the delivered current stays at the peak and the period runs again with the torque the
+    drive gave, so the joint falls behind its program."""
     j = 1
-    beyond = 1.5 * env.robot_params.drives[j].peak_joint_force
+    lags = {}
+    for share in (0.0, 0.95):
+        env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+        magnitude = share * env.robot_params.drives[j].peak_joint_force
+        options = {"obstruction": {"joint": "J2", "magnitude": magnitude}} if share else {}
+        env.reset(seed=0, options=options)
+        infos = steps(env, 3)
+        peak = env.motors.peak_current[j, 0]
+        i_q = np.concatenate([i["motor_current_q"] for i in infos])[:, j]
+        demand = np.concatenate([i["motor_torque_nm"]["demand"] for i in infos])[:, j]
+        assert np.abs(i_q).max() <= peak * (1 + 1e-9)
+        lags[share] = env.runner.program.evaluate(np.array([env.runner.s_nominal]))[0][j, 0]
+        lags[share] -= infos[-1]["joint_position"][-1, j]
+        env.close()
+    assert np.abs(demand).max() > 1.05 * peak * env.motors.torque_constant[j, 0]
+    assert np.mean(np.abs(i_q) > 0.99 * peak) > 0.05  # held at the limit, not above it
+    assert abs(lags[0.95]) > 10 * abs(lags[0.0])  # the joint falls behind its program
+
+
+def test_a_load_that_back_drives_a_motor_past_its_speed_limit_trips_the_drive():
+    env = ScaraCurrentEnv(faults=FaultConfig(obstruction=None, wear=None, sensor=None))
+    beyond = 2.5 * env.robot_params.drives[1].peak_joint_force
     env.reset(seed=0, options={"obstruction": {"joint": "J2", "magnitude": beyond}})
-    infos = steps(env, 2)
-    peak = env.motors.peak_current[j, 0]
-    i_q = np.concatenate([i["motor_current_q"] for i in infos])[:, j]
-    demand = np.concatenate([i["motor_torque_nm"]["demand"] for i in infos])[:, j]
-    assert np.abs(i_q).max() <= peak * (1 + 1e-9)
-    assert np.abs(demand).max() > 1.2 * peak * env.motors.torque_constant[j, 0]
-    assert np.mean(np.abs(i_q) > 0.99 * peak) > 0.3  # held at the limit, not above it
+    reasons = []
+    for _ in range(3):
+        _, _, terminated, _, info = env.step(0)
+        reasons.append(info["failure_reason"])
+        if terminated:
+            break
+    # J2 spun up backwards drags the arm with it: whichever drive trips first ends it
+    assert reasons[-1] is not None and reasons[-1].split(":")[0] in ("overspeed", "overcurrent")
     env.close()
 
 
@@ -219,6 +247,8 @@ def test_drive_limit_parameters_refuse_bad_values():
 
     with pytest.raises(ValueError, match="overspeed_band"):
         DriveLimitParams(overspeed_band=0.0)
+    with pytest.raises(ValueError, match="overspeed_trip"):
+        DriveLimitParams(overspeed_trip=1.0)
     with pytest.raises(ValueError, match="speed_loop_bandwidth_hz"):
         DriveLimitParams(speed_loop_bandwidth_hz=-1.0)
     with pytest.raises(ValueError, match="max_speed_fraction"):

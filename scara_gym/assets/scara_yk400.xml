@@ -114,6 +114,17 @@
     <general name="J2" joint="J2" dyntype="integrator" gainprm="1" biastype="affine" biasprm="0 -1 -1" forcerange="-1 1"/>
     <general name="J3" joint="J3" dyntype="integrator" gainprm="1" biastype="affine" biasprm="0 -1 -1" forcerange="-1 1"/>
     <general name="J4" joint="J4" dyntype="integrator" gainprm="1" biastype="affine" biasprm="0 -1 -1" forcerange="-1 1"/>
+    <!-- the drives' speed limits: one-sided brakes, force = -k (qdot - w_limit) clamped to
+         [-F, 0] going up and = -k (qdot + w_limit) clamped to [0, F] going down; k, w_limit
+         and F come from scara_gym.motor.motor_bank at load time -->
+    <general name="J1_speed_limit_up" joint="J1" gainprm="0" biastype="affine" biasprm="0 0 0" forcerange="-1 0"/>
+    <general name="J1_speed_limit_down" joint="J1" gainprm="0" biastype="affine" biasprm="0 0 0" forcerange="0 1"/>
+    <general name="J2_speed_limit_up" joint="J2" gainprm="0" biastype="affine" biasprm="0 0 0" forcerange="-1 0"/>
+    <general name="J2_speed_limit_down" joint="J2" gainprm="0" biastype="affine" biasprm="0 0 0" forcerange="0 1"/>
+    <general name="J3_speed_limit_up" joint="J3" gainprm="0" biastype="affine" biasprm="0 0 0" forcerange="-1 0"/>
+    <general name="J3_speed_limit_down" joint="J3" gainprm="0" biastype="affine" biasprm="0 0 0" forcerange="0 1"/>
+    <general name="J4_speed_limit_up" joint="J4" gainprm="0" biastype="affine" biasprm="0 0 0" forcerange="-1 0"/>
+    <general name="J4_speed_limit_down" joint="J4" gainprm="0" biastype="affine" biasprm="0 0 0" forcerange="0 1"/>
   </actuator>
 
   <sensor>
@@ -125,9 +136,9 @@
     <jointvel name="qd_J2" joint="J2"/>
     <jointvel name="qd_J3" joint="J3"/>
     <jointvel name="qd_J4" joint="J4"/>
-    <actuatorfrc name="tau_J1" actuator="J1"/>
-    <actuatorfrc name="tau_J2" actuator="J2"/>
-    <actuatorfrc name="tau_J3" actuator="J3"/>
-    <actuatorfrc name="tau_J4" actuator="J4"/>
+    <jointactuatorfrc name="tau_J1" joint="J1"/>
+    <jointactuatorfrc name="tau_J2" joint="J2"/>
+    <jointactuatorfrc name="tau_J3" joint="J3"/>
+    <jointactuatorfrc name="tau_J4" joint="J4"/>
   </sensor>
 </mujoco>

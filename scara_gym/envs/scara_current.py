@@ -67,6 +67,9 @@ SCENARIO_REACTION_FRACTION = 0.3
 #: a drive torque shortfall above this fraction of the largest peak torque is fed back to
 #: the mechanics (the period runs again, less the torque the drives could not give)
 SHORTFALL_TOLERANCE = 0.005
+#: the most times a period runs again for a shortfall (each pass applies the torque the
+#: drives delivered on the last one; it settles in one or two where a limit binds briefly)
+SHORTFALL_PASSES = 3
 #: the torque ledger's terms in ``info["motor_torque_nm"]``
 TORQUE_TERM_NAMES = ("demand", "inertia", "friction", "cogging", "bearing_ripple", "load")
 CONTACT_OBSTACLE_POSITION_M = np.array([0.286, 0.137, 0.16])  # box centre, on the transfer path
@@ -110,7 +113,8 @@ class ScaraCurrentEnv(gym.Env):
     ``throughput_per_cycle`` * cycles completed this step, minus ``maintenance_cost`` when a
     maintenance starts, minus ``failure_cost`` on failure; the parts are in
     ``info["reward_terms"]``. Failure (``terminated=True``) when a joint's wear reaches the
-    threshold or a drive saturates its current for ``faults.overcurrent_s``.
+    threshold, a drive saturates its current for ``faults.overcurrent_s`` or a load drives a
+    motor past 1.2 x its speed limit (:class:`~scara_gym.motor.motor_bank.DriveLimitParams`).
 
     ## Info (ground truth, never in the observation)
     ``state`` (a scenario name, else one of ``healthy``, ``worn``, ``obstructed``,
@@ -118,7 +122,7 @@ class ScaraCurrentEnv(gym.Env):
     ``winding_fault`` (None, or the fault's fields with ``fault_current_peak_a`` and
     ``negative_sequence_ratio`` over the period),
     ``cycles_done``, ``reward_terms``, ``failure_reason`` (``None``, ``"wear:J2"``,
-    ``"overcurrent:J1"``), ``maintenances``, ``false_alarms``, ``sim_time_s``, and per ADC sample
+    ``"overcurrent:J1"``, ``"overspeed:J2"``), ``maintenances``, ``false_alarms``, ``sim_time_s``, and per ADC sample
     of the period: ``sample_times_s`` (samples,), ``joint_torque`` (samples, 4) [N·m; N for J3],
     ``joint_position`` [rad; m], ``joint_velocity`` [rad/s; m/s], ``motor_current_d`` and
     ``motor_current_q`` [A] (delivered, phase amplitude), ``motor_voltage_dq`` (samples, 4, 2)
@@ -315,6 +319,8 @@ class ScaraCurrentEnv(gym.Env):
         )
         self.servo = self._tune_servo()
         self.motors = self._motor_bank(self.robot_params.drives, 1.0)
+        self._speed_limit, *brake = self.motors.speed_limits()
+        self.mechanics.set_speed_limits(self._speed_limit, *brake)
         self.rated_joint_force = np.array(
             [
                 d.motor.rated_torque_nm * d.transmission.ratio * d.transmission.efficiency
@@ -423,6 +429,8 @@ class ScaraCurrentEnv(gym.Env):
         self.payload_kg = float(payload_kg)
         self.drives = drives
         self.motors = self._motor_bank(drives, dc_link_scale)
+        self._speed_limit, *brake = self.motors.speed_limits()
+        self.mechanics.set_speed_limits(self._speed_limit, *brake)
         self.model.dof_armature[:N_JOINTS] = self.motors.armature[:, 0]
         self.mechanics.set_payload(self.payload_kg)
         if self.randomize:
@@ -654,12 +662,18 @@ class ScaraCurrentEnv(gym.Env):
         mech.run(ctrl, external)
         motion = mech.motion()
         drive = motors.run(motion, *self._joint_friction, applied, bearing, flux_scale, *winding)
-        shortfall = drive.shortfall_nm
-        if shortfall is not None and np.abs(shortfall).max() > SHORTFALL_TOLERANCE * np.max(
-            motors.peak_current * motors.torque_constant
-        ):
-            # what a drive could not give does not move the robot: the period once more, less it
-            correction = motors.ledger.joint_force(-shortfall)
+        tolerance = SHORTFALL_TOLERANCE * np.max(motors.peak_current * motors.torque_constant)
+        correction = np.zeros((self.physics_steps, N_JOINTS))
+        for _ in range(SHORTFALL_PASSES):
+            # what a drive could not give does not move the robot: the period once more, with
+            # the torque the drives delivered on the last pass
+            shortfall = drive.shortfall_nm
+            if shortfall is None:
+                break
+            change = motors.ledger.joint_force(-shortfall) - correction
+            if np.abs(change).max() <= tolerance * np.max(motors.ratio):
+                break
+            correction += change
             mech.run(ctrl, correction if external is None else external + correction, again=True)
             motors.restore(start)
             motion = mech.motion()
@@ -672,7 +686,7 @@ class ScaraCurrentEnv(gym.Env):
 
         work = np.abs(now.force * now.qd).sum(axis=1) * period
         self.wear.accumulate(work)
-        failure = self._check_failure(drive.i_q_demand_a)
+        failure = self._check_failure(drive.i_q_demand_a, motion.qd)
         self.time_s += self.decision_period
         terms["throughput"] = self.reward_weights.throughput_per_cycle * ref.cycles_advanced
         if failure is not None:
@@ -750,12 +764,20 @@ class ScaraCurrentEnv(gym.Env):
 
         return between(q_before, ref.q), between(qd_before, ref.qd)
 
-    def _check_failure(self, i_q_demand: np.ndarray) -> str | None:
-        """A drive at its current limit for ``overcurrent_s`` trips first; then worn-out joints.
+    def _check_failure(self, i_q_demand: np.ndarray, qd: np.ndarray) -> str | None:
+        """A drive driven beyond its speed limit trips at once (a load back-driving it past
+        ``DriveLimitParams.overspeed_trip``), one at its current limit for ``overcurrent_s``
+        next; then worn-out joints.
 
-        ``i_q_demand`` (joints, physics steps): the q current the drives were asked for.
+        ``i_q_demand`` (joints, physics steps): the q current the drives were asked for;
+        ``qd`` (joints, physics steps) the joint speeds.
         """
         if self.fault_config is not None:
+            excess = np.abs(qd).max(axis=1) / (
+                self.motors.limits.overspeed_trip * self._speed_limit
+            )
+            if excess.max() > 1.0:
+                return f"overspeed:{JOINT_NAMES[int(np.argmax(excess))]}"  # the worst one
             saturated = np.abs(i_q_demand) >= self.motors.peak_current
             if saturated.any():
                 dt = self.physics_dt

@@ -109,8 +109,12 @@ class Mechanics:
         self.actuator_force_limit = np.array(
             [d.peak_joint_force / d.transmission.efficiency**2 for d in params.drives]
         )
-        model.actuator_forcerange[:, 0] = -self.actuator_force_limit
-        model.actuator_forcerange[:, 1] = self.actuator_force_limit
+        model.actuator_forcerange[:N_JOINTS, 0] = -self.actuator_force_limit
+        model.actuator_forcerange[:N_JOINTS, 1] = self.actuator_force_limit
+        self._limit_up = np.array([model.actuator(f"{j}_speed_limit_up").id for j in JOINT_NAMES])
+        self._limit_down = np.array(
+            [model.actuator(f"{j}_speed_limit_down").id for j in JOINT_NAMES]
+        )
         self.base_viscous = np.array([f.viscous for f in params.friction])
         self.base_coulomb = np.array([f.coulomb for f in params.friction])
         # the motors' own friction, reflected through the gear (the ledger counts it motor side)
@@ -147,8 +151,23 @@ class Mechanics:
         self.model.dof_frictionloss[:N_JOINTS] = coulomb + self.motor_coulomb
 
     def set_servo_gains(self, kp: np.ndarray, kv: np.ndarray) -> None:
-        self.model.actuator_biasprm[:, 1] = -kp
-        self.model.actuator_biasprm[:, 2] = -kv
+        self.model.actuator_biasprm[:N_JOINTS, 1] = -kp
+        self.model.actuator_biasprm[:N_JOINTS, 2] = -kv
+
+    def set_speed_limits(
+        self, speed_limit: np.ndarray, stiffness: np.ndarray, force_limit: np.ndarray
+    ) -> None:
+        """The drives' speed limits as one-sided brakes in MuJoCo: beyond ``speed_limit``
+        (joints,) [rad/s; m/s] a force of ``stiffness`` per unit of excess speed opposes the
+        motion, up to ``force_limit`` [N·m; N]."""
+        m = self.model
+        for ids, sign in ((self._limit_up, 1.0), (self._limit_down, -1.0)):
+            m.actuator_biasprm[ids, 0] = sign * stiffness * speed_limit
+            m.actuator_biasprm[ids, 2] = -stiffness
+        m.actuator_forcerange[self._limit_up, 0] = -force_limit
+        m.actuator_forcerange[self._limit_up, 1] = 0.0
+        m.actuator_forcerange[self._limit_down, 0] = 0.0
+        m.actuator_forcerange[self._limit_down, 1] = force_limit
 
     def place_obstacle(self, position_m: np.ndarray | None) -> None:
         """Put the workspace object at ``position_m`` (x, y, z of its centre) or park it away."""
@@ -199,12 +218,12 @@ class Mechanics:
         the torque a drive could not give). ``again``: run the last run's stretch once more from
         the state it started from.
         """
-        n, nu, nv = ctrl.shape[0], self.model.nu, self.model.nv
+        n, nu, nv = ctrl.shape[0], self.model.nu, self.model.nv  # the servos lead the actuators
         if self._out_state is None or self._out_state.shape[1] != n:
             self._out_state = np.empty((1, n, self._state.size))
             self._out_sensor = np.empty((1, n, self.model.nsensordata))
             self._control = np.zeros((1, n, nu + nv + 3))
-        self._control[0, :, :nu] = ctrl
+        self._control[0, :, :N_JOINTS] = ctrl
         if external_force is not None or self._force_written:
             self._control[0, :, nu : nu + nv] = 0.0 if external_force is None else external_force
             self._force_written = external_force is not None

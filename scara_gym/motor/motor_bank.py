@@ -2,9 +2,10 @@
 
 Per physics sub-step the torque ledger (:mod:`scara_gym.motor.torque_ledger`) turns MuJoCo's
 motion and actuator force into the electromagnetic torque the drive asks for; the drive limits
-it (the peak current, and above the motor's maximum speed a fold-back of the torque that would
-drive it faster) and its current loops deliver it through the inverter
-(:mod:`scara_gym.motor.electrical`). Where a limit binds, the torque the drive could not give is
+it to the peak current and its current loops deliver it through the inverter
+(:mod:`scara_gym.motor.electrical`). The drive's speed limit acts in MuJoCo itself
+(:meth:`MotorBank.speed_limits`: a one-sided brake beyond the limit, in compiled code), so a
+motor never runs into the speeds where its back-EMF alone would take the inverter's voltage. Where a limit binds, the torque the drive could not give is
 the :attr:`DriveResult.shortfall_nm` that the environment feeds back to the mechanics, so the
 torque that is left is what moves the robot.
 """
@@ -28,15 +29,19 @@ from scara_gym.motor.winding_faults import WindingFaultLike, winding_fault_curre
 class DriveLimitParams:
     """What the drive does at its limits besides the current limit."""
 
-    #: above the motor's maximum speed the torque that would drive it faster folds back to zero
-    #: over this fraction of the maximum speed (the drive's speed limit)
+    #: beyond the drive's speed limit its torque folds back by the peak torque over this
+    #: fraction of the limit; the limit is the motor's maximum speed, or this fraction below
+    #: the speed where the back-EMF alone takes the inverter's voltage if that is lower
     overspeed_band: float = 0.05
+    #: a load that drives a motor past this multiple of its speed limit trips the drive
+    overspeed_trip: float = 1.2
     #: the drive's speed-loop bandwidth against periodic motor-side torques (cogging, bearing
     #: ripple) [Hz]: what it cancels is in the current, the rest moves the robot
     speed_loop_bandwidth_hz: float = 200.0
 
     def __post_init__(self) -> None:
         check_real("DriveLimitParams.overspeed_band", self.overspeed_band, 0.0, low_open=True)
+        check_real("DriveLimitParams.overspeed_trip", self.overspeed_trip, 1.0, low_open=True)
         check_real(
             "DriveLimitParams.speed_loop_bandwidth_hz",
             self.speed_loop_bandwidth_hz,
@@ -123,7 +128,18 @@ class MotorBank:
         self.peak_current = column([x.peak_current_a for x in m])
         self.max_speed = column([x.max_speed_rad_s for x in m])
         self._angle_gain = self.pole_pairs * self.ratio
-        self._fold_back_gain = 1.0 / (self.limits.overspeed_band * self.max_speed)
+        self.flux_linkage = column([x.flux_linkage_wb for x in m])
+        self.peak_joint_force = np.array([d.peak_joint_force for d in drives])
+
+    def speed_limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The drives' speed limits for :meth:`Mechanics.set_speed_limits`: each joint's limit
+        [rad/s; m/s], the brake's stiffness beyond it and its force limit (the peak force)."""
+        band = self.limits.overspeed_band
+        no_load = self.electrical.voltage_limit / (self.pole_pairs * self.flux_linkage)
+        motor_limit = np.minimum(self.max_speed, (1.0 - band) * no_load)[:, 0]
+        joint_limit = motor_limit / self.ratio[:, 0]
+        stiffness = self.peak_joint_force / (band * joint_limit)
+        return joint_limit, stiffness, self.peak_joint_force
 
     def reset(self) -> None:
         self.electrical.reset()
@@ -156,14 +172,7 @@ class MotorBank:
         terms = self.ledger.account(motion, joint_viscous, joint_coulomb, applied, bearing)
         torque_per_amp = self.torque_constant * flux_scale[:, None]
         demand = terms.demand / torque_per_amp
-        omega_m = self.ratio * motion.qd
-        over = np.abs(omega_m) - self.max_speed
-        if np.any(over > 0.0):
-            fold = np.clip(1.0 - over * self._fold_back_gain, 0.0, 1.0)
-            reference = np.where(demand * omega_m > 0.0, demand * fold, demand)
-        else:
-            reference = demand
-        reference = np.clip(reference, -self.peak_current, self.peak_current)
+        reference = np.clip(demand, -self.peak_current, self.peak_current)
         omega_e = self._angle_gain * motion.qd
         electrical = self.electrical.run(reference, omega_e, flux_scale)
         shortfall = None
