@@ -145,7 +145,7 @@ def test_delivered_torque_matches_inverse_dynamics_through_the_ledger():
             mujoco.mj_inverse(model, data)
             inverse[:, k] = data.qfrc_inverse[:4]
         implied = motors.ledger.account(
-            JointMotion(motion.q, motion.qd, motion.qdd, inverse), *env._joint_friction, None, None
+            JointMotion(motion.q, motion.qd, motion.qdd, inverse), *env._joint_friction, None
         ).demand
         delivered = out.i_q_a * motors.torque_constant
         errors.append(np.abs(implied - delivered).max(axis=1))

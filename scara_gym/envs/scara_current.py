@@ -648,20 +648,16 @@ class ScaraCurrentEnv(gym.Env):
         ctrl = self.servo.slopes(command, mech.command, period, self.decimation)
         bearing = self.wear.bearing_torque(motors.rated_torque)
         before, self._last_reference = self._last_reference, (ref.q[:, -1], ref.qd[:, -1])
-        applied = None
-        if motors.ledger.resolves_any(np.hstack((before[1][:, None], ref.qd)), bearing):
-            applied = motors.ledger.uncancelled_torques(
-                *self._substep_reference(before, ref), bearing
-            )
+        periodic = motors.ledger.periodic(*self._substep_reference(before, ref), bearing)
         external = self._reaction_force(obstruction, ref)
-        if applied is not None:
-            ripple_force = motors.ledger.joint_force(applied[0] + applied[1])
+        if periodic is not None:
+            ripple_force = motors.ledger.joint_force(periodic.left)
             external = ripple_force if external is None else external + ripple_force
         winding = (self.winding_fault, self.time_s + self._substep_ends)
         start = motors.snapshot()
         mech.run(ctrl, external)
         motion = mech.motion()
-        drive = motors.run(motion, *self._joint_friction, applied, bearing, flux_scale, *winding)
+        drive = motors.run(motion, *self._joint_friction, periodic, flux_scale, *winding)
         tolerance = SHORTFALL_TOLERANCE * np.max(motors.peak_current * motors.torque_constant)
         correction = np.zeros((self.physics_steps, N_JOINTS))
         for _ in range(SHORTFALL_PASSES):
@@ -677,9 +673,7 @@ class ScaraCurrentEnv(gym.Env):
             mech.run(ctrl, correction if external is None else external + correction, again=True)
             motors.restore(start)
             motion = mech.motion()
-            drive = motors.run(
-                motion, *self._joint_friction, applied, bearing, flux_scale, *winding
-            )
+            drive = motors.run(motion, *self._joint_friction, periodic, flux_scale, *winding)
         out = drive.at_samples(self._sample_rows)
         now = motion.columns(self._sample_rows)
         currents = self.sensors.measure(out, self.np_random, self.sensor_fault_state)

@@ -21,7 +21,7 @@ from scara_gym.motor.current_loop import CurrentLoopParams
 from scara_gym.motor.electrical import ElectricalBank, ElectricalOutput
 from scara_gym.motor.inverter import InverterParams
 from scara_gym.motor.pmsm import JointDrive, JointMotion, MotorOutput
-from scara_gym.motor.torque_ledger import PeriodicTorque, TorqueLedger, TorqueTerms
+from scara_gym.motor.torque_ledger import PeriodicSplit, TorqueLedger, TorqueTerms
 from scara_gym.motor.winding_faults import WindingFaultLike, winding_fault_currents
 
 
@@ -159,8 +159,7 @@ class MotorBank:
         motion: JointMotion,
         joint_viscous: np.ndarray,
         joint_coulomb: np.ndarray,
-        applied: tuple[np.ndarray, np.ndarray] | None,
-        bearing: PeriodicTorque | None,
+        periodic: PeriodicSplit | None,
         flux_scale: np.ndarray,
         winding_fault: WindingFaultJoint | None = None,
         time_s: np.ndarray | None = None,
@@ -169,7 +168,7 @@ class MotorBank:
         ``flux_scale`` (joints,) the plant's Psi_f relative to nominal (demagnetisation);
         ``winding_fault`` a stator fault of one motor (:mod:`scara_gym.motor.winding_faults`),
         present from its start in ``time_s`` (steps,), the sub-steps' end times [s]."""
-        terms = self.ledger.account(motion, joint_viscous, joint_coulomb, applied, bearing)
+        terms = self.ledger.account(motion, joint_viscous, joint_coulomb, periodic)
         torque_per_amp = self.torque_constant * flux_scale[:, None]
         demand = terms.demand / torque_per_amp
         reference = np.clip(demand, -self.peak_current, self.peak_current)

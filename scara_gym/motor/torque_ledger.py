@@ -15,9 +15,11 @@ reflected through the gear into the joint's damping (b_m N^2) and friction loss 
 the periodic torques (cogging, a bearing defect's ripple) as joint forces. The drive's speed
 loop cancels a periodic torque of frequency f by H = 1 / (1 + j f / f_s) (``f_s`` its
 bandwidth): the cancelled part is in the current, the rest moves the robot. MuJoCo takes its
-joint forces before it steps, so the uncancelled part acts at the reference angle, band
-limited to what the physics step resolves (above a quarter of the physics rate it averages out
-within a step and is dropped).
+joint forces before it steps, so both parts are evaluated once, at the reference motion the
+drives interpolate (the servo tracks it to a small fraction of a ripple's period). Both parts
+are band limited to what the physics step resolves: in full up to a quarter of the physics
+rate, fading to nothing at half (the step's Nyquist), where a sub-step would alias them (above
+it the current loop's 400 Hz and the sensors' filters take most of such a ripple anyway).
 
 From MuJoCo's actuator force F the ledger gives the torque the drive asks of its motor; the
 identity ``demand = inertia + friction + cogging + bearing_ripple + load`` holds sample by
@@ -69,11 +71,28 @@ class PeriodicTorque:
     ) -> tuple[np.ndarray, np.ndarray]:
         """The torque (joints, steps) at rotor angles and speeds, and the part the speed loop of
         ``bandwidth_rad_s`` (joints, 1) cancels: A Im{e^{j(k theta + phi)} / (1 + j k w / w_s)}."""
-        angle = self.order * theta_m + self.phase
+        # single precision: a ripple's phase to 1e-3 rad at the largest rotor angles, and its
+        # sine six times faster (vectorised) than in double
+        angle = (self.order * theta_m + self.phase).astype(np.float32)
         sin, cos = np.sin(angle), np.cos(angle)
         x = self.order * omega_m / bandwidth_rad_s
         total = self.amplitude * sin
         return total, self.amplitude * (sin - x * cos) / (1.0 + x * x)
+
+
+@dataclass
+class PeriodicSplit:
+    """Cogging and bearing torques (joints, steps) [N·m, motor side]: the part the speed loop
+    cancels (in the current) and the part it leaves (to the mechanics)."""
+
+    cogging_cancelled: np.ndarray
+    cogging_left: np.ndarray
+    bearing_cancelled: np.ndarray
+    bearing_left: np.ndarray
+
+    @property
+    def left(self) -> np.ndarray:
+        return self.cogging_left + self.bearing_left
 
 
 class TorqueLedger:
@@ -125,48 +144,39 @@ class TorqueLedger:
             self._motor_smoothing_gain * qd, -1.0, 1.0
         )
 
-    def resolves_any(self, qd: np.ndarray, bearing: PeriodicTorque | None) -> bool:
-        """Whether a periodic torque at joint speeds ``qd`` (joints, n) would reach the
-        mechanics: turning (the speed loop cancels a static torque whole) and slower than
-        the physics step resolves."""
-        omega_m = np.abs(self.ratio * qd)
-        fastest = 2.0 * self._resolved_rad_s
-        return any(
-            np.any((omega_m > 0.0) & (part.order * omega_m < fastest))
-            for part in (self.cogging, bearing)
-            if part is not None
-        )
-
-    def uncancelled_torques(
+    def periodic(
         self, q: np.ndarray, qd: np.ndarray, bearing: PeriodicTorque | None
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """Motor-side cogging and bearing torques (joints, steps) [N·m] the speed loop leaves
-        to the mechanics, at the reference motion ``q``, ``qd`` (joints, steps) and band limited
-        to the physics step; None where nothing is resolved."""
-        omega_m = self.ratio * qd
-        parts = []
-        for part in (self.cogging, bearing):
-            if part is None:
-                parts.append(None)
-                continue
-            frequency = np.abs(part.order * omega_m)
-            # a static torque (frequency 0) is cancelled whole: nothing is left of it
-            weight = np.where(
-                frequency > 0.0, np.clip(2.0 - frequency / self._resolved_rad_s, 0.0, 1.0), 0.0
-            )
-            resolved = np.flatnonzero(weight.any(axis=0))
-            if not resolved.size:
-                parts.append(None)
-                continue
-            total, cancelled = part.split(
-                self.ratio * q[:, resolved], omega_m[:, resolved], self.speed_loop_bandwidth
-            )
-            torque = np.zeros_like(q)
-            torque[:, resolved] = weight[:, resolved] * (total - cancelled)
-            parts.append(torque)
-        if parts[0] is None and parts[1] is None:
+    ) -> PeriodicSplit | None:
+        """Cogging and a bearing's torque (joints, steps) [N·m, motor side] at the reference
+        motion ``q``, ``qd`` (joints, steps), split into what the speed loop cancels and what
+        it leaves to the mechanics; None where the physics step resolves none of it."""
+        theta_m, omega_m = self.ratio * q, self.ratio * qd
+        cogging = self._resolved(self.cogging, theta_m, omega_m)
+        ripple = self._resolved(bearing, theta_m, omega_m)
+        if cogging is None and ripple is None:
             return None
-        return tuple(np.zeros_like(q) if p is None else p for p in parts)
+        zero = (np.zeros_like(q), np.zeros_like(q))
+        return PeriodicSplit(*(cogging or zero), *(ripple or zero))
+
+    def _resolved(
+        self, part: PeriodicTorque | None, theta_m: np.ndarray, omega_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """A periodic torque's cancelled and uncancelled parts (joints, steps), band limited to
+        the physics step and computed on the steps where some joint resolves it; None where
+        none does."""
+        if part is None:
+            return None
+        frequency = np.abs(part.order * omega_m)
+        weight = np.clip(2.0 - frequency * (1.0 / self._resolved_rad_s), 0.0, 1.0)
+        steps = np.flatnonzero(weight.any(axis=0))
+        if not steps.size:
+            return None
+        total, cancel = part.split(theta_m[:, steps], omega_m[:, steps], self.speed_loop_bandwidth)
+        w = weight[:, steps]
+        cancelled, left = np.zeros_like(theta_m), np.zeros_like(theta_m)
+        cancelled[:, steps] = w * cancel
+        left[:, steps] = w * (total - cancel)
+        return cancelled, left
 
     def joint_force(self, motor_torque: np.ndarray) -> np.ndarray:
         """The joint force (steps, joints) of motor-side torques (joints, steps) acting on the
@@ -178,29 +188,23 @@ class TorqueLedger:
         motion: JointMotion,
         joint_viscous: np.ndarray,
         joint_coulomb: np.ndarray,
-        applied: tuple[np.ndarray, np.ndarray] | None,
-        bearing: PeriodicTorque | None,
+        periodic: PeriodicSplit | None,
     ) -> TorqueTerms:
         """The torque terms over the steps of ``motion`` (actual motion and MuJoCo's actuator
         force); ``joint_viscous``/``joint_coulomb`` (joints,) the joint friction MuJoCo charged;
-        ``applied`` the uncancelled cogging and bearing torques it was given
-        (:meth:`uncancelled_torques`). A periodic term is what the drive cancels (at the actual
-        angle) plus what moved the robot."""
+        ``periodic`` the cogging and bearing torques (:meth:`periodic`), whose uncancelled part
+        MuJoCo was given. A periodic term is what the drive cancels plus what moved the robot."""
         q, qd, qdd = motion.q, motion.qd, motion.qdd
-        theta_m, omega_m = self.ratio * q, self.ratio * qd
         inertia = self.rotor_inertia * self.ratio * qdd
         friction = self.motor_friction(qd)
-        _, cogging = self.cogging.split(theta_m, omega_m, self.speed_loop_bandwidth)
-        if bearing is not None:
-            _, bearing_ripple = bearing.split(theta_m, omega_m, self.speed_loop_bandwidth)
-        else:
-            bearing_ripple = np.zeros_like(q)
         # the gear's output: MuJoCo's actuator force less what it charged on the motor side
         output = motion.force - self.armature * qdd - self.ratio * friction
-        if applied is not None:
-            cogging = cogging + applied[0]
-            bearing_ripple = bearing_ripple + applied[1]
-            output = output - self.ratio * (applied[0] + applied[1])
+        if periodic is None:
+            cogging = bearing_ripple = np.zeros_like(q)
+        else:
+            cogging = periodic.cogging_cancelled + periodic.cogging_left
+            bearing_ripple = periodic.bearing_cancelled + periodic.bearing_left
+            output = output - self.ratio * periodic.left
         no_load = joint_viscous[:, None] * qd + joint_coulomb[:, None] * np.clip(
             self._joint_smoothing_gain * qd, -1.0, 1.0
         )
