@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import scara_gym.motor.electrical as electrical
-from scara_gym.motor.current_loop import CurrentLoopParams, SubSteps, solve_sub_steps
+from scara_gym.motor.current_loop import CurrentLoopParams
 from scara_gym.motor.electrical import ElectricalBank
 from scara_gym.motor.inverter import (
     InverterParams,
@@ -16,6 +16,7 @@ from scara_gym.motor.inverter import (
     torque_speed_envelope,
 )
 from scara_gym.motor.pmsm import TWO_PI, default_drives
+from scara_gym.motor.saturated_steps import SubSteps, solve_sub_steps
 from scara_gym.motor.transforms import dq_to_abc
 
 DT = 1.0 / 960.0  # the environment's default physics step [s]
