@@ -252,18 +252,25 @@ def saturated_flow(b: SubSteps, side: np.ndarray, span, limit: float) -> np.ndar
     zero. Only i0, b2, emf, r_s and ind of ``b`` are used."""
     u2 = limit * limit
     has, at, rate, z2, sq, disc = _stable_zero(b, side, u2)
+    poles = _poles(b, side, (has, at, rate, z2, sq, disc))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        i, fine = _saturated_flow(b, side, b.i0, span, u2, has, at, rate, poles, _GUESS_DONE_A)
+    return np.where(fine, i, np.nan)
+
+
+def _poles(b: SubSteps, side, zeros) -> tuple[np.ndarray, ...]:
+    """Both zeros of the saturated flow on ``side`` as poles of L / g: 1 / rate (0 where
+    absent) and current (far where absent), the stable zero's then the unstable one's."""
+    has, at, rate, z2, sq, disc = zeros
     den_u = side * b.b2 * b.emf - b.r_s * sq
     has_u = (disc > 0.0) & (den_u > 0.0)
     rate_u = np.where(has_u, z2 * sq / (b.ind * np.where(has_u, den_u, 1.0)), 1.0)
-    poles = (
+    return (
         np.where(has, 1.0 / rate, 0.0),
         np.where(has, at, _FAR_A),
         np.where(has_u, 1.0 / rate_u, 0.0),
         np.where(has_u, (-side * sq - b.r_s * b.emf) / z2, _FAR_A),
     )
-    with np.errstate(divide="ignore", invalid="ignore"):
-        i, fine = _saturated_flow(b, side, b.i0, span, u2, has, at, rate, poles, _GUESS_DONE_A)
-    return np.where(fine, i, np.nan)
 
 
 def _riccati(b: SubSteps, s, y0, at, rate, span, u2, passes=2) -> tuple[np.ndarray, np.ndarray]:
@@ -283,16 +290,7 @@ def _exit_or_hold(b: SubSteps, s, i_s, t_s, span, g_s, dt, u2, zeros):
     """Saturated steps away from the stable zero, or leaving the circle near it: the exit, if
     it comes before the end, then the unsaturated solution; else the saturated flow held."""
     has, at, rate, z2, sq, disc = zeros
-    # both zeros as poles of L / g: 1 / rate (0 where absent) and current (far where absent)
-    den_u = s * b.b2 * b.emf - b.r_s * sq
-    has_u = (disc > 0.0) & (den_u > 0.0)
-    rate_u = np.where(has_u, z2 * sq / (b.ind * np.where(has_u, den_u, 1.0)), 1.0)
-    poles = (
-        np.where(has, 1.0 / rate, 0.0),
-        np.where(has, at, _FAR_A),
-        np.where(has_u, 1.0 / rate_u, 0.0),
-        np.where(has_u, (-s * sq - b.r_s * b.emf) / z2, _FAR_A),
-    )
+    poles = _poles(b, s, zeros)
     direction = np.copysign(1.0, g_s)
     # where c + (R - K_p) i comes back onto the circle: (c + (R - K_p) i)^2 + (w_e L i)^2 - U^2
     # is an upward parabola in i, positive at i_s, so the first root ahead is the exit
