@@ -678,7 +678,10 @@ class ScaraCurrentEnv(gym.Env):
         now = motion.columns(self._sample_rows)
         currents = self.sensors.measure(out, self.np_random, self.sensor_fault_state)
 
-        work = np.abs(now.force * now.qd).sum(axis=1) * period
+        # the work the joint's gear and bearings do: the servo's force less the motor's own
+        # friction (which MuJoCo charges at the joint, reflected through the gear)
+        gear_force = now.force - motors.ratio * out.terms.friction
+        work = np.abs(gear_force * now.qd).sum(axis=1) * period
         self.wear.accumulate(work)
         failure = self._check_failure(drive.i_q_demand_a, motion.qd)
         self.time_s += self.decision_period
