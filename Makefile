@@ -31,6 +31,7 @@ docs: $(STAMP)
 # the quick benchmarks (minutes); the long ones are run by hand (docs/benchmarks.md)
 bench: $(STAMP)
 	$(PY) benchmarks/env_step.py
+	$(PY) benchmarks/electrical_cost.py
 	$(PY) benchmarks/vector_scaling.py
 	$(PY) benchmarks/recording_overhead.py
 	$(PY) benchmarks/estimator_overhead.py
