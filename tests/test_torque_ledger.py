@@ -30,7 +30,7 @@ def test_torque_terms_add_up_to_the_demand_sample_by_sample():
     env.reset(seed=0, options={"wear": {"J2": 0.5, "J4": 0.4}})
     for info in steps(env, 3):
         terms = info["motor_torque_nm"]
-        assert set(terms) == set(TORQUE_TERM_NAMES)
+        assert set(terms) == {*TORQUE_TERM_NAMES, "electromagnetic"}
         assert all(terms[name].shape == (env.samples_per_step, 4) for name in terms)
         np.testing.assert_allclose(sum(terms[p] for p in PARTS), terms["demand"], atol=1e-12)
         # the worn bearings' ripple is in the account of the worn joints only

@@ -130,7 +130,8 @@ class ScaraCurrentEnv(gym.Env):
     ``env.motors.electrical.voltage_limit``], and ``motor_torque_nm``, the torque ledger per
     joint (a dict of (samples, 4) arrays [N·m, motor side]: ``demand`` = ``inertia`` +
     ``friction`` + ``cogging`` + ``bearing_ripple`` + ``load``, see
-    :mod:`scara_gym.motor.torque_ledger`).
+    :mod:`scara_gym.motor.torque_ledger`; ``electromagnetic``, what the delivered q current
+    makes).
 
     ## Episode end
     The environment never truncates (``gym.make`` adds a ``TimeLimit``). After
@@ -727,7 +728,12 @@ class ScaraCurrentEnv(gym.Env):
             "motor_current_d": out.i_d_a.T,
             "motor_current_q": out.i_q_a.T,
             "motor_voltage_dq": np.stack((out.u_d_v, out.u_q_v), axis=-1).transpose(1, 0, 2),
-            "motor_torque_nm": {name: getattr(out.terms, name).T for name in TORQUE_TERM_NAMES},
+            "motor_torque_nm": {
+                **{name: getattr(out.terms, name).T for name in TORQUE_TERM_NAMES},
+                # what the delivered q current makes: the demand, late by the current loop
+                # and short of it where a limit binds
+                "electromagnetic": (out.i_q_a * motors.torque_constant * flux_scale[:, None]).T,
+            },
             "payload_kg": self.payload_kg,
         }
         self._event = None
