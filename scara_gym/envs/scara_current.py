@@ -654,13 +654,15 @@ class ScaraCurrentEnv(gym.Env):
         if periodic is not None:
             ripple_force = motors.ledger.joint_force(periodic.left)
             external = ripple_force if external is None else external + ripple_force
-        winding = (self.winding_fault, self.time_s + self._substep_ends)
+        winding = (
+            (self.winding_fault, self.time_s + self._substep_ends) if self.winding_fault else ()
+        )
         start = motors.snapshot()
         mech.run(ctrl, external)
         motion = mech.motion()
         drive = motors.run(motion, *self._joint_friction, periodic, flux_scale, *winding)
         tolerance = SHORTFALL_TOLERANCE * np.max(motors.peak_current * motors.torque_constant)
-        correction = np.zeros((self.physics_steps, N_JOINTS))
+        correction = 0.0
         for _ in range(SHORTFALL_PASSES):
             # what a drive could not give does not move the robot: the period once more, with
             # the torque the drives delivered on the last pass
