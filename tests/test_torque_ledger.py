@@ -179,11 +179,9 @@ def test_the_motor_speed_limit_holds_when_the_program_asks_for_more():
     fraction = max_motor_speed_fraction(infos, env)
     assert fraction[0] > 0.99  # it does run at the limit
     assert np.all(fraction <= 1.0 + band)
-    # the program ran ahead of the joint: the drive, not the program, set the speed
-    reference = np.concatenate([i["joint_velocity"] for i in infos])[:, 0]
-    assert (
-        np.abs(reference).max() < (1.0 + band) * env.motors.max_speed[0, 0] / env.motors.ratio[0, 0]
-    )
+    # J1's joint speed, against the band in joint units
+    speed = np.concatenate([i["joint_velocity"] for i in infos])[:, 0]
+    assert np.abs(speed).max() < (1.0 + band) * env.motors.max_speed[0, 0] / env.motors.ratio[0, 0]
     env.close()
 
 

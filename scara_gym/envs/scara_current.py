@@ -319,9 +319,7 @@ class ScaraCurrentEnv(gym.Env):
             0  # the sensor errors of the one unit a non-randomised robot has
         )
         self.servo = self._tune_servo()
-        self.motors = self._motor_bank(self.robot_params.drives, 1.0)
-        self._speed_limit, *brake = self.motors.speed_limits()
-        self.mechanics.set_speed_limits(self._speed_limit, *brake)
+        self._install_motors(self.robot_params.drives, 1.0)
         self.rated_joint_force = np.array(
             [
                 d.motor.rated_torque_nm * d.transmission.ratio * d.transmission.efficiency
@@ -402,9 +400,10 @@ class ScaraCurrentEnv(gym.Env):
         mech.set_servo_gains(servo.kp, servo.kv)
         return servo
 
-    def _motor_bank(self, drives: tuple, dc_link_scale: float) -> MotorBank:
+    def _install_motors(self, drives: tuple, dc_link_scale: float) -> None:
+        """This robot's drives: their bank, the rotors' inertia and the speed limits in MuJoCo."""
         robot = self.robot_params
-        return MotorBank(
+        self.motors = MotorBank(
             drives,
             self.physics_dt,
             np.asarray(self.servo_params.friction_smoothing),
@@ -412,6 +411,9 @@ class ScaraCurrentEnv(gym.Env):
             replace(robot.inverter, dc_link_v=robot.inverter.dc_link_v * dc_link_scale),
             robot.current_loop,
         )
+        self.model.dof_armature[:N_JOINTS] = self.motors.armature[:, 0]
+        self._speed_limit, *brake = self.motors.speed_limits()
+        self.mechanics.set_speed_limits(self._speed_limit, *brake)
 
     def _draw_robot(self, payload_kg: float) -> None:
         """This episode's robot of the class: payload, friction, motor constants, DC link."""
@@ -429,10 +431,7 @@ class ScaraCurrentEnv(gym.Env):
             dc_link_scale = robot.dc_link_scale
         self.payload_kg = float(payload_kg)
         self.drives = drives
-        self.motors = self._motor_bank(drives, dc_link_scale)
-        self._speed_limit, *brake = self.motors.speed_limits()
-        self.mechanics.set_speed_limits(self._speed_limit, *brake)
-        self.model.dof_armature[:N_JOINTS] = self.motors.armature[:, 0]
+        self._install_motors(drives, dc_link_scale)
         self.mechanics.set_payload(self.payload_kg)
         if self.randomize:
             self.sensors.reset(rng)

@@ -128,16 +128,6 @@ class TorqueLedger:
         self._resolved_rad_s = TWO_PI * RESOLVED_FRACTION_OF_PHYSICS_RATE * physics_rate_hz
         self._joint_smoothing_gain = 1.0 / np.asarray(joint_friction_smoothing, float)[:, None]
 
-    @property
-    def reflected_motor_viscous(self) -> np.ndarray:
-        """The motor's viscous friction seen at the joint (joints,) [N·m·s/rad; N·s/m]."""
-        return (self.motor_viscous * self.ratio**2)[:, 0]
-
-    @property
-    def reflected_motor_coulomb(self) -> np.ndarray:
-        """The motor's Coulomb friction seen at the joint (joints,) [N·m; N]."""
-        return (self.motor_coulomb * self.ratio)[:, 0]
-
     def motor_friction(self, qd: np.ndarray) -> np.ndarray:
         """Motor-side friction torque (joints, steps) [N·m] at joint speeds ``qd``."""
         return self.motor_viscous * self.ratio * qd + self.motor_coulomb * np.clip(
