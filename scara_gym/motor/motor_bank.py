@@ -20,7 +20,7 @@ from scara_gym._validation import check_real
 from scara_gym.motor.current_loop import CurrentLoopParams
 from scara_gym.motor.electrical import ElectricalBank, ElectricalOutput
 from scara_gym.motor.inverter import InverterParams
-from scara_gym.motor.pmsm import JointDrive, JointMotion, MotorOutput
+from scara_gym.motor.pmsm import JointDrive, JointMotion, MotorOutput, joint_column
 from scara_gym.motor.torque_ledger import PeriodicSplit, TorqueLedger, TorqueTerms
 from scara_gym.motor.winding_faults import WindingFaultLike, winding_fault_currents
 
@@ -116,19 +116,16 @@ class MotorBank:
         )
         self.electrical = ElectricalBank(drives, physics_dt, inverter, loop)
 
-        def column(values) -> np.ndarray:
-            return np.array(values, dtype=float)[:, None]
-
         m = [d.motor for d in drives]
         self.ratio = self.ledger.ratio
         self.armature = self.ledger.armature
         self.rated_torque = self.ledger.rated_torque
-        self.pole_pairs = column([x.pole_pairs for x in m])
-        self.torque_constant = column([x.torque_constant_nm_per_a for x in m])
-        self.peak_current = column([x.peak_current_a for x in m])
-        self.max_speed = column([x.max_speed_rad_s for x in m])
+        self.pole_pairs = joint_column([x.pole_pairs for x in m])
+        self.torque_constant = joint_column([x.torque_constant_nm_per_a for x in m])
+        self.peak_current = joint_column([x.peak_current_a for x in m])
+        self.max_speed = joint_column([x.max_speed_rad_s for x in m])
         self._angle_gain = self.pole_pairs * self.ratio
-        self.flux_linkage = column([x.flux_linkage_wb for x in m])
+        self.flux_linkage = joint_column([x.flux_linkage_wb for x in m])
         self.peak_joint_force = np.array([d.peak_joint_force for d in drives])
 
     def speed_limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -141,18 +138,11 @@ class MotorBank:
         stiffness = self.peak_joint_force / (band * joint_limit)
         return joint_limit, stiffness, self.peak_joint_force
 
-    def reset(self) -> None:
-        self.electrical.reset()
-
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
         return self.electrical.current.copy(), self.electrical.integrator.copy()
 
     def restore(self, state: tuple[np.ndarray, np.ndarray]) -> None:
         self.electrical.current[:], self.electrical.integrator[:] = state
-
-    def electrical_angle(self, q: np.ndarray) -> np.ndarray:
-        """theta_e = n_p * ratio * q [rad]."""
-        return self._angle_gain * q
 
     def run(
         self,

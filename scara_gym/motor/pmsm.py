@@ -166,6 +166,11 @@ def default_drives() -> tuple[JointDrive, ...]:
     )
 
 
+def joint_column(values) -> np.ndarray:
+    """Per-joint constants as a (joints, 1) column: the stages work on (joints, steps) arrays."""
+    return np.array(values, dtype=float)[:, None]
+
+
 def scale_drive(drive: JointDrive, **motor_changes: float) -> JointDrive:
     """A copy of ``drive`` with some motor parameters replaced."""
     return replace(drive, motor=replace(drive.motor, **motor_changes))

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scara_gym.motor.pmsm import TWO_PI, JointDrive, JointMotion
+from scara_gym.motor.pmsm import TWO_PI, JointDrive, JointMotion, joint_column
 
 #: Cogging torque of a surface PMSM: six periods per electrical revolution.
 COGGING_ORDER_PER_POLE_PAIR = 6.0
@@ -105,22 +105,21 @@ class TorqueLedger:
         speed_loop_bandwidth_hz: float,
         joint_friction_smoothing: np.ndarray,
     ) -> None:
-        def column(values) -> np.ndarray:
-            return np.array(values, dtype=float)[:, None]
-
         m = [d.motor for d in drives]
         t = [d.transmission for d in drives]
-        self.ratio = column([x.ratio for x in t])
-        self._log_efficiency = np.log(column([x.efficiency for x in t]))
-        self.rotor_inertia = column([x.rotor_inertia_kgm2 for x in m])
+        self.ratio = joint_column([x.ratio for x in t])
+        self._log_efficiency = np.log(joint_column([x.efficiency for x in t]))
+        self.rotor_inertia = joint_column([x.rotor_inertia_kgm2 for x in m])
         self.armature = self.rotor_inertia * self.ratio**2
-        self.motor_viscous = column([x.viscous_friction_nms for x in m])
-        self.motor_coulomb = column([x.coulomb_friction_nm for x in m])
-        self._motor_smoothing_gain = self.ratio / column([x.friction_smoothing_rad_s for x in m])
-        self.rated_torque = column([x.rated_torque_nm for x in m])
-        pole_pairs = column([x.pole_pairs for x in m])
+        self.motor_viscous = joint_column([x.viscous_friction_nms for x in m])
+        self.motor_coulomb = joint_column([x.coulomb_friction_nm for x in m])
+        self._motor_smoothing_gain = self.ratio / joint_column(
+            [x.friction_smoothing_rad_s for x in m]
+        )
+        self.rated_torque = joint_column([x.rated_torque_nm for x in m])
+        pole_pairs = joint_column([x.pole_pairs for x in m])
         self.cogging = PeriodicTorque(
-            amplitude=column([x.cogging_fraction for x in m]) * self.rated_torque,
+            amplitude=joint_column([x.cogging_fraction for x in m]) * self.rated_torque,
             order=COGGING_ORDER_PER_POLE_PAIR * pole_pairs,
             phase=np.zeros_like(pole_pairs),
         )
