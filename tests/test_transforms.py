@@ -10,6 +10,7 @@ from scara_gym.motor.transforms import (
     abc_to_dq,
     clarke,
     dq_to_abc,
+    fast_sin_cos,
     inverse_clarke,
     inverse_park,
     park,
@@ -60,3 +61,14 @@ def test_vectorised_over_leading_axes():
     abc = dq_to_abc(dq, theta)
     assert abc.shape == (4, 6, 3)
     np.testing.assert_allclose(abc_to_dq(abc, theta), dq, atol=1e-12)
+
+
+def test_fast_sin_cos_holds_single_precision_at_large_angles():
+    """The hot path's sine keeps ~3e-7 even at the rotor angles of a long episode (1e6 rad),
+    where a plain single-precision angle would be off by a tenth of a radian."""
+    angle = np.random.default_rng(0).uniform(-1e6, 1e6, 10_000)
+    sin, cos = fast_sin_cos(angle)
+    assert sin.dtype == np.float32
+    np.testing.assert_allclose(sin, np.sin(angle), atol=5e-7)
+    np.testing.assert_allclose(cos, np.cos(angle), atol=5e-7)
+    assert np.abs(np.sin(angle.astype(np.float32)) - np.sin(angle)).max() > 1e-2

@@ -148,6 +148,7 @@ class ElectricalBank:
         safe_gap = np.where(near, 1.0, gap)
         self._c = np.where(near, dt * self._p, (self._a - self._p) / safe_gap) / self.inductance
         self._bound = (self.voltage_limit * (1.0 + _LIMIT_SLACK)) ** 2
+        self._decay_table = np.ones((len(drives), 1))
         self.reset()
 
     def reset(self) -> None:
@@ -196,8 +197,7 @@ class ElectricalBank:
         i_d = np.zeros((joints, steps)) if free.i_d is None else free.i_d[:, 1:].copy()
         out = (i_d, i_q, free.u_d_end, free.u_q_end, np.zeros((joints, steps), dtype=bool))
         flagged = free.over.any(axis=1)
-        for j in np.flatnonzero(~flagged):
-            self._set_state(j, free, j, steps)
+        self._set_end_states(np.flatnonzero(~flagged), free)
         fast = flagged & at_rest if self.fast_saturation else np.zeros_like(flagged)
         rows = np.flatnonzero(fast)
         slow = set(np.flatnonzero(flagged & ~fast))
@@ -243,6 +243,20 @@ class ElectricalBank:
         self.current[j] = complex(state[0], state[1])
         self.integrator[j] = complex(state[2], state[3])
 
+    def _set_end_states(self, joints: np.ndarray, free: _Free) -> None:
+        """The state of ``joints`` (rows of ``free`` over all joints) at the period's end."""
+        if not joints.size:
+            return
+
+        def end(y: np.ndarray | None) -> np.ndarray | float:
+            return 0.0 if y is None else y[joints, -1]
+
+        current = end(free.i_d) + 1j * end(free.i_q)
+        self.current[joints] = current
+        self.integrator[joints] = (
+            end(free.w_d) + 1j * end(free.w_q) + self.resistance[joints] * current
+        )
+
     def _set_state(self, joint: int, free: _Free, row: int, k: int) -> None:
         current, deviation = free.state(row, k)
         self.current[joint] = current
@@ -274,6 +288,12 @@ class ElectricalBank:
                 self._set_state(j, free, 0, m)
                 k += m
 
+    def _decay(self, rows, n: int) -> np.ndarray:
+        """a**k for k = 0 … n (rows, n + 1): how a deviation the integrator holds decays."""
+        if self._decay_table.shape[1] <= n:
+            self._decay_table = self._a[:, None] ** np.arange(n + 1)
+        return self._decay_table[rows, : n + 1]
+
     def _free(
         self, rows, k0: int, ref: np.ndarray, omega: np.ndarray, flux_plant: np.ndarray
     ) -> _Free:
@@ -293,13 +313,16 @@ class ElectricalBank:
         i_q[:, 0] = i0.imag
         np.multiply(1.0 - p, r, out=i_q[:, 1:])
         w_q = None
-        if mismatch.any() or w0.imag.any():
+        if mismatch.any():
             x = w * mismatch[:, None]
             w_q = np.empty((joints, n + 1))
             w_q[:, 0] = w0.imag
             np.multiply(1.0 - a, x, out=w_q[:, 1:])
             scan(a, w_q)
             i_q[:, 1:] += c * (w_q[:, :-1] - x)
+        elif w0.imag.any():  # no back-EMF mismatch: the deviation decays geometrically
+            w_q = w0.imag[:, None] * self._decay(rows, n)
+            i_q[:, 1:] += c * w_q[:, :-1]
         scan(p, i_q)
         # u_d = (R - K_p) i_d + w_d - w_e L i_q;  u_q = K_p r + (R - K_p) i_q + w_q + w_e (L i_d + Psi)
         gain = self._gain[rows, None]
@@ -313,7 +336,7 @@ class ElectricalBank:
             uq_end += w_q[:, 1:]
         i_d = w_d = None
         if w0.real.any() or i0.real.any():
-            w_d = w0.real[:, None] * a ** np.arange(n + 1)
+            w_d = w0.real[:, None] * self._decay(rows, n)
             i_d = np.empty((joints, n + 1))
             i_d[:, 0] = i0.real
             np.multiply(c, w_d[:, :-1], out=i_d[:, 1:])

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scara_gym.motor.pmsm import TWO_PI, JointDrive, JointMotion, joint_column
+from scara_gym.motor.transforms import fast_sin_cos
 
 #: Cogging torque of a surface PMSM: six periods per electrical revolution.
 COGGING_ORDER_PER_POLE_PAIR = 6.0
@@ -67,17 +68,18 @@ class PeriodicTorque:
     phase: np.ndarray
 
     def split(
-        self, theta_m: np.ndarray, omega_m: np.ndarray, bandwidth_rad_s: np.ndarray
+        self, theta_m: np.ndarray, omega_m: np.ndarray, weight: np.ndarray, bandwidth_rad_s: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The torque (joints, steps) at rotor angles and speeds, and the part the speed loop of
-        ``bandwidth_rad_s`` (joints, 1) cancels: A Im{e^{j(k theta + phi)} / (1 + j k w / w_s)}."""
-        # single precision: a ripple's phase to 1e-3 rad at the largest rotor angles, and its
-        # sine six times faster (vectorised) than in double
-        angle = (self.order * theta_m + self.phase).astype(np.float32)
-        sin, cos = np.sin(angle), np.cos(angle)
-        x = self.order * omega_m / bandwidth_rad_s
-        total = self.amplitude * sin
-        return total, self.amplitude * (sin - x * cos) / (1.0 + x * x)
+        """The part of the torque (joints, steps) at rotor angles and speeds that the speed
+        loop of ``bandwidth_rad_s`` cancels, A Im{e^{j(k theta + phi)} / (1 + j x)} with
+        x = k w / w_s, and the part it leaves, A Im{j x e^{j(k theta + phi)} / (1 + j x)};
+        both times ``weight`` (joints, steps)."""
+        sin, cos = fast_sin_cos(self.order * theta_m + self.phase)
+        x = (self.order / bandwidth_rad_s) * omega_m
+        gain = (self.amplitude * weight) / (1.0 + x * x)
+        cancelled = gain * (sin - x * cos)
+        left = gain * x * (x * sin + cos)
+        return cancelled, left
 
 
 @dataclass
@@ -151,20 +153,27 @@ class TorqueLedger:
         self, part: PeriodicTorque | None, theta_m: np.ndarray, omega_m: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """A periodic torque's cancelled and uncancelled parts (joints, steps), band limited to
-        the physics step and computed on the steps where some joint resolves it; None where
+        the physics step and computed over the stretch of steps where some joint resolves it; None where
         none does."""
         if part is None:
             return None
-        frequency = np.abs(part.order * omega_m)
-        weight = np.clip(2.0 - frequency * (1.0 / self._resolved_rad_s), 0.0, 1.0)
+        weight = np.abs(part.order * omega_m)
+        weight *= -1.0 / self._resolved_rad_s
+        weight += 2.0
+        np.minimum(weight, 1.0, out=weight)
+        np.maximum(weight, 0.0, out=weight)
         steps = np.flatnonzero(weight.any(axis=0))
         if not steps.size:
             return None
-        total, cancel = part.split(theta_m[:, steps], omega_m[:, steps], self.speed_loop_bandwidth)
-        w = weight[:, steps]
+        # the stretch from the first resolved step to the last: slices are views, and a
+        # weight of zero leaves the steps between unmoved
+        span = slice(steps[0], steps[-1] + 1)
+        if span.start == 0 and span.stop == theta_m.shape[1]:
+            return part.split(theta_m, omega_m, weight, self.speed_loop_bandwidth)
         cancelled, left = np.zeros_like(theta_m), np.zeros_like(theta_m)
-        cancelled[:, steps] = w * cancel
-        left[:, steps] = w * (total - cancel)
+        cancelled[:, span], left[:, span] = part.split(
+            theta_m[:, span], omega_m[:, span], weight[:, span], self.speed_loop_bandwidth
+        )
         return cancelled, left
 
     def joint_force(self, motor_torque: np.ndarray) -> np.ndarray:
@@ -199,7 +208,9 @@ class TorqueLedger:
         )
         transmitted = output - no_load
         power_flow = np.clip(np.sign(transmitted) * qd * self._motor_smoothing_gain, -1.0, 1.0)
-        load = (transmitted * np.exp(-power_flow * self._log_efficiency) + no_load) / self.ratio
+        # the gear factor eta^(-flow) lies in [eta, 1/eta]: single precision carries it to 1e-7
+        gear = np.exp((-power_flow * self._log_efficiency).astype(np.float32))
+        load = (transmitted * gear + no_load) / self.ratio
         return TorqueTerms(
             demand=inertia + friction + cogging + bearing_ripple + load,
             inertia=inertia,

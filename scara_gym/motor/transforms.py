@@ -56,3 +56,12 @@ def abc_to_dq(abc: np.ndarray, theta_e: np.ndarray | float) -> np.ndarray:
 def dq_to_abc(dq: np.ndarray, theta_e: np.ndarray | float) -> np.ndarray:
     """(d, q) (..., 2) to balanced phase currents (..., 3): the inverse of the study's Eq. 1."""
     return inverse_clarke(inverse_park(dq, theta_e))
+
+
+def fast_sin_cos(angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """sin and cos of ``angle`` [rad] (any shape) to ~3e-7: the angle is reduced to one turn in
+    double precision, the functions evaluated in single (vectorised, about 4x faster than in
+    double). For the small periodic terms of the hot path; the transforms above stay exact."""
+    turn = 2.0 * np.pi
+    reduced = (angle - turn * np.rint(angle * (1.0 / turn))).astype(np.float32)
+    return np.sin(reduced), np.cos(reduced)

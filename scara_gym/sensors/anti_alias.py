@@ -15,6 +15,7 @@ onto DC) by 16.0 dB, and J1's full-speed 405 Hz at 240 Hz by 25 dB
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -67,6 +68,30 @@ class AntiAliasParams:
         k = np.arange(1, n + 1)
         return np.exp(1j * np.pi * (2 * k + n - 1) / (2 * n))
 
+    @cached_property
+    def _denominator(self) -> tuple[np.ndarray, np.ndarray]:
+        """1/H(j·u) = D_re(u²) + j·u·D_im(u²) (u the frequency over the cut-off): the real
+        polynomials' coefficients, highest power first, as ``np.polyval`` takes them."""
+        poles = self.poles()
+        coefficients = (np.poly(poles) / np.prod(-poles)).real[::-1]  # c_0 … c_n
+        signs = (-1.0) ** (np.arange(self.order + 1) // 2)
+        terms = coefficients * signs
+        return terms[0::2][::-1].copy(), terms[1::2][::-1].copy()
+
+
+def inverse_response(
+    params: AntiAliasParams, omega_rad_s: np.ndarray, adc_rate_hz: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Real and imaginary parts of 1/H(j·ω) at angular frequencies ``omega_rad_s`` [rad/s]
+    (signed), in real arithmetic (the sensor bank's hot path); (1, 0) with the filter off."""
+    omega = np.asarray(omega_rad_s, dtype=float)
+    if not params.enabled:
+        return np.ones(omega.shape), np.zeros(omega.shape)
+    u = omega * (1.0 / (TWO_PI * params.cutoff_hz(adc_rate_hz)))
+    u2 = u * u
+    even, odd = params._denominator
+    return np.polyval(even, u2), u * np.polyval(odd, u2)
+
 
 def frequency_response(
     params: AntiAliasParams, frequency_hz: np.ndarray | float, adc_rate_hz: float
@@ -77,14 +102,8 @@ def frequency_response(
     H(s) = Π_k (-p_k) / (s/ω_c - p_k) with ω_c = 2π·cutoff, so H(0) = 1 and
     |H(j·2πf)|² = 1 / (1 + (f / cutoff)^(2·order)).
     """
-    f = np.asarray(frequency_hz, dtype=float)
-    if not params.enabled:
-        return np.ones(f.shape, dtype=complex)
-    s = 1j * (f / params.cutoff_hz(adc_rate_hz))
-    response = np.ones(f.shape, dtype=complex)
-    for p in params.poles():
-        response = response * (-p / (s - p))
-    return response
+    re, im = inverse_response(params, TWO_PI * np.asarray(frequency_hz, dtype=float), adc_rate_hz)
+    return 1.0 / (re + 1j * im)
 
 
 def electrical_response(

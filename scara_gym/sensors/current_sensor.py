@@ -31,8 +31,8 @@ import numpy as np
 from scipy.signal import lfilter
 
 from scara_gym.motor.pmsm import JointDrive, MotorOutput
-from scara_gym.motor.transforms import abc_to_dq, dq_to_abc
-from scara_gym.sensors.anti_alias import AntiAliasParams, electrical_response
+from scara_gym.motor.transforms import abc_to_dq, dq_to_abc, fast_sin_cos
+from scara_gym.sensors.anti_alias import AntiAliasParams, electrical_response, inverse_response
 from scara_gym.sensors.hall import ADCParams, HallSensorParams, RMSTransducerParams
 
 SENSOR_MODES = ("rms", "abc", "dq")
@@ -310,10 +310,12 @@ class CurrentSensorBank:
         """Re{(re + j·im)·G·e^{j·angle}}: a component at the frequency ``omega`` [rad/s] with
         the phasor re + j·im, through the converter's G_c = 1 / (1 + j·omega·tau) and the
         anti-alias filter's H(j·omega) when it is on."""
+        # G = 1 / E with E = (1/H)·(1 + j·x): turned = e^{j·angle} / E, in real arithmetic
         x = tau * omega
-        cos, sin = np.cos(angle), np.sin(angle)
-        if not self.anti_alias.enabled:
-            return (re * (cos + x * sin) - im * (sin - x * cos)) / (1.0 + x * x)
-        g = electrical_response(self.anti_alias, omega, self.adc_rate_hz) / (1.0 + 1j * x)
-        turned_re, turned_im = g.real * cos - g.imag * sin, g.real * sin + g.imag * cos
+        d_re, d_im = inverse_response(self.anti_alias, omega, self.adc_rate_hz)
+        e_re, e_im = d_re - d_im * x, d_im + d_re * x
+        scale = 1.0 / (e_re * e_re + e_im * e_im)
+        sin, cos = fast_sin_cos(angle)
+        turned_re = (e_re * cos + e_im * sin) * scale
+        turned_im = (e_re * sin - e_im * cos) * scale
         return re * turned_re - im * turned_im
