@@ -243,10 +243,12 @@ class ElectricalBank:
         self.current[j] = complex(state[0], state[1])
         self.integrator[j] = complex(state[2], state[3])
 
-    def _set_end_states(self, joints: np.ndarray, free: _Free) -> None:
+    def _set_end_states(self, joints: np.ndarray | slice, free: _Free) -> None:
         """The state of ``joints`` (rows of ``free`` over all joints) at the period's end."""
         if not joints.size:
             return
+        if joints.size == self.current.size:
+            joints = slice(None)  # every joint (the common case): views, not copies
 
         def end(y: np.ndarray | None) -> np.ndarray | float:
             return 0.0 if y is None else y[joints, -1]

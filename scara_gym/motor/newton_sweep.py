@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.signal import lfilter
 
 from scara_gym.motor.saturated_steps import SubSteps, saturated_flow, solve_sub_steps
 
@@ -24,6 +25,7 @@ if TYPE_CHECKING:
 
 # a term scaled by less than this is below double precision against the sum it joins
 _SCAN_NEGLIGIBLE = 1e-17
+_UNIT = (1.0,)  # lfilter's numerator: the recursion adds each input as it is
 # the Newton sweep: done when the next move of the flagged steps' starts, predicted from the
 # last, is below this (a tenth of the fast path's 1e-6 A) [A]; at most this many sweeps (1-3
 # are typical); a sweep left moving by more than the last bound after them sends its joint
@@ -320,16 +322,15 @@ def _sweep_update(window, iq, delta, flags, p, end, slope, solved_at, varying) -
 def scan(coef: np.ndarray, y: np.ndarray) -> None:
     """In place, y[:, k] = coef * y[:, k - 1] + y[:, k] for k >= 1, rows at once.
 
-    ``coef`` (rows, 1) in [0, 1). A doubling scan: after the pass of span s each y sums the
-    last 2 s terms; it stops once coef**s is below double precision, so a fast loop (small
-    coef) takes a few passes.
+    ``coef`` (rows, 1) in [0, 1). A first-order recursive filter (``scipy.signal.lfilter``,
+    compiled) over the rows that share a coefficient, with y[:, 0] as its initial state.
     """
-    gain = coef
-    span, n = 1, y.shape[1]
-    while span < n and gain.max() > _SCAN_NEGLIGIBLE:
-        y[:, span:] += gain * y[:, :-span]
-        gain = gain * gain
-        span *= 2
+    values = coef[:, 0]
+    first = values[0]
+    groups = [slice(None)] if np.all(values == first) else [values == c for c in np.unique(values)]
+    for rows in groups:
+        c = float(values[rows][0]) if isinstance(rows, np.ndarray) else float(first)
+        y[rows, 1:] = lfilter(_UNIT, (1.0, -c), y[rows, 1:], axis=1, zi=c * y[rows, :1])[0]
 
 
 def varying_scan(coef: np.ndarray, y: np.ndarray) -> None:
