@@ -22,9 +22,15 @@ from predictors.datasets.atomic import atomic_write
 FORMAT_TAG = "scara-pdm/current-dataset"
 #: The layout version of saved files this code reads and writes.
 FORMAT_VERSION = 1
+#: At most this many group names are listed in a summary.
+_MAX_SHOWN_GROUPS = 20
 
 TRAIN: int = 0
 TEST: int = 1
+#: The split codes a data set may hold, and their names.
+SPLIT_NAMES: dict[int, str] = {TRAIN: "train", TEST: "test"}
+#: ``meta`` key naming the groups of the training part that validate (early stopping, BO).
+VALIDATION_GROUPS_KEY = "validation_groups"
 
 
 def package_version() -> str:
@@ -91,9 +97,12 @@ class CurrentDataset:
     - ``t``: (T,) float64 sample time [s], strictly increasing within a segment.
     - ``segment``: (T,) int64 id of the contiguous recording of a sample; windows never
       span two segments.
-    - ``split``: (T,) uint8, 0 = train, 1 = test.
+    - ``split``: (T,) uint8, 0 = train, 1 = test. ``meta["validation_groups"]`` may name
+      whole groups of the training part that validate (see :mod:`predictors.datasets.splits`).
     - ``sample_rate_hz``: the nominal sample rate [Hz].
     - ``meta``: JSON-serialisable provenance (source, config, seed, version, credit, ...).
+    - ``group``: (T,) int64 index into ``group_names``, the unit a split never cuts (a
+      recording, a robot); None: the segments are the groups.
     """
 
     x: np.ndarray
@@ -105,6 +114,8 @@ class CurrentDataset:
     label_names: tuple[str, ...]
     sample_rate_hz: float
     meta: dict = field(default_factory=dict)
+    group: np.ndarray | None = None
+    group_names: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         x = np.asarray(self.x)
@@ -168,9 +179,10 @@ class CurrentDataset:
             raise ValueError(
                 f"split must be a ({n},) integer array, got {split.shape} {split.dtype}"
             )
-        if np.any((split != TRAIN) & (split != TEST)):
+        if not np.isin(split, tuple(SPLIT_NAMES)).all():
             raise ValueError("split must hold only 0 (train) and 1 (test)")
         self.split = split.astype(np.uint8)
+        self._check_group(n)
 
         rate = self.sample_rate_hz
         if isinstance(rate, bool) or not isinstance(rate, (int, float, np.floating, np.integer)):
@@ -181,6 +193,26 @@ class CurrentDataset:
         if not isinstance(self.meta, dict):
             raise ValueError(f"meta must be a dict, got {type(self.meta).__name__}")
         self.meta = _json_ready(self.meta)
+
+    def _check_group(self, n: int) -> None:
+        self.group_names = tuple(str(g) for g in self.group_names)
+        if self.group is None:
+            if self.group_names:
+                raise ValueError("group_names given without a group array")
+            return
+        group = np.asarray(self.group)
+        if group.shape != (n,) or not np.issubdtype(group.dtype, np.integer):
+            raise ValueError(
+                f"group must be a ({n},) integer array, got {group.shape} {group.dtype}"
+            )
+        if not self.group_names or len(set(self.group_names)) != len(self.group_names):
+            raise ValueError("group_names must be distinct and non-empty when group is given")
+        if group.min() < 0 or group.max() >= len(self.group_names):
+            raise ValueError(
+                f"group must be in 0..{len(self.group_names) - 1} (indices into group_names), "
+                f"got values in {int(group.min())}..{int(group.max())}"
+            )
+        self.group = group.astype(np.int64)
 
     # ----------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -197,7 +229,7 @@ class CurrentDataset:
         return int(run_ids(self.segment)[-1]) + 1
 
     def label_counts(self, split: int | None = None) -> dict[str, int]:
-        """Samples per label name (all rows, or one split); empty for an unlabelled set."""
+        """Samples per label name (all rows, or one split code); empty for an unlabelled set."""
         if self.y is None:
             return {}
         y = self.y if split is None else self.y[self.split == _check_split(split)]
@@ -205,7 +237,7 @@ class CurrentDataset:
         return {name: int(c) for name, c in zip(self.label_names, counts, strict=True)}
 
     def subset(self, split: int) -> CurrentDataset:
-        """The rows of one split (0 = train, 1 = test) as a new data set."""
+        """The rows of one split (0 = train, 1 = test, 2 = validation) as a new data set."""
         keep = self.split == _check_split(split)
         if not keep.any():
             raise ValueError(f"split {split} has no rows")
@@ -218,7 +250,9 @@ class CurrentDataset:
             channel_names=self.channel_names,
             label_names=self.label_names,
             sample_rate_hz=self.sample_rate_hz,
-            meta={**self.meta, "subset": "train" if split == TRAIN else "test"},
+            meta={**self.meta, "subset": SPLIT_NAMES[int(split)]},
+            group=None if self.group is None else self.group[keep],
+            group_names=self.group_names,
         )
 
     def summary(self) -> str:
@@ -229,6 +263,10 @@ class CurrentDataset:
             f"test {int((self.split == TEST).sum())}",
             f"channels: {', '.join(self.channel_names)}",
         ]
+        if self.group is not None:
+            shown = ", ".join(self.group_names[:_MAX_SHOWN_GROUPS])
+            more = " ..." if len(self.group_names) > _MAX_SHOWN_GROUPS else ""
+            lines.append(f"groups: {len(self.group_names)} ({shown}{more})")
         if self.y is not None:
             train, test = self.label_counts(TRAIN), self.label_counts(TEST)
             width = max(len(name) for name in self.label_names)
@@ -262,6 +300,9 @@ class CurrentDataset:
         }
         if self.y is not None:
             arrays["y"] = self.y
+        if self.group is not None:
+            arrays["group"] = self.group
+            arrays["group_names"] = np.array(self.group_names, dtype=np.str_).reshape(-1)
         with atomic_write(path) as handle:
             _write_npz(handle, arrays)
         return path
@@ -301,6 +342,9 @@ class CurrentDataset:
         }
         if "y" in arrays:
             expected["y"] = (1, np.int64)
+        if "group" in arrays:
+            expected["group"] = (1, np.int64)
+            expected["group_names"] = (1, np.str_)
         for key, (ndim, dtype) in expected.items():
             arr = arrays.get(key)
             if arr is None:
@@ -328,6 +372,8 @@ class CurrentDataset:
                 label_names=tuple(arrays["label_names"].tolist()),
                 sample_rate_hz=float(arrays["sample_rate_hz"]),
                 meta=meta,
+                group=arrays.get("group"),
+                group_names=tuple(arrays["group_names"].tolist()) if "group" in arrays else (),
             )
         except ValueError as err:
             raise ValueError(f"{path} is damaged: {err}") from err
@@ -345,6 +391,6 @@ def _write_npz(handle, arrays: dict[str, np.ndarray]) -> None:
 
 
 def _check_split(split: object) -> int:
-    if isinstance(split, bool) or split not in (TRAIN, TEST):
+    if isinstance(split, bool) or split not in SPLIT_NAMES:
         raise ValueError(f"split must be 0 (train) or 1 (test), got {split!r}")
     return int(split)

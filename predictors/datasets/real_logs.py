@@ -15,7 +15,12 @@ import numpy as np
 
 from predictors.datasets.container import FORMAT_TAG, CurrentDataset
 from predictors.datasets.log_columns import TIME_LIKE
-from predictors.datasets.log_table import DroppedRowsWarning, file_sha256, table_to_dataset
+from predictors.datasets.log_table import (
+    ChannelsPickedWarning,
+    DroppedRowsWarning,
+    file_sha256,
+    table_to_dataset,
+)
 from predictors.datasets.ur3 import (
     UR3_CHANNELS,
     UR3_CREDIT,
@@ -41,6 +46,7 @@ def load_current_log(
     label_names: Sequence[str] | None = None,
     *,
     segment_column: str | None = None,
+    group_column: str | None = None,
     gap_factor: float = DEFAULT_GAP_FACTOR,
     test_fraction: float = 0.2,
     split_by: Literal["log", "segment", "label"] = "log",
@@ -60,7 +66,11 @@ def load_current_log(
       without, the sorted distinct values become the names. None: an unlabelled log.
     - ``time_column``: seconds, or date-times (ISO 8601); without it ``sample_rate_hz`` is
       required and rows are taken as evenly spaced.
-    - ``segment_column``: ids of separate recordings; segments also break at time gaps.
+    - ``segment_column``: ids of separate recordings; segments also break at time gaps, and
+      the time column may restart where the id changes.
+    - ``group_column``: the unit a train/test split never cuts (default: the segment
+      column), stored as the data set's ``group`` for :mod:`predictors.datasets.splits`.
+      Without ``channels`` a warning names the columns taken as currents.
     - ``split_by``: the chronological split is taken over the whole log, within each
       segment, or within each label.
 
@@ -88,6 +98,7 @@ def load_current_log(
         sample_rate_hz=sample_rate_hz,
         label_names=label_names,
         segment_column=segment_column,
+        group_column=group_column,
         gap_factor=gap_factor,
         test_fraction=test_fraction,
         split_by=split_by,
@@ -166,6 +177,7 @@ __all__ = [
     "UR3_FILENAME",
     "UR3_LABELS",
     "UR3_SHA256",
+    "ChannelsPickedWarning",
     "DroppedRowsWarning",
     "find_ur3_file",
     "load_current_log",
