@@ -3,7 +3,8 @@
 
 The file's string metadata holds ``"scara_pdm"``: the spec's JSON, and ``"sha256"``: a digest
 of that JSON and every tensor's bytes, so that a tampered or truncated file is refused instead
-of giving silently wrong predictions.
+of giving silently wrong predictions. An ensemble's members are stored side by side, member
+``i``'s tensors under ``member<i>.``.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import torch
 
 from predictors.datasets.atomic import atomic_write
+from predictors.ensemble import EnsembleEstimator, member_spec
 from predictors.estimator_spec import FORMAT_NAME, EstimatorSpec
 from predictors.inference import Estimator
 from predictors.models import build_model, validate_layer, validate_task
@@ -23,6 +25,11 @@ from predictors.training import resolve_device
 
 _META_KEY = "scara_pdm"
 _DIGEST_KEY = "sha256"
+_MEMBER_PREFIX = "member"
+
+
+def _member_key(i: int, name: str) -> str:
+    return f"{_MEMBER_PREFIX}{i}.{name}"
 
 
 def digest(meta_json: str, tensors: dict[str, torch.Tensor]) -> str:
@@ -37,13 +44,30 @@ def digest(meta_json: str, tensors: dict[str, torch.Tensor]) -> str:
     return h.hexdigest()
 
 
-def save_estimator(path: str | os.PathLike, estimator: Estimator) -> Path:
-    """Write ``estimator`` to one ``.safetensors`` file; a temporary file is renamed onto
-    ``path`` only once complete."""
+def _tensors(estimator: Estimator | EnsembleEstimator) -> dict[str, torch.Tensor]:
+    def cpu(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+        return {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+
+    if isinstance(estimator, EnsembleEstimator):
+        return {
+            _member_key(i, k): v
+            for i, m in enumerate(estimator.members)
+            for k, v in cpu(m.model).items()
+        }
+    if not isinstance(estimator, Estimator):
+        raise ValueError(
+            f"estimator must be an Estimator or EnsembleEstimator, got {type(estimator).__name__}"
+        )
+    return cpu(estimator.model)
+
+
+def save_estimator(path: str | os.PathLike, estimator: Estimator | EnsembleEstimator) -> Path:
+    """Write ``estimator`` (one network or a seed ensemble) to one ``.safetensors`` file; a
+    temporary file is renamed onto ``path`` only once complete."""
     from safetensors.torch import save
 
     path = Path(path)
-    tensors = {k: v.detach().cpu().contiguous() for k, v in estimator.model.state_dict().items()}
+    tensors = _tensors(estimator)
     meta_json = estimator.spec.to_json()
     blob = save(tensors, metadata={_META_KEY: meta_json, _DIGEST_KEY: digest(meta_json, tensors)})
     with atomic_write(path) as handle:
@@ -57,12 +81,13 @@ def load_estimator(
     layer: str | None = None,
     task: str | None = None,
     device: str = "cpu",
-) -> Estimator:
+) -> Estimator | EnsembleEstimator:
     """Load and verify an estimator file; no pickled code is executed.
 
-    ``layer``/``task``, when given, must match the file's. Raises FileNotFoundError for a
-    missing file and ValueError for a corrupt or tampered file, another format or version, or
-    a mismatch of architecture.
+    A file of a seed ensemble gives an :class:`~predictors.ensemble.EnsembleEstimator`, any
+    other an :class:`~predictors.inference.Estimator`. ``layer``/``task``, when given, must
+    match the file's. Raises FileNotFoundError for a missing file and ValueError for a corrupt
+    or tampered file, another format or version, or a mismatch of architecture.
     """
     from safetensors import SafetensorError
     from safetensors.torch import load
@@ -90,8 +115,16 @@ def load_estimator(
         raise ValueError(f"{path} holds a {spec.model.layer!r} estimator, not {layer!r}")
     if task is not None and validate_task(task) != spec.task:
         raise ValueError(f"{path} holds a {spec.task!r} estimator, not {task!r}")
-    model = build_model(spec.model)
-    expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    n = spec.n_members
+    models = [build_model(spec.model) for _ in range(n)]
+    if n == 1:
+        expected = {k: tuple(v.shape) for k, v in models[0].state_dict().items()}
+    else:
+        expected = {
+            _member_key(i, k): tuple(v.shape)
+            for i, m in enumerate(models)
+            for k, v in m.state_dict().items()
+        }
     found = {k: tuple(v.shape) for k, v in tensors.items()}
     if expected != found:
         missing = sorted(set(expected) - set(found))
@@ -101,8 +134,17 @@ def load_estimator(
             f"{path}: weights do not fit the declared {spec.model.layer!r} architecture "
             f"(missing {missing}, unexpected {extra}, wrong shape {wrong})"
         )
-    model.load_state_dict(tensors)
-    return Estimator(model.to(resolve_device(device)), spec)
+    target = resolve_device(device)
+    if n == 1:
+        models[0].load_state_dict(tensors)
+        return Estimator(models[0].to(target), spec)
+    single = member_spec(spec)
+    members = []
+    for i, m in enumerate(models):
+        prefix = _member_key(i, "")
+        m.load_state_dict({k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)})
+        members.append(Estimator(m.to(target), single))
+    return EnsembleEstimator(members, spec)
 
 
 def check_estimator_file(

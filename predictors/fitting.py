@@ -1,10 +1,13 @@
 """Fitting an estimator: data sets to a trained :class:`~predictors.inference.Estimator`,
 with the scaling from the training rows, windows for the task, the chronological validation
 split with a gap against overlapping windows, and the data sets' filter and sensor facts in
-its spec."""
+its spec; with ``hyperparams.recording_norm``, each recording is first normalised on its own
+(:class:`~predictors.scaling.RecordingNorm`); :func:`fit_ensemble` trains one such estimator
+per seed and averages them."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -13,11 +16,12 @@ from typing import Any
 import numpy as np
 
 from predictors.datasets import CurrentDataset
+from predictors.ensemble import EnsembleEstimator
 from predictors.estimator_spec import EstimatorSpec
 from predictors.hyperparams import HyperParams
 from predictors.inference import Estimator
 from predictors.models import ModelConfig, validate_layer, validate_task
-from predictors.scaling import as_dataset_list, fit_scaling
+from predictors.scaling import RecordingNorm, as_dataset_list, fit_scaling
 from predictors.task_windows import build_windows, overlap_gap
 from predictors.training import EpochCallback, TrainResult, train_model
 
@@ -68,13 +72,18 @@ def fit_estimator(
     """Train an estimator on the training part (split 0) of ``datasets``.
 
     The validation split is the chronological tail of each training segment; scaling comes
-    from the training rows. ``max_windows`` subsamples the training windows evenly.
+    from the training rows (after the normalisation per recording, whose prior is the raw
+    training rows' statistics). ``max_windows`` subsamples the training windows evenly.
     """
     layer = validate_layer(layer)
     task = validate_task(task)
     items = as_dataset_list(datasets)
     if task == "classification" and any(ds.y is None for ds in items):
         raise ValueError("task='classification' needs labelled data sets (y is None)")
+    recording_norm = None
+    if hyperparams.recording_norm != "none":
+        recording_norm = RecordingNorm(hyperparams.recording_norm, fit_scaling(items))
+        items = [recording_norm.apply_dataset(ds) for ds in items]
     scaling = fit_scaling(items)
     X, y, groups, keys = build_windows(
         items, hyperparams.window, task, 0, max_windows=max_windows, return_keys=True
@@ -98,6 +107,7 @@ def fit_estimator(
         residual=residual,
         readout=hyperparams.readout,
         input_diff=hyperparams.input_diff,
+        **hyperparams.front_end_kwargs(),
     )
     train_cfg = hyperparams.train_config(seed=seed, **(train_overrides or {}))
     result = train_model(
@@ -123,6 +133,7 @@ def fit_estimator(
         sensor_mode=sensor_mode,
         reference_steps=reference_steps,
         jitter=jitter,
+        recording_norm=recording_norm,
         info={
             "seed": seed,
             "best_epoch": result.best_epoch,
@@ -134,3 +145,27 @@ def fit_estimator(
         },
     )
     return FitResult(Estimator(result.model, spec), result)
+
+
+def fit_ensemble(
+    datasets: CurrentDataset | Sequence[CurrentDataset],
+    layer: str,
+    task: str,
+    hyperparams: HyperParams,
+    *,
+    seeds: Sequence[int] = (0, 1, 2),
+    **kwargs: Any,
+) -> tuple[EnsembleEstimator, list[FitResult]]:
+    """One :func:`fit_estimator` per seed (``kwargs`` passed on), joined into an ensemble
+    that averages their outputs; returns it with each member's fit."""
+    seeds = tuple(seeds)
+    if len(seeds) < 2 or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be two or more distinct integers >= 0, got {seeds!r}")
+    fits = [fit_estimator(datasets, layer, task, hyperparams, seed=s, **kwargs) for s in seeds]
+    first = fits[0].estimator.spec
+    spec = dataclasses.replace(
+        first,
+        ensemble_seeds=seeds,
+        info={**first.info, "seed": None, "members": [f.estimator.spec.info for f in fits]},
+    )
+    return EnsembleEstimator([f.estimator for f in fits], spec), fits

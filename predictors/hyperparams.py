@@ -1,5 +1,8 @@
 """The study's hyper-parameters: one point of the search space, the network's and the
-training's tuned quantities together, validated when made and stored as plain JSON."""
+training's tuned quantities together, validated when made and stored as plain JSON.
+
+The front-end's sizes and the normalisation per recording default to off, so that a file
+written before they existed reads back as the same plain model."""
 
 from __future__ import annotations
 
@@ -7,14 +10,19 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from predictors.front_end import FRONT_END_OFF
 from predictors.models import ModelConfig
+from predictors.scaling import validate_recording_norm
 from predictors.training import TrainConfig
 
 
 @dataclass(frozen=True)
 class HyperParams:
     """The study's tuned quantities: learning rate [1/step], sizes and counts, window [samples],
-    and the network's readout (:data:`predictors.models.READOUTS`) and input changes."""
+    the network's readout (:data:`predictors.models.READOUTS`) and input changes, its
+    front-end (:class:`~predictors.front_end.FrontEndConfig`'s sizes as ``front_*``;
+    ``front_channels=0``: none) and the normalisation per recording
+    (:data:`predictors.scaling.RECORDING_NORMS`)."""
 
     learning_rate: float = 1e-3
     hidden_size: int = 256
@@ -26,6 +34,11 @@ class HyperParams:
     window: int = 20
     readout: str = "last"
     input_diff: bool = False
+    front_channels: int = FRONT_END_OFF
+    front_kernel: int = 4
+    front_stride: int = 2
+    front_layers: int = 1
+    recording_norm: str = "none"
 
     def __post_init__(self) -> None:
         if (
@@ -41,7 +54,18 @@ class HyperParams:
             dropout=self.dropout,
             readout=self.readout,
             input_diff=self.input_diff,
+            **self.front_end_kwargs(),
         )
+        validate_recording_norm(self.recording_norm)
+
+    def front_end_kwargs(self) -> dict[str, int]:
+        """The front-end's sizes as :class:`~predictors.models.ModelConfig` takes them."""
+        return {
+            "front_channels": self.front_channels,
+            "front_kernel": self.front_kernel,
+            "front_stride": self.front_stride,
+            "front_layers": self.front_layers,
+        }
 
     def train_config(self, **overrides: Any) -> TrainConfig:
         """The :class:`TrainConfig` of these values (``overrides`` for the rest)."""

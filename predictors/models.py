@@ -11,6 +11,11 @@ the outputs over the window to it. That readout needs the whole window, so such 
 on a sliding window instead of streaming. ``input_diff`` feeds the cell each scaled sample
 together with its change from the previous one (times :data:`DIFF_GAIN`), a causal part of
 ``f(x)`` that puts the slope of the current, which the speed sets, in front of the cell.
+
+``front_channels > 0`` puts a learned front-end (:mod:`predictors.front_end`: strided causal
+convolutions) between ``f(x)``'s samples and the cell, so that a window of a fast log spans
+several electrical periods in few cell steps. It is off by default (the study's models); a
+model with it runs on a sliding window rather than streaming.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from typing import Any
 
 import torch
 from torch import nn
+
+from predictors.front_end import FRONT_END_OFF, ConvFrontEnd, FrontEndConfig
 
 #: Recurrent layers of Eq. 4.
 LAYER_TYPES: tuple[str, ...] = ("rnn", "lstm", "bilstm")
@@ -71,6 +78,8 @@ class ModelConfig:
     change from the last input sample instead of the sample itself (same Eq. 4 network, the
     last scaled input is added to its output). ``readout`` is one of :data:`READOUTS`;
     ``input_diff`` adds each input's change from the previous sample as inputs.
+    ``front_channels``, ``front_kernel``, ``front_stride`` and ``front_layers`` are the
+    :class:`~predictors.front_end.FrontEndConfig` (``front_channels=0``: no front-end).
     """
 
     layer: str = "lstm"
@@ -83,9 +92,14 @@ class ModelConfig:
     residual: bool = False
     readout: str = "last"
     input_diff: bool = False
+    front_channels: int = FRONT_END_OFF
+    front_kernel: int = 4
+    front_stride: int = 2
+    front_layers: int = 1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "layer", validate_layer(self.layer))
+        _ = self.front_end  # validates the front-end's sizes
         validate_task(self.task)
         validate_readout(self.readout)
         if not isinstance(self.input_diff, bool):
@@ -108,10 +122,17 @@ class ModelConfig:
             )
 
     @property
+    def front_end(self) -> FrontEndConfig:
+        """The front-end's sizes (``enabled`` is False for the study's plain models)."""
+        return FrontEndConfig(
+            self.front_channels, self.front_kernel, self.front_stride, self.front_layers
+        )
+
+    @property
     def causal(self) -> bool:
         """True for models that can run streaming with carried state: an RNN or LSTM read at
-        the last step."""
-        return self.layer != "bilstm" and self.readout == "last"
+        the last step, without a front-end."""
+        return self.layer != "bilstm" and self.readout == "last" and not self.front_end.enabled
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
@@ -141,8 +162,14 @@ class RecurrentEstimator(nn.Module):
         super().__init__()
         self.config = config
         inter_dropout = config.dropout if config.num_layers > 1 else 0.0
+        width_in = config.n_inputs * (2 if config.input_diff else 1)
+        front = config.front_end
+        self.front: ConvFrontEnd | None = None
+        if front.enabled:
+            self.front = ConvFrontEnd(width_in, front)
+            width_in = front.channels
         kwargs = dict(
-            input_size=config.n_inputs * (2 if config.input_diff else 1),
+            input_size=width_in,
             hidden_size=config.hidden_size,
             num_layers=config.num_layers,
             batch_first=True,
@@ -170,12 +197,12 @@ class RecurrentEstimator(nn.Module):
         return self.head(self.drop(self.act(features)))
 
     def layer_inputs(self, x: torch.Tensor) -> torch.Tensor:
-        """What the recurrent layer reads: ``x``, and with ``input_diff`` its change from the
-        sample before (none at the first)."""
-        if not self.config.input_diff:
-            return x
-        change = torch.diff(x, dim=1, prepend=x[:, :1])
-        return torch.cat([x, DIFF_GAIN * change], dim=-1)
+        """What the recurrent layer reads: ``x``, with ``input_diff`` joined by its change from
+        the sample before (none at the first), through the front-end when there is one."""
+        if self.config.input_diff:
+            change = torch.diff(x, dim=1, prepend=x[:, :1])
+            x = torch.cat([x, DIFF_GAIN * change], dim=-1)
+        return x if self.front is None else self.front(x)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Logits (classification) or next scaled sample (regression), shape (B, n_outputs)."""

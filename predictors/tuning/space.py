@@ -1,5 +1,10 @@
 """The search space of a study: the ranges of the tuned hyper-parameters, and how a trial
-draws one point from them."""
+draws one point from them.
+
+The front-end (:mod:`predictors.front_end`) and the normalisation per recording are
+dimensions too; by default each has one value (off), so that no trial samples them and the
+study's spaces are what they were. The front-end's stride, kernel and depth are sampled only
+in trials whose ``front_channels`` is not 0 (a conditional dimension)."""
 
 from __future__ import annotations
 
@@ -8,7 +13,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from predictors.estimator import HyperParams
+from predictors.front_end import FRONT_END_OFF, FrontEndConfig
 from predictors.models import READOUTS
+from predictors.scaling import RECORDING_NORMS
 from predictors.training import OPTIMIZERS
 
 
@@ -17,7 +24,9 @@ class SearchSpace:
     """Ranges of the study's tuned quantities (bounds inclusive).
 
     ``learning_rate`` [1/step] and ``hidden_size`` are sampled on a log scale; ``window`` is
-    the input length in filtered samples.
+    the input length in filtered samples. ``front_channels`` are the front-end widths to
+    choose from (``0``: off), ``front_stride``, ``front_kernel`` and ``front_layers`` the
+    ranges of its sizes; ``recording_norms`` the normalisations per recording to choose from.
     """
 
     learning_rate: tuple[float, float] = (1e-4, 1e-2)
@@ -30,6 +39,11 @@ class SearchSpace:
     window: tuple[int, int] = (10, 60)
     readouts: tuple[str, ...] = ("last",)
     input_diffs: tuple[bool, ...] = (False,)
+    front_channels: tuple[int, ...] = (FRONT_END_OFF,)
+    front_stride: tuple[int, int] = (2, 2)
+    front_kernel: tuple[int, int] = (4, 4)
+    front_layers: tuple[int, int] = (1, 1)
+    recording_norms: tuple[str, ...] = ("none",)
 
     def __post_init__(self) -> None:
         lo, hi = self.learning_rate
@@ -63,6 +77,31 @@ class SearchSpace:
             raise ValueError(
                 f"input_diffs must be a non-empty tuple of True/False, got {self.input_diffs}"
             )
+        self._check_front_end()
+        if not self.recording_norms or any(r not in RECORDING_NORMS for r in self.recording_norms):
+            raise ValueError(
+                f"recording_norms must be a non-empty subset of {RECORDING_NORMS}, got "
+                f"{self.recording_norms}"
+            )
+
+    def _check_front_end(self) -> None:
+        channels = self.front_channels
+        if not channels or any(isinstance(c, bool) or not isinstance(c, int) for c in channels):
+            raise ValueError(
+                f"front_channels must be a non-empty tuple of integers (0: off), got {channels}"
+            )
+        for name in ("front_stride", "front_kernel", "front_layers"):
+            a, b = getattr(self, name)
+            if not (isinstance(a, int) and isinstance(b, int) and 1 <= a <= b):
+                raise ValueError(f"{name} range must be integers 1 <= lo <= hi, got {a, b}")
+        for c in channels:  # the extremes of every range must make a valid front-end
+            for corner in (0, 1):
+                FrontEndConfig(
+                    c,
+                    self.front_kernel[corner],
+                    self.front_stride[corner],
+                    self.front_layers[corner],
+                )
 
     def suggest(self, trial: Any) -> HyperParams:
         """Draw one point from an Optuna trial (names equal :class:`HyperParams` fields)."""
@@ -82,6 +121,12 @@ class SearchSpace:
                 return float(bounds[0])
             return trial.suggest_float(name, bounds[0], bounds[1], log=log)
 
+        front_channels = int(choose("front_channels", self.front_channels))
+        on = front_channels != FRONT_END_OFF
+
+        def front(name: str, bounds: tuple[int, int]) -> int:
+            return integer(name, bounds) if on else bounds[0]
+
         return HyperParams(
             learning_rate=real("learning_rate", self.learning_rate, log=True),
             hidden_size=integer("hidden_size", self.hidden_size, log=True),
@@ -93,6 +138,11 @@ class SearchSpace:
             window=integer("window", self.window),
             readout=str(choose("readout", self.readouts)),
             input_diff=bool(choose("input_diff", self.input_diffs)),
+            front_channels=front_channels,
+            front_kernel=front("front_kernel", self.front_kernel),
+            front_stride=front("front_stride", self.front_stride),
+            front_layers=front("front_layers", self.front_layers),
+            recording_norm=str(choose("recording_norm", self.recording_norms)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -106,5 +156,6 @@ class SearchSpace:
             "optimizers": "optimizer",
             "readouts": "readout",
             "input_diffs": "input_diff",
+            "recording_norms": "recording_norm",
         }
         return {plural.get(k, k): tuple(v) for k, v in dataclasses.asdict(self).items()}
