@@ -261,3 +261,158 @@ def test_subsampled_windows_keep_a_validation_split() -> None:
     hp = HyperParams(hidden_size=8, epochs=2, window=40, learning_rate=1e-2, batch_size=16)
     fit = fit_estimator(ds, "lstm", "classification", hp, seed=0, max_windows=60)
     assert fit.estimator.spec.hyperparams.window == 40
+
+
+def _front_estimator(seed: int, recording_norm: str = "none") -> Estimator:
+    """A small LSTM with a front-end (and, when asked, normalisation per recording)."""
+    from predictors.scaling import RecordingNorm
+
+    torch.manual_seed(seed)
+    front = {"front_channels": 5, "front_kernel": 3, "front_stride": 2, "front_layers": 2}
+    cfg = ModelConfig(n_inputs=4, n_outputs=3, hidden_size=8, **front)
+    scaling = Scaling(mean=(0.1, 0.2, -0.1, 0.0), std=(1.0, 2.0, 0.5, 1.5))
+    spec = EstimatorSpec(
+        model=cfg,
+        hyperparams=HyperParams(hidden_size=8, window=16, recording_norm=recording_norm, **front),
+        scaling=scaling,
+        channel_names=("J1", "J2", "J3", "J4"),
+        label_names=("S1", "S2", "S3"),
+        sample_rate_hz=250.0,
+        recording_norm=None if recording_norm == "none" else RecordingNorm(recording_norm, scaling),
+    )
+    return Estimator(build_model(cfg), spec)
+
+
+def test_plain_files_stay_format_1_and_a_format_1_file_loads(tmp_path) -> None:
+    """A plain single model is written as version 1, without the keys that version 2 added,
+    so that code from before version 2 reads it; such a file loads as the same model."""
+    from safetensors import safe_open
+
+    est = _estimator()
+    path = save_estimator(tmp_path / "v1.safetensors", est)
+    with safe_open(str(path), "pt") as f:
+        meta = json.loads(f.metadata()["scara_pdm"])
+    assert meta["format_version"] == 1
+    assert "front_channels" not in meta["architecture"] and "recording_norm" not in meta
+    assert "recording_norm" not in meta["hyperparameters"] and "ensemble_seeds" not in meta
+    back = load_estimator(path)
+    assert back.spec == est.spec and not back.spec.model.front_end.enabled
+    tensors = {k: v.contiguous() for k, v in est.model.state_dict().items()}
+    _rewrite(path, tensors, {"ensemble_seeds": [0, 1]})  # a version-1 file with new content
+    with pytest.raises(ValueError, match="format_version 1 file cannot hold"):
+        load_estimator(path)
+    _rewrite(path, tensors, {"format_version": 3})
+    with pytest.raises(ValueError, match=r"format_version 3 is not supported.*\[1, 2\]"):
+        load_estimator(path)
+
+
+@pytest.mark.parametrize("recording_norm", ["none", "standardize"])
+def test_front_end_model_round_trip_and_stream(tmp_path, recording_norm: str) -> None:
+    from safetensors import safe_open
+
+    est = _front_estimator(0, recording_norm)
+    path = save_estimator(tmp_path / "f.safetensors", est)
+    with safe_open(str(path), "pt") as f:
+        assert json.loads(f.metadata()["scara_pdm"])["format_version"] == 2
+    back = load_estimator(path)
+    assert back.spec == est.spec and back.spec.model.front_end.hop == 4
+    seq = np.random.default_rng(3).standard_normal((40, 4)).astype(np.float32)
+    view = np.lib.stride_tricks.sliding_window_view(seq, 16, axis=0).transpose(0, 2, 1)
+    windows = np.ascontiguousarray(view)
+    np.testing.assert_array_equal(back.predict_proba(windows), est.predict_proba(windows))
+    streamed = _stream(back, seq, [5, 11, 24])  # a front-end model streams on a sliding window
+    np.testing.assert_allclose(streamed[15:], est.predict_proba(windows), atol=1e-5)
+    normed = back.spec.normalise_recording(seq)
+    if recording_norm == "none":
+        np.testing.assert_array_equal(normed, seq)
+    else:
+        assert not np.allclose(normed, seq)
+
+
+def test_recording_norm_must_agree_with_the_hyperparameters() -> None:
+    est = _front_estimator(0, "center")
+    import dataclasses
+
+    with pytest.raises(ValueError, match="recording_norm"):
+        dataclasses.replace(est.spec, recording_norm=None)
+    with pytest.raises(ValueError, match="recording_norm"):
+        dataclasses.replace(est.spec, hyperparams=HyperParams(recording_norm="standardize"))
+
+
+def test_ensemble_averages_its_members_and_round_trips(tmp_path) -> None:
+    import dataclasses
+
+    from predictors.estimator import EnsembleEstimator
+
+    members = [_front_estimator(seed) for seed in (0, 1, 2)]
+    spec = dataclasses.replace(members[0].spec, ensemble_seeds=(0, 1, 2))
+    ens = EnsembleEstimator(members, spec)
+    windows = np.random.default_rng(4).standard_normal((9, 16, 4)).astype(np.float32)
+    each = np.stack([m.predict_proba(windows) for m in members])
+    assert not np.allclose(each[0], each[1])  # the members differ
+    np.testing.assert_allclose(ens.predict_proba(windows), each.mean(axis=0), rtol=1e-6)
+    np.testing.assert_array_equal(ens.predict(windows), each.mean(axis=0).argmax(axis=1))
+    path = ens.save(tmp_path / "ens.safetensors")
+    assert [p.name for p in tmp_path.iterdir()] == ["ens.safetensors"]
+    back = load_estimator(path, layer="lstm")
+    assert isinstance(back, EnsembleEstimator) and back.spec == spec and len(back.members) == 3
+    np.testing.assert_array_equal(back.predict_proba(windows), ens.predict_proba(windows))
+    seq = windows[0]
+    out, state = back.step(seq, back.init_state())
+    assert len(state) == 3
+    np.testing.assert_allclose(out[-1], ens.predict_proba(seq[None])[0], atol=1e-5)
+    # a member's weights missing from the file is refused
+    from safetensors.torch import load as load_bytes
+
+    tensors = {
+        k: v for k, v in load_bytes(path.read_bytes()).items() if not k.startswith("member2.")
+    }
+    _rewrite(path, tensors)
+    with pytest.raises(ValueError, match="do not fit"):
+        load_estimator(path)
+    with pytest.raises(ValueError, match="one member per seed"):
+        EnsembleEstimator(members[:2], spec)
+    with pytest.raises(ValueError, match="ensemble_seeds"):
+        dataclasses.replace(spec, ensemble_seeds=(0,))
+
+
+def test_regression_ensemble_averages_outputs_in_amperes() -> None:
+    import dataclasses
+
+    from predictors.estimator import EnsembleEstimator
+
+    members = [_estimator(task="regression", seed=s) for s in (0, 1)]
+    spec = dataclasses.replace(members[0].spec, ensemble_seeds=(3, 7))
+    ens = EnsembleEstimator(members, spec)
+    windows = np.random.default_rng(5).standard_normal((6, 12, 4)).astype(np.float32)
+    want = (members[0].predict(windows) + members[1].predict(windows)) / 2
+    np.testing.assert_allclose(ens.predict(windows), want, rtol=1e-5)
+    with pytest.raises(ValueError, match="classification"):
+        ens.predict_proba(windows)
+
+
+def test_fit_ensemble_with_front_end_and_recording_norm(tmp_path) -> None:
+    from predictors.estimator import fit_ensemble
+
+    ds = synthetic_dataset(samples_per_state=150)
+    hp = HyperParams(
+        hidden_size=8,
+        epochs=3,
+        window=12,
+        learning_rate=1e-2,
+        batch_size=32,
+        front_channels=4,
+        front_stride=2,
+        recording_norm="center",
+    )
+    ens, fits = fit_ensemble(ds, "lstm", "classification", hp, seeds=(0, 1))
+    assert ens.spec.ensemble_seeds == (0, 1) and len(fits) == 2
+    assert ens.spec.recording_norm is not None and ens.spec.recording_norm.mode == "center"
+    assert [m["seed"] for m in ens.spec.info["members"]] == [0, 1]
+    X, _, _ = build_windows(ds, 12, "classification", 1)
+    p = ens.predict_proba(X)
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-5)
+    back = load_estimator(ens.save(tmp_path / "e.safetensors"))
+    np.testing.assert_array_equal(back.predict_proba(X), p)
+    with pytest.raises(ValueError, match="seeds"):
+        fit_ensemble(ds, "lstm", "classification", hp, seeds=(0,))

@@ -162,3 +162,74 @@ def test_recording_norm_keeps_recordings_apart() -> None:
 def test_bad_recording_norm_is_refused(mode: str, prior: int, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         _norm(mode, prior)
+
+
+class _Trial:
+    """Records what a search space asks of an Optuna trial; answers each with its first
+    choice or upper bound."""
+
+    def __init__(self) -> None:
+        self.asked: list[str] = []
+
+    def suggest_categorical(self, name: str, values: list):
+        self.asked.append(name)
+        return values[-1]
+
+    def suggest_int(self, name: str, lo: int, hi: int, log: bool = False) -> int:
+        self.asked.append(name)
+        return hi
+
+    def suggest_float(self, name: str, lo: float, hi: float, log: bool = False) -> float:
+        self.asked.append(name)
+        return hi
+
+
+def test_search_space_defaults_sample_what_they_did() -> None:
+    from predictors.tuning.space import SearchSpace
+
+    trial = _Trial()
+    hp = SearchSpace().suggest(trial)
+    assert trial.asked == [
+        "learning_rate",
+        "hidden_size",
+        "num_layers",
+        "dropout",
+        "batch_size",
+        "epochs",
+        "optimizer",
+        "window",
+    ]
+    assert hp.front_channels == 0 and hp.recording_norm == "none"
+    dims = SearchSpace().dimensions()
+    assert dims["front_channels"] == (0,) and dims["recording_norm"] == ("none",)
+
+
+def test_search_space_samples_the_front_end_only_when_it_is_on() -> None:
+    from predictors.tuning.space import SearchSpace
+
+    space = SearchSpace(
+        front_channels=(0, 16),
+        front_stride=(2, 8),
+        front_kernel=(3, 9),
+        front_layers=(1, 2),
+        recording_norms=("none", "center"),
+        window=(50, 400),
+    )
+    trial = _Trial()  # answers front_channels=16: the front-end is on
+    hp = space.suggest(trial)
+    assert {"front_channels", "front_stride", "front_kernel", "front_layers"} <= set(trial.asked)
+    assert (hp.front_channels, hp.front_stride, hp.front_kernel, hp.front_layers) == (16, 8, 9, 2)
+    assert hp.recording_norm == "center" and hp.window == 400
+
+    class Off(_Trial):
+        def suggest_categorical(self, name: str, values: list):
+            self.asked.append(name)
+            return values[0]
+
+    off = Off()
+    hp = space.suggest(off)
+    assert hp.front_channels == 0 and "front_stride" not in off.asked
+    with pytest.raises(ValueError, match="front_stride"):
+        SearchSpace(front_stride=(0, 2))
+    with pytest.raises(ValueError, match="recording_norms"):
+        SearchSpace(recording_norms=("global",))

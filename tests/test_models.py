@@ -129,3 +129,24 @@ def test_config_round_trip() -> None:
     assert ModelConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="unknown"):
         ModelConfig.from_dict({**cfg.to_dict(), "extra": 1})
+
+
+def test_front_end_config_round_trips_and_old_configs_read_as_plain() -> None:
+    cfg = ModelConfig(front_channels=8, front_kernel=5, front_stride=3, front_layers=2)
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.front_end.hop == 9 and cfg.front_end.receptive_field == 5 + 4 * 3
+    old = ModelConfig().to_dict()
+    for key in ("front_channels", "front_kernel", "front_stride", "front_layers"):
+        old.pop(key)
+    plain = ModelConfig.from_dict(old)  # a config written before the front-end existed
+    assert plain == ModelConfig() and not plain.front_end.enabled and plain.causal
+
+
+@pytest.mark.parametrize("layer", LAYER_TYPES)
+def test_front_end_shortens_what_the_cell_reads(layer: str) -> None:
+    torch.manual_seed(0)
+    cfg = ModelConfig(layer=layer, n_inputs=4, n_outputs=6, hidden_size=8, front_channels=6)
+    model = build_model(cfg).eval()
+    x = torch.randn(3, 30, 4)
+    assert model.layer_inputs(x).shape == (3, 15, 6)
+    assert model(x).shape == (3, 6) and torch.isfinite(model(x)).all()

@@ -7,7 +7,7 @@ import pytest
 import torch
 from model_fixtures import one_torch_thread  # noqa: F401
 
-from predictors.models import ModelConfig
+from predictors.models import ModelConfig, build_model
 from predictors.training import (
     TrainConfig,
     chronological_split,
@@ -147,3 +147,23 @@ def test_device_resolution() -> None:
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="CUDA"):
             resolve_device("cuda")
+
+
+def test_a_front_end_model_trains_and_learns() -> None:
+    """The front-end's weights are trained with the cell's: the loss falls and they change."""
+    rng = np.random.default_rng(0)
+    n, t = 256, 32
+    y = rng.integers(0, 2, n)
+    period = np.where(y == 0, 4.0, 9.0)[:, None]
+    x = np.sin(2 * np.pi * np.arange(t)[None, :] / period + rng.uniform(0, 6, (n, 1)))
+    X = np.stack([x, 0.1 * rng.standard_normal((n, t))], axis=-1).astype(np.float32)
+    cfg = ModelConfig(n_inputs=2, n_outputs=2, hidden_size=8, front_channels=6, front_stride=4)
+    torch.manual_seed(0)
+    before = {k: v.clone() for k, v in build_model(cfg).state_dict().items()}
+    result = train_model(
+        cfg, X, y, TrainConfig(epochs=15, learning_rate=1e-2, patience=0, batch_size=32)
+    )
+    assert result.history[-1].train_loss < 0.7 * result.history[0].train_loss
+    assert not torch.equal(
+        result.model.state_dict()["front.convs.0.weight"], before["front.convs.0.weight"]
+    )
