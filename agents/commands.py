@@ -161,6 +161,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=600,
         help="the episodes' length limit [decision periods] (default 600)",
     )
+    ev.add_argument(
+        "--seed-block",
+        type=int,
+        default=None,
+        metavar="N",
+        help="first seed of the block of held-out episodes, a multiple of 1,000,000 that fits "
+        "nothing (default: agents.seeds.HELD_OUT, 8,000,000); take a fresh block for each "
+        "reported figure",
+    )
     ev.add_argument("--out", default="runs/evaluate", help="output folder (default runs/evaluate)")
     ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(func=_evaluate)
@@ -267,6 +276,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         workers=args.workers,
         max_episode_steps=args.max_episode_steps,
         **({} if env is None else {"env": env}),
+        **({} if args.seed_block is None else {"held_out_block": args.seed_block}),
     )
     result = evaluate_all(
         args.out,

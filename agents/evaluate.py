@@ -12,7 +12,8 @@ Policies (each a :class:`PolicySpec`, rebuilt inside worker processes):
 * trained agents (``ppo_estimator``, ``ppo_currents``...): agent files.
 
 The seeds come from disjoint blocks (:mod:`agents.seeds`): tuning from ``TUNING``, the report
-from ``HELD_OUT``, which nothing else uses. Where a parameter's best candidate lies at an end
+from ``HELD_OUT`` (or the block ``EvaluationSettings.held_out_block`` names), which nothing
+else uses. Where a parameter's best candidate lies at an end
 of its grid, the search goes on past that end (:func:`step_beyond`). ``evaluation.json`` holds
 per policy the mean return with a 95 % confidence interval (Student t), failures, false
 alarms, maintenances, throughput (cycles) and downtime [s], per-episode records and the chosen
@@ -483,7 +484,8 @@ class EvaluationSettings:
     """Sizes of one evaluation: episodes (held-out and tuning), workers, the environment, the
     baselines' candidate ``grids`` and ``search_rounds``: how many times at most the search
     steps past an end of a grid where the best candidate so far lies (:func:`step_beyond`;
-    0: the grids alone)."""
+    0: the grids alone); ``held_out_block`` the first seed of the block the policies are
+    judged on (:func:`agents.seeds.held_out_block`)."""
 
     episodes: int = 50
     tuning_episodes: int = 12
@@ -492,8 +494,10 @@ class EvaluationSettings:
     env: dict[str, Any] = field(default_factory=lambda: {"randomize": True})
     grids: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(DEFAULT_GRIDS))
     search_rounds: int = 3
+    held_out_block: int = seed_blocks.HELD_OUT
 
     def __post_init__(self) -> None:
+        seed_blocks.held_out_block(self.held_out_block)
         for name, lo in (
             ("episodes", 2),
             ("tuning_episodes", 1),
@@ -588,7 +592,7 @@ def evaluate_all(
     check_input_files(classifier, agents, s.env)
     start = time.perf_counter()
     tuning = seed_blocks.seeds(seed_blocks.TUNING, s.tuning_episodes)
-    held_out = seed_blocks.seeds(seed_blocks.HELD_OUT, s.episodes)
+    held_out = seed_blocks.seeds(s.held_out_block, s.episodes)
 
     tuned_specs = [
         PolicySpec("fixed_interval", "fixed_interval", 1),
@@ -645,7 +649,7 @@ def evaluate_all(
                 "training": seed_blocks.TRAINING,
                 "validation": seed_blocks.VALIDATION,
                 "tuning": seed_blocks.TUNING,
-                "held_out": seed_blocks.HELD_OUT,
+                "held_out": s.held_out_block,
             },
         },
         "tuning": {"search": search, "chosen": chosen},

@@ -227,17 +227,20 @@ def run_pipeline(
     record: bool = True,
     progress: bool = True,
     console: Any = None,
+    held_out_block: int = seed_blocks.HELD_OUT,
 ) -> dict[str, Any]:
     """Run every stage of ``preset`` into ``out_dir``; returns (and writes as
     ``pipeline.json``) the paths, the evaluation summary and the stage times.
 
     ``config`` (a name in ``agents/configs`` or a path) sets the agents' training and, through
     its ``[env]`` table, the environment of every stage: the estimator's data set, the agents,
-    the baselines and the evaluation."""
+    the baselines and the evaluation. ``held_out_block``: the block of episodes everything is
+    judged on and the recorded episode is drawn from (:func:`agents.seeds.held_out_block`)."""
     from predictors.training import set_threads  # torch only when the pipeline runs
 
     p = get_preset(preset)
     check_workers(workers)
+    seed_blocks.held_out_block(held_out_block)
     cfg = load_config(
         config,
         total_timesteps=p.timesteps,
@@ -357,6 +360,7 @@ def run_pipeline(
         grids=dict(p.grids or DEFAULT_GRIDS),
         search_rounds=p.search_rounds,
         env=env_kwargs,
+        held_out_block=held_out_block,
     )
     result = stages.run(
         f"evaluate on {p.eval_episodes} held-out episodes",
@@ -381,7 +385,7 @@ def run_pipeline(
                 Path(classifier),
                 out / "recording" / "episode.rrd",
                 p.record_steps,
-                seed_blocks.HELD_OUT,
+                held_out_block,
                 console,
                 env_kwargs,
             ),

@@ -6,6 +6,8 @@ apart, far more than any job uses.
 
 from __future__ import annotations
 
+import warnings
+
 #: The estimator's data set (recorded episodes, :mod:`agents.maintenance_data`).
 DATASET = 1_000_000
 #: Training environments of the RL agents (one sub-block of 1000 per training seed).
@@ -14,10 +16,22 @@ TRAINING = 2_000_000
 VALIDATION = 3_000_000
 #: Episodes on which the baselines' parameters (interval, thresholds) are searched.
 TUNING = 4_000_000
-#: Held-out episodes of the final evaluation: used by nothing else.
-HELD_OUT = 5_000_000
+#: Held-out episodes of the final evaluation: used by nothing else, and looked at once for
+#: each reported figure (``scara-pdm evaluate --seed-block`` takes a fresh one).
+HELD_OUT = 8_000_000
+#: Blocks that are no longer held out. 5,000,000 was the held-out block up to v48: it judged
+#: 48 versions of the pipeline and was inspected episode by episode.
+RETIRED = (5_000_000,)
 
 BLOCK_SIZE = 1_000_000
+#: Blocks that fit something (data, training, checkpoint choice, the baselines' search).
+FITTING = (DATASET, TRAINING, VALIDATION, TUNING)
+#: The last block whose seeds stay below 2**31 (what every seeding API takes).
+LAST_BLOCK = (2**31 // BLOCK_SIZE - 1) * BLOCK_SIZE
+
+
+class RetiredBlockWarning(UserWarning):
+    """An evaluation on a block that has been looked at: its figures are not held out."""
 
 
 def seeds(block: int, n: int, start: int = 0) -> list[int]:
@@ -36,3 +50,29 @@ def training_seed(seed: int) -> int:
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 1000:
         raise ValueError(f"seed must be an integer in 0..999, got {seed!r}")
     return TRAINING + 1000 * seed
+
+
+def held_out_block(block: int) -> int:
+    """``block`` checked as the first seed of a block to judge policies on: a multiple of
+    ``BLOCK_SIZE`` up to ``LAST_BLOCK`` that fits nothing (not one of ``FITTING``). A block
+    in ``RETIRED`` is allowed with a :class:`RetiredBlockWarning`."""
+    if isinstance(block, bool) or not isinstance(block, int):
+        raise ValueError(f"held-out seed block must be an integer, got {block!r}")
+    if block % BLOCK_SIZE or not BLOCK_SIZE <= block <= LAST_BLOCK:
+        raise ValueError(
+            f"held-out seed block must be a multiple of {BLOCK_SIZE:,} in "
+            f"{BLOCK_SIZE:,}..{LAST_BLOCK:,}, got {block:,}"
+        )
+    if block in FITTING:
+        raise ValueError(
+            f"seed block {block:,} fits the pipeline (data set, training, validation or the "
+            f"baselines' tuning: {', '.join(f'{b:,}' for b in FITTING)}); judge on another block"
+        )
+    if block in RETIRED:
+        warnings.warn(
+            f"seed block {block:,} is retired: it has been inspected, so its figures are not "
+            "held out",
+            RetiredBlockWarning,
+            stacklevel=2,
+        )
+    return block

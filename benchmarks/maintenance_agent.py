@@ -12,7 +12,7 @@ evaluation table, the Markdown table for the README, and last the line
 with X = (PPO + estimator - best non-oracle baseline) / (oracle - best non-oracle baseline).
 
     python benchmarks/maintenance_agent.py [--out runs/bench_agent] [--preset small]
-        [--config ppo] [--seed 0]
+        [--config ppo] [--seed 0] [--held-out-block 8000000]
 
 ``--config ppo_drag`` runs every stage with a ``"dq"`` sensor and the friction feature
 (``agents/configs/ppo_drag.toml``).
@@ -34,6 +34,14 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--config", default="ppo", help="agents/configs name or a TOML path")
     parser.add_argument("--seed", type=int, default=0, help="estimator tuning and training seed")
+    parser.add_argument(
+        "--held-out-block",
+        type=int,
+        default=None,
+        metavar="N",
+        help="first seed of the held-out block (default agents.seeds.HELD_OUT); a fresh block "
+        "for each reported figure",
+    )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
 
@@ -48,6 +56,7 @@ def main() -> int:
         seed=args.seed,
         record=False,
         progress=not args.no_progress,
+        **({} if args.held_out_block is None else {"held_out_block": args.held_out_block}),
     )
     result = load_evaluation(summary["paths"]["evaluation"])
     print()

@@ -376,3 +376,14 @@ def test_a_text_column_is_left_out_with_a_warning(tmp_path, capsys):
     assert _dataset(path, tmp_path / "d.npz", "--time-column", "time") == 0
     err = capsys.readouterr().err
     assert "['state'] hold text, not numbers" in err
+
+
+@pytest.mark.parametrize(
+    ("block", "fragment"),
+    [("4000000", "fits the pipeline"), ("8000001", "multiple of 1,000,000")],
+)
+def test_evaluate_refuses_a_seed_block_that_is_not_held_out(block, fragment, tmp_path, capsys):
+    out = tmp_path / "ev"
+    assert _evaluate(out, "--seed-block", block) == 2
+    _one_line_error(capsys, "evaluate", fragment)
+    assert not out.exists()

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from agent_helpers import SHORT
 
+from agents import seeds as seed_blocks
 from agents.evaluate import (
     EvaluationSettings,
     PolicySpec,
@@ -37,6 +38,7 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         max_episode_steps=SHORT,
         grids=grids,
         search_rounds=1,
+        held_out_block=9_000_000,  # a block of the caller's choosing
     )
     result = evaluate_all(
         tmp_path,
@@ -58,7 +60,8 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         "ppo_estimator",
     ]
     held, tuning = saved["seeds"]["held_out"], saved["seeds"]["tuning"]
-    assert len(held) == 2 and not set(held) & set(tuning)
+    assert held == [9_000_000, 9_000_001] and not set(held) & set(tuning)
+    assert saved["seeds"]["blocks"]["held_out"] == 9_000_000
     for name, entry in saved["policies"].items():
         for key in (
             "mean_return",
@@ -250,6 +253,13 @@ def test_a_policy_named_twice_plays_once(monkeypatch):
 def test_evaluation_bad_input(tmp_path):
     with pytest.raises(ValueError, match="episodes must be an integer >= 2"):
         EvaluationSettings(episodes=1)
+    with pytest.raises(ValueError, match="fits the pipeline"):
+        EvaluationSettings(held_out_block=seed_blocks.TUNING)
+    with pytest.raises(ValueError, match="multiple of 1,000,000"):
+        EvaluationSettings(held_out_block=8_000_001)
+    with pytest.warns(seed_blocks.RetiredBlockWarning, match="retired"):
+        EvaluationSettings(held_out_block=5_000_000)
+    assert EvaluationSettings().held_out_block not in (*seed_blocks.RETIRED, *seed_blocks.FITTING)
     with pytest.raises(ValueError, match="grids keys"):
         EvaluationSettings(grids={"nope": (1,)})
     with pytest.raises(ValueError, match="needs a value"):
