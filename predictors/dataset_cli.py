@@ -50,33 +50,174 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="registered Gymnasium environment to record from",
     )
     study.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    logs = parser.add_argument_group("logs")
+    add_log_options(parser, ur3_label=True)
+    add_split_options(parser)
+    parser.set_defaults(func=run_dataset)
+
+
+#: The largest window a --windows range may reach [samples].
+MAX_WINDOW = 100_000
+
+
+def positive_hz(text: str) -> float:
+    """An argparse type: a finite sample rate > 0 [Hz]."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a sample rate > 0 [Hz], got {text!r}")
+    return value
+
+
+def cv_text(text: str) -> str:
+    """An argparse type: holdout, leave-one-group-out or group-kfold:K."""
+    from predictors.datasets.splits import parse_cv
+
+    try:
+        kind, k = parse_cv(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix("--cv ")) from None
+    return f"{kind}:{k}" if k else kind
+
+
+def window_range(text: str) -> tuple[int, int]:
+    """An argparse type: ``MIN-MAX`` window lengths [samples], 1 <= MIN <= MAX."""
+    lo, sep, hi = text.partition("-")
+    try:
+        pair = (int(lo), int(hi if sep else lo))
+    except ValueError:
+        pair = (0, 0)
+    if not (1 <= pair[0] <= pair[1] <= MAX_WINDOW):
+        raise argparse.ArgumentTypeError(
+            f"must be MIN-MAX window lengths in samples with 1 <= MIN <= MAX <= {MAX_WINDOW:,}, "
+            f"e.g. 50-200; got {text!r}"
+        )
+    return pair
+
+
+def add_log_options(parser: argparse.ArgumentParser, *, ur3_label: bool = False) -> None:
+    """The options that read a user's log (``dataset``, ``study``, ``tune``)."""
+    logs = parser.add_argument_group("logs (a CSV / TSV / Parquet / NPZ of columns)")
     logs.add_argument(
         "--label-column",
         metavar="NAME",
-        help="label column (for ur3: Robot_ProtectiveStop (default) or grip_lost)",
+        help="label column"
+        + (" (for ur3: Robot_ProtectiveStop (default) or grip_lost)" if ur3_label else ""),
     )
-    logs.add_argument("--time-column", metavar="NAME", help="time column (seconds or ISO 8601)")
+    logs.add_argument(
+        "--time-column",
+        metavar="NAME",
+        help="time column (seconds or ISO 8601); it may restart in each segment",
+    )
     logs.add_argument(
         "--channels",
         metavar="A,B,...",
         help="comma-separated current columns (default: every column of numbers but the label, "
-        "time and segment columns; a column named t, time or timestamp must then be given as "
-        "--time-column)",
+        "time, segment and group columns, with a warning naming them; a column named t, time "
+        "or timestamp must then be given as --time-column)",
     )
     logs.add_argument(
         "--sample-rate-hz",
-        type=float,
+        type=positive_hz,
         metavar="HZ",
-        help="sample rate when the log has no time column",
+        help="sample rate when the log has no time column [Hz]",
     )
     logs.add_argument(
         "--label-names", metavar="A,B,...", help="comma-separated label names, in index order"
     )
-    logs.add_argument("--segment-column", metavar="NAME", help="recording id column")
+    logs.add_argument(
+        "--segment-column",
+        metavar="NAME",
+        help="recording id column: windows never span two recordings",
+    )
+    logs.add_argument(
+        "--group-column",
+        metavar="NAME",
+        help="the unit a train/test split never cuts (default: the segment column)",
+    )
     logs.add_argument("--sep", metavar="CHAR", help="CSV separator (default: detected)")
-    logs.add_argument("--decimal", default=".", metavar="CHAR", help="CSV decimal mark")
-    parser.set_defaults(func=run_dataset)
+    logs.add_argument("--decimal", default=None, metavar="CHAR", help="CSV decimal mark (.)")
+
+
+def add_split_options(parser: argparse.ArgumentParser) -> None:
+    """The options that choose the train/test split by groups (``dataset``, ``study``, ``tune``)."""
+    split = parser.add_argument_group("split (groups: --group-column, else the segments)")
+    split.add_argument(
+        "--cv",
+        type=cv_text,
+        default=None,
+        metavar="KIND",
+        help="holdout (the data set's chronological split, the default), leave-one-group-out, "
+        "or group-kfold:K (K >= 2, stratified by label)",
+    )
+    split.add_argument(
+        "--test-groups",
+        metavar="A,B",
+        help="a fixed hold-out: these groups are the test part, every other group trains",
+    )
+    split.add_argument(
+        "--allow-missing-classes",
+        action="store_true",
+        help="score a fold even when its training part lacks a class (refused otherwise)",
+    )
+    split.add_argument(
+        "--validation",
+        choices=("tail", "groups"),
+        default=None,
+        help="early stopping and BO validate on the tail of each training recording (tail, "
+        "the default) or on whole training groups (groups)",
+    )
+
+
+def log_options(args: argparse.Namespace) -> dict:
+    """:func:`load_current_log`'s keyword arguments from the parsed log options."""
+    return {
+        "label_column": args.label_column,
+        "time_column": args.time_column,
+        "channels": _names(args.channels),
+        "sample_rate_hz": args.sample_rate_hz,
+        "label_names": _names(args.label_names),
+        "segment_column": args.segment_column,
+        "group_column": args.group_column,
+        "sep": args.sep,
+        "decimal": args.decimal,
+    }
+
+
+def split_options(args: argparse.Namespace):
+    """The :class:`~predictors.datasets.splits.SplitSpec` of the parsed split options, or None
+    when none was given (the data set's own, or hold-out)."""
+    from predictors.datasets.splits import split_spec
+
+    if (
+        args.cv is None
+        and args.test_groups is None
+        and not args.allow_missing_classes
+        and args.validation is None
+    ):
+        return None
+    return split_spec(
+        args.cv,
+        test_groups=args.test_groups,
+        allow_missing_classes=args.allow_missing_classes,
+        validation=args.validation,
+    )
+
+
+def print_folds(ds, folds) -> None:
+    """The folds of a split: test groups, classes left out, samples per label in each part."""
+    from predictors.datasets.splits import fold_dataset, split_counts
+
+    for fold in folds:
+        counts = split_counts(fold_dataset(ds, fold))
+        cells = ", ".join(
+            f"{label} {c['train']}/{c['validation']}/{c['test']}" for label, c in counts.items()
+        )
+        print(f"fold {fold.index}: test groups {', '.join(fold.test_groups)}")
+        print(f"  samples per label (train/validation/test): {cells}")
+        if fold.untrained_classes:
+            print(f"  not trained on: {', '.join(fold.untrained_classes)}")
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -100,8 +241,12 @@ def run_dataset(args: argparse.Namespace) -> int:
         record_study_dataset,
     )
     from predictors.datasets.atomic import check_output_path
+    from predictors.datasets.splits import SplitSpec, fold_dataset, make_folds
 
-    out = check_output_path(args.out)  # before the recording or conversion, not after it
+    out = check_output_path(args.out)
+    spec = split_options(
+        args
+    )  # bad split options fail before the conversion  # before the recording or conversion, not after it
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DroppedRowsWarning)
         if args.protocol == "study":
@@ -116,21 +261,29 @@ def run_dataset(args: argparse.Namespace) -> int:
         elif args.from_log.lower() == "ur3":
             ds = load_ur3_cobotops(label=args.label_column or "Robot_ProtectiveStop")
         else:
-            ds = load_current_log(
-                args.from_log,
-                label_column=args.label_column,
-                time_column=args.time_column,
-                channels=_names(args.channels),
-                sample_rate_hz=args.sample_rate_hz,
-                label_names=_names(args.label_names),
-                segment_column=args.segment_column,
-                sep=args.sep,
-                decimal=args.decimal,
-            )
+            options = log_options(args)
+            options["decimal"] = options["decimal"] or "."
+            ds = load_current_log(args.from_log, **options)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
+    folds = make_folds(ds, spec or SplitSpec(), check=spec is not None)
+    if spec is not None:
+        if len(folds) == 1:  # a fixed hold-out is stored as the data set's split
+            ds = fold_dataset(ds, folds[0], spec)
+        ds.meta["cv"] = spec.to_dict()
+    elif folds[0].untrained_classes:
+        print(
+            f"warning: the data set's {ds.meta.get('split_rule', 'split')} leaves classes "
+            f"{list(folds[0].untrained_classes)} out of training: a study on it is refused; "
+            "give --cv leave-one-group-out or group-kfold:K (with --segment-column or "
+            "--group-column naming the recordings) or --test-groups",
+            file=sys.stderr,
+        )
     path = ds.save(out)
     print(ds.summary())
+    if spec is not None:
+        print(f"split: {spec.rule(ds.meta.get('columns', {}).get('group_column'))}")
+        print_folds(ds, folds)
     if "credit" in ds.meta:
         print(f"data: {ds.meta['credit']}")
     print(f"written: {path}")

@@ -8,6 +8,13 @@ import json
 import os
 
 from predictors.cli import integer_at_least, integer_in, positive_seconds
+from predictors.dataset_cli import (
+    add_log_options,
+    add_split_options,
+    log_options,
+    split_options,
+    window_range,
+)
 from predictors.limits import MAX_SAMPLES_PER_STATE
 
 #: The most torch threads a command takes: the machine's CPUs (more only slow it down).
@@ -39,6 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tune.add_argument("--sampler", default="gp", choices=("gp", "tpe", "random"))
     tune.add_argument(
         "--n-trials",
+        "--trials",
         type=integer_at_least(0),
         default=20,
         help="trials to run in this call, shared among --workers (default 20); "
@@ -144,6 +152,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="do not build and save the best estimator (for extra workers)",
     )
     tune.add_argument("--no-progress", action="store_true", help="no progress bars")
+    tune.add_argument(
+        "--windows",
+        type=window_range,
+        default=None,
+        metavar="MIN-MAX",
+        help="window lengths BO searches [samples] (default: the space's)",
+    )
+    tune.add_argument(
+        "--fold",
+        type=integer_at_least(0),
+        default=0,
+        help="with --cv leave-one-group-out or group-kfold:K: tune on this fold's training "
+        "part (default 0)",
+    )
+    add_log_options(tune)
+    add_split_options(tune)
     tune.set_defaults(func=_run_tune)
 
     study = subparsers.add_parser(
@@ -179,6 +203,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     study.add_argument(
         "--n-trials",
+        "--trials",
         type=integer_at_least(1),
         default=None,
         help="override the preset's BO trials per model",
@@ -196,8 +221,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=f"override the preset's filtered samples per state, 100..{MAX_SAMPLES_PER_STATE:,} "
         "(--data study only)",
     )
+    study.add_argument(
+        "--windows",
+        type=window_range,
+        default=None,
+        metavar="MIN-MAX",
+        help="window lengths BO searches [samples]; the hand-tuned window is clipped into it "
+        "(default: the preset's, quick 10-30)",
+    )
     study.add_argument("--no-figures", action="store_true")
     study.add_argument("--no-progress", action="store_true")
+    add_log_options(study)
+    add_split_options(study)
     study.set_defaults(func=_run_study)
 
 
@@ -221,6 +256,9 @@ def _run_tune(args: argparse.Namespace) -> int:
     if args.input_diff is not None:
         diffs = {"no": (False,), "yes": (True,), "search": (False, True)}[args.input_diff]
         space = dataclasses.replace(space, input_diffs=diffs)
+    if args.windows is not None:
+        space = dataclasses.replace(space, window=args.windows)
+    spec = split_options(args)
     settings = TuneSettings(
         layer=args.model,
         task=args.task,
@@ -253,7 +291,9 @@ def _run_tune(args: argparse.Namespace) -> int:
         samples_per_state=preset.samples_per_state,
         cache_dir=args.out,
         progress=not args.no_progress,
+        log_options=log_options(args),
     )
+    ds = _tuning_fold(ds, spec, args.fold)
     result = tune(
         ds,
         settings,
@@ -272,6 +312,37 @@ def _run_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tuning_fold(ds, spec, fold: int):
+    """The data set ``tune`` works on: one fold of the split (the data set's own split when
+    none is given), refused when it leaves a class out of training."""
+    from predictors.datasets.splits import fold_dataset, make_folds
+    from predictors.study import check_validation_supported, resolve_spec
+
+    spec = resolve_spec(spec, ds)
+    check_validation_supported(spec)
+    folds = make_folds(ds, spec)
+    if spec.kind == "holdout" and not spec.test_groups and spec.validation == "tail":
+        return ds  # the data set's own split, as it is
+    if fold >= len(folds):
+        raise ValueError(f"--fold must be in 0..{len(folds) - 1} for --cv {spec.cv}, got {fold}")
+    return fold_dataset(ds, folds[fold], spec)
+
+
+def with_windows(preset, windows: tuple[int, int] | None):
+    """``preset`` whose BO searches ``windows`` and whose hand-tuned window is clipped into it."""
+    if windows is None:
+        return preset
+    lo, hi = windows
+    hand = dataclasses.replace(preset.hand_tuned, window=min(max(preset.hand_tuned.window, lo), hi))
+    note = f"windows {lo}-{hi} samples (--windows), the hand-tuned window {hand.window}"
+    return dataclasses.replace(
+        preset,
+        space=dataclasses.replace(preset.space, window=(lo, hi)),
+        hand_tuned=hand,
+        notes=(*preset.notes, note),
+    )
+
+
 def _run_study(args: argparse.Namespace) -> int:
     from predictors.study import get_preset, run_study  # torch: loaded by the command, not --help
 
@@ -283,6 +354,7 @@ def _run_study(args: argparse.Namespace) -> int:
     preset = dataclasses.replace(
         get_preset(args.preset), **{k: v for k, v in sizes.items() if v is not None}
     )
+    preset = with_windows(preset, args.windows)
     results = run_study(
         preset,
         args.data,
@@ -293,16 +365,22 @@ def _run_study(args: argparse.Namespace) -> int:
         threads=args.threads,
         figures=not args.no_figures,
         progress=not args.no_progress,
+        cv=split_options(args),
+        log_options=log_options(args),
     )
+    n_folds = results["cv"]["n_folds"]
+    print(f"split: {results['cv']['rule']}")
     for name in results["meta"]["models"]:
         entry = results[name]
         cls = entry.get("classification")
         reg = entry.get("regression_mean")
         parts = [name]
         if cls:
-            parts.append(f"accuracy {cls['accuracy']:.4f}")
+            sd = f" ± {cls['accuracy_sd']:.4f} over {n_folds} folds" if n_folds > 1 else ""
+            parts.append(f"accuracy {cls['accuracy']:.4f}{sd}")
         if reg:
-            parts.append(f"mean R² {reg['r2']:.4f}")
+            sd = f" ± {reg['r2_sd']:.4f}" if n_folds > 1 else ""
+            parts.append(f"mean R² {reg['r2']:.4f}{sd}")
         print("  ".join(parts))
     print(f"results: {args.out}/results.json, report: {args.out}/report.md")
     return 0

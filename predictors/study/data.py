@@ -13,6 +13,7 @@ from predictors.datasets import (
     load_ur3_cobotops,
     record_study_dataset,
 )
+from predictors.datasets.container import FORMAT_TAG
 
 #: Data set credit required wherever results on the UR3 log appear.
 UR3_CREDIT_LINE = (
@@ -27,13 +28,20 @@ def load_data(
     samples_per_state: int = 10_000,
     cache_dir: str | os.PathLike | None = None,
     progress: bool = True,
+    log_options: dict[str, Any] | None = None,
 ) -> CurrentDataset:
     """``"study"`` records the study protocol from the simulator (cached as
     ``cache_dir/dataset.npz`` when given), ``"ur3"`` loads the UR3 CobotOps log, anything else
-    is a log file (CSV, Parquet, NPZ) or a saved data set."""
+    is a log file (CSV, Parquet, NPZ) read with ``log_options`` (the keyword arguments of
+    :func:`~predictors.datasets.load_current_log`: label, time, segment and group columns,
+    channels, sample rate, separator, decimal mark) or a saved data set."""
+    options = {k: v for k, v in (log_options or {}).items() if v is not None}
     if isinstance(data, CurrentDataset):
+        _no_log_options(options, "a data set object")
         return data
     text = os.fspath(data)
+    if text in ("ur3", "study"):
+        _no_log_options(options, f"--data {text}")
     if text == "ur3":
         return load_ur3_cobotops()
     if text == "study":
@@ -47,7 +55,39 @@ def load_data(
         if cache is not None:
             ds.save(cache)
         return ds
-    return load_current_log(text)
+    if options and _is_saved_dataset(Path(text)):
+        ds = CurrentDataset.load(text)
+        saved = (ds.meta.get("columns") or {}).get("group_column")
+        if options.get("group_column") not in (None, saved):
+            raise ValueError(
+                f"--group-column {options['group_column']!r}: the saved data set {text} was "
+                f"grouped by {saved!r} when it was made; convert the log again with "
+                "scara-pdm dataset --from-log ... --group-column, or give the log itself"
+            )
+        _no_log_options({k: v for k, v in options.items() if k != "group_column"}, text)
+        return ds
+    return load_current_log(text, **options)
+
+
+def _is_saved_dataset(path: Path) -> bool:
+    """Whether ``path`` is a data set written by :meth:`CurrentDataset.save`."""
+    import zipfile
+
+    import numpy as np
+
+    if not (path.suffix.lower() == ".npz" and zipfile.is_zipfile(path)):
+        return False
+    with np.load(path, allow_pickle=False) as npz:
+        return "format" in npz.files and str(npz["format"]) == FORMAT_TAG
+
+
+def _no_log_options(options: dict[str, Any], what: str) -> None:
+    """Refuse log column options where there is no log to read them from."""
+    if options:
+        flags = ", ".join("--" + k.replace("_", "-") for k in sorted(options))
+        raise ValueError(
+            f"{flags} apply to a log file (.csv, .tsv, .parquet, .npz of columns), not to {what}"
+        )
 
 
 def describe_data(ds: CurrentDataset) -> dict[str, Any]:
@@ -63,6 +103,9 @@ def describe_data(ds: CurrentDataset) -> dict[str, Any]:
         "label_names": list(ds.label_names),
         "n_segments": ds.n_segments,
         "labelled": ds.y is not None,
+        "n_groups": len(ds.group_names) if ds.group is not None else ds.n_segments,
+        "group_column": (meta.get("columns") or {}).get("group_column"),
+        "split_rule": meta.get("split_rule"),
     }
     for key in (
         "seed",

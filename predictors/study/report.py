@@ -15,11 +15,79 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
+def _sd(entry: dict[str, Any], key: str, n_folds: int) -> str:
+    """`` ± sd (folds a, b, ...)`` over cross-validation folds; nothing for one fold."""
+    if n_folds < 2 or f"{key}_sd" not in entry:
+        return ""
+    folds = entry.get(f"fold_{key}") or []
+    return f" ± {entry[f'{key}_sd']:.4f} (folds {', '.join(f'{v:.3f}' for v in folds)})"
+
+
+def split_section(cv: dict[str, Any]) -> list[str]:
+    """The split rule, each fold's groups and the train / validation / test samples per label."""
+    folds = cv["folds"]
+    lines = [
+        "",
+        "## Split",
+        "",
+        f"Rule: {cv['rule']}.",
+        f"Groups: {cv.get('group_column') or 'segments'}; folds: {cv['n_folds']}. "
+        "Counts are samples per label, train / validation / test"
+        + (
+            f" (validation: the last {cv['validation_tail_fraction']:g} of each training "
+            "recording, as windows validate)."
+            if cv.get("validation_tail_fraction")
+            else " (validation: whole training groups)."
+        ),
+        "",
+    ]
+    if len(folds) > 1:
+        lines += ["| fold | test groups | validation groups |", "|---|---|---|"]
+        for f in folds:
+            lines.append(
+                f"| {f['index']} | {_groups(f['test_groups'])} | "
+                f"{_groups(f['validation_groups']) or '(tail)'} |"
+            )
+        lines.append("")
+    labels = list(folds[0]["counts"])
+    head = (
+        " | ".join(f"fold {f['index']}" for f in folds) if len(folds) > 1 else "train / val. / test"
+    )
+    lines += [f"| label | {head} |", "|---|" + "---|" * len(folds)]
+    for label in labels:
+        cells = []
+        for f in folds:
+            c = f["counts"][label]
+            cells.append(f"{c['train']} / {c['validation']} / {c['test']}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    for f in folds:
+        if f.get("untrained_classes"):
+            lines.append(
+                f"\n- fold {f['index']}: classes {f['untrained_classes']} are not trained on "
+                "(allowed by --allow-missing-classes)"
+            )
+        if f.get("untested_classes") and len(folds) == 1:
+            lines.append(f"\n- classes {f['untested_classes']} are not tested")
+    return lines
+
+
+#: At most this many group names are listed in a cell of the report.
+_MAX_GROUPS_SHOWN = 12
+
+
+def _groups(names: list[str]) -> str:
+    shown = ", ".join(names[:_MAX_GROUPS_SHOWN])
+    return shown + (
+        f" (+{len(names) - _MAX_GROUPS_SHOWN})" if len(names) > _MAX_GROUPS_SHOWN else ""
+    )
+
+
 def render_report(results: dict[str, Any]) -> str:
     """The Markdown report of a results dict."""
     meta = results["meta"]
     data = meta["data"]
     names = meta["models"]
+    n_folds = (results.get("cv") or {}).get("n_folds", 1)
     lines = [
         f"# Study report: preset `{meta['preset']['name']}`, seed {meta['seed']}",
         "",
@@ -38,6 +106,8 @@ def render_report(results: dict[str, Any]) -> str:
     ]
     for note in meta["notes"]:
         lines.append(f"- {note}")
+    if results.get("cv"):
+        lines += split_section(results["cv"])
     if "classification" in meta["tasks"]:
         lines += [
             "",
@@ -50,7 +120,8 @@ def render_report(results: dict[str, Any]) -> str:
             c = results[n].get("classification")
             if c:
                 lines.append(
-                    f"| {n} | {_fmt(c['accuracy'])} | {c['n_incorrect']} | "
+                    f"| {n} | {_fmt(c['accuracy'])}{_sd(c, 'accuracy', n_folds)} | "
+                    f"{c['n_incorrect']} | "
                     f"{_fmt(c['balanced_accuracy'])} | {_fmt(c['macro_f1'])} | "
                     f"{_fmt(c['ece'])} |"
                 )
@@ -76,7 +147,8 @@ def render_report(results: dict[str, Any]) -> str:
                 ]
                 lines.append(
                     f"| {n} | " + " | ".join(cells) + f" | "
-                    f"{_fmt(results[n]['regression_mean']['r2'])} | "
+                    f"{_fmt(results[n]['regression_mean']['r2'])}"
+                    f"{_sd(results[n]['regression_mean'], 'r2', n_folds)} | "
                     f"{_fmt(results[n].get('r2_over_naive'))} |"
                 )
     bo_rows = [

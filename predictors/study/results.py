@@ -1,5 +1,7 @@
 """The results dict of the study: every model scored on the test targets they all reach, the
-BO summaries and the run's provenance, written as ``results.json`` and ``report.md``."""
+BO summaries and the run's provenance, combined over cross-validation folds (means, sds and
+per-fold lists) with the split's ``cv`` section, written as ``results.json`` and
+``report.md``."""
 
 from __future__ import annotations
 
@@ -14,11 +16,13 @@ import numpy as np
 
 from predictors.datasets import CurrentDataset
 from predictors.datasets.atomic import atomic_write
+from predictors.datasets.splits import Fold, SplitSpec, fold_dataset, split_counts
 from predictors.metrics import classification_report, regression_report
 from predictors.study.data import describe_data
 from predictors.study.preset import StudyPreset
 from predictors.study.report import render_report
 from predictors.study.runs import BASELINE_FORECASTER, ModelRun, Scored
+from predictors.training import TrainConfig
 
 
 def restrict(scored: Scored, common: np.ndarray) -> Scored:
@@ -134,3 +138,138 @@ def assemble_results(
         "models": names,
     }
     return results
+
+
+#: Classification scores averaged over folds (with a per-fold list and an sd).
+FOLD_MEAN_METRICS = ("accuracy", "balanced_accuracy", "macro_f1", "ece")
+#: Classification counts summed over folds.
+FOLD_SUM_METRICS = ("n_incorrect", "n_samples")
+
+
+def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
+    arr = np.asarray(values, dtype=np.float64)
+    return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+
+
+def _combine_classification(reps: list[dict[str, Any]]) -> dict[str, Any]:
+    out = dict(reps[0])
+    for key in FOLD_MEAN_METRICS:
+        values = [r[key] for r in reps]
+        out[key], out[f"{key}_sd"] = _mean_sd(values)
+        out[f"fold_{key}"] = values
+    for key in FOLD_SUM_METRICS:
+        out[key] = int(sum(r[key] for r in reps))
+    out["confusion"] = np.sum([r["confusion"] for r in reps], axis=0).tolist()
+    return out
+
+
+def _combine_regression(reps: list[dict[str, Any]]) -> dict[str, Any]:
+    return {
+        ch: {m: float(np.mean([r[ch][m] for r in reps])) for m in reps[0][ch]} for ch in reps[0]
+    }
+
+
+def combine_folds(fold_results: list[dict[str, Any]]) -> dict[str, Any]:
+    """One results dict over the folds: per model the mean of each score over folds, with
+    ``fold_<score>`` lists and ``<score>_sd`` (classification), ``regression_mean``'s
+    ``fold_r2`` and ``r2_sd``, confusion matrices and counts summed; BO summaries and
+    training facts of the first fold, each fold's in ``folds``. One fold gives its own
+    scores unchanged, with one-element lists and sd 0."""
+    first = fold_results[0]
+    results: dict[str, Any] = {}
+    names = first["meta"]["models"]
+    for name in names:
+        entries = [f[name] for f in fold_results]
+        entry = dict(entries[0])
+        if entry.get("classification"):
+            entry["classification"] = _combine_classification(
+                [e["classification"] for e in entries]
+            )
+        if entry.get("regression"):
+            entry["regression"] = _combine_regression([e["regression"] for e in entries])
+            fold_r2 = [e["regression_mean"]["r2"] for e in entries]
+            r2, sd = _mean_sd(fold_r2)
+            entry["regression_mean"] = {
+                "r2": r2,
+                "rmse": float(np.mean([e["regression_mean"]["rmse"] for e in entries])),
+                "r2_sd": sd,
+                "fold_r2": fold_r2,
+            }
+        for key in ("r2_over_naive", "rmse_ratio_to_naive"):
+            if key in entry:
+                entry[key] = float(np.mean([e[key] for e in entries]))
+        if "bo" in entry and len(entries) > 1:
+            entry["bo"] = {
+                **entry["bo"],
+                "n_trials_all_folds": sum(e["bo"]["n_trials"] for e in entries),
+            }
+        results[name] = entry
+    meta = dict(first["meta"])
+    meta["n_test_targets"] = {
+        task: int(sum(f["meta"]["n_test_targets"][task] for f in fold_results))
+        for task in first["meta"]["n_test_targets"]
+    }
+    if len(fold_results) > 1:
+        meta["scoring"] = (
+            "per fold, every model on the same test targets (those every model's window "
+            "reaches); scores are means over folds, counts and confusion sums"
+        )
+    results["meta"] = meta
+    results["folds"] = [_fold_summary(f) for f in fold_results]
+    return results
+
+
+def _fold_summary(fold: dict[str, Any]) -> dict[str, Any]:
+    """A fold's scores per model, compact: classification accuracy and balanced accuracy,
+    mean R², BO's best validation loss per task."""
+    out: dict[str, Any] = {"n_test_targets": fold["meta"]["n_test_targets"]}
+    for name in fold["meta"]["models"]:
+        e = fold[name]
+        row: dict[str, Any] = {}
+        if e.get("classification"):
+            row["accuracy"] = e["classification"]["accuracy"]
+            row["balanced_accuracy"] = e["classification"]["balanced_accuracy"]
+        if e.get("regression_mean"):
+            row["r2"] = e["regression_mean"]["r2"]
+        if "bo" in e:
+            row["bo_best_val_loss"] = {
+                t: b["best_val_loss"] for t, b in e["bo"]["per_task"].items()
+            }
+            row["bo_best_params"] = e["bo"]["best_params"]
+        out[name] = row
+    return out
+
+
+def cv_section(
+    ds: CurrentDataset,
+    spec: SplitSpec,
+    folds: Sequence[Fold],
+    fold_results: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """The ``cv`` section of results.json: the split kind and rule, the group column, and
+    per fold its train / validation / test groups and samples per label in each part."""
+    group_column = (ds.meta or {}).get("columns", {}).get("group_column")
+    tail = TrainConfig().val_fraction
+    section_folds = []
+    for fold, res in zip(folds, fold_results, strict=True):
+        fds = fold_dataset(ds, fold, spec)
+        section_folds.append(
+            {
+                **fold.to_dict(),
+                "counts": split_counts(fds, tail),
+                "n_test_targets": res["meta"]["n_test_targets"],
+            }
+        )
+    rule = spec.rule(group_column)
+    if spec.kind == "holdout" and not spec.test_groups:
+        rule = f"{rule} ({(ds.meta or {}).get('split_rule', 'as saved')})"
+    return {
+        "kind": spec.kind,
+        "cv": spec.cv,
+        "spec": spec.to_dict(),
+        "rule": rule,
+        "group_column": group_column,
+        "n_folds": len(folds),
+        "validation_tail_fraction": tail if spec.validation == "tail" else None,
+        "folds": section_folds,
+    }

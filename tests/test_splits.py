@@ -1,0 +1,187 @@
+"""Grouped splits and cross-validation folds, and the log loader's groups, restarting time and
+loud channel pick, on a small synthetic log stored class after class."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from predictors.datasets import (
+    ChannelsPickedWarning,
+    CurrentDataset,
+    fold_dataset,
+    load_current_log,
+    make_folds,
+    split_counts,
+    split_spec,
+    validation_parts,
+)
+from predictors.datasets.splits import SplitSpec, parse_cv, validation_rows
+
+CLASSES = ("idle", "load", "fault")
+N_RECORDINGS = 5
+ROWS = 240
+RATE_HZ = 1000.0
+
+
+def write_log(path, rows: int = ROWS, seed: int = 0) -> pd.DataFrame:
+    """Three classes, five recordings each, stored class after class; time restarts at 0 in
+    each recording; ``recording`` counts 1..5 within a class, ``run`` is unique (A1 ...);
+    ``setpoint`` is a numeric setting that is not a current."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for k, label in enumerate(CLASSES):
+        for r in range(1, N_RECORDINGS + 1):
+            t = np.arange(rows) / RATE_HZ
+            amp = 1.0 + 0.5 * k + 0.05 * rng.standard_normal()
+            freq = 50.0 + 20.0 * k
+            phase = rng.uniform(0, 2 * np.pi)
+            cols = {
+                f"i{ph}": amp * np.sin(2 * np.pi * freq * t + phase + 2 * np.pi * j / 3)
+                + 0.05 * rng.standard_normal(rows)
+                for j, ph in enumerate("abc")
+            }
+            parts.append(
+                pd.DataFrame(
+                    {
+                        "time": t,
+                        "label": label,
+                        "recording": r,
+                        "run": f"{label[0].upper()}{r}",
+                        "setpoint": float(k),
+                        **cols,
+                    }
+                )
+            )
+    df = pd.concat(parts, ignore_index=True)
+    df.to_csv(path, index=False)
+    return df
+
+
+@pytest.fixture(scope="module")
+def log_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp("log") / "currents.csv"
+    write_log(path)
+    return path
+
+
+def load(path, **kw) -> CurrentDataset:
+    opts = {
+        "label_column": "label",
+        "time_column": "time",
+        "segment_column": "recording",
+        "channels": ["ia", "ib", "ic"],
+    }
+    return load_current_log(path, **{**opts, **kw})
+
+
+def test_time_may_restart_in_each_recording(log_path) -> None:
+    ds = load(log_path)
+    assert len(ds) == len(CLASSES) * N_RECORDINGS * ROWS
+    assert ds.n_segments == len(CLASSES) * N_RECORDINGS
+    assert ds.sample_rate_hz == pytest.approx(RATE_HZ)
+    assert ds.group_names == tuple(str(r) for r in range(1, N_RECORDINGS + 1))
+    assert ds.meta["columns"]["group_column"] == "recording"
+    # without a recording column, the restart is refused with a hint
+    with pytest.raises(ValueError, match="strictly increasing within a recording.*--segment"):
+        load_current_log(log_path, label_column="label", time_column="time", channels=["ia"])
+
+
+def test_numeric_columns_taken_as_currents_are_named_loudly(log_path) -> None:
+    with pytest.warns(ChannelsPickedWarning, match=r"'setpoint'.*distinct values") as rec:
+        ds = load_current_log(
+            log_path, label_column="label", time_column="time", segment_column="recording"
+        )
+    picked = [w for w in rec if w.category is ChannelsPickedWarning]
+    assert "['setpoint', 'ia', 'ib', 'ic']" in str(picked[0].message)
+    assert ds.channel_names == ("setpoint", "ia", "ib", "ic")
+
+
+def test_leave_one_group_out_trains_and_tests_every_class(log_path) -> None:
+    ds = load(log_path)
+    folds = make_folds(ds, split_spec("leave-one-group-out"))
+    assert [f.test_groups for f in folds] == [(str(r),) for r in range(1, N_RECORDINGS + 1)]
+    for f in folds:
+        counts = split_counts(fold_dataset(ds, f))
+        for label in CLASSES:
+            assert counts[label]["test"] == ROWS
+            assert counts[label]["train"] + counts[label]["validation"] == 4 * ROWS
+        assert not f.untrained_classes and not f.untested_classes
+
+
+def test_group_kfold_is_stratified_and_covers_each_group_once(log_path) -> None:
+    ds = load(log_path, group_column="run")
+    folds = make_folds(ds, split_spec("group-kfold:5"))
+    tested = [g for f in folds for g in f.test_groups]
+    assert sorted(tested) == sorted(ds.group_names)  # each group tested exactly once
+    for f in folds:
+        assert not f.untrained_classes and not f.untested_classes  # one run of each class
+
+
+def test_a_split_that_leaves_a_class_out_of_training_is_refused(log_path) -> None:
+    ds = load(log_path, group_column="run")
+    spec = split_spec(test_groups="I1,I2,I3,I4,I5")
+    with pytest.raises(ValueError, match=r"fold 0 .*\['idle'\] out of training"):
+        make_folds(ds, spec)
+    allowed = make_folds(ds, split_spec(spec, allow_missing_classes=True))
+    assert allowed[0].untrained_classes == ("idle",)
+    with pytest.raises(ValueError, match="not groups of the data"):
+        make_folds(ds, split_spec(test_groups="Z9"))
+    # the chronological default of a class-after-class log tests the last class only
+    default = make_folds(ds, SplitSpec())
+    assert default[0].untested_classes == ("idle", "load")
+    # and with a larger test part the last class never trains: refused
+    tail = load(log_path, group_column="run", test_fraction=0.4)
+    assert make_folds(tail, SplitSpec(), check=False)[0].untrained_classes == ("fault",)
+    with pytest.raises(ValueError, match=r"\['fault'\] out of training"):
+        make_folds(tail, SplitSpec())
+
+
+def test_validation_by_whole_training_groups(log_path) -> None:
+    ds = load(log_path, group_column="run")
+    spec = split_spec("group-kfold:5", validation="groups")
+    for f in make_folds(ds, spec):
+        fds = fold_dataset(ds, f, spec)
+        val = validation_rows(fds)
+        assert val is not None and val.any()
+        assert not (val & (fds.split == 1)).any()  # validation never touches the test part
+        val_groups = {fds.group_names[g] for g in np.unique(fds.group[val])}
+        assert val_groups == set(f.validation_groups)
+        assert not val_groups & set(f.test_groups)
+        counts = split_counts(fds)
+        for label in CLASSES:  # every class fits, validates and is tested
+            assert min(counts[label].values()) > 0
+        fit, check = validation_parts(fds)
+        assert np.array_equal(check.split == 0, val)
+        assert np.array_equal(fit.split == 0, (fds.split == 0) & ~val)
+
+
+def test_saved_groups_round_trip(tmp_path, log_path) -> None:
+    ds = load(log_path, group_column="run")
+    back = CurrentDataset.load(ds.save(tmp_path / "ds.npz"))
+    assert back.group_names == ds.group_names
+    assert np.array_equal(back.group, ds.group)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("group-kfold:1", "K >= 2"),
+        ("group-kfold:x", "K >= 2"),
+        ("kfold", "holdout, leave-one-group-out or group-kfold:K"),
+    ],
+)
+def test_bad_cv_text(text, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        parse_cv(text)
+
+
+def test_bad_specs(log_path) -> None:
+    with pytest.raises(ValueError, match="cannot be combined"):
+        split_spec("leave-one-group-out", test_groups="1")
+    with pytest.raises(ValueError, match="validation must be one of"):
+        split_spec("holdout", validation="middle")
+    ds = load(log_path)
+    with pytest.raises(ValueError, match=r"K <= the number of groups \(5\)"):
+        make_folds(ds, split_spec("group-kfold:6"))
