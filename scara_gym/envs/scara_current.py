@@ -45,6 +45,7 @@ from scara_gym.mechanics.robot import (
     RobotParams,
     model_path,
 )
+from scara_gym.motor.drive_trips import DriveTrips
 from scara_gym.motor.motor_bank import MotorBank
 from scara_gym.program.cycle import CycleProgram, ProgramParams, ProgramRunner
 from scara_gym.sensors.anti_alias import AntiAliasParams
@@ -412,8 +413,15 @@ class ScaraCurrentEnv(gym.Env):
             robot.current_loop,
         )
         self.model.dof_armature[:N_JOINTS] = self.motors.armature[:, 0]
-        self._speed_limit, *brake = self.motors.speed_limits()
-        self.mechanics.set_speed_limits(self._speed_limit, *brake)
+        speed_limit, *brake = self.motors.speed_limits()
+        self.mechanics.set_speed_limits(speed_limit, *brake)
+        self.trips = DriveTrips(
+            speed_limit,
+            robot.drive_limits.overspeed_trip,
+            self.motors.peak_current,
+            self.fault_config.overcurrent_s if self.fault_config else np.inf,
+            self.physics_dt,
+        )
 
     def _draw_robot(self, payload_kg: float) -> None:
         """This episode's robot of the class: payload, friction, motor constants, DC link."""
@@ -504,7 +512,7 @@ class ScaraCurrentEnv(gym.Env):
         self.downtime_left_s = 0.0
         self.maintenances = 0
         self.false_alarms = 0
-        self._saturated_run_s = np.zeros(N_JOINTS)
+        self.trips.reset()
         self._held_direction = np.ones(N_JOINTS)
         self._episode_ready, self._episode_ended = True, False
         self._last_motor = None
@@ -769,30 +777,14 @@ class ScaraCurrentEnv(gym.Env):
         return between(q_before, ref.q), between(qd_before, ref.qd)
 
     def _check_failure(self, i_q_demand: np.ndarray, qd: np.ndarray) -> str | None:
-        """A drive driven beyond its speed limit trips at once (a load back-driving it past
-        ``DriveLimitParams.overspeed_trip``), one at its current limit for ``overcurrent_s``
-        next; then worn-out joints.
-
-        ``i_q_demand`` (joints, physics steps): the q current the drives were asked for;
-        ``qd`` (joints, physics steps) the joint speeds.
-        """
+        """A drive's trip (:class:`~scara_gym.motor.drive_trips.DriveTrips`: overspeed at once,
+        overcurrent after ``overcurrent_s`` at the limit) where faults are on, then worn-out
+        joints. ``i_q_demand``, ``qd`` (joints, physics steps): the q current the drives were
+        asked for and the joint speeds."""
         if self.fault_config is not None:
-            excess = np.abs(qd).max(axis=1) / (
-                self.motors.limits.overspeed_trip * self._speed_limit
-            )
-            if excess.max() > 1.0:
-                return f"overspeed:{JOINT_NAMES[int(np.argmax(excess))]}"  # the worst one
-            saturated = np.abs(i_q_demand) >= self.motors.peak_current
-            if saturated.any():
-                dt = self.physics_dt
-                for j in range(N_JOINTS):
-                    longest, self._saturated_run_s[j] = _saturation_runs(
-                        saturated[j], self._saturated_run_s[j], dt
-                    )
-                    if longest >= self.fault_config.overcurrent_s:
-                        return f"overcurrent:{JOINT_NAMES[j]}"
-            else:
-                self._saturated_run_s[:] = 0.0
+            trip = self.trips.check(i_q_demand, qd)
+            if trip is not None:
+                return trip
         failed = np.flatnonzero(self.wear.failed)
         if failed.size:
             return f"wear:{JOINT_NAMES[failed[0]]}"
@@ -863,20 +855,6 @@ def display_available() -> bool:
     return sys.platform != "linux" or bool(
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     )
-
-
-def _saturation_runs(flag: np.ndarray, carried_s: float, dt: float) -> tuple[float, float]:
-    """Longest saturated stretch [s] including the one carried in, and the stretch carried out."""
-    if flag.all():
-        total = carried_s + flag.size * dt
-        return total, total
-    padded = np.concatenate(([0], flag.astype(np.int8), [0]))
-    edges = np.flatnonzero(np.diff(padded))
-    runs = (edges[1::2] - edges[::2]) * dt
-    leading = carried_s + (edges[1] * dt if flag[0] else 0.0)
-    trailing = runs[-1] if flag[-1] else 0.0
-    longest = max(leading, float(runs.max()) if runs.size else 0.0)
-    return longest, trailing
 
 
 def _zero_terms() -> dict[str, float]:
