@@ -1,7 +1,9 @@
 """A trained estimator, ready for inference on *filtered* samples (the anti-pulse filter with
 ``filter_n`` is applied upstream, as in the data sets).
 
-``predict``/``predict_proba`` take windows; ``init_state``/``step`` stream sample by sample:
+``predict``/``predict_proba`` take windows (of a recording normalised by
+``spec.normalise_recording`` where the spec has a normalisation per recording);
+``init_state``/``step`` stream sample by sample, normalising as they go:
 causal models (RNN, LSTM read at the last step) carry their hidden state, so streaming a
 sequence in chunks equals running it at once; a BiLSTM or a ``last_mean`` readout re-runs on
 the last ``window`` samples for each new one.
@@ -17,6 +19,7 @@ import numpy as np
 
 from predictors.estimator_spec import EstimatorSpec
 from predictors.models import RecurrentEstimator
+from predictors.scaling import RecordingState
 from predictors.streaming import StreamingNetwork
 from predictors.training import predict_batches
 
@@ -31,6 +34,7 @@ class StreamState:
     hidden: np.ndarray | None = None
     buffer: np.ndarray | None = None
     n_seen: int = 0
+    recording: RecordingState | None = None  # the normalisation per recording's running sums
 
 
 class Estimator:
@@ -127,12 +131,19 @@ class Estimator:
             return np.zeros((0, k), dtype=np.float32), state
         if not np.all(np.isfinite(s)):
             raise ValueError("samples must be finite (no NaN or inf)")
+        recording = state.recording
+        norm = self.spec.recording_norm
+        if norm is not None:
+            s, recording = norm.step(s, recording or norm.init_state())
         z = self.spec.scaling.apply(s)
         if self.spec.model.causal:
             previous = state.buffer[-1] if state.buffer is not None else None
             raw, hidden = self._streaming.run(z, state.hidden, previous)
             return self._outputs(raw), StreamState(
-                hidden=hidden, buffer=z[-1:].copy(), n_seen=state.n_seen + s.shape[0]
+                hidden=hidden,
+                buffer=z[-1:].copy(),
+                n_seen=state.n_seen + s.shape[0],
+                recording=recording,
             )
         # Not causal (BiLSTM, mean readout): each output comes from the last `window` samples.
         w = self.window
@@ -151,7 +162,9 @@ class Estimator:
                 raws.append(predict_batches(self.model, np.ascontiguousarray(wins)))
         raw = np.concatenate(raws)
         new_buffer = full[-(w - 1) :].copy() if w > 1 else np.zeros((0, c), np.float32)
-        return self._outputs(raw), StreamState(buffer=new_buffer, n_seen=state.n_seen + s.shape[0])
+        return self._outputs(raw), StreamState(
+            buffer=new_buffer, n_seen=state.n_seen + s.shape[0], recording=recording
+        )
 
     # -- files -----------------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> Path:

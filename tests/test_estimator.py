@@ -317,12 +317,13 @@ def test_front_end_model_round_trip_and_stream(tmp_path, recording_norm: str) ->
     back = load_estimator(path)
     assert back.spec == est.spec and back.spec.model.front_end.hop == 4
     seq = np.random.default_rng(3).standard_normal((40, 4)).astype(np.float32)
-    view = np.lib.stride_tricks.sliding_window_view(seq, 16, axis=0).transpose(0, 2, 1)
+    normed = back.spec.normalise_recording(seq)  # windows are cut from the normalised recording
+    view = np.lib.stride_tricks.sliding_window_view(normed, 16, axis=0).transpose(0, 2, 1)
     windows = np.ascontiguousarray(view)
     np.testing.assert_array_equal(back.predict_proba(windows), est.predict_proba(windows))
-    streamed = _stream(back, seq, [5, 11, 24])  # a front-end model streams on a sliding window
+    # a front-end model streams on a sliding window, normalising the recording as it goes
+    streamed = _stream(back, seq, [5, 11, 24])
     np.testing.assert_allclose(streamed[15:], est.predict_proba(windows), atol=1e-5)
-    normed = back.spec.normalise_recording(seq)
     if recording_norm == "none":
         np.testing.assert_array_equal(normed, seq)
     else:
