@@ -235,6 +235,7 @@ def run_dataset(args: argparse.Namespace) -> int:
     import warnings
 
     from predictors.datasets import (  # here, not at the top: keeps numpy off --help
+        ChannelsPickedWarning,
         DroppedRowsWarning,
         load_current_log,
         load_ur3_cobotops,
@@ -249,6 +250,7 @@ def run_dataset(args: argparse.Namespace) -> int:
     )  # bad split options fail before the conversion  # before the recording or conversion, not after it
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DroppedRowsWarning)
+        warnings.simplefilter("always", ChannelsPickedWarning)
         if args.protocol == "study":
             ds = record_study_dataset(
                 seed=args.seed,
@@ -271,18 +273,32 @@ def run_dataset(args: argparse.Namespace) -> int:
         if len(folds) == 1:  # a fixed hold-out is stored as the data set's split
             ds = fold_dataset(ds, folds[0], spec)
         ds.meta["cv"] = spec.to_dict()
-    elif folds[0].untrained_classes:
+    elif folds[0].untrained_classes or folds[0].untested_classes:
+        missing = [
+            f"{what} {list(names)}"
+            for what, names in (
+                ("never trains on", folds[0].untrained_classes),
+                ("never tests", folds[0].untested_classes),
+            )
+            if names
+        ]
         print(
-            f"warning: the data set's {ds.meta.get('split_rule', 'split')} leaves classes "
-            f"{list(folds[0].untrained_classes)} out of training: a study on it is refused; "
-            "give --cv leave-one-group-out or group-kfold:K (with --segment-column or "
-            "--group-column naming the recordings) or --test-groups",
+            f"warning: the data set's split ({ds.meta.get('split_rule', 'as saved')}) "
+            f"{' and '.join(missing)}"
+            + (": a study on it is refused" if folds[0].untrained_classes else "")
+            + "; split by recordings with --cv leave-one-group-out or group-kfold:K (with "
+            "--segment-column or --group-column naming them) or --test-groups",
             file=sys.stderr,
         )
     path = ds.save(out)
     print(ds.summary())
     if spec is not None:
         print(f"split: {spec.rule(ds.meta.get('columns', {}).get('group_column'))}")
+        if len(folds) > 1:
+            print(
+                "(the train / test counts above are the saved chronological split, used "
+                f"only with --cv holdout; study and tune take these {len(folds)} folds)"
+            )
         print_folds(ds, folds)
     if "credit" in ds.meta:
         print(f"data: {ds.meta['credit']}")

@@ -279,4 +279,4 @@ def _warn_picked(df: pd.DataFrame, chan_cols: list, used: dict[str, str], source
     if notes:
         msg += f"; check these, they look like ids or settings: {'; '.join(notes)}"
     warnings.warn(msg, ChannelsPickedWarning, stacklevel=3)
-    log.warning(msg)
+    log.info(msg)
