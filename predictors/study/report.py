@@ -93,7 +93,11 @@ def render_report(results: dict[str, Any]) -> str:
         "",
         f"Data: {data.get('source')} - {data['n_samples']} samples x "
         f"{len(data['channel_names'])} channels at {data['sample_rate_hz']:.4g} Hz "
-        f"(train {data['n_train']}, test {data['n_test']}, {data['n_segments']} segments).",
+        + (
+            f"(train {data['n_train']}, test {data['n_test']}, {data['n_segments']} segments)."
+            if n_folds < 2
+            else f"({data['n_segments']} segments, cross-validated over {n_folds} folds)."
+        ),
     ]
     if data.get("credit"):
         lines += ["", f"Data set credit: {data['credit']}."]
@@ -163,7 +167,13 @@ def render_report(results: dict[str, Any]) -> str:
             "## Bayesian optimisation",
             "",
             "Final epochs: epochs the selected model trained (early stopping); the "
-            "hand-tuned twin trains its fixed epochs. Total epochs: over all trials.",
+            "hand-tuned twin trains its fixed epochs. Total epochs: over all trials."
+            + (
+                " The rows are fold 0's; each fold's best validation loss and parameters "
+                "are in results.json's `folds`."
+                if n_folds > 1
+                else ""
+            ),
             "",
             "| model | task | trials (done / pruned / failed) | best val. loss | "
             "hand-tuned val. loss | final epochs | hand-tuned epochs | epoch cut | "
