@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from predictors.datasets import CurrentDataset
+from predictors.datasets.splits import validation_parts
 from predictors.ensemble import EnsembleEstimator
 from predictors.estimator_spec import EstimatorSpec
 from predictors.hyperparams import HyperParams
@@ -84,14 +85,40 @@ def fit_estimator(
     if hyperparams.recording_norm != "none":
         recording_norm = RecordingNorm(hyperparams.recording_norm, fit_scaling(items))
         items = [recording_norm.apply_dataset(ds) for ds in items]
-    scaling = fit_scaling(items)
-    X, y, groups, keys = build_windows(
-        items, hyperparams.window, task, 0, max_windows=max_windows, return_keys=True
-    )
-    if X.shape[0] < 4:
-        raise ValueError(
-            f"only {X.shape[0]} training windows of length {hyperparams.window}: too few"
+    parts = [validation_parts(ds) for ds in items]
+    overrides = dict(train_overrides or {})
+    if any(p is not None for p in parts):  # validation by whole groups of the training part
+        fit_items = [ds if p is None else p[0] for ds, p in zip(items, parts, strict=True)]
+        scaling = fit_scaling(fit_items)
+        X, y, _, keys = build_windows(
+            fit_items, hyperparams.window, task, 0, max_windows=max_windows, return_keys=True
         )
+        Xv, yv, _ = build_windows(
+            [p[1] for p in parts if p is not None], hyperparams.window, task, 0
+        )
+        if X.shape[0] < 4 or Xv.shape[0] < 1:
+            raise ValueError(
+                f"{X.shape[0]} training and {Xv.shape[0]} validation windows of length "
+                f"{hyperparams.window}: too few"
+            )
+        # one group whose tail is the validation windows: train_model's chronological split
+        # then takes exactly them, with no gap (other recordings, no overlap)
+        n_windows = X.shape[0]
+        X, y = np.concatenate([X, Xv]), np.concatenate([y, yv])
+        groups = np.zeros(X.shape[0], dtype=np.int64)
+        gap = 0
+        overrides["val_fraction"] = Xv.shape[0] / X.shape[0]
+    else:
+        scaling = fit_scaling(items)
+        X, y, groups, keys = build_windows(
+            items, hyperparams.window, task, 0, max_windows=max_windows, return_keys=True
+        )
+        if X.shape[0] < 4:
+            raise ValueError(
+                f"only {X.shape[0]} training windows of length {hyperparams.window}: too few"
+            )
+        n_windows = X.shape[0]
+        gap = overlap_gap(groups, keys, X.shape[1])
     Xs = scaling.apply(X)
     ys = y if task == "classification" else scaling.apply(y)
     first = items[0]
@@ -109,14 +136,14 @@ def fit_estimator(
         input_diff=hyperparams.input_diff,
         **hyperparams.front_end_kwargs(),
     )
-    train_cfg = hyperparams.train_config(seed=seed, **(train_overrides or {}))
+    train_cfg = hyperparams.train_config(seed=seed, **overrides)
     result = train_model(
         model_cfg,
         Xs,
         ys,
         train_cfg,
         groups=groups,
-        gap=overlap_gap(groups, keys, X.shape[1]),
+        gap=gap,
         callback=callback,
         progress=progress,
         desc=desc or f"{layer} {task}",
@@ -139,7 +166,7 @@ def fit_estimator(
             "best_epoch": result.best_epoch,
             "epochs_trained": result.epochs_trained,
             "best_val_loss": result.best_val_loss if math.isfinite(result.best_val_loss) else None,
-            "n_train_windows": int(X.shape[0]),
+            "n_train_windows": int(n_windows),
             "train_overrides": dict(train_overrides or {}),
             "source": (first.meta or {}).get("source"),
         },

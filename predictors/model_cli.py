@@ -316,10 +316,9 @@ def _tuning_fold(ds, spec, fold: int):
     """The data set ``tune`` works on: one fold of the split (the data set's own split when
     none is given), refused when it leaves a class out of training."""
     from predictors.datasets.splits import fold_dataset, make_folds
-    from predictors.study import check_validation_supported, resolve_spec
+    from predictors.study import resolve_spec
 
     spec = resolve_spec(spec, ds)
-    check_validation_supported(spec)
     folds = make_folds(ds, spec)
     if spec.kind == "holdout" and not spec.test_groups and spec.validation == "tail":
         return ds  # the data set's own split, as it is

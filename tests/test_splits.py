@@ -185,3 +185,34 @@ def test_bad_specs(log_path) -> None:
     ds = load(log_path)
     with pytest.raises(ValueError, match=r"K <= the number of groups \(5\)"):
         make_folds(ds, split_spec("group-kfold:6"))
+
+
+def test_fit_estimator_validates_on_the_validation_groups(log_path, monkeypatch) -> None:
+    """With validation groups, the network fits on the other training groups' windows alone
+    and early stopping scores the validation groups' windows."""
+    from predictors import training
+    from predictors.estimator import HyperParams, fit_estimator
+    from predictors.task_windows import build_windows
+
+    seen = []
+    split = training.chronological_split
+
+    def spy(*args, **kwargs):
+        seen.append(split(*args, **kwargs))
+        return seen[-1]
+
+    monkeypatch.setattr(training, "chronological_split", spy)
+
+    ds = load(log_path, group_column="run")
+    spec = split_spec("group-kfold:5", validation="groups")
+    fds = fold_dataset(ds, make_folds(ds, spec)[0], spec)
+    fit_part, check_part = validation_parts(fds)
+    hp = HyperParams(hidden_size=4, window=20, epochs=1, batch_size=64)
+    fit = fit_estimator(fds, "lstm", "classification", hp, seed=0, progress=False)
+    n_fit = build_windows([fit_part], 20, "classification", 0)[0].shape[0]
+    n_check = build_windows([check_part], 20, "classification", 0)[0].shape[0]
+    assert n_check > 0
+    assert fit.estimator.spec.info["n_train_windows"] == n_fit
+    fitted, validated = seen[-1]
+    assert (fitted.size, validated.size) == (n_fit, n_check)
+    assert validated.min() == n_fit  # the validation groups' windows, after the fitting ones

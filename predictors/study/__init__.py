@@ -110,7 +110,6 @@ def run_study(
     )
     spec = resolve_spec(cv, ds)
     folds = make_folds(ds, spec)
-    check_validation_supported(spec)
     out.mkdir(parents=True, exist_ok=True)
     if ds.y is None and "classification" in tasks:
         tasks = [t for t in tasks if t != "classification"]
@@ -180,21 +179,6 @@ def resolve_spec(cv: str | SplitSpec | None, ds: CurrentDataset) -> SplitSpec:
         kwargs["test_groups"] = tuple(kwargs.get("test_groups") or ())
         return SplitSpec(**kwargs)
     return SplitSpec()
-
-
-def check_validation_supported(spec: SplitSpec) -> None:
-    """Refuse ``validation="groups"`` while the fitting code does not read validation groups."""
-    if spec.validation != "groups":
-        return
-    from predictors import fitting
-
-    if not getattr(fitting, "GROUP_VALIDATION", False):
-        raise ValueError(
-            "validation='groups' (--validation groups) needs predictors.fitting to validate on "
-            "the data set's meta['validation_groups'] (see predictors.datasets.splits."
-            "validation_parts); this build validates on the tail of each training recording: "
-            "use --validation tail"
-        )
 
 
 def _fold_runs(
