@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from predictors.estimator_spec import EstimatorSpec
-from predictors.inference import Estimator, StreamState
+from predictors.inference import Estimator, EstimatorFacts, StreamState
 
 
 def member_spec(spec: EstimatorSpec) -> EstimatorSpec:
@@ -26,7 +26,7 @@ def member_spec(spec: EstimatorSpec) -> EstimatorSpec:
     return dataclasses.replace(spec, ensemble_seeds=())
 
 
-class EnsembleEstimator:
+class EnsembleEstimator(EstimatorFacts):
     """The average of :class:`~predictors.inference.Estimator` members that share one spec.
 
     ``spec.ensemble_seeds`` names each member's training seed (one per member, at least two).
@@ -47,32 +47,6 @@ class EnsembleEstimator:
                 raise ValueError(f"member {i}'s spec disagrees with the ensemble's")
         self.members = members
         self.spec = spec
-
-    # -- facts (as an Estimator's) ---------------------------------------------------------
-    @property
-    def task(self) -> str:
-        """``"classification"`` or ``"regression"``."""
-        return self.spec.task
-
-    @property
-    def layer(self) -> str:
-        """``"rnn"``, ``"lstm"`` or ``"bilstm"``."""
-        return self.spec.model.layer
-
-    @property
-    def window(self) -> int:
-        """Training window length [samples]."""
-        return self.spec.window
-
-    @property
-    def channel_names(self) -> tuple[str, ...]:
-        """Input channel names, in column order."""
-        return self.spec.channel_names
-
-    @property
-    def label_names(self) -> tuple[str, ...]:
-        """State names, in output order."""
-        return self.spec.label_names
 
     # -- inference ---------------------------------------------------------------------------
     def predict_proba(self, windows: np.ndarray) -> np.ndarray:

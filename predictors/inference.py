@@ -37,19 +37,12 @@ class StreamState:
     recording: RecordingState | None = None  # the normalisation per recording's running sums
 
 
-class Estimator:
-    """A trained Eq. 4 network with its scaling, window and names, ready for inference."""
+class EstimatorFacts:
+    """What an estimator is, read from its ``spec`` (:class:`Estimator` and the seed
+    ensemble of :mod:`predictors.ensemble` share it)."""
 
-    def __init__(self, model: RecurrentEstimator, spec: EstimatorSpec) -> None:
-        if model.config != spec.model:
-            raise ValueError("the network's architecture disagrees with the spec's")
-        self.model = model.eval()
-        self.spec = spec
-        self.device = next(model.parameters()).device
-        # Causal models stream in numpy, on a copy of the weights as they are now.
-        self._streaming = StreamingNetwork(model) if spec.model.causal else None
+    spec: EstimatorSpec
 
-    # -- facts ------------------------------------------------------------------------
     @property
     def task(self) -> str:
         """``"classification"`` or ``"regression"``."""
@@ -74,6 +67,19 @@ class Estimator:
     def label_names(self) -> tuple[str, ...]:
         """State names, in output order."""
         return self.spec.label_names
+
+
+class Estimator(EstimatorFacts):
+    """A trained Eq. 4 network with its scaling, window and names, ready for inference."""
+
+    def __init__(self, model: RecurrentEstimator, spec: EstimatorSpec) -> None:
+        if model.config != spec.model:
+            raise ValueError("the network's architecture disagrees with the spec's")
+        self.model = model.eval()
+        self.spec = spec
+        self.device = next(model.parameters()).device
+        # Causal models stream in numpy, on a copy of the weights as they are now.
+        self._streaming = StreamingNetwork(model) if spec.model.causal else None
 
     # -- batch inference ---------------------------------------------------------------
     def _windows(self, windows: np.ndarray) -> np.ndarray:
