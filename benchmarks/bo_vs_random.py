@@ -1,17 +1,20 @@
-"""Bayesian optimisation (Optuna's GPSampler) against random search at the same trial budget:
-how many trials each needs until its best validation loss reaches the hand-tuned model's,
-over several seeds (the study's claim that BO cuts the training overhead, measured).
+"""Bayesian optimisation against random search at the same trial budget: how many trials each
+needs until its best-so-far validation loss comes within 2 % of the best loss that any
+sampler reached on that seed (the study's claim that BO cuts the training overhead, measured).
 
-A sampler that never reaches the target within the budget is counted as budget + 1 trials
-(and reported as a miss). Both samplers of a seed share that seed, so GPSampler's random
-start-up trials are the same points random search tries first (common random numbers): the
-samplers differ only once the GP takes over. The best validation loss after the whole budget
-is printed too. Last line: ``bo_over_random_trials: X``, the mean trials of BO
-divided by the mean trials of random search (below 1: BO needs fewer).
+Per seed both samplers run ``--n-trials`` trials (at least 30) on the same data and search
+space; the seed's target is ``(1 + 0.02) x`` the lower of their two final bests, so the
+sampler that found the seed's best always reaches it and the other may not. A sampler that
+misses the target within the budget is counted as budget + 1 trials. A pruned trial counts
+with the last validation loss it reported (the GP sampler completes such trials with their
+best loss so far). Printed: per sampler the mean trials to the target and the mean ± sd of
+the final bests over seeds, in how many seeds BO's final best beats random's, and a paired
+95 % t interval of BO's final best minus random's. BO runs with :class:`TuneSettings`'
+defaults (the sampler the study uses). Last line: ``bo_over_random_trials: X``, BO's mean
+trials over random's (below 1: BO needs fewer).
 
-    python benchmarks/bo_vs_random.py                  # simulator data, LSTM next-step regressor
-    python benchmarks/bo_vs_random.py --data ur3       # the UR3 CobotOps log (credit below)
-    python benchmarks/bo_vs_random.py --task classification
+    python benchmarks/bo_vs_random.py --threads 1             # simulator data, seeds 0-4
+    python benchmarks/bo_vs_random.py --threads 1 --data ur3  # the UR3 CobotOps log
 """
 
 from __future__ import annotations
@@ -19,28 +22,126 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from predictors.datasets.atomic import atomic_write  # noqa: E402
-from predictors.estimator import fit_estimator  # noqa: E402
 from predictors.study import PRESETS, UR3_CREDIT_LINE, load_data  # noqa: E402
 from predictors.training import set_threads  # noqa: E402
-from predictors.tuning import TuneSettings, tune  # noqa: E402
+from predictors.tuning import SAMPLERS, TuneSettings, tune  # noqa: E402
+
+#: The target: within this fraction of the best loss any sampler reached on the seed.
+TARGET_REL_TOL = 0.02
+#: The smallest budget [trials] per sampler and seed that the measure is meant for.
+MIN_BUDGET = 30
+#: The fewest seeds of a reported run.
+MIN_SEEDS = 5
+#: Confidence of the paired interval of the final-best difference.
+CONFIDENCE = 0.95
 
 
-def trials_to_reach(history: list[dict], target: float) -> int | None:
-    """1-based number of the first trial whose best-so-far value is at or below ``target``."""
-    best = math.inf
-    for k, row in enumerate(sorted(history, key=lambda r: r["number"]), start=1):
-        if row["value"] is not None:
-            best = min(best, row["value"])
+def trial_value(row: dict) -> float | None:
+    """A trial's validation loss: its value, or for a pruned trial its last reported loss."""
+    if row.get("value") is not None:
+        return float(row["value"])
+    if row.get("pruned") and row.get("last_intermediate") is not None:
+        return float(row["last_intermediate"])
+    return None
+
+
+def best_so_far(history: Sequence[dict]) -> list[float]:
+    """The running minimum of :func:`trial_value` in trial order (``inf`` before any)."""
+    best, out = math.inf, []
+    for row in sorted(history, key=lambda r: r["number"]):
+        value = trial_value(row)
+        if value is not None and math.isfinite(value):
+            best = min(best, value)
+        out.append(best)
+    return out
+
+
+def seed_target(final_bests: Sequence[float], rel_tol: float = TARGET_REL_TOL) -> float:
+    """The loss a sampler must reach on a seed: within ``rel_tol`` of the best final best."""
+    if not final_bests:
+        raise ValueError("final_bests must hold at least one sampler's best, got none")
+    if not 0.0 <= rel_tol < 1.0:
+        raise ValueError(f"rel_tol must be in [0, 1), got {rel_tol!r}")
+    best = min(final_bests)
+    return best + rel_tol * abs(best)
+
+
+def trials_to_reach(history: Sequence[dict], target: float, budget: int) -> int:
+    """1-based number of the first trial whose best-so-far loss is at or below ``target``;
+    ``budget + 1`` if none of the first ``budget`` trials reaches it (a miss)."""
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
+        raise ValueError(f"budget must be an integer >= 1, got {budget!r}")
+    for k, best in enumerate(best_so_far(history)[:budget], start=1):
         if best <= target:
             return k
-    return None
+    return budget + 1
+
+
+def paired_interval(diffs: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Student-t interval of the mean of paired differences (needs two or more)."""
+    from scipy import stats
+
+    if len(diffs) < 2:
+        raise ValueError(f"diffs must hold at least 2 values, got {len(diffs)}")
+    mean = statistics.fmean(diffs)
+    half = stats.t.ppf(0.5 + confidence / 2, len(diffs) - 1) * statistics.stdev(diffs)
+    return mean - half / math.sqrt(len(diffs)), mean + half / math.sqrt(len(diffs))
+
+
+def compare_seed(histories: dict[str, Sequence[dict]], budget: int) -> dict[str, dict]:
+    """Per sampler of one seed: final best, trials to the seed's target, and whether it hit."""
+    finals = {s: best_so_far(h)[:budget][-1] for s, h in histories.items()}
+    target = seed_target(list(finals.values()))
+    out = {}
+    for sampler, history in histories.items():
+        k = trials_to_reach(history, target, budget)
+        out[sampler] = {"final_best": finals[sampler], "trials": k, "reached": k <= budget}
+    return {"target": target, "samplers": out}
+
+
+def mean_sd(values: Sequence[float]) -> str:
+    """``mean ± sd`` (sd over seeds, 0 for one seed)."""
+    sd = statistics.stdev(values) if len(values) > 1 else 0.0
+    return f"{statistics.fmean(values):.4f} ± {sd:.4f}"
+
+
+def run_sampler(ds, args, preset, sampler: str, seed: int, out: Path) -> dict:
+    """One study of ``args.n_trials`` trials; its history and cost."""
+    settings = TuneSettings(
+        layer=args.model,
+        task=args.task,
+        sampler=sampler,
+        n_trials=args.n_trials,
+        seed=seed,
+        patience=preset.bo_patience,
+        pruner_warmup_epochs=preset.pruner_warmup_epochs,
+        max_windows=preset.max_train_windows,
+    )
+    res = tune(
+        ds,
+        settings,
+        preset.space,
+        storage=f"sqlite:///{out / 'optuna.db'}",
+        study_name=f"{args.data}-{args.model}-{args.task}-{sampler}-seed{seed}-{time.time_ns()}",
+        save=False,
+        build_estimator=False,
+        progress=False,
+    )
+    return {
+        "history": res.history,
+        "epochs_trained_total": res.epochs_trained_total,
+        "n_pruned": res.n_pruned,
+        "wall_s": res.wall_s,
+    }
 
 
 def main() -> int:
@@ -48,99 +149,77 @@ def main() -> int:
     ap.add_argument("--data", default="study", help="'study', 'ur3' or a data set / log file")
     ap.add_argument("--model", default="lstm", choices=("rnn", "lstm", "bilstm"))
     ap.add_argument("--task", default="regression", choices=("classification", "regression"))
+    ap.add_argument("--space", default="quick", choices=("quick", "full"), help="study preset")
     ap.add_argument(
-        "--space",
-        default="quick",
-        choices=("quick", "full"),
-        help="search space and hand-tuned configuration of that study preset",
+        "--bo", default=TuneSettings.sampler, choices=[s for s in SAMPLERS if s != "random"]
     )
-    ap.add_argument("--n-trials", type=int, default=12, help="budget per sampler and seed")
-    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--n-trials", type=int, default=MIN_BUDGET, help="budget per sampler and seed")
+    ap.add_argument("--seeds", type=int, default=MIN_SEEDS)
+    ap.add_argument("--first-seed", type=int, default=0, help="design on others than 0..4")
     ap.add_argument("--out", default="runs/bench/bo_vs_random")
     ap.add_argument("--threads", type=int, default=None)
     args = ap.parse_args()
+    if args.n_trials < 1 or args.seeds < 2:
+        ap.error("--n-trials must be >= 1 and --seeds >= 2")
+    if args.n_trials < MIN_BUDGET or args.seeds < MIN_SEEDS:
+        print(f"note: the measure is meant for >= {MIN_BUDGET} trials and >= {MIN_SEEDS} seeds")
     preset = PRESETS[args.space]
     print(f"torch threads: {set_threads(args.threads)}")
     out = Path(args.out)
-    ds = load_data(args.data, seed=0, samples_per_state=preset.samples_per_state, cache_dir=out)
+    out.mkdir(parents=True, exist_ok=True)
+    ds = load_data(
+        args.data, seed=0, samples_per_state=preset.samples_per_state, cache_dir=out, progress=False
+    )
     t0 = time.perf_counter()
+    samplers = (args.bo, "random")
     rows = []
-    for seed in range(args.seeds):
-        hand = fit_estimator(
-            ds,
-            args.model,
-            args.task,
-            preset.hand_tuned,
-            seed=seed,
-            max_windows=preset.max_train_windows,
-            train_overrides={"patience": preset.hand_patience},
-        )
-        target = hand.train.best_val_loss
-        row = {"seed": seed, "hand_tuned_val_loss": target}
-        for sampler in ("gp", "random"):
-            settings = TuneSettings(
-                layer=args.model,
-                task=args.task,
-                sampler=sampler,
-                n_trials=args.n_trials,
-                seed=seed,
-                patience=preset.bo_patience,
-                pruner_warmup_epochs=preset.pruner_warmup_epochs,
-                max_windows=preset.max_train_windows,
-            )
-            res = tune(
-                ds,
-                settings,
-                preset.space,
-                out_dir=out,
-                study_name=f"{args.model}-{args.task}-{sampler}-seed{seed}",
-                total_trials=args.n_trials,
-                save=False,
-                build_estimator=False,
-                progress=False,
-            )
-            k = trials_to_reach(res.history, target)
-            row[sampler] = {
-                "trials_to_hand": k,
-                "best_val_loss": res.best_value,
-                "epochs_trained_total": res.epochs_trained_total,
-                "n_pruned": res.n_pruned,
-                "wall_s": res.wall_s,
-            }
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        runs = {s: run_sampler(ds, args, preset, s, seed, out) for s in samplers}
+        cmp = compare_seed({s: r["history"] for s, r in runs.items()}, args.n_trials)
+        rows.append({"seed": seed, **cmp, "runs": runs})
+        for s in samplers:
+            c = cmp["samplers"][s]
             print(
-                f"seed {seed} {sampler:>6}: hand-tuned val. loss {target:.4f}, best "
-                f"{res.best_value:.4f}, trials to reach it: {k if k else 'not reached'}, "
-                f"epochs {res.epochs_trained_total}, {res.wall_s:.0f} s"
+                f"seed {seed} {s:>6}: best {c['final_best']:.4f} (target {cmp['target']:.4f}), "
+                f"trials to the target {c['trials'] if c['reached'] else 'missed'}, "
+                f"pruned {runs[s]['n_pruned']}, epochs {runs[s]['epochs_trained_total']}, "
+                f"{runs[s]['wall_s']:.0f} s",
+                flush=True,
             )
-        rows.append(row)
 
-    def mean_trials(sampler: str) -> float:
-        ks = [r[sampler]["trials_to_hand"] for r in rows]
-        return sum(k if k is not None else args.n_trials + 1 for k in ks) / len(ks)
+    def column(sampler: str, key: str) -> list[float]:
+        return [r["samplers"][sampler][key] for r in rows]
 
-    summary = {"args": vars(args), "rows": rows}
-    for sampler in ("gp", "random"):
-        hits = sum(r[sampler]["trials_to_hand"] is not None for r in rows)
-        best = sum(r[sampler]["best_val_loss"] for r in rows) / len(rows)
-        summary[sampler] = {
-            "mean_trials_to_hand": mean_trials(sampler),
-            "reached": hits,
-            "mean_best_val_loss": best,
+    summary: dict = {"args": vars(args), "rows": rows}
+    for s in samplers:
+        trials = column(s, "trials")
+        summary[s] = {
+            "mean_trials": statistics.fmean(trials),
+            "reached": sum(column(s, "reached")),
+            "final_best": column(s, "final_best"),
         }
         print(
-            f"{sampler:>6}: mean trials to the hand-tuned score {mean_trials(sampler):.2f} "
-            f"(reached in {hits}/{len(rows)} seeds, misses counted as {args.n_trials + 1}); "
-            f"mean best validation loss after {args.n_trials} trials {best:.4f}"
+            f"{s:>6}: trials to within {TARGET_REL_TOL:.0%} of the seed's best "
+            f"{mean_sd(trials)} (reached in {sum(column(s, 'reached'))}/{len(rows)} seeds, "
+            f"misses counted as {args.n_trials + 1}); final best {mean_sd(column(s, 'final_best'))}"
         )
-    wins = sum(r["gp"]["best_val_loss"] < r["random"]["best_val_loss"] for r in rows)
-    print(f"GP's best beats random search's best in {wins}/{len(rows)} seeds")
-    ratio = mean_trials("gp") / mean_trials("random")
-    summary["bo_over_random_trials"] = ratio
+    bo_best, random_best = column(args.bo, "final_best"), column("random", "final_best")
+    diffs = [b - r for b, r in zip(bo_best, random_best, strict=True)]
+    lo, hi = paired_interval(diffs)
+    wins = sum(d < 0 for d in diffs)
+    print(f"{args.bo}'s final best beats random search's in {wins}/{len(rows)} seeds")
+    print(
+        f"final best {args.bo} - random: {mean_sd(diffs)}, paired {CONFIDENCE:.0%} interval "
+        f"[{lo:.4f}, {hi:.4f}]"
+    )
+    ratio = summary[args.bo]["mean_trials"] / summary["random"]["mean_trials"]
+    summary.update(bo_wins=wins, final_best_diff_interval=[lo, hi], bo_over_random_trials=ratio)
     with atomic_write(out / "summary.json") as f:
         f.write(json.dumps(summary, indent=2).encode())
     print(
         f"wall time {time.perf_counter() - t0:.0f} s; data: {args.data}, model {args.model}, "
-        f"task {args.task}, budget {args.n_trials} trials, {args.seeds} seeds"
+        f"task {args.task}, budget {args.n_trials} trials, seeds {args.first_seed}.."
+        f"{args.first_seed + args.seeds - 1}"
     )
     if "ur3" in str(args.data).lower():
         print(f"data set: {UR3_CREDIT_LINE}")

@@ -4,6 +4,7 @@ workers on one study; a worker killed by SIGKILL."""
 from __future__ import annotations
 
 import importlib.util
+import re
 
 import pytest
 from model_fixtures import (  # noqa: F401
@@ -302,4 +303,47 @@ def test_negative_counts_are_refused_by_the_parser(capsys, args) -> None:
         main(list(args))
     assert info.value.code == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
-    assert last.startswith(f"scara-pdm {args[0]}: error: argument {args[1]}: must be")
+    # an option with an alias is named with it (``--n-trials/--trials``)
+    assert re.match(rf"scara-pdm {args[0]}: error: argument {args[1]}(/--[\w-]+)?: must be", last)
+
+
+def test_the_sampler_settings_follow_the_budget() -> None:
+    """GP and TPE start with ``startup_trials`` random trials: a third of the budget, 2..10
+    (the GP's first trials are then random search's of the same seed)."""
+    assert TuneSettings(n_trials=30).startup_trials == 10
+    assert TuneSettings(n_trials=12).startup_trials == 4
+    assert TuneSettings(n_trials=5).startup_trials == 2
+    assert TuneSettings(n_trials=30, n_startup_trials=3).startup_trials == 3
+    gp = make_sampler("gp", 7, TuneSettings(n_trials=30).startup_trials)
+    assert gp._n_startup_trials == 10
+    assert make_sampler("tpe", 7, 4)._n_startup_trials == 4
+
+
+def test_a_gp_tune_gives_no_greenlet_warning(tmp_path) -> None:
+    """Optuna's GP sampler logs, once per process, that without ``greenlet`` it falls back to
+    sequential L-BFGS-B; a fresh process running a GP tune must not."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tests_dir = Path(__file__).resolve().parent
+    script = f"""
+import sys
+sys.path[:0] = [{str(tests_dir)!r}, {str(tests_dir.parent)!r}]
+from model_fixtures import synthetic_dataset
+from predictors.tuning import SearchSpace, TuneSettings, tune
+space = SearchSpace(learning_rate=(1e-3, 2e-2), hidden_size=(4, 8), num_layers=(1, 1),
+                    dropout=(0.0, 0.2), batch_size=(32,), epochs=(1, 2), optimizers=("adam",),
+                    window=(8, 10))
+settings = TuneSettings(layer="lstm", task="classification", sampler="gp", n_trials=3,
+                        n_startup_trials=1, pruner="none")
+res = tune(synthetic_dataset(samples_per_state=100), settings, space, out_dir={str(tmp_path)!r},
+           save=False, build_estimator=False, progress=False)
+print("trials", res.n_trials)
+"""
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "trials 3" in proc.stdout
+    assert "greenlet" not in proc.stderr.lower(), proc.stderr
