@@ -166,6 +166,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="with --cv leave-one-group-out or group-kfold:K: tune on this fold's training "
         "part (default 0)",
     )
+    add_model_options(tune)
     add_log_options(tune)
     add_split_options(tune)
     tune.set_defaults(func=_run_tune)
@@ -231,9 +232,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     study.add_argument("--no-figures", action="store_true")
     study.add_argument("--no-progress", action="store_true")
+    add_model_options(study)
     add_log_options(study)
     add_split_options(study)
     study.set_defaults(func=_run_study)
+
+
+def add_model_options(parser: argparse.ArgumentParser) -> None:
+    """What BO may put in front of the recurrent cell (for logs whose windows must span
+    several electrical periods): the front-end and the normalisation per recording."""
+    parser.add_argument(
+        "--front-end",
+        choices=("off", "search"),
+        default="off",
+        help="strided 1-D convolutions before the cell: off (the study's Eq. 4), or searched by "
+        "BO (off, 16 or 32 channels, stride 2-8, kernel 4-16, 1-2 layers); widen --windows "
+        "with it (default off)",
+    )
+    parser.add_argument(
+        "--recording-norm",
+        choices=("none", "center", "standardize", "search"),
+        default="none",
+        help="causal normalisation per recording before the scaling (running mean, or mean "
+        "and sd, of the recording so far), or searched by BO; it hurts where each recording "
+        "holds one class, whose level it takes out (default none)",
+    )
+
+
+def with_model_options(space, args: argparse.Namespace):
+    """``space`` with the --front-end and --recording-norm choices."""
+    return space.with_model_options(args.front_end, args.recording_norm)
 
 
 def _split(text: str) -> list[str]:
@@ -258,6 +286,7 @@ def _run_tune(args: argparse.Namespace) -> int:
         space = dataclasses.replace(space, input_diffs=diffs)
     if args.windows is not None:
         space = dataclasses.replace(space, window=args.windows)
+    space = with_model_options(space, args)
     spec = split_options(args)
     settings = TuneSettings(
         layer=args.model,
@@ -354,6 +383,7 @@ def _run_study(args: argparse.Namespace) -> int:
         get_preset(args.preset), **{k: v for k, v in sizes.items() if v is not None}
     )
     preset = with_windows(preset, args.windows)
+    preset = dataclasses.replace(preset, space=with_model_options(preset.space, args))
     results = run_study(
         preset,
         args.data,

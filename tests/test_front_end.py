@@ -233,3 +233,31 @@ def test_search_space_samples_the_front_end_only_when_it_is_on() -> None:
         SearchSpace(front_stride=(0, 2))
     with pytest.raises(ValueError, match="recording_norms"):
         SearchSpace(recording_norms=("global",))
+
+
+def test_tune_searches_the_front_end_and_the_recording_norm_from_the_command_line(tmp_path):
+    """``scara-pdm tune --front-end search --recording-norm search``: BO's trials draw the
+    front-end and the normalisation, and the best estimator file carries what was chosen."""
+    import json
+
+    import optuna
+    from model_fixtures import synthetic_dataset
+
+    from agents.cli import main
+    from predictors.estimator import load_estimator
+    from predictors.tuning.space import FRONT_END_SEARCH
+
+    data = synthetic_dataset(samples_per_state=300).save(tmp_path / "data.npz")
+    out = tmp_path / "tune"
+    args = ["tune", "--data", str(data), "--out", str(out), "--no-progress", "--threads", "1"]
+    args += ["--n-trials", "3", "--max-windows", "64", "--windows", "20-40"]
+    assert main([*args, "--front-end", "search", "--recording-norm", "search"]) == 0
+    summary = json.loads((out / "best-lstm-classification.json").read_text())
+    storage = f"sqlite:///{out / 'optuna.db'}"
+    (name,) = optuna.get_all_study_names(storage=storage)
+    trials = optuna.load_study(study_name=name, storage=storage).trials
+    assert all({"front_channels", "recording_norm"} <= set(t.params) for t in trials)
+    assert {t.params["front_channels"] for t in trials} <= set(FRONT_END_SEARCH["front_channels"])
+    best = load_estimator(out / "best-lstm-classification.safetensors")
+    assert best.spec.hyperparams.front_channels == summary["best_params"]["front_channels"]
+    assert best.spec.hyperparams.recording_norm == summary["best_params"]["recording_norm"]

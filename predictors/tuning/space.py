@@ -18,6 +18,15 @@ from predictors.models import READOUTS
 from predictors.scaling import RECORDING_NORMS
 from predictors.training import OPTIMIZERS
 
+#: The front-end's ranges when BO searches it (``--front-end search``): off, or 16 or 32
+#: channels of 1-2 strided convolutions, so that a window can span several electrical periods.
+FRONT_END_SEARCH = {
+    "front_channels": (FRONT_END_OFF, 16, 32),
+    "front_stride": (2, 8),
+    "front_kernel": (4, 16),
+    "front_layers": (1, 2),
+}
+
 
 @dataclass(frozen=True)
 class SearchSpace:
@@ -144,6 +153,21 @@ class SearchSpace:
             front_layers=front("front_layers", self.front_layers),
             recording_norm=str(choose("recording_norm", self.recording_norms)),
         )
+
+    def with_model_options(self, front_end: str, recording_norm: str) -> SearchSpace:
+        """This space with the front-end ``"off"`` or searched (``"search"``:
+        :data:`FRONT_END_SEARCH`) and the normalisation per recording fixed to one mode or
+        searched over all (``"search"``)."""
+        if front_end not in ("off", "search"):
+            raise ValueError(f"front_end must be 'off' or 'search', got {front_end!r}")
+        if recording_norm != "search" and recording_norm not in RECORDING_NORMS:
+            raise ValueError(
+                f"recording_norm must be one of {(*RECORDING_NORMS, 'search')}, got "
+                f"{recording_norm!r}"
+            )
+        front = FRONT_END_SEARCH if front_end == "search" else {"front_channels": (FRONT_END_OFF,)}
+        norms = RECORDING_NORMS if recording_norm == "search" else (recording_norm,)
+        return dataclasses.replace(self, **front, recording_norms=tuple(norms))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form."""
