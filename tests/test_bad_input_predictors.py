@@ -209,7 +209,7 @@ def test_tune_on_data_with_no_training_rows_is_refused_before_the_study(tmp_path
     ds = synthetic_dataset(samples_per_state=20)
     data = dataclasses.replace(ds, split=np.ones_like(ds.split)).save(tmp_path / "alltest.npz")
     code, err = run_tune(tmp_path, capsys, data)
-    assert_one_error_line(code, err, "tune", "fewer than 2 training rows")
+    assert_one_error_line(code, err, "tune", "has no training rows")
     storage = resolve_storage(None, tmp_path / "out")
     assert optuna.get_all_study_names(storage=storage) == []  # no trial was started
 
