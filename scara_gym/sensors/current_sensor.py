@@ -220,7 +220,8 @@ class CurrentSensorBank:
         """PLC input: noise, EMI spikes, clipping at full scale, quantisation (in place)."""
         if self.ideal:
             return x
-        x += rng.normal(0.0, self._noise, x.shape)
+        # the same draws as rng.normal(0, noise, shape), without its per-element broadcast
+        x += rng.standard_normal(x.shape) * self._noise
         n_spikes = int(rng.binomial(x.size, self._emi_probability))
         if n_spikes:
             where, height, sign = rng.random((3, n_spikes))
