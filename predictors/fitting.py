@@ -118,7 +118,8 @@ def fit_estimator(
                 f"only {X.shape[0]} training windows of length {hyperparams.window}: too few"
             )
         n_windows = X.shape[0]
-        gap = overlap_gap(groups, keys, X.shape[1])
+        val_fraction = hyperparams.train_config(seed=seed, **overrides).val_fraction
+        gap = overlap_gap(groups, keys, X.shape[1], val_fraction)
     Xs = scaling.apply(X)
     ys = y if task == "classification" else scaling.apply(y)
     first = items[0]

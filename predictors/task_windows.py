@@ -5,7 +5,6 @@ the same targets."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -15,6 +14,8 @@ from predictors.datasets.windows import longest_segment, split_window_ends
 from predictors.models import validate_task
 from predictors.scaling import as_dataset_list
 
+#: The golden ratio's 64-bit fraction: multiplying keys by it scatters them (Knuth).
+_FIBONACCI_HASH = np.uint64(0x9E3779B97F4A7C15)
 #: Window targets per task, as :func:`predictors.datasets.make_windows` names them.
 TASK_TARGET: dict[str, str] = {"classification": "label", "regression": "next"}
 
@@ -31,7 +32,8 @@ def build_windows(
     """Unscaled windows ``X`` (N, window, C), targets and a group id per window (one per run
     of equal segment and split, distinct across data sets), over one split of all data sets.
 
-    ``max_windows`` keeps an evenly spaced subset (time order preserved) when there are more.
+    ``max_windows`` keeps a subset of that many when there are more (time order preserved): the
+    targets of the lowest :func:`target_rank`, the same for any window length.
     ``return_keys`` adds a fourth array: a key per window naming its target sample
     (data set index and row), the same for any window length, so that models with different
     windows can be scored on the same targets.
@@ -64,19 +66,36 @@ def build_windows(
     if max_windows is not None and X.shape[0] > max_windows:
         if max_windows < 1:
             raise ValueError(f"max_windows must be >= 1, got {max_windows}")
-        keep = np.unique(np.linspace(0, X.shape[0] - 1, max_windows).round().astype(np.int64))
+        keep = np.sort(np.argsort(target_rank(k), kind="stable")[:max_windows])
         X, y, g, k = X[keep], y[keep], g[keep], k[keep]
     return (X, y, g, k) if return_keys else (X, y, g)
 
 
-def overlap_gap(groups: np.ndarray, keys: np.ndarray, window: int) -> int:
+def target_rank(keys: np.ndarray) -> np.ndarray:
+    """A pseudo-random rank per target key, fixed by the key alone (Fibonacci hashing).
+
+    A subsample keeps the lowest ranks: the same target rows for every window length (so
+    trials with different windows are trained and validated on the same targets), and no
+    fixed stride that could lock onto the phase of a periodic current.
+    """
+    with np.errstate(over="ignore"):
+        return keys.astype(np.uint64) * _FIBONACCI_HASH
+
+
+def overlap_gap(groups: np.ndarray, keys: np.ndarray, window: int, val_fraction: float) -> int:
     """Windows to drop between training and validation so that no two overlap in time.
 
-    Windows ``window`` rows long overlap up to ``window - 1`` rows apart; after an even
-    subsample (``max_windows``) consecutive windows of a group lie ``step`` rows apart, so
-    ``ceil((window - 1) / step)`` windows cover that distance.
+    Windows ``window`` rows long overlap when their targets lie less than ``window`` rows
+    apart. Per group (in time order, the last ``val_fraction`` validating, as
+    :func:`predictors.training.chronological_split` takes them), the training windows whose
+    target lies that close before the first validation target; the most over the groups.
     """
-    same = np.diff(groups) == 0
-    steps = np.diff(keys)[same]
-    step = max(1, int(np.min(steps))) if steps.size else 1
-    return math.ceil((window - 1) / step)
+    gap = 0
+    for value in np.unique(groups):
+        k = np.sort(keys[groups == value])
+        n_val = int(round(k.size * val_fraction))
+        if n_val < 1 or n_val >= k.size:
+            continue
+        first = k[k.size - n_val]
+        gap = max(gap, int(np.count_nonzero(k[: k.size - n_val] > first - window)))
+    return gap

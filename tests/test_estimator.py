@@ -246,18 +246,43 @@ def test_fit_estimator_on_a_data_set(tmp_path) -> None:
 
 
 def test_subsampled_windows_keep_a_validation_split() -> None:
-    """An even subsample of long windows still gives training and validation windows that do
-    not overlap in time (the gap is counted in subsampled windows, not rows)."""
+    """A subsample of long windows still gives training and validation windows that do not
+    overlap in time: no training window ends within a window's length of a validation one."""
     from predictors.estimator import overlap_gap
+    from predictors.training import chronological_split
 
     ds = synthetic_dataset(samples_per_state=150)
     X, _, groups, keys = build_windows(
         ds, 40, "classification", 0, max_windows=60, return_keys=True
     )
-    gap = overlap_gap(groups, keys, 40)
-    step = int(np.min(np.diff(keys)[np.diff(groups) == 0]))
-    assert step > 1 and gap == int(np.ceil(39 / step))
-    assert overlap_gap(groups, np.arange(groups.size), 40) == 39
+    gap = overlap_gap(groups, keys, 40, 0.2)
+    train, val = chronological_split(groups, 0.2, gap)
+    for g in np.unique(groups):
+        t, v = keys[train][groups[train] == g], keys[val][groups[val] == g]
+        if t.size and v.size:
+            assert v.min() - t.max() >= 40
+    assert overlap_gap(groups, np.arange(groups.size), 40, 0.2) > 0
+
+
+def test_a_subsample_keeps_the_same_targets_for_every_window() -> None:
+    """Trials with different windows train and validate on the same target rows (not an even
+    stride over a window-dependent count, which can lock onto a periodic current's phase)."""
+    from predictors.training import chronological_split
+
+    ds = synthetic_dataset(samples_per_state=600)
+    kept = {}
+    for window in (10, 12, 30):
+        _, _, groups, keys = build_windows(
+            ds, window, "classification", 0, max_windows=300, return_keys=True
+        )
+        _, val = chronological_split(groups, 0.2, 0)
+        kept[window] = (set(keys), set(keys[val]))
+        assert np.unique(np.diff(np.sort(keys))).size > 3  # no fixed stride
+    for window in (12, 30):
+        same = len(kept[10][0] & kept[window][0]) / len(kept[10][0])
+        same_val = len(kept[10][1] & kept[window][1]) / len(kept[10][1])
+        assert same > 0.9 and same_val > 0.9, (window, same, same_val)
+
     hp = HyperParams(hidden_size=8, epochs=2, window=40, learning_rate=1e-2, batch_size=16)
     fit = fit_estimator(ds, "lstm", "classification", hp, seed=0, max_windows=60)
     assert fit.estimator.spec.hyperparams.window == 40
