@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from predictors.estimator import Estimator, StreamState, load_estimator
+from predictors.estimator import EnsembleEstimator, Estimator, StreamState, load_estimator
 from predictors.filters import estimator_channel_names, estimator_inputs
 from predictors.reference import ReferenceLevels, self_calibrate
 
@@ -108,15 +108,17 @@ def jitter_indices(spec: Any, facts: dict[str, Any]) -> tuple[int, ...]:
     return tuple(channels.index(c) for c in spec.jitter)
 
 
-def _load(source: Estimator | str | os.PathLike | None, task: str, role: str) -> Estimator | None:
+def _load(
+    source: Estimator | EnsembleEstimator | str | os.PathLike | None, task: str, role: str
+) -> Estimator | EnsembleEstimator | None:
     if source is None:
         return None
-    if not isinstance(source, Estimator | str | os.PathLike):
+    if not isinstance(source, Estimator | EnsembleEstimator | str | os.PathLike):
         raise TypeError(
             f"{role} must be a path to a .safetensors estimator file or an Estimator, got "
             f"{type(source).__name__}"
         )
-    est = source if isinstance(source, Estimator) else load_estimator(source)
+    est = source if isinstance(source, Estimator | EnsembleEstimator) else load_estimator(source)
     if est.task != task:
         raise ValueError(f"the {task} estimator must have task {task!r}, got {est.task!r}")
     return est

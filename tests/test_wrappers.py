@@ -399,3 +399,17 @@ def test_tune_maintenance_estimator_runs_the_bo_pipeline(tmp_path):
             ds.meta,
         )
         tune_maintenance_estimator(bad, tmp_path, n_trials=1)
+
+
+def test_a_seed_ensemble_plugs_in_as_an_estimator(make_env, estimator_files):
+    """An ensemble file's estimator streams in the wrapper like a single model: two copies of
+    one model give that model's state probabilities."""
+    from predictors.estimator import EnsembleEstimator
+
+    single = load_estimator(estimator_files["classifier"])
+    spec = dataclasses.replace(single.spec, ensemble_seeds=(0, 1))
+    ensemble = EnsembleEstimator([single, single], spec)
+    one = _episode_currents(EstimatorObservation(make_env(), single), 3, seed=2)
+    two = _episode_currents(EstimatorObservation(make_env(), ensemble), 3, seed=2)
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_allclose(a["state_probs"], b["state_probs"], rtol=1e-6, atol=1e-7)
