@@ -347,3 +347,47 @@ print("trials", res.n_trials)
     assert proc.returncode == 0, proc.stderr
     assert "trials 3" in proc.stdout
     assert "greenlet" not in proc.stderr.lower(), proc.stderr
+
+
+def test_a_diverged_trial_the_pruner_stops_is_not_a_point_for_the_gp(
+    tmp_path, small_ds, monkeypatch
+) -> None:
+    """A trial whose every validation loss is non-finite and which the pruner stops fails
+    (NaN, with the reason), instead of completing with the pruner's placeholder 1e30, which
+    would swamp GPSampler's standardisation of the values."""
+    from predictors.training import EpochRecord
+    from predictors.tuning import objective
+
+    real = objective.fit_with_settings
+
+    def diverging(datasets, settings, hp, callback=None):
+        if hp.learning_rate < 1e-4:  # the third, enqueued trial diverges from its first epoch
+            for epoch in range(1, hp.epochs + 1):
+                callback(EpochRecord(epoch, float("nan"), float("nan"), None, 0.0))
+        return real(datasets, settings, hp, callback=callback)
+
+    monkeypatch.setattr(objective, "fit_with_settings", diverging)
+    space = SearchSpace(
+        learning_rate=(1e-5, 3e-2),
+        hidden_size=(4, 16),
+        num_layers=(1, 1),
+        dropout=(0.0, 0.0),
+        batch_size=(32,),
+        epochs=(6, 6),
+        optimizers=("adam",),
+        window=(10, 10),
+    )
+    good = {"learning_rate": 2e-2, "hidden_size": 16}
+    settings = TuneSettings(
+        layer="lstm",
+        task="classification",
+        sampler="gp",
+        n_trials=3,
+        pruner_startup_trials=2,
+        pruner_warmup_epochs=1,
+        patience=10,
+        enqueue=(good, {**good, "hidden_size": 12}, {**good, "learning_rate": 1e-5}),
+    )
+    res = tune(small_ds, settings, space, out_dir=tmp_path, save=False, progress=False)
+    assert [h["state"] for h in res.history] == ["COMPLETE", "COMPLETE", "FAIL"]
+    assert all(h["value"] is None or h["value"] < 1e3 for h in res.history)

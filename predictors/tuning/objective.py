@@ -19,6 +19,8 @@ from predictors.tuning.space import SearchSpace
 
 #: The user attribute that holds why a trial failed, in one line (Optuna keeps no reason).
 FAIL_REASON_ATTR = "fail_reason"
+#: What the pruner is told for an epoch whose validation loss is not finite (it needs a number).
+DIVERGED_REPORT = 1e30
 
 
 def fit_with_settings(
@@ -87,9 +89,10 @@ def make_objective(
         best_so_far = [math.inf]
 
         def on_epoch(rec: EpochRecord) -> None:
-            value = rec.val_loss if math.isfinite(rec.val_loss) else 1e30
-            best_so_far[0] = min(best_so_far[0], value)
-            trial.report(value, rec.epoch)
+            finite = math.isfinite(rec.val_loss)
+            if finite:
+                best_so_far[0] = min(best_so_far[0], rec.val_loss)
+            trial.report(rec.val_loss if finite else DIVERGED_REPORT, rec.epoch)
             if trial.should_prune():
                 trial.set_user_attr("epochs_trained", rec.epoch)
                 trial.set_user_attr("wall_s", time.perf_counter() - start)
@@ -101,6 +104,9 @@ def make_objective(
         try:
             fit = fit_with_settings(datasets, settings, hp, callback=on_epoch)
         except _StoppedByPruner:
+            if not math.isfinite(best_so_far[0]):  # no finite loss: not a point for the GP
+                trial.set_user_attr(FAIL_REASON_ATTR, "the validation loss diverged (not finite)")
+                return float("nan")
             return float(best_so_far[0])
         except ValueError as err:  # the study catches it: the trial fails, the reason is kept
             trial.set_user_attr(FAIL_REASON_ATTR, first_line(err))
