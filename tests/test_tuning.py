@@ -3,6 +3,7 @@ workers on one study; a worker killed by SIGKILL."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import re
 
@@ -88,18 +89,22 @@ def test_gp_study_in_sqlite_resumes(tmp_path, small_ds) -> None:
     assert fourth.best_value <= first.best_value
 
 
+#: Six epochs, so that the pruner sees a trial long enough to judge it.
+PRUNING_SPACE = SearchSpace(
+    learning_rate=(1e-5, 3e-2),
+    hidden_size=(4, 16),
+    num_layers=(1, 1),
+    dropout=(0.0, 0.0),
+    batch_size=(32,),
+    epochs=(6, 6),
+    optimizers=("adam", "sgd"),
+    window=(10, 10),
+)
+
+
 @pytest.mark.parametrize("sampler", ["random", "gp"])
 def test_poor_trial_is_pruned(tmp_path, small_ds, sampler: str) -> None:
-    space = SearchSpace(
-        learning_rate=(1e-5, 3e-2),
-        hidden_size=(4, 16),
-        num_layers=(1, 1),
-        dropout=(0.0, 0.0),
-        batch_size=(32,),
-        epochs=(6, 6),
-        optimizers=("adam", "sgd"),
-        window=(10, 10),
-    )
+    space = PRUNING_SPACE
     good = {"learning_rate": 2e-2, "hidden_size": 16, "optimizer": "adam"}
     poor = {"learning_rate": 1e-5, "hidden_size": 4, "optimizer": "sgd"}
     settings = TuneSettings(
@@ -367,16 +372,7 @@ def test_a_diverged_trial_the_pruner_stops_is_not_a_point_for_the_gp(
         return real(datasets, settings, hp, callback=callback)
 
     monkeypatch.setattr(objective, "fit_with_settings", diverging)
-    space = SearchSpace(
-        learning_rate=(1e-5, 3e-2),
-        hidden_size=(4, 16),
-        num_layers=(1, 1),
-        dropout=(0.0, 0.0),
-        batch_size=(32,),
-        epochs=(6, 6),
-        optimizers=("adam",),
-        window=(10, 10),
-    )
+    space = dataclasses.replace(PRUNING_SPACE, optimizers=("adam",))
     good = {"learning_rate": 2e-2, "hidden_size": 16}
     settings = TuneSettings(
         layer="lstm",
