@@ -131,22 +131,97 @@ class CurrentRMSThreshold:
 
 @dataclass
 class Oracle:
-    """Reads the true wear from ``info`` and maintains when any joint reaches ``threshold``."""
+    """Reads the true wear from ``info``: it bounds what a policy on the currents can reach.
+
+    Without a lead time it maintains when any joint's wear reaches ``threshold``. With one
+    (``lead_time_s`` > 0: the technician arrives that long after the call) it knows each
+    joint's wear rate (the change of ``info["health"]`` over the last period it ran at each
+    speed since the last maintenance) and calls when a joint's wear, projected to the
+    technician's arrival at the slow speed, reaches ``threshold``. While it waits it runs at
+    the nominal speed as long as the wear projected to the arrival at that speed stays below
+    ``safe_wear``, and slows down otherwise: slowing a worn joint carries it to the stop.
+
+    A speed whose rate it has not seen yet is estimated from the other's: the slow rate as the
+    nominal one times ``slow_ratio`` (the work a joint does per second falls at least in
+    proportion to its speed), the nominal one as the slow one over ``slow_ratio`` squared, so
+    that each guess errs towards more wear.
+    """
 
     threshold: float
+    lead_time_s: float = 0.0
+    decision_period_s: float = 1.0
+    slow_ratio: float = 0.5
+    safe_wear: float = 0.97
     name: str = "oracle"
+    _rates: dict[int, np.ndarray] = field(default_factory=dict, init=False, repr=False)
+    _last: tuple[np.ndarray, int, int] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.threshold <= 1.0:
             raise ValueError(f"threshold must lie in (0, 1], got {self.threshold}")
+        if not self.lead_time_s >= 0.0:
+            raise ValueError(f"lead_time_s must be >= 0 [s], got {self.lead_time_s}")
+        if not self.decision_period_s > 0.0:
+            raise ValueError(f"decision_period_s must be > 0 [s], got {self.decision_period_s}")
+        if not 0.0 < self.slow_ratio <= 1.0:
+            raise ValueError(f"slow_ratio must lie in (0, 1], got {self.slow_ratio}")
+        if not 0.0 < self.safe_wear <= 1.0:
+            raise ValueError(f"safe_wear must lie in (0, 1], got {self.safe_wear}")
+
+    @classmethod
+    def for_env(cls, threshold: float, env: Any, name: str = "oracle") -> Oracle:
+        """The oracle of ``env``'s maintenance problem: its lead time, period and speeds."""
+        base = env.unwrapped
+        config = base.maintenance_config
+        return cls(
+            threshold,
+            lead_time_s=config.lead_time_s,
+            decision_period_s=base.decision_period,
+            slow_ratio=config.slow_speed / config.nominal_speed,
+            name=name,
+        )
 
     def reset(self) -> None:
-        return None
+        self._rates, self._last = {}, None
+
+    def _track(self, wear: np.ndarray, maintenances: int) -> None:
+        """The wear rate [1/period] per joint at the speed the last period ran at."""
+        if self._last is not None:
+            before, done, speed = self._last
+            if done != maintenances:
+                self._rates = {}
+            else:
+                self._rates[speed] = np.maximum(wear - before, 0.0)
+
+    def _rate(self, speed: int) -> np.ndarray:
+        """The wear per period at ``speed`` (:data:`ACTION_NOMINAL` or :data:`ACTION_SLOW`)."""
+        if speed in self._rates:
+            return self._rates[speed]
+        other = self._rates.get(ACTION_SLOW if speed == ACTION_NOMINAL else ACTION_NOMINAL)
+        if other is None:
+            return np.zeros(1)
+        return other * self.slow_ratio if speed == ACTION_SLOW else other / self.slow_ratio**2
+
+    def _projected(self, wear: np.ndarray, speed: int, seconds: float) -> float:
+        """The largest joint wear after ``seconds`` more at ``speed``."""
+        return float(np.max(wear + self._rate(speed) * (seconds / self.decision_period_s)))
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
-        if _in_maintenance(obs):
-            return ACTION_NOMINAL
         health = info.get("health")
-        if health is not None and float(np.max(health)) >= self.threshold:
-            return ACTION_MAINTAIN
-        return ACTION_NOMINAL
+        if health is None or _in_maintenance(obs):
+            self._last = None
+            return ACTION_NOMINAL
+        wear = np.asarray(health, dtype=np.float64)
+        if self.lead_time_s == 0.0:
+            return ACTION_MAINTAIN if float(np.max(wear)) >= self.threshold else ACTION_NOMINAL
+        self._track(wear, int(info.get("maintenances", 0)))
+        call_s = float(info.get("maintenance_call_s", 0.0))
+        if call_s <= 0.0:
+            calls = self._projected(wear, ACTION_SLOW, self.lead_time_s) >= self.threshold
+            action, speed = (ACTION_MAINTAIN, ACTION_NOMINAL) if calls else (ACTION_NOMINAL,) * 2
+        elif self._projected(wear, ACTION_NOMINAL, call_s) < self.safe_wear:
+            action = speed = ACTION_NOMINAL
+        else:
+            action = speed = ACTION_SLOW
+        self._last = (wear, int(info.get("maintenances", 0)), speed)
+        return action

@@ -190,7 +190,7 @@ def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
     if spec.kind == "rms_threshold":
         return CurrentRMSThreshold(float(spec.value), name=spec.name)
     if spec.kind == "oracle":
-        return Oracle(float(spec.value), name=spec.name)
+        return Oracle.for_env(float(spec.value), env, name=spec.name)
     if spec.kind == "estimator_threshold":
         key = ("estimator", spec.path)
         if key not in _CACHE:
@@ -338,7 +338,7 @@ def mean_ci95(values: np.ndarray) -> tuple[float, float, float]:
 def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
     """Mean return with a 95 % Student-t confidence interval, and the episode averages;
     ``wear_at_maintenance`` is the mean over every maintenance of every episode (None without
-    one)."""
+    one), ``slow_share`` the mean share of an episode's working periods at the slow speed."""
     returns = np.array([s.episode_return for s in stats], dtype=np.float64)
     n = returns.size
     if n == 0:
@@ -358,6 +358,7 @@ def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
         "throughput_cycles": float(np.mean([s.throughput_cycles for s in stats])),
         "downtime_s": float(np.mean([s.downtime_s for s in stats])),
         "wear_at_maintenance": float(np.mean(wears)) if wears else None,
+        "slow_share": float(np.mean([s.slow_share for s in stats])),
         "steps": float(np.mean([s.steps for s in stats])),
     }
 
@@ -682,6 +683,13 @@ def _wear_text(entry: dict[str, Any]) -> str:
     return "-" if wear is None else f"{wear:.2f}"
 
 
+def _slow_text(entry: dict[str, Any]) -> str:
+    """The share of working periods at the slow speed (absent from evaluations written
+    before it)."""
+    share = entry.get("slow_share")
+    return "-" if share is None else f"{share:.2f}"
+
+
 def evaluation_table(result: dict[str, Any]) -> Any:
     """A rich Table of the evaluation (one row per policy)."""
     from rich.table import Table
@@ -699,6 +707,7 @@ def evaluation_table(result: dict[str, Any]) -> Any:
         ("cycles", "right"),
         ("downtime \\[s]", "right"),  # escaped: "[s]" alone is rich's markup for strike-through
         ("wear at maint.", "right"),
+        ("slow share", "right"),
     ):
         table.add_column(col, justify=justify)
     for name, e in result["policies"].items():
@@ -714,6 +723,7 @@ def evaluation_table(result: dict[str, Any]) -> Any:
             f"{e['throughput_cycles']:.1f}",
             f"{e['downtime_s']:.0f}",
             _wear_text(e),
+            _slow_text(e),
         )
     return table
 
@@ -722,8 +732,8 @@ def markdown_table(result: dict[str, Any]) -> str:
     """The evaluation as a Markdown table (for the README)."""
     lines = [
         "| policy | parameter | mean return | 95 % CI | failures | false alarms | "
-        "maintenances | cycles | downtime [s] | wear at maintenance |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "maintenances | cycles | downtime [s] | wear at maintenance | slow share |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, e in result["policies"].items():
         ci = e.get("ci95")
@@ -732,7 +742,7 @@ def markdown_table(result: dict[str, Any]) -> str:
             f"| {name} | {_parameter_text(name, e)} | {e['mean_return']:.1f} | {ci_text} | "
             f"{e['failures']}/{e['episodes']} | {e['false_alarms']:.2f} | "
             f"{e['maintenances']:.2f} | {e['throughput_cycles']:.1f} | {e['downtime_s']:.0f} | "
-            f"{_wear_text(e)} |"
+            f"{_wear_text(e)} | {_slow_text(e)} |"
         )
     return "\n".join(lines)
 

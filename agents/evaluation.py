@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.baselines import Policy
+from scara_gym.envs.maintenance import ACTION_SLOW
 from scara_gym.episodes import play
 
 
@@ -16,7 +17,9 @@ from scara_gym.episodes import play
 class EpisodeStats:
     """One episode's outcome; ``maintenance_wear`` holds, per maintenance the policy called, the
     largest joint wear (0 new .. 1 failed) in the period it was called: how much of a joint's
-    life a policy gives away by maintaining early."""
+    life a policy gives away by maintaining early. ``running_periods`` counts the periods the
+    robot worked (not stopped for maintenance), ``slow_periods`` those of them at the slow
+    speed."""
 
     seed: int
     episode_return: float
@@ -28,6 +31,13 @@ class EpisodeStats:
     throughput_cycles: float
     downtime_s: float
     maintenance_wear: tuple[float, ...] = ()
+    running_periods: int = 0
+    slow_periods: int = 0
+
+    @property
+    def slow_share(self) -> float:
+        """The share of the working periods at the slow speed (0 without one)."""
+        return self.slow_periods / self.running_periods if self.running_periods else 0.0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -39,6 +49,7 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
     total, steps, downtime = 0.0, 0, 0.0
     period = env.unwrapped.decision_period
     wear_at: list[float] = []
+    running = slow = 0
     for step in play(env, policy.act, seed):
         if int(step.next_info["maintenances"]) > int(step.info["maintenances"]):
             wear_at.append(float(np.max(step.info["health"])))
@@ -46,6 +57,9 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
         steps += 1
         if step.next_info["state"] == "maintenance":
             downtime += period
+        if float(step.next_obs["speed"][0]) > 0.0:
+            running += 1
+            slow += int(step.action) == ACTION_SLOW
     info = step.next_info
     return EpisodeStats(
         seed=seed,
@@ -58,6 +72,8 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
         throughput_cycles=float(info["cycles_done"]),
         downtime_s=downtime,
         maintenance_wear=tuple(wear_at),
+        running_periods=running,
+        slow_periods=slow,
     )
 
 

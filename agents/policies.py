@@ -28,8 +28,9 @@ BASELINE_NAMES: tuple[str, ...] = (
 )
 
 
-def _baselines() -> dict[str, tuple[Callable[..., Policy], Any, type]]:
-    """Per name: how to build it from its parameter, the default parameter (None: none), its type."""
+def _baselines(env: gym.Env) -> dict[str, tuple[Callable[..., Policy], Any, type]]:
+    """Per name: how to build it from its parameter (to act in ``env``), the default parameter
+    (None: none), its type."""
     from agents.baselines import ConstantAction, CurrentRMSThreshold, FixedInterval, Oracle
     from scara_gym.envs.maintenance import ACTION_NOMINAL, ACTION_SLOW  # not at --help: see top
 
@@ -38,7 +39,7 @@ def _baselines() -> dict[str, tuple[Callable[..., Policy], Any, type]]:
         "always_slow": (lambda: ConstantAction(ACTION_SLOW), None, int),
         "fixed_interval": (FixedInterval, DEFAULT_FIXED_INTERVAL_STEPS, int),
         "rms_threshold": (CurrentRMSThreshold, DEFAULT_RMS_THRESHOLD, float),
-        "oracle": (Oracle, DEFAULT_ORACLE_THRESHOLD, float),
+        "oracle": (lambda t: Oracle.for_env(t, env), DEFAULT_ORACLE_THRESHOLD, float),
     }
 
 
@@ -51,7 +52,7 @@ def resolve_policy(spec: str, env: gym.Env) -> Policy:
         raise ValueError(f"policy must be one of {BASELINE_NAMES} or a file path, got {spec!r}")
     name, sep, value = spec.partition(":")
     if name in BASELINE_NAMES:
-        build, default, kind = _baselines()[name]
+        build, default, kind = _baselines(env)[name]
         if not sep:
             return build() if default is None else build(default)
         if default is None:

@@ -21,6 +21,7 @@ from scara_gym.envs import reset_options
 from scara_gym.envs.arguments import check_arguments, resolve_adc_rate
 from scara_gym.envs.maintenance import (
     ACTION_MAINTAIN,
+    ACTION_SLOW,
     MaintenanceConfig,
     RewardWeights,
 )
@@ -92,10 +93,13 @@ class ScaraCurrentEnv(gym.Env):
     Hall sensors + PLC ADC sample the phase currents at ``adc_rate``.
 
     ## Action space
-    ``Discrete(3)``: ``0`` run at the nominal speed, ``1`` slow down, ``2`` flag maintenance
-    (the robot stops for ``maintenance.downtime_s``; wear is restored and obstructions and
-    sensor faults are cleared; flagging a healthy robot is a false alarm at the same cost).
-    Actions during a maintenance stop are ignored.
+    ``Discrete(3)``: ``0`` run at the nominal speed, ``1`` slow down, ``2`` flag maintenance.
+    A flag calls a technician, who arrives ``maintenance.lead_time_s`` later (0: at once); the
+    robot works on meanwhile at the speed actions ``0`` and ``1`` select (a ``2`` runs it at
+    the nominal speed), and further flags are ignored. On arrival the robot stops for
+    ``maintenance.downtime_s``; wear is restored and obstructions and sensor faults are
+    cleared; a stop of a healthy robot is a false alarm at the same cost. Actions during a
+    maintenance stop are ignored.
 
     ## Observation space
     ``Dict``:
@@ -105,6 +109,8 @@ class ScaraCurrentEnv(gym.Env):
       12 (``J1_a, J1_b, J1_c, …``), ``"dq"`` 8 (``J1_d, J1_q, …``); see ``channel_names``.
     * ``"speed"``: float32 (1,), the speed setting (fraction of each joint's maximum speed).
     * ``"maintenance"``: float32 (1,), remaining downtime [s].
+    * with ``maintenance.lead_time_s > 0``: ``"maintenance_call"``: float32 (1,), the time
+      until the called technician arrives [s] (0: none called).
     * with ``command_observation=True``: ``"command_velocity"``: float32 (samples, 4), the
       program's reference joint velocity at each ADC sample [rad/s; m/s for J3], what the
       controller commands its drives (known to it from its program, not measured). With a
@@ -123,7 +129,9 @@ class ScaraCurrentEnv(gym.Env):
     ``winding_fault`` (None, or the fault's fields with ``fault_current_peak_a`` and
     ``negative_sequence_ratio`` over the period),
     ``cycles_done``, ``reward_terms``, ``failure_reason`` (``None``, ``"wear:J2"``,
-    ``"overcurrent:J1"``, ``"overspeed:J2"``), ``maintenances``, ``false_alarms``, ``sim_time_s``, and per ADC sample
+    ``"overcurrent:J1"``, ``"overspeed:J2"``), ``maintenances``, ``false_alarms``,
+    ``maintenance_call_s`` (the time until a called technician arrives [s], 0: none called),
+    ``sim_time_s``, and per ADC sample
     of the period: ``sample_times_s`` (samples,), ``joint_torque`` (samples, 4) [N·m; N for J3],
     ``joint_position`` [rad; m], ``joint_velocity`` [rad/s; m/s], ``motor_current_d`` and
     ``motor_current_q`` [A] (delivered, phase amplitude), ``motor_voltage_dq`` (samples, 4, 2)
@@ -347,6 +355,15 @@ class ScaraCurrentEnv(gym.Env):
                 ),
                 **(
                     {
+                        "maintenance_call": spaces.Box(
+                            0.0, self.maintenance_config.lead_time_s, (1,), np.float32
+                        )
+                    }
+                    if self.maintenance_config.lead_time_s > 0.0
+                    else {}
+                ),
+                **(
+                    {
                         "command_velocity": spaces.Box(
                             np.tile(-max_speed, (self.samples_per_step, 1)).astype(np.float32),
                             np.tile(max_speed, (self.samples_per_step, 1)).astype(np.float32),
@@ -510,6 +527,8 @@ class ScaraCurrentEnv(gym.Env):
         self.runner.reset(override=0.0)
         self.time_s = 0.0
         self.downtime_left_s = 0.0
+        self.call_left_s = 0.0
+        self.maintenance_called = False
         self.maintenances = 0
         self.false_alarms = 0
         self.trips.reset()
@@ -585,16 +604,28 @@ class ScaraCurrentEnv(gym.Env):
             )
         action = int(action)
         terms = _zero_terms()
-        if self.downtime_left_s <= 0.0 and action == ACTION_MAINTAIN:
-            self._start_maintenance(terms)
+        if self.downtime_left_s <= 0.0:
+            if action == ACTION_MAINTAIN and not self.maintenance_called:
+                self.maintenance_called = True
+                self.call_left_s = self.maintenance_config.lead_time_s
+                self._event = "maintenance_called"
+            if self.maintenance_called and self.call_left_s <= 0.0:
+                self.maintenance_called = False
+                self._start_maintenance(terms)
         if self.downtime_left_s > 0.0:
             target = 0.0
         else:
-            target = self.speed_levels[min(action, 1)]
+            target = self.speed_levels[action == ACTION_SLOW]
         obs, info = self._run_period(target, terms)
-        self.downtime_left_s = max(0.0, self.downtime_left_s - self.decision_period)
+        if self.downtime_left_s > 0.0:
+            self.downtime_left_s = max(0.0, self.downtime_left_s - self.decision_period)
+        elif self.maintenance_called:
+            self.call_left_s = max(0.0, self.call_left_s - self.decision_period)
         obs["maintenance"][0] = self.downtime_left_s
+        if "maintenance_call" in obs:
+            obs["maintenance_call"][0] = self.call_left_s
         info["maintenance_left_s"] = self.downtime_left_s
+        info["maintenance_call_s"] = self.call_left_s
         terminated = info["failure_reason"] is not None
         if terminated:
             self._episode_ready, self._episode_ended = False, True
@@ -704,6 +735,8 @@ class ScaraCurrentEnv(gym.Env):
             "speed": np.array([target_speed], dtype=np.float32),
             "maintenance": np.array([self.downtime_left_s], dtype=np.float32),
         }
+        if self.maintenance_config.lead_time_s > 0.0:
+            obs["maintenance_call"] = np.array([self.call_left_s], dtype=np.float32)
         if self.command_observation:
             obs["command_velocity"] = ref.qd.T.astype(np.float32)
         times = (
@@ -728,6 +761,7 @@ class ScaraCurrentEnv(gym.Env):
             "failure_reason": failure,
             "maintenances": self.maintenances,
             "false_alarms": self.false_alarms,
+            "maintenance_call_s": self.call_left_s,
             "event": getattr(self, "_event", None),
             "sim_time_s": self.time_s,
             "sample_times_s": times,

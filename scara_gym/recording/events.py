@@ -97,6 +97,11 @@ def period_events(
         )
     elif event == "false_alarm":
         events.append(Event(t0, "false alarm: maintenance of a healthy robot", "ERROR"))
+    elif event == "maintenance_called":
+        lead = info.get("maintenance_call_s", 0.0)
+        events.append(
+            Event(t0, f"maintenance called: the technician arrives in {lead:g} s", "WARN")
+        )
     if state != ep.state:
         if ep.state is not None:
             events.append(Event(t0, f"state: {ep.state} -> {state}", "INFO"))
