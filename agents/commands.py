@@ -37,6 +37,25 @@ WORKERS_HELP = (
     f"worker processes, 1..{max_workers()} ({WORKERS_PER_CPU} per CPU on this machine; default 2)"
 )
 
+#: ``--ray-address``'s help text.
+RAY_ADDRESS_HELP = (
+    "with --executor ray: the cluster's head, host:port, or auto (default): the cluster "
+    "running on this machine, else a fresh local Ray of --workers CPUs"
+)
+
+
+def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--executor local|ray`` and ``--ray-address`` (:mod:`agents.executors`)."""
+    parser.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where the episodes run: local worker processes (default) or a Ray cluster "
+        "(pip install 'scara-pdm[ray]'); the numbers are the same on either",
+    )
+    parser.add_argument("--ray-address", default="auto", help=RAY_ADDRESS_HELP)
+
+
 #: The task each estimator role's file must hold.
 ROLE_TASKS = {"classifier": "classification", "regressor": "regression"}
 
@@ -170,6 +189,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "nothing (default: agents.seeds.HELD_OUT, 8,000,000); take a fresh block for each "
         "reported figure",
     )
+    add_executor_arguments(ev)
     ev.add_argument("--out", default="runs/evaluate", help="output folder (default runs/evaluate)")
     ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(func=_evaluate)
@@ -188,6 +208,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     demo.add_argument("--out", default=None, help="output folder (default runs/<preset>)")
     demo.add_argument("--config", default="ppo", help="agent config (default ppo)")
     demo.add_argument("--workers", type=worker_count, default=2, help=WORKERS_HELP)
+    add_executor_arguments(demo)
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
     demo.add_argument("--no-progress", action="store_true")
@@ -278,14 +299,21 @@ def _evaluate(args: argparse.Namespace) -> int:
         **({} if env is None else {"env": env}),
         **({} if args.seed_block is None else {"held_out_block": args.seed_block}),
     )
-    result = evaluate_all(
-        args.out,
-        classifier=args.classifier,
-        agents=agents,
-        settings=settings,
-        progress=not args.no_progress,
-    )
+    from agents.executors import active, make_executor
+
+    with (
+        make_executor(args.executor, workers=args.workers, ray_address=args.ray_address) as pool,
+        active(pool),
+    ):
+        result = evaluate_all(
+            args.out,
+            classifier=args.classifier,
+            agents=agents,
+            settings=settings,
+            progress=not args.no_progress,
+        )
     print_evaluation(result)
+    print(pool.report.summary())
     if result.get("gap_closed") is not None:
         print(f"gap_closed: {result['gap_closed']:.3f}")
     print(f"wrote {Path(args.out) / 'evaluation.json'} and {Path(args.out) / 'evaluation.png'}")
@@ -320,6 +348,8 @@ def _demo(args: argparse.Namespace) -> int:
         out,
         config=args.config,
         workers=args.workers,
+        executor=args.executor,
+        ray_address=args.ray_address,
         seed=args.seed,
         record=not args.no_record,
         progress=not args.no_progress,

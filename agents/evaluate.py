@@ -26,12 +26,8 @@ import io
 import json
 import math
 import os
-import signal
-import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,6 +40,8 @@ from agents import seeds as seed_blocks
 from agents.agent_io import check_agent_file, load_policy
 from agents.baselines import ConstantAction, CurrentRMSThreshold, FixedInterval, Oracle
 from agents.evaluation import EpisodeStats, evaluate
+from agents.executors import Executor, LocalExecutor
+from agents.executors import current as current_executor
 from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
 from agents.workers import check_workers
 from predictors.datasets.atomic import atomic_write
@@ -202,16 +200,10 @@ def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
 
 
 def _worker_init() -> None:
+    """A worker process: one torch thread (the workers are the parallelism)."""
     import torch
 
     torch.set_num_threads(1)
-
-
-def _pool_worker_init() -> None:
-    """A pool worker: one torch thread, and Ctrl-C left to the parent, which stops the pool
-    (a worker's own KeyboardInterrupt would print its traceback)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _worker_init()
 
 
 def _run_task(
@@ -220,38 +212,6 @@ def _run_task(
     env = _cached_env(env_kwargs, max_steps)
     policy = build_policy(spec, env)
     return [s.as_dict() for s in evaluate(env, policy, seeds)]
-
-
-@contextmanager
-def _ctrl_c_deferred() -> Iterator[None]:
-    """Ctrl-C held back for the block and raised after it. A process started in the block
-    inherits the blocked signal (a terminal's Ctrl-C reaches the whole process group, and a
-    spawned worker not yet past its initializer would print a traceback), and a Ctrl-C that
-    another thread takes meanwhile is remembered instead of interrupting a worker's start."""
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not (
-        threading.main_thread()
-    ):
-        yield
-        return
-    pending: list[int] = []
-    handler = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a held-back one arrives here
-        signal.signal(signal.SIGINT, handler)
-    if pending:
-        raise KeyboardInterrupt
-
-
-def _stop(pool: ProcessPoolExecutor) -> None:
-    """Stop ``pool`` now: its queued tasks cancelled, its workers (which ignore Ctrl-C)
-    terminated rather than waited for."""
-    workers = list((getattr(pool, "_processes", None) or {}).values())  # no public handle;
-    for proc in workers:  # first, so that no worker still starting up reads a closed pipe
-        proc.terminate()
-    pool.shutdown(wait=False, cancel_futures=True)  # and shutdown lets go of it
 
 
 def _chunks(seeds: Sequence[int], size: int) -> list[list[int]]:
@@ -268,8 +228,12 @@ def run_specs(
     chunk: int = 5,
     progress: bool = True,
     desc: str = "episodes",
+    executor: Executor | None = None,
 ) -> list[list[EpisodeStats]]:
-    """Every spec on every seed, in ``workers`` processes; per spec its episodes, seed order.
+    """Every spec on every seed, per spec its episodes in seed order; the calls of ``chunk``
+    seeds run on ``executor``, else on the one :func:`agents.executors.active` set, else in
+    ``workers`` local processes. Where they ran does not change a number: each episode is
+    its seed's, and a call rerun after its worker died is taken once.
 
     Specs that build the same policy (kind, value and file alike, under other names) play
     once: the policies are deterministic, so their episodes would be the same."""
@@ -282,41 +246,23 @@ def run_specs(
     unique = sorted(set(played))
     tasks = [(i, part) for i in unique for part in _chunks(seeds, chunk)]
     results: list[dict[int, dict]] = [{} for _ in specs]
+    own = executor is None and current_executor() is None
+    runner = executor or current_executor() or LocalExecutor(workers)
+    calls = [(specs[i], env_kwargs, max_steps, part) for i, part in tasks]
     bar = tqdm(total=len(unique) * len(seeds), unit="ep", desc=desc, disable=not progress)
-    with bar:
-        if workers == 1:
-            _worker_init()
-            for i, part in tasks:
-                for row in _run_task(specs[i], env_kwargs, max_steps, part):
+    try:
+        with bar:
+            # looked up now, so that a replaced _run_task is the one that plays
+            for k, rows in runner.run(
+                _run_task, calls, weights=[len(part) for _, part in tasks], init=_worker_init
+            ):
+                i, part = tasks[k]
+                for row in rows:
                     results[i][row["seed"]] = row
                 bar.update(len(part))
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import as_completed
-
-            pool = ProcessPoolExecutor(
-                min(workers, len(tasks)),
-                mp_context=mp.get_context("spawn"),
-                initializer=_pool_worker_init,
-            )
-            # the workers start (at the submissions) with Ctrl-C ignored, as the parent's
-            # handler is then: a terminal's Ctrl-C reaches them too, and before their
-            # initializer runs it would print a traceback in each
-            try:
-                with _ctrl_c_deferred():  # the workers start at the submissions
-                    futures = {
-                        pool.submit(_run_task, specs[i], env_kwargs, max_steps, part): (i, part)
-                        for i, part in tasks
-                    }
-                for fut in as_completed(futures):
-                    i, part = futures[fut]
-                    for row in fut.result():
-                        results[i][row["seed"]] = row
-                    bar.update(len(part))
-            except BaseException:
-                _stop(pool)
-                raise
-            pool.shutdown()
+    finally:
+        if own:
+            runner.close()
     return [[EpisodeStats(**results[played[i]][s]) for s in seeds] for i in range(len(specs))]
 
 

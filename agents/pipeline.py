@@ -29,6 +29,7 @@ from agents.evaluate import (
     report_console,
 )
 from agents.evaluation import run_episode
+from agents.executors import ExecutorReport, active, check_executor, make_executor
 from agents.maintenance_data import (
     maintenance_search_space,
     record_maintenance_dataset,
@@ -223,6 +224,8 @@ def run_pipeline(
     *,
     config: str = "ppo",
     workers: int = 2,
+    executor: str = "local",
+    ray_address: str = "auto",
     seed: int = 0,
     record: bool = True,
     progress: bool = True,
@@ -235,11 +238,14 @@ def run_pipeline(
     ``config`` (a name in ``agents/configs`` or a path) sets the agents' training and, through
     its ``[env]`` table, the environment of every stage: the estimator's data set, the agents,
     the baselines and the evaluation. ``held_out_block``: the block of episodes everything is
-    judged on and the recorded episode is drawn from (:func:`agents.seeds.held_out_block`)."""
+    judged on and the recorded episode is drawn from (:func:`agents.seeds.held_out_block`).
+    ``executor`` (``"local"`` or ``"ray"``, at ``ray_address``; :mod:`agents.executors`)
+    runs the evaluation's episodes; the numbers are the same on either."""
     from predictors.training import set_threads  # torch only when the pipeline runs
 
     p = get_preset(preset)
     check_workers(workers)
+    check_executor(executor, ray_address)  # Ray missing or not answering: before any stage
     seed_blocks.held_out_block(held_out_block)
     cfg = load_config(
         config,
@@ -362,18 +368,24 @@ def run_pipeline(
         env=env_kwargs,
         held_out_block=held_out_block,
     )
-    result = stages.run(
-        f"evaluate on {p.eval_episodes} held-out episodes",
-        lambda: evaluate_all(
-            out / "evaluation",
-            classifier=classifier,
-            agents=evaluated,
-            settings=settings,
-            primary=f"{cfg.algorithm}_estimator",
-            progress=progress,
-        ),
-    )
+
+    def evaluation() -> tuple[dict[str, Any], ExecutorReport]:
+        with (
+            make_executor(executor, workers=workers, ray_address=ray_address) as pool,
+            active(pool),
+        ):
+            return evaluate_all(
+                out / "evaluation",
+                classifier=classifier,
+                agents=evaluated,
+                settings=settings,
+                primary=f"{cfg.algorithm}_estimator",
+                progress=progress,
+            ), pool.report
+
+    result, report = stages.run(f"evaluate on {p.eval_episodes} held-out episodes", evaluation)
     print_evaluation(result, console)
+    console.print(report.summary())
     paths["evaluation"] = str(out / "evaluation" / "evaluation.json")
     paths["plot"] = str(out / "evaluation" / "evaluation.png")
 
@@ -400,6 +412,7 @@ def run_pipeline(
         "best_baseline": result.get("best_baseline"),
         "mean_returns": {k: v["mean_return"] for k, v in result["policies"].items()},
         "stage_wall_s": stages.times,
+        "executor": report.to_dict(),
     }
     with atomic_write(out / "pipeline.json") as handle:
         handle.write(json.dumps(summary, indent=2, allow_nan=False, default=str).encode())

@@ -33,6 +33,7 @@ from agents import seeds as seed_blocks
 from agents.agent_io import ALGORITHMS, AgentPolicy, _algorithm_class, save_agent
 from agents.evaluate import PolicySpec, run_specs
 from agents.evaluation import evaluate
+from agents.executors import LocalExecutor
 from agents.features import (
     ESTIMATOR_FEATURES,
     FeatureConfig,
@@ -384,7 +385,7 @@ def _callbacks(
             candidate = save(self.model, out / "validation_candidate.zip")
             spec = PolicySpec(label, "agent", path=str(candidate))
             chunk = math.ceil(len(self.seeds) / self.workers)
-            stats = run_specs(
+            stats = run_specs(  # on this machine: the candidate's file is here
                 [spec],
                 self.seeds,
                 config.env,
@@ -392,6 +393,7 @@ def _callbacks(
                 workers=self.workers,
                 chunk=chunk,
                 progress=False,
+                executor=LocalExecutor(self.workers),
             )[0]
             return stats, candidate
 

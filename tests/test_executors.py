@@ -1,0 +1,132 @@
+"""The local executor: the same episodes in one process or in several, a worker process that
+dies is replaced and its calls run again (each result taken once), errors of the calls
+themselves stop the run, and the report counts the episodes per node."""
+
+from __future__ import annotations
+
+import os
+import signal
+from functools import partial
+from pathlib import Path
+
+import pytest
+
+import agents.evaluate as evaluate_module
+from agents.evaluate import PolicySpec, run_specs
+from agents.executors import (
+    ExecutorReport,
+    LocalExecutor,
+    active,
+    check_executor,
+    check_ray_address,
+    make_executor,
+)
+
+SPECS = [
+    PolicySpec("fixed_interval", "fixed_interval", 7),
+    PolicySpec("rms_threshold", "rms_threshold", 2.0),
+]
+SEEDS = [5_000_000, 5_000_001, 5_000_002]
+ENV = {"randomize": True}
+STEPS = 8
+#: The evaluation's own call, taken before any test replaces it (a worker imports it afresh).
+RUN_TASK = evaluate_module._run_task
+
+
+def die(*args) -> None:
+    """Kill the calling process with SIGKILL, as the kernel's out-of-memory killer would."""
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def kill_once(marker: str, *args):
+    """The evaluation's call, except that the first call to find no ``marker`` file makes it
+    and kills its own worker process."""
+    path = Path(marker)
+    if not path.exists():
+        path.touch()
+        die()
+    return RUN_TASK(*args)
+
+
+def kill_first_call(monkeypatch, marker: Path) -> None:
+    """The evaluation's call replaced by :func:`kill_once` (in worker processes only: this
+    process would kill itself)."""
+    monkeypatch.setattr(evaluate_module, "_run_task", partial(kill_once, str(marker)))
+
+
+def in_process():
+    return run_specs(SPECS, SEEDS, ENV, STEPS, workers=1, chunk=1, progress=False)
+
+
+def test_worker_processes_play_the_episodes_of_one_process_and_count_them():
+    pool = LocalExecutor(2)
+    got = run_specs(SPECS, SEEDS, ENV, STEPS, chunk=1, progress=False, executor=pool)
+    assert got == in_process()
+    assert sum(pool.report.nodes.values()) == len(SPECS) * len(SEEDS)
+    assert pool.report.reruns == 0
+    assert "100%" in pool.report.summary()
+
+
+def test_the_active_executor_plays_the_episodes():
+    pool = LocalExecutor(1)
+    with active(pool):
+        run_specs(SPECS[:1], SEEDS[:2], ENV, STEPS, progress=False)
+    assert sum(pool.report.nodes.values()) == 2
+
+
+def test_a_killed_worker_process_is_replaced_and_its_calls_run_once(monkeypatch, tmp_path, capsys):
+    expected = in_process()
+    kill_first_call(monkeypatch, tmp_path / "killed")
+    pool = LocalExecutor(2)
+    got = run_specs(SPECS, SEEDS, ENV, STEPS, chunk=1, progress=False, executor=pool)
+    assert (tmp_path / "killed").exists()  # a worker was killed
+    assert got == expected
+    assert pool.report.reruns >= 1
+    assert sum(pool.report.nodes.values()) == len(SPECS) * len(SEEDS)  # none counted twice
+    assert "worker process died" in capsys.readouterr().err
+    assert "no episode lost or counted twice" in pool.report.summary()
+
+
+def test_a_worker_that_dies_every_time_ends_the_run_after_the_retries(capsys):
+    pool = LocalExecutor(2, retries=1)
+    with pytest.raises(RuntimeError, match="died 2 times; 2 call"):
+        list(pool.run(die, [(1,), (2,)]))
+    assert pool.report.events and "attempt 2 of 2" in capsys.readouterr().err
+
+
+def test_an_error_of_a_call_stops_the_run_unretried():
+    pool = LocalExecutor(2)
+    with pytest.raises(ValueError, match="threshold must lie in"):
+        run_specs(
+            [PolicySpec("bad", "oracle", 1.5)],
+            SEEDS[:2],
+            ENV,
+            STEPS,
+            chunk=1,
+            progress=False,
+            executor=pool,
+        )
+    assert pool.report.reruns == 0
+
+
+def test_report_shares_and_json():
+    report = ExecutorReport("ray")
+    report.nodes.update({"10.0.0.1": 30, "10.0.0.2": 10})
+    assert report.shares() == {"10.0.0.1": 0.75, "10.0.0.2": 0.25}
+    assert report.to_dict()["episodes_per_node"] == {"10.0.0.1": 30, "10.0.0.2": 10}
+    assert "10.0.0.1 75% (30), 10.0.0.2 25% (10)" in report.summary()
+
+
+def test_bad_executor_settings_are_refused():
+    with pytest.raises(ValueError, match="executor must be one of"):
+        check_executor("dask")
+    with pytest.raises(ValueError, match="executor must be one of"):
+        make_executor("threads")
+    with pytest.raises(ValueError, match="retries must be an integer >= 0"):
+        LocalExecutor(2, retries=-1)
+    with pytest.raises(ValueError, match="workers must be an integer"):
+        LocalExecutor(0)
+    with pytest.raises(ValueError, match="ray_address must be 'auto' or host:port"):
+        check_ray_address("nowhere")
+    with pytest.raises(ValueError, match="weights must have one entry per call"):
+        list(LocalExecutor(1).run(abs, [(1,)], weights=[1, 2]))
