@@ -8,12 +8,16 @@
    samples, (a) streaming with the carried hidden state (what the wrapper does), (b) re-running
    the model on the window of the last ``window`` samples for each new sample (a stateless
    windowed estimator), (c) re-running the whole episode so far for each step.
+3. The health estimator's wrapper (:class:`predictors.health.HealthObservation`) against the
+   same bare step, in the same alternating blocks; the goal is a ratio of at most 1.2.
 
-    python benchmarks/estimator_overhead.py [--classifier FILE] [--steps 300]
+    python benchmarks/estimator_overhead.py [--classifier FILE] [--health FILE] [--steps 300]
 
 Without ``--classifier`` an untrained LSTM of hidden size 32 and window 40 on the RMS channels
 stands in (the cost does not depend on the weights); the regressor is always a stand-in, on the
 classifier's inputs (channels, jitter, sensor mode), and the environment has its sensor mode.
+Without ``--health`` an untrained health estimator of the default size on the RMS channels and
+their jitter stands in.
 """
 
 from __future__ import annotations
@@ -58,6 +62,9 @@ def _stand_in(task: str, hidden: int, window: int, seed: int, like=None):
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--classifier", default=None, help="an estimator file (default: stand-in)")
+    parser.add_argument(
+        "--health", default=None, help="a health estimator file (default: stand-in)"
+    )
     parser.add_argument("--steps", type=int, default=300, help="steps per environment")
     parser.add_argument("--block", type=int, default=10, help="steps per alternating block")
     args = parser.parse_args()
@@ -69,6 +76,8 @@ def main() -> int:
     import scara_gym  # noqa: F401
     from predictors.estimator import load_estimator
     from predictors.filters import estimator_inputs
+    from predictors.health.estimator import load_health_estimator, untrained_estimator
+    from predictors.health.wrapper import HealthObservation
     from predictors.wrappers import EstimatorObservation, env_sensor_facts, jitter_indices
 
     torch.set_num_threads(1)
@@ -82,22 +91,31 @@ def main() -> int:
     env_kwargs = {"randomize": True, "sensor_mode": spec.sensor_mode or "rms"}
     bare = gym.make("ScaraCurrent-v0", **env_kwargs)
     wrapped = EstimatorObservation(gym.make("ScaraCurrent-v0", **env_kwargs), classifier, regressor)
+    raw = tuple(str(c) for c in bare.unwrapped.channel_names)
+    health_estimator = (
+        load_health_estimator(args.health)
+        if args.health
+        else untrained_estimator(raw, sensor_mode=env_kwargs["sensor_mode"])
+    )
+    health = HealthObservation(gym.make("ScaraCurrent-v0", **env_kwargs), health_estimator)
     n = spec.filter_n or 1
     jitter = jitter_indices(spec, env_sensor_facts(bare))
     rng = np.random.default_rng(0)
     actions = rng.choice([0, 0, 0, 1], size=args.steps)
-    times = {"bare": 0.0, "wrapped": 0.0}
-    for env in (bare, wrapped):
+    times = {"bare": 0.0, "wrapped": 0.0, "health": 0.0}
+    for env in (bare, wrapped, health):
         env.reset(seed=5_900_000)
     for start in range(0, args.steps, args.block):
-        for name, env in (("bare", bare), ("wrapped", wrapped)):
+        for name, env in (("bare", bare), ("wrapped", wrapped), ("health", health)):
             t0 = time.perf_counter()
             for a in actions[start : start + args.block]:
                 _, _, term, trunc, _ = env.step(int(a))
                 if term or trunc:
                     env.reset()
             times[name] += time.perf_counter() - t0
-    bare_ms, wrapped_ms = (1e3 * times[k] / args.steps for k in ("bare", "wrapped"))
+    bare_ms, wrapped_ms, health_ms = (
+        1e3 * times[k] / args.steps for k in ("bare", "wrapped", "health")
+    )
     print(
         f"estimator: {spec.model.layer.upper()} hidden {spec.model.hidden_size}, window "
         f"{classifier.window} samples, {len(spec.channel_names)} inputs "
@@ -107,6 +125,14 @@ def main() -> int:
     print(f"{'bare step':<44} {bare_ms:8.3f} ms")
     print(f"{'wrapped step (classifier + regressor)':<44} {wrapped_ms:8.3f} ms")
     print(f"wrapped / bare: {wrapped_ms / bare_ms:.3f}  (goal <= 1.2)")
+    hc = health_estimator.spec.config
+    print(
+        f"health estimator: {hc.layer.upper()} outer {hc.outer_hidden}, inner {hc.inner} "
+        f"{hc.inner_hidden}, {hc.n_inputs} inputs"
+        + (f" ({args.health})" if args.health else " (untrained stand-in)")
+    )
+    print(f"{'health-wrapped step (HealthObservation)':<44} {health_ms:8.3f} ms")
+    print(f"health_wrapped / bare: {health_ms / bare_ms:.3f}  (goal <= 1.2)")
 
     # streaming against re-running, on one recorded episode's filtered samples
     obs, _ = bare.reset(seed=5_900_001)
@@ -148,6 +174,7 @@ def main() -> int:
     )
     bare.close()
     wrapped.close()
+    health.close()
     return 0
 
 

@@ -20,7 +20,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--protocol", choices=["study"], help="record from the simulator")
+    source.add_argument(
+        "--protocol",
+        choices=["study", "maintenance"],
+        help="record from the simulator: the study's S1-S6, or the health estimator's "
+        "maintenance episodes (randomised robots run to failure and maintained at random "
+        "wears, per-joint wear / RUL / obstruction labels)",
+    )
     source.add_argument(
         "--from-log", metavar="PATH|ur3", help="convert a log file, or 'ur3' for UR3 CobotOps"
     )
@@ -50,6 +56,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="registered Gymnasium environment to record from",
     )
     study.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    health = parser.add_argument_group("maintenance protocol (the health estimator's data set)")
+    health.add_argument(
+        "--episodes", type=int, default=40, metavar="N", help="episodes, >= 1 (default 40)"
+    )
+    health.add_argument(
+        "--first-seed",
+        type=int,
+        default=None,
+        metavar="SEED",
+        help="reset seed of the first episode (default: the data set's seed block, 1,000,000)",
+    )
+    health.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="cap on each episode's periods (default: the environment's time limit)",
+    )
+    health.add_argument(
+        "--obstructed-fraction",
+        type=float,
+        default=0.25,
+        metavar="F",
+        help="that share of --episodes again, each with one obstruction for certain, in "
+        "[0, 1] (default 0.25)",
+    )
     add_log_options(parser, ur3_label=True)
     add_split_options(parser)
     parser.set_defaults(func=run_dataset)
@@ -245,6 +277,8 @@ def run_dataset(args: argparse.Namespace) -> int:
     from predictors.datasets.splits import SplitSpec, fold_dataset, make_folds
 
     out = check_output_path(args.out)
+    if args.protocol == "maintenance":
+        return _run_maintenance(args, out)
     spec = split_options(
         args
     )  # bad split options fail before the conversion  # before the recording or conversion, not after it
@@ -302,5 +336,25 @@ def run_dataset(args: argparse.Namespace) -> int:
         print_folds(ds, folds)
     if "credit" in ds.meta:
         print(f"data: {ds.meta['credit']}")
+    print(f"written: {path}")
+    return 0
+
+
+def _run_maintenance(args: argparse.Namespace, out) -> int:
+    """Record the health estimator's data set (:func:`agents.health_data.record_health_dataset`:
+    its behaviour policy lives with the agents, the command line joins both layers)."""
+    from agents.health_data import HealthRecording, record_health_dataset
+    from agents.seeds import DATASET
+
+    recording = HealthRecording(
+        n_episodes=args.episodes,
+        first_seed=DATASET if args.first_seed is None else args.first_seed,
+        filter_n=args.filter_n,
+        max_steps=args.max_steps,
+        obstructed_fraction=args.obstructed_fraction,
+    )
+    ds = record_health_dataset(recording, env_id=args.env_id, progress=not args.no_progress)
+    path = ds.save(out)
+    print(ds.summary())
     print(f"written: {path}")
     return 0

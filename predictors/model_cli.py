@@ -42,7 +42,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "CobotOps log), or a data set / log file (.npz, .csv, .parquet)",
     )
     tune.add_argument("--model", default="lstm", choices=("rnn", "lstm", "bilstm"))
-    tune.add_argument("--task", default="classification", choices=("classification", "regression"))
+    tune.add_argument(
+        "--task",
+        default="classification",
+        choices=("classification", "regression", "health"),
+        help="classification or regression (the study's estimators), or health: the health "
+        "estimator (per-joint wear, RUL, obstruction) on a data set of "
+        "'scara-pdm dataset --protocol maintenance' given as --data FILE.npz",
+    )
     tune.add_argument("--sampler", default="gp", choices=("gp", "tpe", "random"))
     tune.add_argument(
         "--n-trials",
@@ -269,6 +276,8 @@ def _split(text: str) -> list[str]:
 
 
 def _run_tune(args: argparse.Namespace) -> int:
+    if args.task == "health":
+        return _run_health_tune(args)
     from predictors.study import PRESETS, load_data  # torch: loaded by the command, not --help
     from predictors.training import set_threads
     from predictors.tuning import TuneSettings, check_tune_inputs, tune
@@ -337,6 +346,41 @@ def _run_tune(args: argparse.Namespace) -> int:
     )
     summary = result.summary()
     summary.pop("history")
+    print(json.dumps(summary, indent=2, default=str))
+    return 0
+
+
+def _run_health_tune(args: argparse.Namespace) -> int:
+    """``tune --task health``: BO of the health estimator on a maintenance data set file."""
+    from predictors.health.dataset import HealthDataset
+    from predictors.health.tuning import FULL_SPACE, QUICK_SPACE, HealthSearchSpace, tune_health
+    from predictors.training import set_threads
+
+    if args.storage is not None and args.journal is not None:
+        raise ValueError("give either --storage or --journal, not both")
+    if args.n_trials < 1:
+        raise ValueError("--task health needs --n-trials >= 1")
+    if not str(args.data).endswith(".npz"):
+        raise ValueError(
+            "--task health needs --data FILE.npz, a data set of 'scara-pdm dataset --protocol "
+            f"maintenance', got {args.data!r}"
+        )
+    storage = f"journal:{args.journal}" if args.journal is not None else args.storage
+    set_threads(args.threads)
+    space = {"quick": QUICK_SPACE, "full": FULL_SPACE}.get(args.space, HealthSearchSpace())
+    result = tune_health(
+        HealthDataset.load(args.data),
+        args.out,
+        n_trials=args.n_trials,
+        space=space,
+        sampler=args.sampler,
+        seed=args.seed,
+        storage=storage,
+        study_name=args.study_name or f"health-{args.sampler}",
+        progress=not args.no_progress,
+    )
+    summary = result.summary()
+    summary.pop("trials")
     print(json.dumps(summary, indent=2, default=str))
     return 0
 

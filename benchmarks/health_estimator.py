@@ -1,0 +1,196 @@
+"""How well the health estimator knows the robot's health, on robots it never saw.
+
+Records the training data (the data set block of :mod:`agents.seeds`), tunes the estimator
+with BO on validation robots (or takes ``--estimator FILE``), then scores it on two sets of
+robots recorded from a held-out seed block (``--held-out-block``, default 9,000,000, which
+nothing fits on):
+
+* held-out randomised robots (``randomize=True``, the training ranges);
+* robots outside the training ranges: payload 3.5-4 kg (the class's top), friction x 1.25-1.5,
+  magnet flux x 0.93-0.97, rotor inertia x 1.1-1.2, wear rate x 2.5-4 (training: 0-4 kg,
+  0.8-1.25, 0.97-1.03, 0.9-1.1, 0.3-2.5).
+
+Both are driven by the training's behaviour policy (runs at slow speed, maintenance at a
+random wear or none), so that lives run to failure and lives cut short by a maintenance mix.
+Printed per set: wear RMSE and bias by true-wear band; RUL RMSE, α-λ accuracy (α = 0.2,
+λ = 0.5), prognostic horizon (Saxena et al. 2010; :mod:`predictors.health.metrics`) and the
+coverage of the 90 % interval, against the label (the present wear rate) and, for α-λ and the
+horizon, against the realised time to failure; obstruction accuracy. The goal lines come last.
+
+    python benchmarks/health_estimator.py                  # small: minutes on 2 cores
+    python benchmarks/health_estimator.py --preset large   # more robots and trials
+    python benchmarks/health_estimator.py --estimator runs/health/best-health.safetensors
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Episodes recorded for training, BO trials, and held-out / out-of-range episodes."""
+
+    train_episodes: int
+    trials: int
+    held_out_episodes: int
+    out_of_range_episodes: int
+    space: str
+
+
+PRESETS = {
+    "small": Preset(
+        train_episodes=24, trials=3, held_out_episodes=12, out_of_range_episodes=8, space="default"
+    ),
+    "large": Preset(
+        train_episodes=80, trials=12, held_out_episodes=40, out_of_range_episodes=24, space="full"
+    ),
+}
+
+
+def out_of_range_kwargs() -> dict:
+    """Environment arguments of robots outside the training ranges (module docstring)."""
+    from scara_gym.envs.randomization import RandomizationRanges
+    from scara_gym.faults.config import FaultConfig
+    from scara_gym.faults.wear import WearConfig
+
+    return {
+        "randomization": RandomizationRanges(
+            payload_kg=(3.5, 4.0),
+            friction_scale=(1.25, 1.5),
+            flux_scale=(0.93, 0.97),
+            rotor_inertia_scale=(1.1, 1.2),
+        ),
+        "faults": FaultConfig(wear=WearConfig(rate=(2.5, 4.0))),
+    }
+
+
+def report(name: str, ds, pred) -> dict:
+    """Print one set's tables and return its scores."""
+    import numpy as np
+
+    from predictors.health.metrics import (
+        largest_wear_rmse,
+        obstruction_scores,
+        rul_scores,
+        wear_by_band,
+    )
+
+    run = ~ds.stop
+    print(f"\n== {name}: {ds.episodes.size} episodes, {int(run.sum())} running periods ==")
+    print(f"{'true wear band':<16}{'pairs':>8}{'RMSE':>9}{'bias':>9}")
+    for row in wear_by_band(ds.wear[run], pred["wear"][run]):
+        print(
+            f"{row['low']:.1f}-{row['high']:.1f}{'':<9}{row['n']:>8}{row['rmse']:>9.4f}"
+            f"{row['bias']:>+9.4f}"
+        )
+    high, n_high = largest_wear_rmse(ds.wear[run], pred["wear"][run])
+    scores = {"wear_rmse_high": high, "n_high": n_high}
+    scores.update(rul_scores(ds, pred))
+    scores.update(obstruction_scores(ds, pred))
+    print(f"wear_rmse_high (largest true wear 0.8-1.0, {n_high} periods): {high:.4f}")
+    for key in (
+        "rul_rmse_s",
+        "interval_coverage_90",
+        "rul_alpha_lambda",
+        "prognostic_horizon_s",
+        "rul_alpha_lambda_realised",
+        "prognostic_horizon_s_realised",
+        "obstruction_accuracy",
+        "obstruction_recall",
+        "obstruction_false_alarm",
+    ):
+        print(f"{key}: {scores[key]:.4f}")
+    print(
+        f"({scores['n_rul_pairs']} RUL pairs below the cap, {scores['n_failed_lives']} lives "
+        "ending in failure)"
+    )
+    return {k: float(v) if np.isfinite(v) else float("nan") for k, v in scores.items()}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="small", choices=sorted(PRESETS))
+    parser.add_argument("--estimator", default=None, help="a health estimator file (skip BO)")
+    parser.add_argument("--data", default=None, help="a training data set .npz (skip recording)")
+    parser.add_argument("--out", default="runs/bench-health", help="output folder")
+    parser.add_argument("--held-out-block", type=int, default=9_000_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+
+    import torch
+
+    from agents.health_data import HealthRecording, record_health_dataset
+    from agents.seeds import DATASET, held_out_block
+    from predictors.health.dataset import HealthDataset
+    from predictors.health.estimator import load_health_estimator
+    from predictors.health.tuning import FULL_SPACE, HealthSearchSpace, tune_health
+
+    torch.set_num_threads(args.threads)
+    preset = PRESETS[args.preset]
+    block = held_out_block(args.held_out_block)
+    out = Path(args.out)
+    start = time.perf_counter()
+    if args.estimator:
+        estimator = load_health_estimator(args.estimator)
+        print(f"estimator: {args.estimator}")
+    else:
+        if args.data:
+            train = HealthDataset.load(args.data)
+        else:
+            train = record_health_dataset(
+                HealthRecording(n_episodes=preset.train_episodes, first_seed=DATASET),
+                progress=False,
+            )
+            train.save(out / "train.npz")
+        print(train.summary())
+        space = FULL_SPACE if preset.space == "full" else HealthSearchSpace()
+        result = tune_health(
+            train,
+            out,
+            n_trials=preset.trials,
+            space=space,
+            seed=args.seed,
+            study_name=f"health-bench-{args.preset}-{args.seed}",
+            progress=False,
+        )
+        estimator = result.estimator
+        print(f"BO ({preset.trials} trials): best validation loss {result.best_value:.4f}")
+        print(f"best params: {result.best_params}")
+    print(f"(training and BO: {time.perf_counter() - start:.0f} s)")
+    sets = {
+        "held-out robots": ({}, preset.held_out_episodes, block),
+        "out-of-range robots": (
+            out_of_range_kwargs(),
+            preset.out_of_range_episodes,
+            block + 500_000,
+        ),
+    }
+    results = {}
+    for name, (kwargs, n, first) in sets.items():
+        ds = record_health_dataset(
+            HealthRecording(n_episodes=n, first_seed=first), env_kwargs=kwargs, progress=False
+        )
+        results[name] = report(name, ds, estimator.predict(ds))
+    held = results["held-out robots"]
+    print(f"\n(total {time.perf_counter() - start:.0f} s; held-out seed block {block:,})")
+    print(f"wear_rmse_high: {held['wear_rmse_high']:.4f}  (goal <= 0.04)")
+    print(f"rul_alpha_lambda: {held['rul_alpha_lambda']:.4f}  (goal >= 0.8)")
+    print(f"interval_coverage_90: {held['interval_coverage_90']:.4f}  (goal 0.85-0.95)")
+    oor = results["out-of-range robots"]
+    print(
+        f"out_of_range: wear_rmse_high {oor['wear_rmse_high']:.4f}, rul_alpha_lambda "
+        f"{oor['rul_alpha_lambda']:.4f}, interval_coverage_90 {oor['interval_coverage_90']:.4f}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

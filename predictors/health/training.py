@@ -1,0 +1,192 @@
+"""Training of the health estimator: lives (the periods from an episode's start or a
+maintenance to the next stop) are the sequences, batched with padding, Adam on
+:func:`predictors.health.model.health_loss`, early stopping on the validation robots' loss.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from predictors.health.dataset import RUL_FLOOR_S, HealthDataset
+from predictors.health.estimator import HealthEstimator, HealthSpec
+from predictors.health.model import HEALTH_LAYERS, HealthConfig, HealthNet, health_loss
+
+
+@dataclass(frozen=True)
+class HealthHyperParams:
+    """One point of the search: layer, inner encoder, the two widths, dropout, learning rate [1/step],
+    epochs, lives per batch, and early stopping's patience [epochs]."""
+
+    layer: str = "lstm"
+    inner: str = "pool"
+    inner_hidden: int = 24
+    outer_hidden: int = 48
+    dropout: float = 0.1
+    learning_rate: float = 3e-3
+    epochs: int = 30
+    batch_size: int = 8
+    patience: int = 6
+
+    def __post_init__(self) -> None:
+        if self.layer not in HEALTH_LAYERS:
+            raise ValueError(f"layer must be one of {HEALTH_LAYERS}, got {self.layer!r}")
+        for name in ("epochs", "batch_size", "patience"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        if not (isinstance(self.learning_rate, float | int) and 0 < self.learning_rate <= 1):
+            raise ValueError(f"learning_rate must be in (0, 1], got {self.learning_rate!r}")
+
+
+@dataclass
+class HealthFit:
+    """A fit's estimator and per-epoch ``history`` of (train loss, validation loss)."""
+
+    estimator: HealthEstimator
+    history: list[tuple[float, float]] = field(default_factory=list)
+    best_val_loss: float = math.inf
+    best_epoch: int = 0
+    wall_s: float = 0.0
+
+
+def _lives(ds: HealthDataset) -> list[np.ndarray]:
+    life = ds.life
+    return [np.flatnonzero(life == lid) for lid in np.unique(life[life >= 0])]
+
+
+class _Batches:
+    """The lives of a data set as padded tensors: scaled ``x``, speed, targets and mask."""
+
+    def __init__(self, ds: HealthDataset, mean: np.ndarray, std: np.ndarray) -> None:
+        self.lives = _lives(ds)
+        self.z = ((ds.x - mean) / std).astype(np.float32)
+        self.ds = ds
+        self.log_rul = np.log(np.maximum(ds.rul_s, RUL_FLOOR_S)).astype(np.float32)
+
+    def batch(self, which: list[int]) -> tuple[torch.Tensor, ...]:
+        lives = [self.lives[i] for i in which]
+        n = max(len(idx) for idx in lives)
+        b, s, c = len(lives), self.z.shape[1], self.z.shape[2]
+        x = np.zeros((b, n, s, c), np.float32)
+        speed = np.zeros((b, n), np.float32)
+        wear = np.zeros((b, n, 4), np.float32)
+        log_rul = np.zeros((b, n, 4), np.float32)
+        ob = np.zeros((b, n, 4), np.float32)
+        mask = np.zeros((b, n), bool)
+        for k, idx in enumerate(lives):
+            m = len(idx)
+            x[k, :m], speed[k, :m] = self.z[idx], self.ds.speed[idx]
+            wear[k, :m], log_rul[k, :m] = self.ds.wear[idx], self.log_rul[idx]
+            ob[k, :m], mask[k, :m] = self.ds.obstruction[idx], True
+        return tuple(torch.from_numpy(a) for a in (x, speed, wear, log_rul, ob, mask))
+
+
+def _loss(model: HealthNet, batches: _Batches, order: list[int], size: int) -> float:
+    total, weight = 0.0, 0
+    with torch.no_grad():
+        for start in range(0, len(order), size):
+            x, speed, wear, log_rul, ob, mask = batches.batch(order[start : start + size])
+            out, _ = model(x, speed)
+            n = int(mask.sum())
+            total += float(health_loss(out, wear, log_rul, ob, mask)) * n
+            weight += n
+    return total / max(weight, 1)
+
+
+def channel_scaling(ds: HealthDataset) -> tuple[np.ndarray, np.ndarray]:
+    """Per-channel mean and standard deviation of the samples of the running periods."""
+    x = ds.x[~ds.stop].reshape(-1, ds.x.shape[2]).astype(np.float64)
+    return x.mean(axis=0), np.maximum(x.std(axis=0), 1e-6)
+
+
+def fit_health(
+    train: HealthDataset,
+    validation: HealthDataset,
+    hp: HealthHyperParams,
+    *,
+    seed: int = 0,
+    callback: Callable[[int, float], None] | None = None,
+    facts: dict | None = None,
+) -> HealthFit:
+    """Train on ``train``'s lives and keep the weights of the epoch with the lowest loss on
+    ``validation``'s (other robots); ``callback(epoch, val_loss)`` after every epoch may raise
+    to stop the fit (a pruner)."""
+    if train.channel_names != validation.channel_names:
+        raise ValueError("training and validation data sets must have the same channels")
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    mean, std = channel_scaling(train)
+    config = HealthConfig(
+        layer=hp.layer,
+        inner=hp.inner,
+        n_inputs=len(train.channel_names),
+        inner_hidden=hp.inner_hidden,
+        outer_hidden=hp.outer_hidden,
+        dropout=hp.dropout,
+    )
+    model = HealthNet(config)
+    with torch.no_grad():  # the median starts at the training lives' mean log-RUL
+        log_rul = np.log(np.maximum(train.rul_s[~train.stop], RUL_FLOOR_S))
+        model.head.bias.view(4, -1)[:, 1] = float(log_rul.mean())
+    opt = torch.optim.Adam(model.parameters(), lr=hp.learning_rate)
+    tr, va = _Batches(train, mean, std), _Batches(validation, mean, std)
+    if not tr.lives or not va.lives:
+        raise ValueError("training and validation data sets must each hold at least one life")
+    va_order = sorted(range(len(va.lives)), key=lambda i: len(va.lives[i]))
+    best_state, fit = None, HealthFit(estimator=None)  # type: ignore[arg-type]
+    start, since_best = time.perf_counter(), 0
+    for epoch in range(1, hp.epochs + 1):
+        model.train()
+        # lives of similar length share a batch (less padding); batches in random order
+        order = sorted(rng.permutation(len(tr.lives)), key=lambda i: len(tr.lives[i]) // 50)
+        chunks = [order[i : i + hp.batch_size] for i in range(0, len(order), hp.batch_size)]
+        train_total = 0.0
+        for j in rng.permutation(len(chunks)):
+            x, speed, wear, log_rul, ob, mask = tr.batch(list(chunks[j]))
+            out, _ = model(x, speed)
+            loss = health_loss(out, wear, log_rul, ob, mask)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            train_total += float(loss.detach())
+        model.eval()
+        val = _loss(model, va, va_order, 16)
+        fit.history.append((train_total / len(chunks), val))
+        if val < fit.best_val_loss:
+            fit.best_val_loss, fit.best_epoch, since_best = val, epoch, 0
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+        else:
+            since_best += 1
+        if callback is not None:
+            callback(epoch, val)
+        if since_best >= hp.patience or not math.isfinite(val):
+            break
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    raw = train.meta
+    spec = HealthSpec(
+        config=config,
+        mean=tuple(float(v) for v in mean),
+        std=tuple(float(v) for v in std),
+        channel_names=train.channel_names,
+        filter_n=train.filter_n,
+        period_s=train.period_s,
+        sensor_mode=raw.get("sensor_mode"),
+        jitter=tuple(raw.get("jitter", ())),
+        hyperparams=dataclasses.asdict(hp),
+        facts={"best_val_loss": fit.best_val_loss, "best_epoch": fit.best_epoch, **(facts or {})},
+    )
+    fit.estimator = HealthEstimator(model, spec)
+    fit.wall_s = time.perf_counter() - start
+    return fit
+
+
+__all__ = ["HealthFit", "HealthHyperParams", "channel_scaling", "fit_health"]

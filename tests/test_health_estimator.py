@@ -1,0 +1,207 @@
+"""The health estimator: labels, data set file, network, training, BO, file safety, metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from predictors.health.dataset import (
+    RUL_CAP_S,
+    HealthDataset,
+    concatenate,
+    life_ids,
+    rul_labels,
+)
+
+
+def synthetic(n_episodes: int = 6, periods: int = 40, seed: int = 0) -> HealthDataset:
+    """Episodes whose current level rises with a joint's wear (a learnable toy), one with a
+    maintenance stop in the middle."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for e in range(n_episodes):
+        rate = rng.uniform(0.01, 0.03, 4)
+        wear = np.clip(np.arange(periods)[:, None] * rate, 0, 1).astype(np.float32)
+        stop = np.zeros(periods, bool)
+        if e == 0:
+            stop[periods // 2] = True
+            wear[periods // 2 :] -= wear[periods // 2]
+            wear = np.maximum(wear, 0)
+        speed = np.where(np.arange(periods) % 10 < 5, 1.0, 0.5).astype(np.float32)
+        x = 1.0 + wear[:, None, :] + 0.01 * rng.standard_normal((periods, 20, 4))
+        x = np.concatenate([x, 0.1 * np.abs(rng.standard_normal((periods, 20, 4)))], axis=2)
+        ob = np.zeros((periods, 4), bool)
+        ob[5:8, 1] = e % 2 == 1
+        ep = np.full(periods, e)
+        parts.append(
+            HealthDataset(
+                x,
+                speed,
+                stop,
+                wear,
+                rul_labels(wear, speed, life_ids(ep, stop), 1.0),
+                ob,
+                ep,
+                tuple(f"J{i}_rms" for i in range(1, 5))
+                + tuple(f"J{i}_rms_jitter" for i in range(1, 5)),
+                1.0,
+                12,
+                {"sensor_mode": "rms", "jitter": ["J1_rms", "J2_rms", "J3_rms", "J4_rms"]},
+            )
+        )
+    return concatenate(parts)
+
+
+def test_rul_label_is_wear_left_over_the_present_rate_and_slowing_lengthens_it():
+    periods = 40
+    speed = np.where(np.arange(periods) < 20, 1.0, 0.5)
+    growth = np.where(speed == 1.0, 0.01, 0.004)
+    wear = np.cumsum(growth)[:, None].repeat(4, axis=1)
+    wear[:, 3] = 0.0  # a joint whose wear does not grow
+    rul = rul_labels(wear, speed, np.zeros(periods, int), period_s=2.0)
+    assert rul[10, 0] == pytest.approx((1 - wear[10, 0]) / (0.01 / 2.0), rel=1e-6)
+    assert rul[30, 0] == pytest.approx((1 - wear[30, 0]) / (0.004 / 2.0), rel=1e-6)
+    assert rul[30, 0] > rul[19, 0]
+    assert np.all(rul[:, 3] == RUL_CAP_S)
+
+
+def test_a_life_starts_with_an_episode_and_after_every_stop():
+    episode = np.array([0, 0, 0, 0, 1, 1])
+    stop = np.array([False, True, False, False, False, False])
+    assert life_ids(episode, stop).tolist() == [0, -1, 1, 1, 2, 2]
+
+
+def test_data_set_file_round_trip_and_a_foreign_file_is_refused(tmp_path):
+    ds = synthetic(2, 12)
+    back = HealthDataset.load(ds.save(tmp_path / "h.npz"))
+    assert np.array_equal(back.x, ds.x) and np.array_equal(back.rul_s, ds.rul_s, equal_nan=True)
+    assert back.channel_names == ds.channel_names and back.meta == ds.meta
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="not a health data set"):
+        HealthDataset.load(tmp_path / "other.npz")
+
+
+def test_data_set_refuses_mismatched_shapes():
+    ds = synthetic(1, 10)
+    with pytest.raises(ValueError, match="wear must have shape"):
+        HealthDataset(
+            ds.x,
+            ds.speed,
+            ds.stop,
+            ds.wear[:, :3],
+            ds.rul_s,
+            ds.obstruction,
+            ds.episode,
+            ds.channel_names,
+            1.0,
+            12,
+        )
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    import torch
+
+    from predictors.health.training import HealthHyperParams, fit_health
+    from predictors.health.tuning import split_robots
+
+    torch.set_num_threads(1)
+    train, val = split_robots(synthetic(), 0.34)
+    hp = HealthHyperParams(inner_hidden=8, outer_hidden=16, epochs=40, learning_rate=1e-2)
+    return fit_health(train, val, hp, seed=0), val
+
+
+def test_training_learns_wear_on_unseen_robots(fitted):
+    fit, val = fitted
+    pred = fit.estimator.predict(val)
+    run = ~val.stop
+    rmse = float(np.sqrt(np.mean((pred["wear"][run] - val.wear[run]) ** 2)))
+    assert rmse < 0.5 * float(np.std(val.wear[run]))
+    assert fit.history[fit.best_epoch - 1][1] < fit.history[0][1]
+
+
+def test_quantiles_are_ordered_and_outputs_in_range(fitted):
+    fit, val = fitted
+    pred = fit.estimator.predict(val)
+    lo, hi = pred["rul_s_interval"][..., 0], pred["rul_s_interval"][..., 1]
+    assert np.all(lo <= pred["rul_s"]) and np.all(pred["rul_s"] <= hi)
+    assert np.all((pred["wear"] >= 0) & (pred["wear"] <= 1))
+    assert np.all((pred["obstruction_probs"] >= 0) & (pred["obstruction_probs"] <= 1))
+
+
+def test_streaming_equals_running_each_life_at_once_and_a_stop_resets(fitted):
+    fit, _ = fitted
+    ds = synthetic(1, 30, seed=3)  # episode 0 holds a stop at period 15
+    est = fit.estimator
+    pred = est.predict(ds)
+    state, wear = est.init_state(), []
+    for i in range(ds.n_periods):
+        out, state = est.step(ds.x[i], float(ds.speed[i]), bool(ds.stop[i]), state)
+        wear.append(out.wear)
+    assert np.allclose(np.array(wear), pred["wear"], atol=1e-5)
+    # after the stop the estimate equals a fresh life's on the same periods
+    after = ds.select([0])
+    fresh_state, first = None, None
+    for i in range(16, 20):
+        first, fresh_state = est.step(after.x[i], float(after.speed[i]), False, fresh_state)
+    assert np.allclose(first.wear, pred["wear"][19], atol=1e-5)
+
+
+def test_estimator_file_round_trip_and_tampering_is_refused(fitted, tmp_path):
+    from predictors.health.estimator import load_health_estimator, save_health_estimator
+
+    fit, val = fitted
+    path = save_health_estimator(tmp_path / "h.safetensors", fit.estimator)
+    back = load_health_estimator(path)
+    assert np.allclose(back.predict(val)["wear"], fit.estimator.predict(val)["wear"])
+    data = bytearray(path.read_bytes())
+    data[-3] ^= 0xFF
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="integrity"):
+        load_health_estimator(bad)
+    with pytest.raises(FileNotFoundError):
+        load_health_estimator(tmp_path / "missing.safetensors")
+
+
+def test_bo_runs_trials_on_validation_robots_and_saves_the_best(tmp_path):
+    import optuna
+
+    from predictors.health.estimator import load_health_estimator
+    from predictors.health.tuning import BEST_FILE, QUICK_SPACE, tune_health
+
+    result = tune_health(synthetic(4, 20), tmp_path, n_trials=3, space=QUICK_SPACE, progress=False)
+    assert len(result.trials) == 3
+    assert (tmp_path / "health-tune.json").is_file()
+    est = load_health_estimator(tmp_path / BEST_FILE)
+    assert est.spec.facts["best_val_loss"] == pytest.approx(result.best_value, rel=1e-6)
+    study = optuna.load_study(study_name="health-gp", storage=f"sqlite:///{tmp_path}/optuna.db")
+    assert study.user_attrs["sampler"] == "GPSampler"
+    assert len(study.trials) == 3
+
+
+def test_bad_hyper_parameters_and_spaces_name_the_parameter():
+    from predictors.health.model import HealthConfig
+    from predictors.health.training import HealthHyperParams
+    from predictors.health.tuning import HealthSearchSpace
+
+    with pytest.raises(ValueError, match="layer must be one of"):
+        HealthHyperParams(layer="bilstm")
+    with pytest.raises(ValueError, match="inner must be one of"):
+        HealthConfig(inner="conv")
+    with pytest.raises(ValueError, match="dropout range"):
+        HealthSearchSpace(dropout=(0.2, 1.5))
+
+
+def test_prognostics_metrics_pass_a_perfect_prediction_and_fail_a_biased_one():
+    from predictors.health.metrics import FailedLife, alpha_lambda, prognostic_horizon
+
+    t = np.arange(1, 101, dtype=float)
+    truth = 101.0 - t
+    perfect = FailedLife(t, truth, truth.copy(), np.stack([truth, truth], 1))
+    assert alpha_lambda(perfect) is True
+    assert prognostic_horizon(perfect) == pytest.approx(99.0)  # from the first period
+    late = FailedLife(t, truth, 1.5 * truth, np.stack([truth, truth], 1))
+    assert alpha_lambda(late) is False
+    # within ±0.2 * EOL = ±20 s once 0.5 * r* <= 20: from t = 61 s on, 39 s before EOL
+    assert prognostic_horizon(late) == pytest.approx(39.0)

@@ -1,0 +1,73 @@
+"""HealthObservation: the health estimate streamed into ScaraCurrent-v0's observation."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import scara_gym  # noqa: F401
+from predictors.filters import estimator_inputs
+from predictors.health.estimator import (
+    load_health_estimator,
+    save_health_estimator,
+    untrained_estimator,
+)
+from predictors.health.model import HealthConfig
+from predictors.health.wrapper import HEALTH_KEYS, HealthObservation
+
+CHANNELS = ("J1_rms", "J2_rms", "J3_rms", "J4_rms")
+
+
+@pytest.fixture(scope="module")
+def estimator():
+    return untrained_estimator(CHANNELS, config=HealthConfig(inner_hidden=8, outer_hidden=16))
+
+
+def _env():
+    return gym.make("ScaraCurrent-v0", randomize=True, max_episode_steps=8)
+
+
+def test_adds_the_estimate_in_its_space_and_streams_as_the_estimator_steps(estimator):
+    env = HealthObservation(_env(), estimator)
+    obs, _ = env.reset(seed=11)
+    assert set(HEALTH_KEYS) <= set(obs)
+    assert env.observation_space.contains(obs)
+    state, n = None, estimator.spec.filter_n
+    for _ in range(4):
+        obs, *_ = env.step(0)
+        assert env.observation_space.contains(obs)
+        assert obs["rul_s_interval"].shape == (4, 2)
+        x = estimator_inputs(obs["currents"], n, tuple(range(4)))
+        expected, state = estimator.step(x, float(obs["speed"][0]), False, state)
+        assert np.allclose(obs["wear"], expected.wear, atol=1e-6)
+        assert np.allclose(obs["rul_s"], expected.rul_s, rtol=1e-5)
+        assert np.all(obs["rul_s_interval"][:, 0] <= obs["rul_s"])
+    env.close()
+
+
+def test_reset_forgets_the_carried_state(estimator):
+    env = HealthObservation(_env(), estimator)
+    runs = []
+    for _ in range(2):
+        env.reset(seed=12)
+        runs.append([env.step(0)[0]["wear"] for _ in range(3)])
+    assert np.allclose(runs[0], runs[1])
+    env.close()
+
+
+def test_loads_a_file_and_refuses_another_sensor_mode(estimator, tmp_path):
+    path = save_health_estimator(tmp_path / "h.safetensors", estimator)
+    env = HealthObservation(_env(), path)
+    assert isinstance(env.estimator, type(load_health_estimator(path)))
+    env.close()
+    with pytest.raises(ValueError, match="channels"):
+        HealthObservation(gym.make("ScaraCurrent-v0", sensor_mode="dq"), estimator)
+
+
+def test_refuses_to_wrap_twice_and_a_wrong_estimator(estimator):
+    env = HealthObservation(_env(), estimator)
+    with pytest.raises(ValueError, match="wrapped twice"):
+        HealthObservation(env, estimator)
+    with pytest.raises(TypeError, match="HealthEstimator"):
+        HealthObservation(_env(), 3)
