@@ -20,6 +20,7 @@ nav:
       - Maintenance agents: agents.md
       - Rerun replays: rerun.md
       - Distributed tuning: distributed-tuning.md
+      - Running on a cluster: cluster.md
   - Benchmarks and results: benchmarks.md
   - Run log of the maintenance agent: maintenance_agent_runs.md
   - API reference:
