@@ -135,16 +135,18 @@ class Oracle:
 
     Without a lead time it maintains when any joint's wear reaches ``threshold``. With one
     (``lead_time_s`` > 0: the technician arrives that long after the call) it knows each
-    joint's wear rate (the change of ``info["health"]`` over the last period it ran at each
-    speed since the last maintenance) and calls when a joint's wear, projected to the
+    joint's wear rate at each speed and calls when a joint's wear, projected to the
     technician's arrival at the slow speed, reaches ``threshold``. While it waits it runs at
     the nominal speed as long as the wear projected to the arrival at that speed stays below
     ``safe_wear``, and slows down otherwise: slowing a worn joint carries it to the stop.
 
-    A speed whose rate it has not seen yet is estimated from the other's: the slow rate as the
-    nominal one times ``slow_ratio`` (the work a joint does per second falls at least in
-    proportion to its speed), the nominal one as the slow one over ``slow_ratio`` squared, so
-    that each guess errs towards more wear.
+    A rate is the larger of the last period's change of ``info["health"]`` at that speed and
+    its average over the periods since the last maintenance (an exponential one, weight
+    ``rate_weight``): the work of one period swings with the phase of the program's cycle,
+    and an obstruction's onset must show at once. The slow rate is at least the nominal one
+    times ``slow_ratio`` (a joint's work per second falls at most in proportion to its
+    speed as friction grows with wear); a nominal rate not seen yet is the slow one over
+    ``slow_ratio`` squared. Each guess errs towards more wear.
     """
 
     threshold: float
@@ -152,8 +154,11 @@ class Oracle:
     decision_period_s: float = 1.0
     slow_ratio: float = 0.5
     safe_wear: float = 0.97
+    rate_weight: float = 0.2
     name: str = "oracle"
-    _rates: dict[int, np.ndarray] = field(default_factory=dict, init=False, repr=False)
+    _rates: dict[int, tuple[np.ndarray, np.ndarray]] = field(
+        default_factory=dict, init=False, repr=False
+    )
     _last: tuple[np.ndarray, int, int] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -167,6 +172,8 @@ class Oracle:
             raise ValueError(f"slow_ratio must lie in (0, 1], got {self.slow_ratio}")
         if not 0.0 < self.safe_wear <= 1.0:
             raise ValueError(f"safe_wear must lie in (0, 1], got {self.safe_wear}")
+        if not 0.0 < self.rate_weight <= 1.0:
+            raise ValueError(f"rate_weight must lie in (0, 1], got {self.rate_weight}")
 
     @classmethod
     def for_env(cls, threshold: float, env: Any, name: str = "oracle") -> Oracle:
@@ -191,16 +198,27 @@ class Oracle:
             if done != maintenances:
                 self._rates = {}
             else:
-                self._rates[speed] = np.maximum(wear - before, 0.0)
+                last = np.maximum(wear - before, 0.0)
+                mean = self._rates.get(speed, (last, last))[1]
+                self._rates[speed] = (last, mean + self.rate_weight * (last - mean))
+
+    def _seen(self, speed: int) -> np.ndarray | None:
+        """The wear per period seen at ``speed``: the larger of the last and the average."""
+        if speed not in self._rates:
+            return None
+        return np.maximum(*self._rates[speed])
 
     def _rate(self, speed: int) -> np.ndarray:
         """The wear per period at ``speed`` (:data:`ACTION_NOMINAL` or :data:`ACTION_SLOW`)."""
-        if speed in self._rates:
-            return self._rates[speed]
-        other = self._rates.get(ACTION_SLOW if speed == ACTION_NOMINAL else ACTION_NOMINAL)
-        if other is None:
-            return np.zeros(1)
-        return other * self.slow_ratio if speed == ACTION_SLOW else other / self.slow_ratio**2
+        nominal, slow = self._seen(ACTION_NOMINAL), self._seen(ACTION_SLOW)
+        if speed == ACTION_NOMINAL:
+            if nominal is not None:
+                return nominal
+            return np.zeros(1) if slow is None else slow / self.slow_ratio**2
+        floor = None if nominal is None else nominal * self.slow_ratio
+        if slow is None or floor is None:
+            return next((r for r in (slow, floor) if r is not None), np.zeros(1))
+        return np.maximum(slow, floor)
 
     def _projected(self, wear: np.ndarray, speed: int, seconds: float) -> float:
         """The largest joint wear after ``seconds`` more at ``speed``."""

@@ -727,7 +727,7 @@ def plot_evaluation(result: dict[str, Any], path: str | os.PathLike) -> Path:
 
 
 #: Columns of the console where stdout is not a terminal: room for the whole evaluation table.
-LOG_WIDTH = 160
+LOG_WIDTH = 176
 
 
 def report_console() -> Any:

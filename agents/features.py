@@ -609,6 +609,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         mc = getattr(base, "maintenance_config", None)
         self.nominal_speed = float(getattr(mc, "nominal_speed", 1.0))
         self.downtime_s = float(getattr(mc, "downtime_s", 1.0)) or 1.0
+        self.lead_time_s = float(getattr(mc, "lead_time_s", 0.0)) or 1.0
         self.alpha = _alpha(self.config.ema_steps)
         bound = float(np.max(space["currents"].high))
         log_lo, log_hi = math.log(LEVEL_FLOOR_A), math.log(bound + LEVEL_FLOOR_A)
@@ -635,6 +636,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             "operating": _box(2, 0.0),
             "speed": _box(1, 0.0, 1.0 / self.nominal_speed),
             "maintenance": _box(1, 0.0, 1.0),
+            **(
+                {"maintenance_call": _box(1, 0.0, 1.0)}
+                if "maintenance_call" in space.spaces
+                else {}
+            ),
         }
         self.has_probs = "state_probs" in space.spaces
         self.has_anomaly = "anomaly_score" in space.spaces
@@ -787,6 +793,11 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             "speed": np.array([speed / self.nominal_speed], dtype=np.float32),
             "maintenance": np.array([min(downtime / self.downtime_s, 1.0)], dtype=np.float32),
         }
+        if "maintenance_call" in observation:  # the time until the called technician arrives
+            out["maintenance_call"] = np.array(
+                [min(float(observation["maintenance_call"][0]) / self.lead_time_s, 1.0)],
+                dtype=np.float32,
+            )
         self._hold_dead_channels(out)
         if self.config.reference_bound is not None:
             self.tainted_references = tainted_references(out, self.config.reference_bound)

@@ -84,7 +84,9 @@ def env():
         ({"ideal_sensor": 1}, "ideal_sensor must be true or false"),
         ({"sensor": 3}, "sensor must be one of .* or a HallSensorParams"),
         ({"sensor_mode": None}, "sensor_mode must be one of"),
-        ({"maintenance": {"downtime_s": 5}}, "maintenance must be a MaintenanceConfig or None"),
+        ({"maintenance": 5}, "maintenance must be a MaintenanceConfig, a dict of its fields"),
+        ({"maintenance": {"downtime": 5}}, "maintenance has no field 'downtime'; its fields are"),
+        ({"maintenance": {"lead_time_s": -1.0}}, "MaintenanceConfig.lead_time_s must be >= 0"),
         ({"robot": "default"}, "robot must be a RobotParams or None"),
         (
             {"faults": FaultConfig(obstruction=ObstructionConfig(magnitude_fraction=(0.1, 50.0)))},

@@ -152,7 +152,7 @@ def test_the_wear_at_maintenance_is_the_wear_the_policy_saw():
     env = gym.make(
         "ScaraCurrent-v0",
         faults=fast_wear,
-        maintenance=MaintenanceConfig(downtime_s=2.0),
+        maintenance=MaintenanceConfig(downtime_s=2.0, lead_time_s=0.0),
         max_episode_steps=60,
     )
     stats = evaluate(env, Oracle(0.5), [0, 1])
@@ -167,7 +167,9 @@ def test_the_wear_at_maintenance_is_the_wear_the_policy_saw():
     assert summarise([never])["wear_at_maintenance"] is None
     row = {"policies": {"oracle": {**summary, "kind": "oracle", "parameter": 0.5}}}
     assert (
-        markdown_table(row).splitlines()[-1].endswith(f"| {summary['wear_at_maintenance']:.2f} |")
+        markdown_table(row)
+        .splitlines()[-1]
+        .endswith(f"| {summary['wear_at_maintenance']:.2f} | {summary['slow_share']:.2f} |")
     )
 
 
@@ -245,7 +247,8 @@ def test_a_policy_named_twice_plays_once(monkeypatch):
         PolicySpec("every_5", "fixed_interval", 5),
     ]
     seeds = [5_000_000, 5_000_001]
-    got = run_specs(specs, seeds, {"randomize": True}, 12, workers=1, progress=False)
+    env_kwargs = {"randomize": True, "maintenance": {"lead_time_s": 0.0}}  # stops in 12 periods
+    got = run_specs(specs, seeds, env_kwargs, 12, workers=1, progress=False)
     assert played == ["fixed_interval", "every_5"]
     assert got[1] == got[0] and got[2] != got[0]
 

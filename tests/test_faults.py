@@ -109,7 +109,7 @@ def test_obstruction_ground_truth_follows_onset_and_duration():
 
 
 def test_maintenance_restores_health_and_counts_false_alarms():
-    env = ScaraCurrentEnv()
+    env = ScaraCurrentEnv(maintenance={"lead_time_s": 0.0})  # the stop starts at the flag
     env.reset(seed=0)
     *_, info = env.step(2)
     assert info["false_alarms"] == 1 and info["state"] == "maintenance"
@@ -260,6 +260,7 @@ def test_the_decision_problem_is_real_on_a_few_seeds():
     run_to_failure = evaluate(env, ConstantAction(0), range(4))
     assert sum(s.failed for s in run_to_failure) >= 3
     always = mean_return(evaluate(env, ConstantAction(2), range(2)))
-    interval = mean_return(evaluate(env, FixedInterval(150), range(2)))
+    # a call every minute: with the default lead time of 60 s, a stop every two and a half
+    interval = mean_return(evaluate(env, FixedInterval(60), range(2)))
     assert always < interval
     env.close()

@@ -7,6 +7,7 @@ traceback from deep inside the chain or a silently wrong episode.
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -102,10 +103,10 @@ def check_arguments(
     render_modes: tuple[str, ...],
     sensor_range: Any = "matched",
     anti_alias: Any = None,
-) -> tuple[HallSensorParams, FaultConfig | bool | None]:
+) -> tuple[HallSensorParams, FaultConfig | bool | None, MaintenanceConfig | None]:
     """Check every argument (the image size and camera need the model: the environment checks
-    those); returns the sensor's parameters (a preset name resolved) and ``faults`` as a bool,
-    None or a :class:`FaultConfig`. ``adc_rate`` may be a preset name (see
+    those); returns the sensor's parameters (a preset name resolved), ``faults`` as a bool,
+    None or a :class:`FaultConfig`, and ``maintenance`` as a :class:`MaintenanceConfig` or None. ``adc_rate`` may be a preset name (see
     :func:`resolve_adc_rate`, which the environment applies first)."""
     check_choice("sensor_mode", sensor_mode, SENSOR_MODES)
     adc_rate = resolve_adc_rate(adc_rate)
@@ -163,7 +164,6 @@ def check_arguments(
             f"FaultConfig, got {type(faults).__name__} {faults!r}"
         )
     for name, value, kind in (
-        ("maintenance", maintenance, MaintenanceConfig),
         ("reward", reward, RewardWeights),
         ("program", program, ProgramParams),
         ("robot", robot, RobotParams),
@@ -172,4 +172,24 @@ def check_arguments(
         ("randomization", randomization, RandomizationRanges),
     ):
         check_instance(name, value, kind, optional=True)
-    return sensor, faults
+    return sensor, faults, maintenance_config(maintenance)
+
+
+def maintenance_config(value: Any) -> MaintenanceConfig | None:
+    """The ``maintenance`` argument as a :class:`MaintenanceConfig` (None stays None): a
+    mapping of its fields (from a TOML or JSON config: ``{"lead_time_s": 0}``) is accepted."""
+    if value is None or isinstance(value, MaintenanceConfig):
+        return value
+    if isinstance(value, dict):
+        names = {f.name for f in fields(MaintenanceConfig)}
+        unknown = sorted(set(value) - names)
+        if unknown:
+            raise ValueError(
+                f"maintenance has no field {', '.join(map(repr, unknown))}; its fields are "
+                f"{', '.join(sorted(names))}"
+            )
+        return MaintenanceConfig(**value)
+    raise ParameterTypeError(
+        f"maintenance must be a MaintenanceConfig, a dict of its fields or None, got "
+        f"{type(value).__name__} {value!r}"
+    )

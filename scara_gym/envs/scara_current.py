@@ -194,7 +194,7 @@ class ScaraCurrentEnv(gym.Env):
     ``adc_rate``, -5.4 dB at Nyquist; ``AntiAliasParams(enabled=False)`` removes it),
     ``faults`` (``True`` for the default :class:`FaultConfig`, ``False`` or ``None`` for none,
     or a config; its obstruction magnitudes must stay within :attr:`obstruction_limit`),
-    ``maintenance`` (:class:`MaintenanceConfig`), ``reward`` (:class:`RewardWeights`),
+    ``maintenance`` (:class:`MaintenanceConfig` or a dict of its fields), ``reward`` (:class:`RewardWeights`),
     ``program``, ``robot``, ``servo``, ``adc``, ``randomization`` parameter dataclasses (or
     None for the defaults), ``command_observation`` (add ``"command_velocity"`` to the
     observation), ``render_mode`` (``"rgb_array"``, ``"human"`` or None), ``width`` and
@@ -232,7 +232,7 @@ class ScaraCurrentEnv(gym.Env):
         ideal_sensor: bool = False,
         sensor: str | HallSensorParams = "closed_loop",
         faults: bool | FaultConfig = True,
-        maintenance: MaintenanceConfig | None = None,
+        maintenance: MaintenanceConfig | dict | None = None,
         reward: RewardWeights | None = None,
         program: ProgramParams | None = None,
         robot: RobotParams | None = None,
@@ -248,7 +248,7 @@ class ScaraCurrentEnv(gym.Env):
         anti_alias: AntiAliasParams | None = None,
     ) -> None:
         adc_rate = resolve_adc_rate(adc_rate)  # a preset name to its rate [Hz], before any use
-        sensor, faults = check_arguments(
+        sensor, faults, maintenance = check_arguments(
             sensor_mode=sensor_mode,
             adc_rate=adc_rate,
             physics_rate=physics_rate,
