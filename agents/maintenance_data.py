@@ -17,7 +17,8 @@ robot's *condition* from its currents. Its labels come from the environment's gr
 The recording drives randomised robots (``randomize=True``: payload, friction, motor
 constants, sensor errors) with a heuristic behaviour policy that reads the true wear, so that
 every band is visited: per episode it draws a share of slow periods and a wear at which it
-maintains (above 1: run to failure). Raw ADC samples pass the anti-pulse filter per step; each
+maintains (above 1: run to failure), from a stream of its own seeded by its reset seed, so
+that episodes can be recorded in any order and on any executor. Raw ADC samples pass the anti-pulse filter per step; each
 filtered sample carries its step's label. Whole episodes are split chronologically (the last
 ``test_fraction`` of the episodes are the test part: robots never seen in training).
 """
@@ -30,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.executors import Executor
 from agents.seeds import DATASET
 from predictors.datasets.container import CurrentDataset, json_safe, package_version
 from predictors.filters import (
@@ -181,6 +183,99 @@ class _Behaviour:
         return ACTION_SLOW if self.slow else ACTION_NOMINAL
 
 
+#: Draws of the behaviour policy's stream of one episode: its reset seed, then this.
+BEHAVIOUR_STREAM = 7
+
+
+@dataclass(frozen=True)
+class _RunSettings:
+    """What every recorded episode shares (sent to the worker that records it)."""
+
+    env_id: str
+    env_kwargs: dict[str, Any]
+    limit: int
+    filter_n: int
+    reference_steps: int | None
+    jitter: tuple[int, ...]
+    bands: WearBands
+    behaviour: BehaviourConfig
+
+
+_ENVS: dict[str, Any] = {}
+
+
+def _record_run(
+    settings: _RunSettings, seed: int, options: dict[str, Any] | None
+) -> dict[str, Any]:
+    """One episode of the behaviour policy: its filtered samples, its labels per period, its
+    length and end, and the behaviour drawn for it (from the stream of its ``seed``)."""
+    import json
+
+    import gymnasium
+
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+
+    key = json.dumps([settings.env_id, settings.env_kwargs], sort_keys=True, default=str)
+    if key not in _ENVS:
+        _ENVS[key] = gymnasium.make(settings.env_id, **settings.env_kwargs)
+    env = _ENVS[key]
+    b = settings.behaviour
+    rng = np.random.default_rng(np.random.SeedSequence([seed, BEHAVIOUR_STREAM]))
+    slow_share = float(rng.uniform(*b.slow_share))
+    maintain_at = float(rng.uniform(*b.maintain_wear))
+    levels = ReferenceLevels(settings.reference_steps) if settings.reference_steps else None
+    behave = _Behaviour(b.run_steps, slow_share, maintain_at, rng)
+    steps, ended = 0, "time_limit"
+    labels: list[int] = []
+    chunks: list[np.ndarray] = []
+    n, spread = settings.filter_n, settings.jitter
+    for step in play(env, behave, seed, options):
+        if steps == 0:
+            _period_inputs(step.obs, n, levels, spread)  # as the wrappers do
+        chunks.append(_period_inputs(step.next_obs, n, levels, spread))
+        labels.append(maintenance_label(step.next_info, settings.bands))
+        steps += 1
+        if step.done:
+            ended = "failure" if step.terminated else "truncated"
+        elif steps >= settings.limit:
+            break
+    return {
+        "x": np.concatenate(chunks),
+        "labels": np.asarray(labels, dtype=np.int64),
+        "steps": steps,
+        "end": ended,
+        "slow_share": slow_share,
+        "maintain_wear": maintain_at,
+    }
+
+
+def _record_runs(
+    settings: _RunSettings,
+    runs: list[tuple[int, dict[str, Any] | None, bool]],
+    executor: Executor | None,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """Every run of ``runs`` (seed, reset options, test part) recorded, in their order."""
+    from tqdm.auto import tqdm
+
+    from agents.executors import LocalExecutor, current
+
+    runner = executor or current() or LocalExecutor(1)
+    calls = [(settings, seed, options) for seed, options, _ in runs]
+    recorded: list[dict[str, Any] | None] = [None] * len(runs)
+    bar = tqdm(
+        total=len(runs) * settings.limit,
+        unit="step",
+        disable=not progress,
+        desc="recording maintenance data",
+    )
+    with bar:
+        for i, run in runner.run(_record_run, calls):
+            recorded[i] = run
+            bar.update(settings.limit)
+    return recorded
+
+
 def record_maintenance_dataset(
     n_episodes: int = 40,
     *,
@@ -197,6 +292,7 @@ def record_maintenance_dataset(
     jitter: bool = False,
     obstructed_fraction: float = 0.0,
     progress: bool = True,
+    executor: Executor | None = None,
 ) -> CurrentDataset:
     """Record ``n_episodes`` episodes (reset seeds ``first_seed``, ``first_seed + 1``, ...) of
     randomised robots into one filtered, labelled :class:`CurrentDataset`.
@@ -222,6 +318,10 @@ def record_maintenance_dataset(
     :func:`jitter_channels` picks (:func:`predictors.filters.block_jitter`, channels
     ``<name>_jitter``): the ripple a worn bearing puts on the current, which the average
     removes.
+
+    The episodes run on ``executor`` (else the one :func:`agents.executors.active` set, else
+    one after another in this process); each draws its behaviour from its own stream, seeded by
+    its reset seed, so the data set is the same on any executor.
     """
     n_episodes = _check_int("n_episodes", n_episodes, 2)
     first_seed = _check_int("first_seed", first_seed, 0)
@@ -247,7 +347,6 @@ def record_maintenance_dataset(
         raise ValueError(f"env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
 
     import gymnasium
-    from tqdm.auto import tqdm
 
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
 
@@ -267,9 +366,6 @@ def record_maintenance_dataset(
     spread = jitter_channels(raw_channels, str(base.sensor_mode)) if jitter else ()
     channels = estimator_channel_names(raw_channels, spread)
     limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or 600
-    rng = np.random.default_rng(np.random.SeedSequence([first_seed, n_episodes, 7]))
-    xs, ys, ts, segs, splits, episodes_meta = [], [], [], [], [], []
-    seg_id, clock = 0, 0.0
     try:
         # (seed, reset options, test part): per part the ordinary episodes, then the obstructed
         ordinary = [(first_seed + k, None, k >= n_episodes - n_test) for k in range(n_episodes)]
@@ -278,58 +374,38 @@ def record_maintenance_dataset(
             (extra + j, forced_obstruction(env, extra + j), j >= n_obstructed - n_obstructed_test)
             for j in range(n_obstructed)
         ]
-        runs = sorted(ordinary + obstructed, key=lambda run: run[2])  # stable: train first
-        bar = tqdm(
-            total=len(runs) * limit,
-            unit="step",
-            disable=not progress,
-            desc="recording maintenance data",
-        )
-        with bar:
-            for seed, options, is_test in runs:
-                slow_share = rng.uniform(*behaviour.slow_share)
-                maintain_at = rng.uniform(*behaviour.maintain_wear)
-                levels = ReferenceLevels(reference_steps) if reference_steps else None
-                behave = _Behaviour(behaviour.run_steps, slow_share, maintain_at, rng)
-                steps, ended = 0, "time_limit"
-                labels: list[int] = []
-                chunks: list[np.ndarray] = []
-                for step in play(env, behave, seed, options):
-                    if steps == 0:
-                        _period_inputs(step.obs, filter_n, levels, spread)  # as the wrappers do
-                    chunks.append(_period_inputs(step.next_obs, filter_n, levels, spread))
-                    labels.append(maintenance_label(step.next_info, bands))
-                    steps += 1
-                    bar.update(1)
-                    if step.done:
-                        ended = "failure" if step.terminated else "truncated"
-                    elif steps >= limit:
-                        break
-                bar.update(limit - steps)
-                x = np.concatenate(chunks)
-                y = np.repeat(np.asarray(labels, dtype=np.int64), per_step)
-                t = clock + np.arange(1, x.shape[0] + 1) * (filter_n / adc_rate)
-                seg = seg_id + np.repeat(np.arange(steps) // segment_steps, per_step)
-                seg_id = int(seg[-1]) + 1
-                clock = float(t[-1]) + period
-                xs.append(x)
-                ys.append(y)
-                ts.append(t)
-                segs.append(seg)
-                splits.append(np.full(x.shape[0], int(is_test), np.uint8))
-                episodes_meta.append(
-                    {
-                        "reset_seed": seed,
-                        "steps": steps,
-                        "end": ended,
-                        "slow_share": round(float(slow_share), 4),
-                        "maintain_wear": round(float(maintain_at), 4),
-                        "split": "test" if is_test else "train",
-                        "forced_obstruction": None if options is None else options["obstruction"],
-                    }
-                )
     finally:
         env.close()
+    runs = sorted(ordinary + obstructed, key=lambda run: run[2])  # stable: train first
+    settings = _RunSettings(
+        env_id, kwargs, limit, filter_n, reference_steps, spread, bands, behaviour
+    )
+    recorded = _record_runs(settings, runs, executor, progress)
+    xs, ys, ts, segs, splits, episodes_meta = [], [], [], [], [], []
+    seg_id, clock = 0, 0.0
+    for (seed, options, is_test), run in zip(runs, recorded, strict=True):
+        x, steps = run["x"], run["steps"]
+        y = np.repeat(run["labels"], per_step)
+        t = clock + np.arange(1, x.shape[0] + 1) * (filter_n / adc_rate)
+        seg = seg_id + np.repeat(np.arange(steps) // segment_steps, per_step)
+        seg_id = int(seg[-1]) + 1
+        clock = float(t[-1]) + period
+        xs.append(x)
+        ys.append(y)
+        ts.append(t)
+        segs.append(seg)
+        splits.append(np.full(x.shape[0], int(is_test), np.uint8))
+        episodes_meta.append(
+            {
+                "reset_seed": seed,
+                "steps": steps,
+                "end": run["end"],
+                "slow_share": round(run["slow_share"], 4),
+                "maintain_wear": round(run["maintain_wear"], 4),
+                "split": "test" if is_test else "train",
+                "forced_obstruction": None if options is None else options["obstruction"],
+            }
+        )
 
     meta = {
         "source": "simulator",
@@ -355,6 +431,7 @@ def record_maintenance_dataset(
         ),
         "wear_bands": {"worn": bands.worn, "critical": bands.critical},
         "behaviour": json_safe(behaviour.__dict__),
+        "behaviour_stream": f"per episode: SeedSequence([reset_seed, {BEHAVIOUR_STREAM}])",
         "test_fraction": float(test_fraction),
         "obstructed_fraction": obstructed_fraction,
         "split_rule": "whole episodes, chronological: the last episodes are the test part",

@@ -240,7 +240,7 @@ def run_pipeline(
     the baselines and the evaluation. ``held_out_block``: the block of episodes everything is
     judged on and the recorded episode is drawn from (:func:`agents.seeds.held_out_block`).
     ``executor`` (``"local"`` or ``"ray"``, at ``ray_address``; :mod:`agents.executors`)
-    runs the evaluation's episodes; the numbers are the same on either."""
+    runs the data set's and the evaluation's episodes; the numbers are the same on either."""
     from predictors.training import set_threads  # torch only when the pipeline runs
 
     p = get_preset(preset)
@@ -271,16 +271,21 @@ def run_pipeline(
     env_kwargs = {"randomize": True, **cfg.env}
 
     def dataset() -> tuple[Path, Any]:
-        ds = record_maintenance_dataset(
-            p.dataset_episodes,
-            first_seed=seed_blocks.DATASET,
-            max_steps=p.dataset_max_steps,
-            progress=progress,
-            env_kwargs=env_kwargs,
-            jitter=cfg.estimator_jitter,
-            obstructed_fraction=cfg.estimator_obstructed_fraction,
-        )
+        with (
+            make_executor(executor, workers=workers, ray_address=ray_address) as pool,
+            active(pool),
+        ):
+            ds = record_maintenance_dataset(
+                p.dataset_episodes,
+                first_seed=seed_blocks.DATASET,
+                max_steps=p.dataset_max_steps,
+                progress=progress,
+                env_kwargs=env_kwargs,
+                jitter=cfg.estimator_jitter,
+                obstructed_fraction=cfg.estimator_obstructed_fraction,
+            )
         console.print(ds.summary())
+        console.print(pool.report.summary())
         return ds.save(out / "dataset" / "maintenance.npz"), ds
 
     data_path, ds = stages.run("record the maintenance data set (randomised robots)", dataset)

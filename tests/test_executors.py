@@ -1,6 +1,7 @@
-"""The local executor: the same episodes in one process or in several, a worker process that
-dies is replaced and its calls run again (each result taken once), errors of the calls
-themselves stop the run, and the report counts the episodes per node."""
+"""The local executor: the same episodes (and the same recorded data set) in one process or in
+several, a worker process that dies is replaced and its calls run again (each result taken
+once), errors of the calls themselves stop the run, and the report counts the episodes per
+node."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import signal
 from functools import partial
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import agents.evaluate as evaluate_module
@@ -21,6 +23,7 @@ from agents.executors import (
     check_ray_address,
     make_executor,
 )
+from agents.maintenance_data import record_maintenance_dataset
 
 SPECS = [
     PolicySpec("fixed_interval", "fixed_interval", 7),
@@ -130,3 +133,42 @@ def test_bad_executor_settings_are_refused():
         check_ray_address("nowhere")
     with pytest.raises(ValueError, match="weights must have one entry per call"):
         list(LocalExecutor(1).run(abs, [(1,)], weights=[1, 2]))
+
+
+RECORDING = {
+    "n_episodes": 3,
+    "first_seed": 1_000_000,
+    "max_steps": 6,
+    "segment_steps": 3,
+    "obstructed_fraction": 0.34,  # one more episode, with a forced obstruction
+    "progress": False,
+}
+
+
+def same_dataset(one, two) -> bool:
+    arrays = ("x", "y", "t", "segment", "split")
+    return all(np.array_equal(getattr(one, a), getattr(two, a)) for a in arrays) and (
+        one.meta == two.meta
+    )
+
+
+def test_a_data_set_recorded_in_worker_processes_is_the_one_recorded_in_process():
+    one = record_maintenance_dataset(**RECORDING)
+    pool = LocalExecutor(2)
+    two = record_maintenance_dataset(**RECORDING, executor=pool)
+    assert same_dataset(one, two)
+    assert len(one.meta["episodes"]) == 4 and sum(pool.report.nodes.values()) == 4
+
+
+def test_a_recorded_episode_is_its_seeds_whatever_else_is_recorded():
+    three = record_maintenance_dataset(**{**RECORDING, "obstructed_fraction": 0.0})
+    four = record_maintenance_dataset(**{**RECORDING, "n_episodes": 4, "obstructed_fraction": 0.0})
+    by_seed = {e["reset_seed"]: e for e in four.meta["episodes"]}
+    for episode in three.meta["episodes"]:
+        mate = by_seed[episode["reset_seed"]]
+        assert (episode["slow_share"], episode["maintain_wear"]) == (
+            mate["slow_share"],
+            mate["maintain_wear"],
+        )
+    first = 6 * 20  # the first episode's samples: 6 periods of 20 filtered samples
+    np.testing.assert_array_equal(three.x[:first], four.x[:first])

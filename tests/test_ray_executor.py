@@ -1,6 +1,6 @@
-"""The Ray executor against a real Ray head: a tiny evaluation on Ray equals the local one, a
-Ray worker killed in the middle of a task has the task retried (its episodes counted once),
-and an address where no head answers is refused before any work.
+"""The Ray executor against a real Ray head: a tiny evaluation (and a recorded data set) on Ray
+equals the local one, a Ray worker killed in the middle of a task has the task retried (its
+episodes counted once), and an address where no head answers is refused before any work.
 
 The head is ``SCARA_PDM_TEST_RAY_ADDRESS`` (``.ci/run`` starts one on loopback and sets it;
 then these tests must run, and a head that does not answer fails them), else one running on
@@ -12,11 +12,21 @@ import os
 
 import pytest
 from agent_helpers import SHORT
-from test_executors import ENV, SEEDS, SPECS, STEPS, in_process, kill_first_call
+from test_executors import (
+    ENV,
+    RECORDING,
+    SEEDS,
+    SPECS,
+    STEPS,
+    in_process,
+    kill_first_call,
+    same_dataset,
+)
 
 from agents.cli import main
 from agents.evaluate import EvaluationSettings, evaluate_all, run_specs
 from agents.executors import LocalExecutor, RayExecutor, active, ray_available
+from agents.maintenance_data import record_maintenance_dataset
 
 pytestmark = pytest.mark.ray
 
@@ -99,6 +109,13 @@ def test_the_local_and_the_ray_executor_count_the_same_episodes(ray_head):
     two = run_specs(SPECS, SEEDS, ENV, STEPS, progress=False, executor=cluster)
     assert one == two
     assert sum(local.report.nodes.values()) == sum(cluster.report.nodes.values())
+
+
+def test_a_data_set_recorded_on_ray_is_the_one_recorded_here(ray_head):
+    cluster = RayExecutor(ray_head)
+    on_ray = record_maintenance_dataset(**RECORDING, executor=cluster)
+    assert same_dataset(on_ray, record_maintenance_dataset(**RECORDING))
+    assert sum(cluster.report.nodes.values()) == len(on_ray.meta["episodes"])
 
 
 @pytest.mark.skipif(
