@@ -240,7 +240,8 @@ def run_pipeline(
     the baselines and the evaluation. ``held_out_block``: the block of episodes everything is
     judged on and the recorded episode is drawn from (:func:`agents.seeds.held_out_block`).
     ``executor`` (``"local"`` or ``"ray"``, at ``ray_address``; :mod:`agents.executors`)
-    runs the data set's and the evaluation's episodes; the numbers are the same on either."""
+    runs the data set's, the teacher's and the evaluation's episodes; the numbers are the same
+    on either."""
     from predictors.training import set_threads  # torch only when the pipeline runs
 
     p = get_preset(preset)
@@ -321,7 +322,11 @@ def run_pipeline(
 
     def train(name: str, files: dict[str, Path] | None) -> Path:
         if cfg.pretrain.enabled and not teacher:
-            teacher.append(teacher_runs(cfg, files, progress))
+            with (
+                make_executor(executor, workers=workers, ray_address=ray_address) as pool,
+                active(pool),
+            ):
+                teacher.append(teacher_runs(cfg, files, progress))
         outcome = train_agent(
             cfg,
             out / "agents" / name,

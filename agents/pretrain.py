@@ -48,7 +48,7 @@ teacher reads ``info`` only while the training data are collected.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -197,39 +197,29 @@ def obstruction_periods(info: dict[str, Any], period_s: float, n_joints: int) ->
     return left
 
 
-def collect(
+#: The stream of a teacher run's overshoot draws: its reset seed, this, and 1 if obstructed.
+TEACHER_STREAM = 11
+
+
+def _teacher_run(
     env: Any,
     config: PretrainConfig,
-    seeds: list[int],
+    seed: int,
+    options: dict[str, Any] | None,
     gamma: float,
     reward_scale: float,
-    progress: bool = False,
-    obstructed_seeds: Sequence[int] = (),
 ) -> dict[str, Any]:
-    """Teacher-labelled runs in ``env`` (the agent's observation stack), one per seed of
-    ``seeds`` and then one per seed of ``obstructed_seeds`` with a
-    :func:`~scara_gym.faults.obstruction.forced_obstruction`:
-    observations stacked per key, the teacher's actions, the discounted returns of the scaled
-    rewards, the true per-joint wear that came with each observation (``wear``, for
-    calibration only) and, where the features have a wear read-out
-    (:class:`agents.features.PolicyFeatures` ``joint_columns``), its columns (``columns``,
-    (periods, joints, n)) and which joints' channels read dead (``dead``, (periods, joints))."""
-    from tqdm.auto import tqdm
-
-    rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
-    obs_rows: dict[str, list[np.ndarray]] = {}
-    actions: list[int] = []
-    returns: list[float] = []
-    wear_rows: list[np.ndarray] = []
-    column_rows: list[np.ndarray] = []
-    dead_rows: list[np.ndarray] = []
+    """One teacher-labelled run in ``env``: per period the observation, the label, the true
+    wear (and the read-out's columns and dead channels), and the discounted returns; the
+    overshoots come from the run's own stream, seeded by its reset seed."""
+    stream = [int(seed), TEACHER_STREAM, int(options is not None)]
+    rng = np.random.default_rng(np.random.SeedSequence(stream))
     readout = np.size(getattr(env, "joint_columns", ())) > 0
-    limit = getattr(env.spec, "max_episode_steps", None) or 600
     failure_wear = float(env.unwrapped.wear.config.failure_threshold)
     period_s = float(env.unwrapped.decision_period)
-    runs = [(int(s), None) for s in seeds]
-    runs += [(int(s), forced_obstruction(env, int(s))) for s in obstructed_seeds]
-    at = config.threshold  # the wear the teacher maintains at: drawn per run and maintenance
+    rows: dict[str, list[Any]] = {"actions": [], "wear": [], "columns": [], "dead": []}
+    obs_rows: dict[str, list[np.ndarray]] = {}
+    at = config.threshold + rng.uniform(*config.overshoot)  # drawn per run and maintenance
     recent: list[np.ndarray] = []  # the wear of the last periods since a maintenance
 
     def teach(obs: dict[str, Any], info: dict[str, Any]) -> int:
@@ -256,33 +246,96 @@ def collect(
             at = config.threshold + rng.uniform(*config.overshoot)
         for key, value in obs.items():
             obs_rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
-        actions.append(label)
-        wear_rows.append(np.asarray(info["health"], dtype=np.float32))
+        rows["actions"].append(label)
+        rows["wear"].append(np.asarray(info["health"], dtype=np.float32))
         if readout:
-            column_rows.append(np.array(env.joint_columns))
-            dead_rows.append(np.array(env.dead_channels))
+            rows["columns"].append(np.array(env.joint_columns))
+            rows["dead"].append(np.array(env.dead_channels))
         return act
 
+    rewards = [step.reward * reward_scale for step in play(env, teach, seed, options)]
+    g, back = 0.0, []
+    for r in reversed(rewards):
+        g = r + gamma * g
+        back.append(g)
+    return {"obs": obs_rows, "returns": list(reversed(back)), **rows}
+
+
+def _teacher_run_in_worker(
+    make_env: Callable[[], Any],
+    config: PretrainConfig,
+    seed: int,
+    options: dict[str, Any] | None,
+    gamma: float,
+    reward_scale: float,
+) -> dict[str, Any]:
+    """:func:`_teacher_run` in an environment of ``make_env`` built for it (a worker's)."""
+    env = make_env()
+    try:
+        return _teacher_run(env, config, seed, options, gamma, reward_scale)
+    finally:
+        env.close()
+
+
+def collect(
+    env: Any,
+    config: PretrainConfig,
+    seeds: list[int],
+    gamma: float,
+    reward_scale: float,
+    progress: bool = False,
+    obstructed_seeds: Sequence[int] = (),
+    *,
+    make_env: Callable[[], Any] | None = None,
+    executor: Any = None,
+) -> dict[str, Any]:
+    """Teacher-labelled runs in ``env`` (the agent's observation stack), one per seed of
+    ``seeds`` and then one per seed of ``obstructed_seeds`` with a
+    :func:`~scara_gym.faults.obstruction.forced_obstruction`:
+    observations stacked per key, the teacher's actions, the discounted returns of the scaled
+    rewards, the true per-joint wear that came with each observation (``wear``, for
+    calibration only) and, where the features have a wear read-out
+    (:class:`agents.features.PolicyFeatures` ``joint_columns``), its columns (``columns``,
+    (periods, joints, n)) and which joints' channels read dead (``dead``, (periods, joints)).
+
+    With ``make_env`` (a picklable function that builds the same stack), the runs go to
+    ``executor`` (else the one :func:`agents.executors.active` set, else this process); each
+    run draws from a stream of its own, so the runs are the same on any executor."""
+    from tqdm.auto import tqdm
+
+    runs = [(int(s), None) for s in seeds]
+    runs += [(int(s), forced_obstruction(env, int(s))) for s in obstructed_seeds]
+    limit = getattr(env.spec, "max_episode_steps", None) or 600
+    done: list[dict[str, Any] | None] = [None] * len(runs)
     bar = tqdm(total=len(runs) * limit, unit="step", desc="teacher runs", disable=not progress)
     with bar:
-        for seed, options in runs:
-            at = config.threshold + rng.uniform(*config.overshoot)
-            recent = []
-            rewards: list[float] = []
-            for step in play(env, teach, seed, options):
-                rewards.append(step.reward * reward_scale)
-                bar.update(1)
-            g, back = 0.0, []
-            for r in reversed(rewards):
-                g = r + gamma * g
-                back.append(g)
-            returns.extend(reversed(back))
+        if make_env is None:
+            for i, (seed, options) in enumerate(runs):
+                done[i] = _teacher_run(env, config, seed, options, gamma, reward_scale)
+                bar.update(limit)
+        else:
+            from agents.executors import LocalExecutor, current
+
+            runner = executor or current() or LocalExecutor(1)
+            calls = [(make_env, config, s, o, gamma, reward_scale) for s, o in runs]
+            for i, run in runner.run(_teacher_run_in_worker, calls):
+                done[i] = run
+                bar.update(limit)
+    keys = list(done[0]["obs"]) if done else []
+    readout = bool(done and done[0]["columns"])
     return {
-        "obs": {k: np.stack(v) for k, v in obs_rows.items()},
-        "actions": np.asarray(actions, dtype=np.int64),
-        "returns": np.asarray(returns, dtype=np.float32),
-        "wear": np.stack(wear_rows),
-        **({"columns": np.stack(column_rows), "dead": np.stack(dead_rows)} if readout else {}),
+        "obs": {k: np.stack([row for run in done for row in run["obs"][k]]) for k in keys},
+        "actions": np.asarray([a for run in done for a in run["actions"]], dtype=np.int64),
+        "returns": np.asarray([g for run in done for g in run["returns"]], dtype=np.float32),
+        "wear": np.stack([w for run in done for w in run["wear"]]),
+        **(
+            {
+                "columns": np.stack([c for run in done for c in run["columns"]]),
+                "dead": np.stack([d for run in done for d in run["dead"]]),
+            }
+            if readout
+            else {}
+        ),
     }
 
 

@@ -1,5 +1,5 @@
-"""The local executor: the same episodes (and the same recorded data set) in one process or in
-several, a worker process that dies is replaced and its calls run again (each result taken
+"""The local executor: the same episodes (the same recorded data set, the same teacher runs)
+in one process or in several, a worker process that dies is replaced and its calls run again (each result taken
 once), errors of the calls themselves stop the run, and the report counts the episodes per
 node."""
 
@@ -24,6 +24,7 @@ from agents.executors import (
     make_executor,
 )
 from agents.maintenance_data import record_maintenance_dataset
+from agents.pretrain import PretrainConfig, collect
 
 SPECS = [
     PolicySpec("fixed_interval", "fixed_interval", 7),
@@ -172,3 +173,33 @@ def test_a_recorded_episode_is_its_seeds_whatever_else_is_recorded():
         )
     first = 6 * 20  # the first episode's samples: 6 periods of 20 filtered samples
     np.testing.assert_array_equal(three.x[:first], four.x[:first])
+
+
+def teacher_env():
+    """The observation stack of an agent on the currents, with short episodes."""
+    import gymnasium as gym
+
+    from agents.features import FeatureConfig, PolicyFeatures
+
+    return PolicyFeatures(
+        gym.make("ScaraCurrent-v0", max_episode_steps=8, randomize=True), FeatureConfig()
+    )
+
+
+def test_teacher_runs_in_worker_processes_are_those_of_this_process():
+    config = PretrainConfig(teacher="oracle", threshold=0.5, overshoot=(0.0, 0.3))
+    env = teacher_env()
+    runs = {"seeds": [3, 4], "gamma": 0.99, "reward_scale": 0.02, "obstructed_seeds": [5]}
+    try:
+        here = collect(env, config, **runs)
+        pool = LocalExecutor(2)
+        there = collect(env, config, **runs, make_env=teacher_env, executor=pool)
+    finally:
+        env.close()
+    assert sum(pool.report.nodes.values()) == 3
+    assert here.keys() == there.keys() and here["obs"].keys() == there["obs"].keys()
+    for key in here["obs"]:
+        np.testing.assert_array_equal(here["obs"][key], there["obs"][key])
+    for key in ("actions", "returns", "wear"):
+        np.testing.assert_array_equal(here[key], there[key])
+    assert here["actions"].shape == (3 * 8,)
