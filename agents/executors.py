@@ -117,10 +117,12 @@ class Executor:
         *,
         weights: Sequence[int] | None = None,
         init: Callable[[], None] | None = None,
+        cpus: int = 1,
     ) -> Iterator[tuple[int, Any]]:
         """``(index, fn(*calls[index]))`` for every call, as they finish; ``weights`` (default
         1 each) are the episodes of each call, counted per node; ``init`` runs once per worker
-        process before its first call (a module-level function)."""
+        process before its first call (a module-level function); ``cpus``: the CPUs one call
+        takes (a call that starts processes of its own), which Ray reserves for it."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -194,6 +196,7 @@ class LocalExecutor(Executor):
         *,
         weights: Sequence[int] | None = None,
         init: Callable[[], None] | None = None,
+        cpus: int = 1,
     ) -> Iterator[tuple[int, Any]]:
         weights = _weights(weights, calls)
         if self.workers == 1 or len(calls) <= 1:
@@ -357,10 +360,11 @@ class RayExecutor(Executor):
         *,
         weights: Sequence[int] | None = None,
         init: Callable[[], None] | None = None,
+        cpus: int = 1,
     ) -> Iterator[tuple[int, Any]]:
         ray = self.ray
         weights = _weights(weights, calls)
-        task = ray.remote(num_cpus=1, max_retries=self.retries, retry_exceptions=False)(
+        task = ray.remote(num_cpus=cpus, max_retries=self.retries, retry_exceptions=False)(
             _on_ray_node
         )
         fn_ref = ray.put(fn)

@@ -12,6 +12,15 @@ episode played by several runs counts once, with its mean difference over them, 
 interval is over robots, not over plays.
 
     python benchmarks/maintenance_agent_seeds.py runs/bench_agent_s0 runs/bench_agent_s1 ...
+
+``--train SEED ...`` first runs the pipeline of ``benchmarks/maintenance_agent.py`` for each
+seed (into ``--out-prefix`` + seed), then summarises those runs and any others given. The
+runs go one after another here (``--parallel`` at a time with ``--executor local``) or as
+Ray tasks of ``--workers`` CPUs each (``--executor ray``; the output folders must then lie on
+a file system that every node shares):
+
+    python benchmarks/maintenance_agent_seeds.py --train 0 1 2 3 --executor ray \
+        --ray-address HEAD_IP:6379 --out-prefix /shared/runs/bench_agent_s
 """
 
 from __future__ import annotations
@@ -50,10 +59,67 @@ def _interval(values: np.ndarray) -> str:
     )
 
 
+def train_seed(
+    preset: str, out: str, config: str, workers: int, seed: int, held_out_block: int | None
+) -> str:
+    """One run of the benchmark's pipeline (no recording) into ``out``; returns ``out``."""
+    from agents.pipeline import run_pipeline
+
+    run_pipeline(
+        preset,
+        out,
+        config=config,
+        workers=workers,
+        seed=seed,
+        record=False,
+        progress=False,
+        **({} if held_out_block is None else {"held_out_block": held_out_block}),
+    )
+    return out
+
+
+def train_seeds(args: argparse.Namespace) -> list[Path]:
+    """The runs of ``args.train`` on the chosen executor, in seed order."""
+    from agents.executors import LocalExecutor, make_executor
+
+    if args.executor == "ray":
+        executor = make_executor("ray", workers=args.workers, ray_address=args.ray_address)
+    else:
+        executor = LocalExecutor(args.parallel)
+    calls = [
+        (args.preset, f"{args.out_prefix}{seed}", args.config, args.workers, seed, args.block)
+        for seed in args.train
+    ]
+    outs: dict[int, Path] = {}
+    with executor:
+        for i, out in executor.run(train_seed, calls, cpus=args.workers):
+            outs[i] = Path(out)
+            print(f"trained seed {args.train[i]} into {out}", file=sys.stderr)
+    print(executor.report.summary(), file=sys.stderr)
+    return [outs[i] for i in range(len(calls))]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="--out folders of maintenance_agent.py")
+    parser.add_argument("runs", nargs="*", type=Path, help="--out folders of maintenance_agent.py")
+    parser.add_argument(
+        "--train", type=int, nargs="+", default=[], metavar="SEED", help="run these seeds first"
+    )
+    parser.add_argument("--out-prefix", default="runs/bench_agent_s")
+    parser.add_argument("--preset", default="small", choices=("demo", "small", "full"))
+    parser.add_argument("--config", default="ppo", help="agents/configs name or a TOML path")
+    parser.add_argument("--workers", type=int, default=2, help="processes of each run")
+    parser.add_argument(
+        "--parallel", type=int, default=1, help="with --executor local: runs at a time"
+    )
+    parser.add_argument("--executor", choices=("local", "ray"), default="local")
+    parser.add_argument("--ray-address", default="auto")
+    parser.add_argument("--held-out-block", dest="block", type=int, default=None, metavar="N")
     args = parser.parse_args(argv)
+    if not args.runs and not args.train:
+        parser.error("give run folders, --train SEED ..., or both")
+    if args.train:
+        args.runs = [*train_seeds(args), *args.runs]
 
     gaps, differences = [], []
     per_episode: defaultdict[int, list[float]] = defaultdict(list)
