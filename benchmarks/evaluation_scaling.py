@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     played = len(SPECS) * args.episodes * args.rounds
     times: dict[str, list[float]] = {"local": [], "ray": []}
     reference = None
+    fresh = cluster.started_local
     try:
         for _ in range(args.repeats):
             for name, executor in (("local", local), ("ray", cluster)):
@@ -96,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     print(cluster.report.summary())
     print(
         f"ray cluster: {cpus} CPUs, joined or started in {started:.1f} s"
-        f"{' (a fresh local Ray)' if cluster.started_local else ''}"
+        f"{' (a fresh local Ray)' if fresh else ''}"
     )
     print(f"identical episodes on both executors: yes ({played} per measurement)")
     print(f"episodes_per_s_local: {rate['local']:.3f}")
