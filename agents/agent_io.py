@@ -29,6 +29,7 @@ import io
 import json
 import os
 import pickle
+import re
 import tempfile
 import warnings
 import zipfile
@@ -43,6 +44,7 @@ import numpy as np
 from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
 from predictors.datasets.atomic import atomic_write
 from scara_gym.envs.arguments import resolve_adc_rate
+from scara_gym.envs.maintenance import MaintenanceConfig
 from scara_gym.envs.scara_current import ScaraCurrentEnv
 
 #: The metadata member and its format tag and version.
@@ -400,6 +402,26 @@ def check_environment(path: str | os.PathLike, meta: dict[str, Any], env: gym.En
                 f"{key}={given!r} ({OBSERVATION_ARGUMENTS[key]} differ); give it an environment "
                 f"with {key}={trained!r}"
             )
+    trained_lead = _lead_time_s(saved.get("maintenance"))
+    given_lead = base.maintenance_config.lead_time_s
+    if (trained_lead > 0.0) != (given_lead > 0.0):
+        raise ValueError(
+            f"{path}: the agent was trained with a maintenance lead time of {trained_lead:g} s, "
+            f"the environment has {given_lead:g} s (the observation's maintenance_call is there "
+            f"only with a lead time); give it an environment with "
+            f'maintenance={{"lead_time_s": {trained_lead:g}}}'
+        )
+
+
+def _lead_time_s(saved: Any) -> float:
+    """The maintenance lead time [s] of a stored ``maintenance`` argument: a dict of
+    :class:`MaintenanceConfig`'s fields, the ``repr`` of one, or absent (the default)."""
+    if isinstance(saved, dict):
+        return float(saved.get("lead_time_s", MaintenanceConfig().lead_time_s))
+    if isinstance(saved, str):
+        found = re.search(r"lead_time_s=([0-9.eE+-]+)", saved)
+        return float(found.group(1)) if found else 0.0  # stored before there was a lead time
+    return MaintenanceConfig().lead_time_s
 
 
 def load_policy(path: str | os.PathLike, env: gym.Env, name: str | None = None) -> AgentPolicy:

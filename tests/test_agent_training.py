@@ -138,11 +138,13 @@ def test_ppo_training_improves_the_return(tmp_path):
 
     from scara_gym.envs.maintenance import MaintenanceConfig
 
-    env_kwargs = {"maintenance": MaintenanceConfig(downtime_s=2.0)}
+    env_kwargs = {"maintenance": MaintenanceConfig(downtime_s=2.0, lead_time_s=0.0)}
     cfg = tiny_config(total_timesteps=1024, reward_scale=0.05, env=env_kwargs)
     hp = {"learning_rate": 3e-3, "n_steps": 256, "n_epochs": 5, "ent_coef": 0.0, "clip_range": 0.2}
     cfg = cfg.replace(hyperparams={**cfg.hyperparams, **hp})
-    env = observation_wrappers(gym.make("ScaraCurrent-v0", max_episode_steps=SHORT))[-1]
+    env = observation_wrappers(gym.make("ScaraCurrent-v0", max_episode_steps=SHORT, **env_kwargs))[
+        -1
+    ]
     untrained = PPO("MultiInputPolicy", env, seed=0, policy_kwargs={"net_arch": [16]})
     seeds = [2_500_000 + k for k in range(4)]
     before = _sampled_return(untrained, seeds, env_kwargs)

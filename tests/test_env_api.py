@@ -35,7 +35,12 @@ def test_command_observation_is_the_programs_reference_velocity():
     servo tracks it, it is zero during a maintenance stop and lower at the slow speed; the
     default observation does not carry it."""
     assert "command_velocity" not in gym.make("ScaraCurrent-v0").observation_space.spaces
-    env = gym.make("ScaraCurrent-v0", sensor_mode="dq", command_observation=True)
+    env = gym.make(
+        "ScaraCurrent-v0",
+        sensor_mode="dq",
+        command_observation=True,
+        maintenance={"lead_time_s": 0.0},  # the stop at the flag
+    )
     gym_check_env(env.unwrapped, skip_render_check=True)
     sb3_check_env(env.unwrapped, warn=True)
     env.reset(seed=2)

@@ -128,3 +128,18 @@ def test_the_oracle_refuses_bad_parameters():
         Oracle(0.9, lead_time_s=5.0, safe_wear=1.5)
     with pytest.raises(ValueError, match="slow_ratio must lie in"):
         Oracle(0.9, slow_ratio=0.0)
+
+
+def test_an_agent_is_refused_where_the_lead_time_changes_its_observation():
+    """The ``maintenance_call`` observation exists only with a lead time: an agent trained
+    without one is refused by an environment with one, and the other way round, naming both."""
+    from agents.agent_io import check_environment
+
+    without = {"env_kwargs": {"maintenance": {"lead_time_s": 0.0}}}
+    with pytest.raises(ValueError, match="lead time of 0 s, the environment has 60 s"):
+        check_environment("agent.zip", without, ScaraCurrentEnv())
+    check_environment("agent.zip", without, ScaraCurrentEnv(maintenance={"lead_time_s": 0.0}))
+    stored_repr = {"env_kwargs": {"maintenance": repr(MaintenanceConfig(lead_time_s=30.0))}}
+    check_environment("agent.zip", stored_repr, ScaraCurrentEnv())
+    with pytest.raises(ValueError, match="lead time of 30 s, the environment has 0 s"):
+        check_environment("agent.zip", stored_repr, ScaraCurrentEnv(maintenance={"lead_time_s": 0}))

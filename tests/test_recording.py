@@ -35,6 +35,10 @@ OPTIONS = {"obstruction": {"joint": "J2", "magnitude": 2.0, "onset_s": 2, "durat
 BODIES = ("arm1", "arm2", "quill", "tool", "payload")
 
 
+#: The stop at the flag, so that the maintenance falls within the short episode.
+LEAD_0 = {"lead_time_s": 0.0}
+
+
 def _play(env, seed, steps=STEPS, options=OPTIONS):
     """Reset and step ``env``; returns what it observed, period by period."""
     obs, info = env.reset(seed=seed, options=options)
@@ -50,7 +54,9 @@ def episode(tmp_path_factory):
     """One abc-mode episode with an obstruction on J2 and a maintenance, written and read back."""
     path = tmp_path_factory.mktemp("rec") / "episode.rrd"
     env = RerunRecorder(
-        gym.make("ScaraCurrent-v0", sensor_mode="abc"), path, current_filter=anti_pulse_average
+        gym.make("ScaraCurrent-v0", sensor_mode="abc", maintenance=LEAD_0),
+        path,
+        current_filter=anti_pulse_average,
     )
     seen = _play(env, seed=0)
     assert not path.exists()  # nothing at the destination until the recording is complete
@@ -134,7 +140,9 @@ def test_same_seed_writes_the_same_data_and_recorders_coexist(episode, tmp_path)
     paths = [tmp_path / "again.rrd", tmp_path / "other.rrd"]
     envs = [
         RerunRecorder(
-            gym.make("ScaraCurrent-v0", sensor_mode="abc"), p, current_filter=anti_pulse_average
+            gym.make("ScaraCurrent-v0", sensor_mode="abc", maintenance=LEAD_0),
+            p,
+            current_filter=anti_pulse_average,
         )
         for p in paths
     ]

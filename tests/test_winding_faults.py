@@ -676,7 +676,7 @@ def test_env_draws_winding_faults_episodically_and_maintenance_clears_them():
         sensor=None,
         winding=WindingFaultConfig(probability=1.0, onset_s=(3.0, 4.0)),
     )
-    env = ScaraCurrentEnv(faults=config)
+    env = ScaraCurrentEnv(faults=config, maintenance={"lead_time_s": 0.0})
     env.reset(seed=3)
     assert env.winding_fault is not None
     infos = [env.step(0)[4] for _ in range(3)]
