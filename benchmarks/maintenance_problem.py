@@ -9,7 +9,12 @@ lies), then every policy runs on the same held-out seeds (>= 30 episodes) of the
 * maintaining at every chance (interval 1) must earn less than the best fixed interval;
 * the oracle (reads ``info["health"]``, maintains at a threshold) must beat the best interval.
 
-    python benchmarks/maintenance_problem.py [--episodes 30] [--workers 2]
+With the environment's default maintenance lead time (60 s; ``--lead-time S`` sets another,
+0 for the stop at the flag) the oracle calls ahead and slows while it waits where the nominal
+speed would not reach the stop (:class:`agents.baselines.Oracle`); the table reports each
+policy's share of slow periods.
+
+    python benchmarks/maintenance_problem.py [--episodes 30] [--workers 2] [--lead-time S]
 
 Last line: ``oracle_over_best_interval: X`` (goal X > 1).
 """
@@ -20,11 +25,11 @@ import argparse
 import time
 
 from agents.evaluate import PolicySpec, run_specs, search_parameters, summarise
+from scara_gym.envs.maintenance import MaintenanceConfig
 
 TRAIN_SEEDS = range(10_000, 10_008)
 HELD_OUT_START = 20_000
 GRIDS = {"fixed_interval": (80, 120, 160, 220, 300), "oracle": (0.7, 0.8, 0.9, 0.95)}
-ENV_KWARGS: dict = {}  # the default robot
 MAX_STEPS = 600
 
 
@@ -35,9 +40,22 @@ def main() -> None:
     )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--lead-time",
+        type=float,
+        default=None,
+        help="the maintenance lead time [s] (default: the environment's, 60 s; 0: none)",
+    )
     args = parser.parse_args()
     if args.episodes < 30:
         parser.error(f"--episodes must be >= 30, got {args.episodes}")
+    if args.lead_time is not None and not args.lead_time >= 0.0:
+        parser.error(f"--lead-time must be a number of seconds >= 0, got {args.lead_time}")
+    # the default robot, with the lead time asked for
+    env_kwargs = {} if args.lead_time is None else {"maintenance": {"lead_time_s": args.lead_time}}
+    print(
+        f"maintenance lead time: {MaintenanceConfig(**env_kwargs.get('maintenance', {})).lead_time_s:g} s"
+    )
     held_out = list(range(HELD_OUT_START, HELD_OUT_START + args.episodes))
     progress = not args.no_progress
     t0 = time.perf_counter()
@@ -48,7 +66,7 @@ def main() -> None:
     search, chosen = search_parameters(
         tuned,
         list(TRAIN_SEEDS),
-        ENV_KWARGS,
+        env_kwargs,
         MAX_STEPS,
         grids=GRIDS,
         workers=args.workers,
@@ -65,15 +83,19 @@ def main() -> None:
         PolicySpec(f"oracle (health >= {threshold:g})", "oracle", threshold),
     ]
     stats = run_specs(
-        specs, held_out, ENV_KWARGS, MAX_STEPS, workers=args.workers, progress=progress
+        specs, held_out, env_kwargs, MAX_STEPS, workers=args.workers, progress=progress
     )
     rows = {spec.name: summarise(s) for spec, s in zip(specs, stats, strict=True)}
     print(f"\nheld-out seeds: {len(held_out)} episodes per policy")
-    print(f"{'policy':40s} {'mean return':>12s} {'95% CI':>8s} {'failures':>9s} {'maint./ep':>10s}")
+    print(
+        f"{'policy':40s} {'mean return':>12s} {'95% CI':>8s} {'failures':>9s} {'maint./ep':>10s}"
+        f" {'slow share':>11s}"
+    )
     for name, row in rows.items():
         print(
             f"{name:40s} {row['mean_return']:12.1f} {row['ci95_half_width']:8.1f} "
             f"{row['failures']:6d}/{row['episodes']:<3d}{row['maintenances']:9.2f}"
+            f" {row['slow_share']:11.2f}"
         )
     run_to_failure, every, best, oracle = rows.values()
     fails = run_to_failure["failures"]
