@@ -4,8 +4,9 @@ wears, recorded period by period (:class:`predictors.health.HealthDataset`).
 The behaviour policy is the maintenance data set's (:class:`agents.maintenance_data.BehaviourConfig`):
 per episode a share of slow periods and a true largest wear at which it maintains (above 1:
 run to failure), so that every wear level, both speeds and the lives after a maintenance are
-visited. Each period keeps the anti-pulse filtered currents (with each channel's block
-jitter), the speed setting and the maintenance status of the observation, and, as labels
+visited. Each period keeps the anti-pulse filtered currents (with the block jitter of the
+channels :func:`agents.maintenance_data.jitter_channels` picks, and the commanded joint
+velocity averaged per block where ``command_observation=True``), the speed setting and the maintenance status of the observation, and, as labels
 only, ``info["health"]`` (per-joint wear) and ``info["obstruction"]``; the remaining useful
 life label follows :func:`predictors.health.rul_labels`.
 """
@@ -27,11 +28,19 @@ from predictors.filters import (
     validate_filter_n,
 )
 from predictors.health.dataset import JOINTS, HealthDataset, life_ids, rul_labels
+from predictors.health.inputs import COMMAND_CHANNELS, command_inputs
 from scara_gym.episodes import play
 from scara_gym.faults.obstruction import check_obstructed_fraction, forced_obstruction
 
 #: The environment the data set is recorded from.
 DEFAULT_ENV_ID = "ScaraCurrent-v0"
+#: The environment's arguments by default: randomised robots seen as the recommended agent
+#: sees them, through signed dq currents with the program's commanded joint velocity.
+DEFAULT_ENV_KWARGS: dict[str, Any] = {
+    "randomize": True,
+    "sensor_mode": "dq",
+    "command_observation": True,
+}
 #: The recording's behaviour: the maintenance data set's, maintaining at a true largest wear
 #: of 0.5 to 1.3 (above 1: run to failure), so that about a third of the lives fail.
 HEALTH_BEHAVIOUR = BehaviourConfig(maintain_wear=(0.5, 1.3))
@@ -84,8 +93,8 @@ def record_health_dataset(
     env_kwargs: dict[str, Any] | None = None,
     progress: bool = True,
 ) -> HealthDataset:
-    """Record :class:`HealthRecording`'s episodes of randomised robots (``randomize=True``
-    unless ``env_kwargs`` says otherwise) into one :class:`HealthDataset`."""
+    """Record :class:`HealthRecording`'s episodes into one :class:`HealthDataset`, from the
+    environment made with :data:`DEFAULT_ENV_KWARGS` updated by ``env_kwargs``."""
     import gymnasium
     from tqdm.auto import tqdm
 
@@ -95,7 +104,7 @@ def record_health_dataset(
         raise ValueError(f"recording must be a HealthRecording, got {type(recording).__name__}")
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         raise ValueError(f"env_kwargs must be a dict or None, got {type(env_kwargs).__name__}")
-    kwargs = {"randomize": True, **(env_kwargs or {})}
+    kwargs = {**DEFAULT_ENV_KWARGS, **(env_kwargs or {})}
     env = gymnasium.make(env_id, **kwargs)
     base = env.unwrapped
     n = recording.filter_n
@@ -109,6 +118,9 @@ def record_health_dataset(
     raw_channels = tuple(str(c) for c in base.channel_names)
     spread = jitter_channels(raw_channels, str(base.sensor_mode)) if recording.jitter else ()
     channels = estimator_channel_names(raw_channels, spread)
+    command = "command_velocity" in env.observation_space.spaces
+    if command:
+        channels = channels + COMMAND_CHANNELS
     period = float(base.decision_period)
     limit = recording.max_steps or (env.spec.max_episode_steps if env.spec else None) or 600
     rng = np.random.default_rng(np.random.SeedSequence([recording.first_seed, 41]))
@@ -128,7 +140,10 @@ def record_health_dataset(
                 steps, ended = 0, "time_limit"
                 for step in play(env, behave, seed, options):
                     obs, info = step.next_obs, step.next_info
-                    columns["x"].append(estimator_inputs(obs["currents"], n, spread))
+                    x = estimator_inputs(obs["currents"], n, spread)
+                    if command:
+                        x = np.concatenate([x, command_inputs(obs["command_velocity"], n)], 1)
+                    columns["x"].append(x)
                     columns["speed"].append(float(obs["speed"][0]))
                     columns["stop"].append(float(obs["maintenance"][0]) > 0.0)
                     columns["wear"].append(np.asarray(info["health"], np.float32))
@@ -166,6 +181,7 @@ def record_health_dataset(
         "adc_rate_hz": float(base.adc_rate),
         "raw_channel_names": list(raw_channels),
         "jitter": [raw_channels[i] for i in spread],
+        "command": command,
         "recording": json_safe(recording.__dict__),
         "behaviour": json_safe(behaviour.__dict__),
         "package_version": package_version(),
@@ -187,4 +203,10 @@ def record_health_dataset(
     )
 
 
-__all__ = ["DEFAULT_ENV_ID", "HEALTH_BEHAVIOUR", "HealthRecording", "record_health_dataset"]
+__all__ = [
+    "DEFAULT_ENV_ID",
+    "DEFAULT_ENV_KWARGS",
+    "HEALTH_BEHAVIOUR",
+    "HealthRecording",
+    "record_health_dataset",
+]

@@ -91,31 +91,37 @@ def main() -> int:
     env_kwargs = {"randomize": True, "sensor_mode": spec.sensor_mode or "rms"}
     bare = gym.make("ScaraCurrent-v0", **env_kwargs)
     wrapped = EstimatorObservation(gym.make("ScaraCurrent-v0", **env_kwargs), classifier, regressor)
-    raw = tuple(str(c) for c in bare.unwrapped.channel_names)
-    health_estimator = (
-        load_health_estimator(args.health)
-        if args.health
-        else untrained_estimator(raw, sensor_mode=env_kwargs["sensor_mode"])
-    )
-    health = HealthObservation(gym.make("ScaraCurrent-v0", **env_kwargs), health_estimator)
+    if args.health:
+        health_estimator = load_health_estimator(args.health)
+    else:  # the recommended inputs: dq currents, the q currents' jitter, the command
+        dq = tuple(f"J{j}_{a}" for j in range(1, 5) for a in "dq")
+        q = tuple(c for c in dq if c.endswith("_q"))
+        health_estimator = untrained_estimator(dq, jitter=q, command=True, sensor_mode="dq")
+    hs = health_estimator.spec
+    health_kwargs = {
+        "randomize": True,
+        "sensor_mode": hs.sensor_mode or "rms",
+        "command_observation": hs.command,
+    }
+    bare_health = gym.make("ScaraCurrent-v0", **health_kwargs)
+    health = HealthObservation(gym.make("ScaraCurrent-v0", **health_kwargs), health_estimator)
     n = spec.filter_n or 1
     jitter = jitter_indices(spec, env_sensor_facts(bare))
     rng = np.random.default_rng(0)
     actions = rng.choice([0, 0, 0, 1], size=args.steps)
-    times = {"bare": 0.0, "wrapped": 0.0, "health": 0.0}
-    for env in (bare, wrapped, health):
+    envs = {"bare": bare, "wrapped": wrapped, "bare_health": bare_health, "health": health}
+    times = dict.fromkeys(envs, 0.0)
+    for env in envs.values():
         env.reset(seed=5_900_000)
     for start in range(0, args.steps, args.block):
-        for name, env in (("bare", bare), ("wrapped", wrapped), ("health", health)):
+        for name, env in envs.items():
             t0 = time.perf_counter()
             for a in actions[start : start + args.block]:
                 _, _, term, trunc, _ = env.step(int(a))
                 if term or trunc:
                     env.reset()
             times[name] += time.perf_counter() - t0
-    bare_ms, wrapped_ms, health_ms = (
-        1e3 * times[k] / args.steps for k in ("bare", "wrapped", "health")
-    )
+    bare_ms, wrapped_ms, bare_health_ms, health_ms = (1e3 * times[k] / args.steps for k in envs)
     print(
         f"estimator: {spec.model.layer.upper()} hidden {spec.model.hidden_size}, window "
         f"{classifier.window} samples, {len(spec.channel_names)} inputs "
@@ -128,11 +134,12 @@ def main() -> int:
     hc = health_estimator.spec.config
     print(
         f"health estimator: {hc.layer.upper()} outer {hc.outer_hidden}, inner {hc.inner} "
-        f"{hc.inner_hidden}, {hc.n_inputs} inputs"
+        f"{hc.inner_hidden}, {hc.n_inputs} inputs, environment {health_kwargs}"
         + (f" ({args.health})" if args.health else " (untrained stand-in)")
     )
+    print(f"{'bare step (that environment)':<44} {bare_health_ms:8.3f} ms")
     print(f"{'health-wrapped step (HealthObservation)':<44} {health_ms:8.3f} ms")
-    print(f"health_wrapped / bare: {health_ms / bare_ms:.3f}  (goal <= 1.2)")
+    print(f"health_wrapped / bare: {health_ms / bare_health_ms:.3f}  (goal <= 1.2)")
 
     # streaming against re-running, on one recorded episode's filtered samples
     obs, _ = bare.reset(seed=5_900_001)
@@ -174,6 +181,7 @@ def main() -> int:
     )
     bare.close()
     wrapped.close()
+    bare_health.close()
     health.close()
     return 0
 

@@ -20,7 +20,9 @@ def recorded():
 def test_recording_keeps_periods_inputs_and_info_labels(recorded):
     ds = recorded
     assert ds.episodes.tolist() == [0, 1, 2]  # two ordinary episodes and one obstructed
-    assert ds.x.shape[1:] == (20, 8) and ds.channel_names[4] == "J1_rms_jitter"
+    # dq currents, the q currents' jitter, the commanded velocity
+    assert ds.x.shape[1:] == (20, 16) and ds.channel_names[8] == "J1_q_jitter"
+    assert ds.channel_names[12:] == ("J1_cmd", "J2_cmd", "J3_cmd", "J4_cmd")
     assert ds.n_periods == 18
     assert np.all((ds.wear >= 0) & (ds.wear <= 1))
     assert np.all((ds.rul_s >= 1.0) & (ds.rul_s <= RUL_CAP_S))

@@ -107,7 +107,7 @@ def fitted():
 
     torch.set_num_threads(1)
     train, val = split_robots(synthetic(), 0.34)
-    hp = HealthHyperParams(inner_hidden=8, outer_hidden=16, epochs=40, learning_rate=1e-2)
+    hp = HealthHyperParams(inner_hidden=8, outer_hidden=16, epochs=80, learning_rate=1e-2)
     return fit_health(train, val, hp, seed=0), val
 
 

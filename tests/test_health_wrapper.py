@@ -21,7 +21,8 @@ CHANNELS = ("J1_rms", "J2_rms", "J3_rms", "J4_rms")
 
 @pytest.fixture(scope="module")
 def estimator():
-    return untrained_estimator(CHANNELS, config=HealthConfig(inner_hidden=8, outer_hidden=16))
+    config = HealthConfig(inner_hidden=8, outer_hidden=16)
+    return untrained_estimator(CHANNELS, jitter=CHANNELS, config=config)
 
 
 def _env():
@@ -71,3 +72,24 @@ def test_refuses_to_wrap_twice_and_a_wrong_estimator(estimator):
         HealthObservation(env, estimator)
     with pytest.raises(TypeError, match="HealthEstimator"):
         HealthObservation(_env(), 3)
+
+
+def test_reads_the_q_currents_jitter_and_the_commanded_velocity_in_dq_mode():
+    from predictors.health.inputs import command_inputs
+
+    dq = tuple(f"J{j}_{a}" for j in range(1, 5) for a in "dq")
+    q = tuple(c for c in dq if c.endswith("_q"))
+    est = untrained_estimator(
+        dq, jitter=q, command=True, sensor_mode="dq", config=HealthConfig(outer_hidden=8)
+    )
+    make = dict(sensor_mode="dq", command_observation=True, max_episode_steps=5)
+    env = HealthObservation(gym.make("ScaraCurrent-v0", **make), est)
+    env.reset(seed=3)
+    obs, *_ = env.step(0)
+    x = estimator_inputs(obs["currents"], 12, tuple(dq.index(c) for c in q))
+    x = np.concatenate([x, command_inputs(obs["command_velocity"], 12)], axis=1)
+    expected, _ = est.step(x, float(obs["speed"][0]), False, None)
+    assert np.allclose(obs["wear"], expected.wear, atol=1e-6)
+    env.close()
+    with pytest.raises(ValueError, match="command_observation=True"):
+        HealthObservation(gym.make("ScaraCurrent-v0", sensor_mode="dq"), est)

@@ -21,7 +21,14 @@ import torch
 from predictors.datasets.atomic import atomic_write
 from predictors.estimator_file import digest
 from predictors.health.dataset import HealthDataset
+from predictors.health.inputs import (
+    COMMAND_CHANNELS,
+    input_names,
+    period_inputs,
+    recorded_inputs,
+)
 from predictors.health.model import HealthConfig, HealthNet
+from predictors.reference import ReferenceLevels
 
 FORMAT_NAME = "scara-pdm/health-estimator"
 FORMAT_VERSION = 1
@@ -31,10 +38,12 @@ _DIGEST_KEY = "sha256"
 
 @dataclass(frozen=True)
 class HealthSpec:
-    """What a health estimator was trained on: the network's config, the per-channel scaling
-    of its inputs (``mean``, ``std`` in the channels' units, A), the channel names, the
-    anti-pulse filter's block length, the decision period [s], the sensor mode, the raw
-    channels whose block jitter it reads, its hyper-parameters and free-form facts."""
+    """What a health estimator was trained on: the network's config, the scaling of its
+    inputs (``mean``, ``std`` per input of :func:`predictors.health.inputs.input_names`), the
+    filtered channels' names, the anti-pulse filter's block length, the decision period [s],
+    the sensor mode, the raw channels whose block jitter it reads, the self-calibration's
+    ``reference_steps`` (None: none), whether it reads the commanded joint velocity
+    (``command``: the last four channels), its hyper-parameters and free-form facts."""
 
     config: HealthConfig
     mean: tuple[float, ...]
@@ -44,15 +53,18 @@ class HealthSpec:
     period_s: float
     sensor_mode: str | None = None
     jitter: tuple[str, ...] = ()
+    reference_steps: int | None = None
+    command: bool = False
     hyperparams: dict[str, Any] = field(default_factory=dict)
     facts: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         c = self.config.n_inputs
-        if not (len(self.mean) == len(self.std) == len(self.channel_names) == c):
+        names = input_names(self.channel_names, self.reference_steps)
+        if not (len(self.mean) == len(self.std) == len(names) == c):
             raise ValueError(
-                f"mean, std and channel_names must each have n_inputs={c} entries, got "
-                f"{len(self.mean)}, {len(self.std)}, {len(self.channel_names)}"
+                f"mean, std and the inputs {names} must each have n_inputs={c} entries, got "
+                f"{len(self.mean)}, {len(self.std)}, {len(names)}"
             )
         if any(not s > 0 for s in self.std):
             raise ValueError(f"std must be > 0 for every channel, got {self.std}")
@@ -114,23 +126,29 @@ class HealthEstimator:
         return (np.asarray(x, np.float32) - self._mean) * self._inv_std
 
     def init_state(self) -> Any:
-        """The outer layer's state at the start of a life: None (zeros)."""
-        return None
+        """The state at the start of an episode: the outer layer's (None: zeros) and the
+        self-calibration's references."""
+        k = self.spec.reference_steps
+        return (None, None if k is None else ReferenceLevels(k))
 
     @torch.no_grad()
     def step(
         self, x: np.ndarray, speed: float, stop: bool, state: Any
     ) -> tuple[HealthEstimate, Any]:
         """One period: its filtered samples ``x`` (samples, channels), speed setting and
-        whether the robot is in a maintenance stop. A stop ends the life: the estimate is the
-        fresh state's and the state returned is the start of the next life."""
+        whether the robot is in a maintenance stop; ``state`` from :meth:`init_state` or the
+        last step. A stop ends the life: the estimate is the fresh state's and the state
+        returned is the start of the next life."""
+        rnn_state, levels = self.init_state() if state is None else state
+        inputs = period_inputs(x, float(speed), bool(stop), levels)
         if stop:
             h = torch.zeros(self.spec.config.outer_hidden)
-            return HealthEstimate(**_estimate(self.model.head_outputs(h))), None
-        z = torch.from_numpy(self.scale(x))[None]
+            return HealthEstimate(**_estimate(self.model.head_outputs(h))), (None, levels)
+        z = torch.from_numpy(self.scale(inputs))[None]
         summary = self.model.summarise(z, torch.tensor([float(speed)]))
-        h, state = self.model.outer(summary[None], state)
-        return HealthEstimate(**_estimate(self.model.head_outputs(h[0, 0]))), state
+        h, rnn_state = self.model.outer(summary[None], rnn_state)
+        estimate = HealthEstimate(**_estimate(self.model.head_outputs(h[0, 0])))
+        return estimate, (rnn_state, levels)
 
     @torch.no_grad()
     def predict(self, ds: HealthDataset) -> dict[str, np.ndarray]:
@@ -147,7 +165,9 @@ class HealthEstimator:
         for k, v in fresh.items():
             result[k][ds.stop] = v
         life = ds.life
-        z = self.scale(ds.x)
+        z = self.scale(
+            recorded_inputs(ds.x, ds.speed, ds.stop, ds.episode, self.spec.reference_steps)
+        )
         for lid in np.unique(life[life >= 0]):
             idx = np.flatnonzero(life == lid)
             out, _ = self.model(
@@ -161,28 +181,35 @@ class HealthEstimator:
 def untrained_estimator(
     raw_channels: tuple[str, ...],
     *,
-    jitter: bool = True,
+    jitter: tuple[str, ...] = (),
     filter_n: int = 12,
     period_s: float = 1.0,
     sensor_mode: str | None = "rms",
     config: HealthConfig | None = None,
+    reference_steps: int | None = 5,
+    command: bool = False,
     seed: int = 0,
 ) -> HealthEstimator:
-    """An untrained estimator on ``raw_channels`` (with every channel's block jitter when
-    ``jitter``), unit scaling: what a step costs does not depend on the weights."""
-    channels = tuple(raw_channels) + (tuple(f"{c}_jitter" for c in raw_channels) if jitter else ())
-    config = config or HealthConfig()
-    config = dataclasses.replace(config, n_inputs=len(channels))
+    """An untrained estimator on ``raw_channels`` (with the block jitter of ``jitter``'s
+    channels, and the commanded velocity with ``command``), unit scaling: what a step costs
+    does not depend on the weights."""
+    channels = tuple(raw_channels) + tuple(f"{c}_jitter" for c in jitter)
+    if command:
+        channels = channels + COMMAND_CHANNELS
+    n = len(input_names(channels, reference_steps))
+    config = dataclasses.replace(config or HealthConfig(), n_inputs=n)
     torch.manual_seed(seed)
     spec = HealthSpec(
         config=config,
-        mean=(0.0,) * len(channels),
-        std=(1.0,) * len(channels),
+        mean=(0.0,) * n,
+        std=(1.0,) * n,
         channel_names=channels,
         filter_n=filter_n,
         period_s=period_s,
         sensor_mode=sensor_mode,
-        jitter=tuple(raw_channels) if jitter else (),
+        jitter=tuple(jitter),
+        reference_steps=reference_steps,
+        command=command,
     )
     return HealthEstimator(HealthNet(config), spec)
 

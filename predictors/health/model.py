@@ -2,8 +2,9 @@
 
 Within a decision period an inner encoder turns the period's scaled filtered samples into one
 period summary: a recurrent layer (``inner="recurrent"``, its last output joined with its mean
-output) or a pooled one (``inner="pool"``: each channel's mean, standard deviation, minimum
-and maximum over the period through ``PReLU(Linear(.))``, a fraction of the cost); across
+output) or a pooled one (``inner="pool"``: ``PReLU(Linear(.))`` of every sample, its mean
+and maximum over the period, a fraction of the cost, which still sees how the channels of
+one sample relate, such as a current and the commanded velocity); across
 the periods since the last maintenance an outer recurrent layer reads the summaries with the
 speed setting, and its hidden state is carried from period to period and reset at a
 maintenance. The head is Eq. 4's, ``Linear(Dropout(PReLU(h)))``, with per joint:
@@ -30,8 +31,6 @@ from torch.nn import functional as F
 HEALTH_LAYERS: tuple[str, ...] = ("rnn", "lstm", "gru")
 #: Inner encoders of a period's samples.
 INNER_KINDS: tuple[str, ...] = ("pool", "recurrent")
-#: Statistics per channel of the pooled inner encoder: mean, std, min, max.
-N_POOL_STATS = 4
 #: Quantile levels of the remaining useful life, in output order.
 QUANTILES: tuple[float, float, float] = (0.05, 0.5, 0.95)
 N_JOINTS = 4
@@ -105,12 +104,11 @@ class HealthNet(nn.Module):
         super().__init__()
         self.config = config
         if config.inner == "pool":
-            self.inner: nn.Module = nn.Linear(N_POOL_STATS * config.n_inputs, config.inner_hidden)
+            self.inner: nn.Module = nn.Linear(config.n_inputs, config.inner_hidden)
             self.inner_act = nn.PReLU()
-            width = config.inner_hidden
         else:
             self.inner = _cell(config.layer, config.n_inputs, config.inner_hidden)
-            width = 2 * config.inner_hidden
+        width = 2 * config.inner_hidden
         self.outer = _cell(config.layer, width + N_PERIOD_FEATURES, config.outer_hidden)
         self.act = nn.PReLU()
         self.drop = nn.Dropout(config.dropout)
@@ -121,10 +119,8 @@ class HealthNet(nn.Module):
         speed settings (N,): the inner encoder (a recurrent one from a zero state in every
         period), joined by the speed."""
         if self.config.inner == "pool":
-            stats = torch.cat(
-                [x.mean(dim=1), x.std(dim=1, unbiased=False), x.amin(dim=1), x.amax(dim=1)], -1
-            )
-            return torch.cat([self.inner_act(self.inner(stats)), speed[:, None]], dim=-1)
+            h = self.inner_act(self.inner(x))
+            return torch.cat([h.mean(dim=1), h.amax(dim=1), speed[:, None]], dim=-1)
         out, _ = self.inner(x)
         return torch.cat([out[:, -1], out.mean(dim=1), speed[:, None]], dim=-1)
 

@@ -1,6 +1,7 @@
 """Training of the health estimator: lives (the periods from an episode's start or a
 maintenance to the next stop) are the sequences, batched with padding, Adam on
-:func:`predictors.health.model.health_loss`, early stopping on the validation robots' loss.
+:func:`predictors.health.model.health_loss` with a cosine learning-rate decay, early stopping
+on the validation robots' loss.
 """
 
 from __future__ import annotations
@@ -16,13 +17,16 @@ import torch
 
 from predictors.health.dataset import RUL_FLOOR_S, HealthDataset
 from predictors.health.estimator import HealthEstimator, HealthSpec
+from predictors.health.inputs import recorded_inputs
 from predictors.health.model import HEALTH_LAYERS, HealthConfig, HealthNet, health_loss
 
 
 @dataclass(frozen=True)
 class HealthHyperParams:
-    """One point of the search: layer, inner encoder, the two widths, dropout, learning rate [1/step],
-    epochs, lives per batch, and early stopping's patience [epochs]."""
+    """One point of the search: layer, inner encoder, the two widths, dropout, learning rate
+    [1/step], epochs, lives per batch, early stopping's patience [epochs] and the
+    self-calibration's ``reference_steps`` [periods] (None: absolute currents only;
+    :mod:`predictors.health.inputs`)."""
 
     layer: str = "lstm"
     inner: str = "pool"
@@ -32,7 +36,8 @@ class HealthHyperParams:
     learning_rate: float = 3e-3
     epochs: int = 30
     batch_size: int = 8
-    patience: int = 6
+    patience: int = 15
+    reference_steps: int | None = 5
 
     def __post_init__(self) -> None:
         if self.layer not in HEALTH_LAYERS:
@@ -43,6 +48,9 @@ class HealthHyperParams:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
         if not (isinstance(self.learning_rate, float | int) and 0 < self.learning_rate <= 1):
             raise ValueError(f"learning_rate must be in (0, 1], got {self.learning_rate!r}")
+        k = self.reference_steps
+        if k is not None and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
+            raise ValueError(f"reference_steps must be None or an integer >= 1, got {k!r}")
 
 
 @dataclass
@@ -64,9 +72,9 @@ def _lives(ds: HealthDataset) -> list[np.ndarray]:
 class _Batches:
     """The lives of a data set as padded tensors: scaled ``x``, speed, targets and mask."""
 
-    def __init__(self, ds: HealthDataset, mean: np.ndarray, std: np.ndarray) -> None:
+    def __init__(self, ds: HealthDataset, inputs: np.ndarray, mean: np.ndarray, std: np.ndarray):
         self.lives = _lives(ds)
-        self.z = ((ds.x - mean) / std).astype(np.float32)
+        self.z = ((inputs - mean) / std).astype(np.float32)
         self.ds = ds
         self.log_rul = np.log(np.maximum(ds.rul_s, RUL_FLOOR_S)).astype(np.float32)
 
@@ -100,9 +108,9 @@ def _loss(model: HealthNet, batches: _Batches, order: list[int], size: int) -> f
     return total / max(weight, 1)
 
 
-def channel_scaling(ds: HealthDataset) -> tuple[np.ndarray, np.ndarray]:
-    """Per-channel mean and standard deviation of the samples of the running periods."""
-    x = ds.x[~ds.stop].reshape(-1, ds.x.shape[2]).astype(np.float64)
+def channel_scaling(inputs: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-input mean and standard deviation of the samples of the running periods."""
+    x = inputs[~stop].reshape(-1, inputs.shape[2]).astype(np.float64)
     return x.mean(axis=0), np.maximum(x.std(axis=0), 1e-6)
 
 
@@ -122,11 +130,16 @@ def fit_health(
         raise ValueError("training and validation data sets must have the same channels")
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    mean, std = channel_scaling(train)
+
+    def inputs(ds: HealthDataset) -> np.ndarray:
+        return recorded_inputs(ds.x, ds.speed, ds.stop, ds.episode, hp.reference_steps)
+
+    train_inputs, val_inputs = inputs(train), inputs(validation)
+    mean, std = channel_scaling(train_inputs, train.stop)
     config = HealthConfig(
         layer=hp.layer,
         inner=hp.inner,
-        n_inputs=len(train.channel_names),
+        n_inputs=train_inputs.shape[2],
         inner_hidden=hp.inner_hidden,
         outer_hidden=hp.outer_hidden,
         dropout=hp.dropout,
@@ -136,7 +149,10 @@ def fit_health(
         log_rul = np.log(np.maximum(train.rul_s[~train.stop], RUL_FLOOR_S))
         model.head.bias.view(4, -1)[:, 1] = float(log_rul.mean())
     opt = torch.optim.Adam(model.parameters(), lr=hp.learning_rate)
-    tr, va = _Batches(train, mean, std), _Batches(validation, mean, std)
+    # the rate falls along a cosine to a tenth over the epochs: late epochs settle
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, hp.epochs, hp.learning_rate / 10)
+    tr = _Batches(train, train_inputs, mean, std)
+    va = _Batches(validation, val_inputs, mean, std)
     if not tr.lives or not va.lives:
         raise ValueError("training and validation data sets must each hold at least one life")
     va_order = sorted(range(len(va.lives)), key=lambda i: len(va.lives[i]))
@@ -157,6 +173,7 @@ def fit_health(
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
             opt.step()
             train_total += float(loss.detach())
+        sched.step()
         model.eval()
         val = _loss(model, va, va_order, 16)
         fit.history.append((train_total / len(chunks), val))
@@ -181,6 +198,8 @@ def fit_health(
         period_s=train.period_s,
         sensor_mode=raw.get("sensor_mode"),
         jitter=tuple(raw.get("jitter", ())),
+        reference_steps=hp.reference_steps,
+        command=bool(raw.get("command", False)),
         hyperparams=dataclasses.asdict(hp),
         facts={"best_val_loss": fit.best_val_loss, "best_epoch": fit.best_epoch, **(facts or {})},
     )

@@ -39,9 +39,10 @@ class HealthSearchSpace:
     inner_hidden: tuple[int, int] = (8, 48)
     outer_hidden: tuple[int, int] = (16, 96)
     dropout: tuple[float, float] = (0.0, 0.3)
-    learning_rate: tuple[float, float] = (1e-3, 1e-2)
-    epochs: tuple[int, int] = (15, 40)
+    learning_rate: tuple[float, float] = (2e-3, 1e-2)
+    epochs: tuple[int, int] = (40, 120)
     batch_size: tuple[int, ...] = (4, 8, 16)
+    reference_steps: tuple[int | None, ...] = (5,)
 
     def __post_init__(self) -> None:
         if not self.layers or any(v not in HEALTH_LAYERS for v in self.layers):
@@ -84,6 +85,7 @@ class HealthSearchSpace:
             learning_rate=real("learning_rate", self.learning_rate, log=True),
             epochs=integer("epochs", self.epochs),
             batch_size=int(choose("batch_size", self.batch_size)),
+            reference_steps=choose("reference_steps", self.reference_steps),
         )
 
 
@@ -92,7 +94,7 @@ QUICK_SPACE = HealthSearchSpace(
     layers=("lstm",), inner_hidden=(8, 16), outer_hidden=(16, 32), epochs=(2, 4)
 )
 #: The larger preset: the recurrent inner encoder is searched as well.
-FULL_SPACE = HealthSearchSpace(inners=INNER_KINDS, epochs=(20, 60))
+FULL_SPACE = HealthSearchSpace(inners=INNER_KINDS, epochs=(40, 200))
 #: A known-good point evaluated first.
 START_POINT: dict[str, Any] = {
     "layer": "lstm",
@@ -101,7 +103,7 @@ START_POINT: dict[str, Any] = {
     "outer_hidden": 48,
     "dropout": 0.1,
     "learning_rate": 5e-3,
-    "epochs": 30,
+    "epochs": 100,
     "batch_size": 8,
 }
 

@@ -1,9 +1,10 @@
 """``HealthObservation``: a saved health estimator as a Gymnasium observation wrapper.
 
 Every step it filters the period's raw ``"currents"`` as the estimator's data set was
-recorded (anti-pulse average with its block length, and the block jitter of the channels it
-names), runs one period of the estimator with the outer layer's state carried from step to
-step, and adds per joint:
+recorded (anti-pulse average with its block length, the block jitter of the channels it
+names, and the ``"command_velocity"`` averaged per block where the estimator reads it), runs one period of the estimator with the outer layer's state carried from step to
+step (with the self-calibration's references, :mod:`predictors.health.inputs`, where the
+estimator reads them), and adds per joint:
 
 * ``"wear"`` (4,): wear in [0, 1];
 * ``"rul_s"`` (4,): the median remaining useful life at the present speed [s];
@@ -27,6 +28,7 @@ from gymnasium import spaces
 from predictors.filters import estimator_inputs
 from predictors.health.dataset import RUL_CAP_S
 from predictors.health.estimator import HealthEstimate, HealthEstimator, load_health_estimator
+from predictors.health.inputs import COMMAND_CHANNELS, command_inputs
 from predictors.wrappers import env_sensor_facts
 
 #: The entries the wrapper adds.
@@ -68,6 +70,13 @@ class HealthObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs)
             )
         self._jitter = tuple(channels.index(c) for c in spec.jitter)
         expected = channels + tuple(f"{c}_jitter" for c in spec.jitter)
+        if spec.command:
+            if "command_velocity" not in space.spaces:
+                raise ValueError(
+                    "the estimator reads the commanded joint velocity: make the environment "
+                    "with command_observation=True"
+                )
+            expected = expected + COMMAND_CHANNELS
         if tuple(spec.channel_names) != expected:
             raise ValueError(
                 f"the estimator's channels {list(spec.channel_names)} do not match the "
@@ -96,7 +105,7 @@ class HealthObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs)
         entries["rul_s_interval"] = spaces.Box(0.0, np.inf, (4, 2), np.float32)
         entries["obstruction_probs"] = spaces.Box(0.0, 1.0, (4,), np.float32)
         self.observation_space = spaces.Dict(entries)
-        self._state: Any = None
+        self._state: Any = estimator.init_state()
         self._fresh = self.estimator.step(
             np.zeros((1, len(spec.channel_names)), np.float32), 0.0, True, None
         )[0]
@@ -104,7 +113,7 @@ class HealthObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset the environment and the estimator's carried state."""
-        self._state = None
+        self._state = self.estimator.init_state()
         self._pending_reset = True
         return super().reset(seed=seed, options=options)
 
@@ -113,11 +122,10 @@ class HealthObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs)
         if self._pending_reset:
             self._pending_reset = False
             return self._with(observation, self._fresh)
-        x = estimator_inputs(
-            np.asarray(observation["currents"], np.float32),
-            self.estimator.spec.filter_n,
-            self._jitter,
-        )
+        n = self.estimator.spec.filter_n
+        x = estimator_inputs(np.asarray(observation["currents"], np.float32), n, self._jitter)
+        if self.estimator.spec.command:
+            x = np.concatenate([x, command_inputs(observation["command_velocity"], n)], axis=1)
         stop = float(observation["maintenance"][0]) > 0.0
         estimate, self._state = self.estimator.step(
             x, float(observation["speed"][0]), stop, self._state
