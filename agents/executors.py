@@ -312,6 +312,9 @@ def check_ray_address(address: str) -> str:
     return address
 
 
+_JOINED: dict[str, str] = {}  # the address this process's Ray connection was made with
+
+
 class RayExecutor(Executor):
     """Ray tasks on the cluster at ``address`` (see the module's docstring); ``workers`` is
     the number of CPUs of a fresh local Ray (a running cluster brings its own)."""
@@ -337,13 +340,23 @@ class RayExecutor(Executor):
     def _connect(self) -> None:
         ray = self.ray
         if ray.is_initialized():
+            joined = _JOINED.get("address")
+            if self.address != "auto" and joined not in (None, self.address):
+                raise ValueError(
+                    f"ray_address {self.address!r}: this process has joined the Ray cluster at "
+                    f"{joined!r} already (a process joins one cluster)"
+                )
             return
+        _JOINED["address"] = self.address
         try:
             ray.init(address=self.address, log_to_driver=False)
         except ConnectionError:
             if self.address != "auto":
                 raise ConnectionError(
-                    f"no Ray cluster answers at ray_address {self.address!r}"
+                    f"Ray would not connect to the cluster at ray_address {self.address!r} "
+                    "(its port is open); a cluster with token authentication needs "
+                    "RAY_AUTH_MODE=token and its token (~/.ray/auth_token or RAY_AUTH_TOKEN) "
+                    "here too"
                 ) from None
             # no cluster on this machine: a fresh local Ray of ``workers`` CPUs
             ray.init(num_cpus=self.workers, log_to_driver=False, include_dashboard=False)
@@ -394,6 +407,7 @@ class RayExecutor(Executor):
         if self.started_local and self.ray.is_initialized():
             self.ray.shutdown()
             self.started_local = False
+            _JOINED.clear()
 
 
 def _weights(weights: Sequence[int] | None, calls: Sequence[tuple]) -> list[int]:
