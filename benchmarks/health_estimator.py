@@ -20,11 +20,15 @@ horizon, against the realised time to failure; obstruction accuracy. The goal li
     python benchmarks/health_estimator.py                  # small: minutes on 2 cores
     python benchmarks/health_estimator.py --preset large   # more robots and trials
     python benchmarks/health_estimator.py --estimator runs/health/best-health.safetensors
+
+The small preset records 24 training episodes and runs 3 BO trials; the large one 80 and 12,
+with the recurrent inner encoder in the space (an hour or more on 2 cores).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -49,7 +53,7 @@ PRESETS = {
         train_episodes=24, trials=3, held_out_episodes=12, out_of_range_episodes=8, space="default"
     ),
     "large": Preset(
-        train_episodes=80, trials=12, held_out_episodes=40, out_of_range_episodes=24, space="full"
+        train_episodes=80, trials=12, held_out_episodes=40, out_of_range_episodes=24, space="large"
     ),
 }
 
@@ -123,6 +127,11 @@ def main() -> int:
     parser.add_argument("--held-out-block", type=int, default=9_000_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
+    for field in ("train_episodes", "trials", "held_out_episodes", "out_of_range_episodes"):
+        parser.add_argument(
+            f"--{field.replace('_', '-')}", type=int, default=None, help="override the preset's"
+        )
+    parser.add_argument("--max-steps", type=int, default=None, help="cap on each episode")
     args = parser.parse_args()
 
     import torch
@@ -131,10 +140,17 @@ def main() -> int:
     from agents.seeds import DATASET, held_out_block
     from predictors.health.dataset import HealthDataset
     from predictors.health.estimator import load_health_estimator
-    from predictors.health.tuning import FULL_SPACE, HealthSearchSpace, tune_health
+    from predictors.health.tuning import LARGE_SPACE, HealthSearchSpace, tune_health
 
     torch.set_num_threads(args.threads)
-    preset = PRESETS[args.preset]
+    preset = dataclasses.replace(
+        PRESETS[args.preset],
+        **{
+            k: getattr(args, k)
+            for k in ("train_episodes", "trials", "held_out_episodes", "out_of_range_episodes")
+            if getattr(args, k) is not None
+        },
+    )
     block = held_out_block(args.held_out_block)
     out = Path(args.out)
     start = time.perf_counter()
@@ -146,12 +162,14 @@ def main() -> int:
             train = HealthDataset.load(args.data)
         else:
             train = record_health_dataset(
-                HealthRecording(n_episodes=preset.train_episodes, first_seed=DATASET),
+                HealthRecording(
+                    n_episodes=preset.train_episodes, first_seed=DATASET, max_steps=args.max_steps
+                ),
                 progress=False,
             )
             train.save(out / "train.npz")
         print(train.summary())
-        space = FULL_SPACE if preset.space == "full" else HealthSearchSpace()
+        space = LARGE_SPACE if preset.space == "large" else HealthSearchSpace()
         result = tune_health(
             train,
             out,
@@ -176,7 +194,9 @@ def main() -> int:
     results = {}
     for name, (kwargs, n, first) in sets.items():
         ds = record_health_dataset(
-            HealthRecording(n_episodes=n, first_seed=first), env_kwargs=kwargs, progress=False
+            HealthRecording(n_episodes=n, first_seed=first, max_steps=args.max_steps),
+            env_kwargs=kwargs,
+            progress=False,
         )
         results[name] = report(name, ds, estimator.predict(ds))
     held = results["held-out robots"]

@@ -93,7 +93,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--space",
         default="full",
         choices=("quick", "full"),
-        help="search space of that study preset (default full)",
+        help="search space of that study preset (default full); with --task health: quick "
+        "(a tiny one, for tests) or full (predictors.health.tuning.HealthSearchSpace)",
     )
     tune.add_argument(
         "--readouts",
@@ -353,7 +354,7 @@ def _run_tune(args: argparse.Namespace) -> int:
 def _run_health_tune(args: argparse.Namespace) -> int:
     """``tune --task health``: BO of the health estimator on a maintenance data set file."""
     from predictors.health.dataset import HealthDataset
-    from predictors.health.tuning import FULL_SPACE, QUICK_SPACE, HealthSearchSpace, tune_health
+    from predictors.health.tuning import QUICK_SPACE, HealthSearchSpace, tune_health
     from predictors.training import set_threads
 
     if args.storage is not None and args.journal is not None:
@@ -367,7 +368,7 @@ def _run_health_tune(args: argparse.Namespace) -> int:
         )
     storage = f"journal:{args.journal}" if args.journal is not None else args.storage
     set_threads(args.threads)
-    space = {"quick": QUICK_SPACE, "full": FULL_SPACE}.get(args.space, HealthSearchSpace())
+    space = QUICK_SPACE if args.space == "quick" else HealthSearchSpace()
     result = tune_health(
         HealthDataset.load(args.data),
         args.out,

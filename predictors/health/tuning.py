@@ -93,8 +93,9 @@ class HealthSearchSpace:
 QUICK_SPACE = HealthSearchSpace(
     layers=("lstm",), inner_hidden=(8, 16), outer_hidden=(16, 32), epochs=(2, 4)
 )
-#: The larger preset: the recurrent inner encoder is searched as well.
-FULL_SPACE = HealthSearchSpace(inners=INNER_KINDS, epochs=(40, 200))
+#: The larger preset: the recurrent inner encoder is searched as well (about three times the
+#: cost of a trial).
+LARGE_SPACE = HealthSearchSpace(inners=INNER_KINDS, epochs=(40, 200))
 #: A known-good point evaluated first.
 START_POINT: dict[str, Any] = {
     "layer": "lstm",
@@ -269,7 +270,7 @@ def _clip(point: dict[str, Any], space: HealthSearchSpace) -> dict[str, Any]:
 
 __all__ = [
     "BEST_FILE",
-    "FULL_SPACE",
+    "LARGE_SPACE",
     "QUICK_SPACE",
     "START_POINT",
     "HealthSearchSpace",
