@@ -205,3 +205,17 @@ def test_prognostics_metrics_pass_a_perfect_prediction_and_fail_a_biased_one():
     assert alpha_lambda(late) is False
     # within ±0.2 * EOL = ±20 s once 0.5 * r* <= 20: from t = 61 s on, 39 s before EOL
     assert prognostic_horizon(late) == pytest.approx(39.0)
+
+
+def test_wear_error_by_band_and_on_the_most_worn_joint():
+    from predictors.health.metrics import largest_wear_rmse, wear_by_band
+
+    true = np.array([[0.1, 0.9, 0.0, 0.0], [0.5, 0.85, 0.0, 0.0], [0.1, 0.2, 0.3, 0.3]])
+    pred = true + np.array([[0.0, -0.1, 0.0, 0.0], [0.0, 0.1, 0.0, 0.0], [0.0] * 4])
+    rows = wear_by_band(true, pred)
+    high = rows[-1]
+    assert (
+        high["n"] == 2 and high["rmse"] == pytest.approx(0.1) and high["bias"] == pytest.approx(0)
+    )
+    assert rows[0]["rmse"] == 0.0
+    assert largest_wear_rmse(true, pred) == (pytest.approx(0.1), 2)
