@@ -111,10 +111,15 @@ class HealthObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs)
         )[0]
         self._pending_reset = True
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Reset the environment and the estimator's carried state."""
+    def reset_state(self) -> None:
+        """Forget the episode: the carried state starts afresh, and the next observation (a
+        reset's) gets the fresh state's estimate."""
         self._state = self.estimator.init_state()
         self._pending_reset = True
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Reset the environment and the estimator's carried state."""
+        self.reset_state()
         return super().reset(seed=seed, options=options)
 
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
