@@ -23,6 +23,7 @@ from test_executors import (
     same_dataset,
 )
 
+from agents import executors
 from agents.cli import main
 from agents.evaluate import EvaluationSettings, evaluate_all, run_specs
 from agents.executors import LocalExecutor, RayExecutor, active, ray_available
@@ -36,22 +37,30 @@ NOWHERE = "127.0.0.1:9"
 
 
 @pytest.fixture(scope="module")
-def ray_head() -> str:
-    """The address of a Ray head to test against, or a skip that says why there is none."""
+def ray_head():
+    """The address of a Ray head to test against, or a skip that says why there is none; the
+    test process leaves the cluster after this file's tests."""
     if ADDRESS:
-        return ADDRESS  # CI started one: a missing Ray or a silent head fails the tests
-    if not ray_available():
-        pytest.skip("Ray is not installed (pip install 'scara-pdm[ray]')")
-    import ray
+        yield ADDRESS  # CI started one: a missing Ray or a silent head fails the tests
+    else:
+        if not ray_available():
+            pytest.skip("Ray is not installed (pip install 'scara-pdm[ray]')")
+        import ray
 
-    try:
-        ray.init(address="auto", log_to_driver=False)
-    except ConnectionError:
-        pytest.skip(
-            "no Ray head on this machine: start one with `ray start --head --port 6379` or "
-            "set SCARA_PDM_TEST_RAY_ADDRESS=host:port"
-        )
-    return "auto"
+        try:
+            ray.init(address="auto", log_to_driver=False)
+        except ConnectionError:
+            pytest.skip(
+                "no Ray head on this machine: start one with `ray start --head --port 6379` "
+                "or set SCARA_PDM_TEST_RAY_ADDRESS=host:port"
+            )
+        yield "auto"
+    if ray_available():
+        import ray
+
+        if ray.is_initialized():
+            ray.shutdown()
+    executors._JOINED.clear()
 
 
 @pytest.fixture
