@@ -55,6 +55,7 @@ FORMAT_VERSION = 1
 ESTIMATOR_MEMBERS = {
     "classifier": "estimator_classifier.safetensors",
     "regressor": "estimator_regressor.safetensors",
+    "health": "estimator_health.safetensors",
 }
 #: Members SB3 writes; a file with any other member is refused.
 SB3_MEMBERS = frozenset(
@@ -332,14 +333,16 @@ def predict_action(model: Any, observation: dict[str, np.ndarray]) -> int:
 def estimators_from_bytes(estimator_bytes: dict[str, bytes]) -> dict[str, Any]:
     """Load the estimators stored in an agent file (verified as any estimator file)."""
     from predictors.estimator import load_estimator  # torch loads only for stored estimators
+    from predictors.health.estimator import load_health_estimator
 
     out = {}
     with tempfile.TemporaryDirectory(prefix="scara-pdm-agent-") as tmp:
         for role, blob in estimator_bytes.items():
             file = Path(tmp) / f"{role}.safetensors"
             file.write_bytes(blob)
+            load = load_health_estimator if role == "health" else load_estimator
             try:
-                out[role] = load_estimator(file)
+                out[role] = load(file)
             except ValueError as err:
                 member = ESTIMATOR_MEMBERS.get(role, role)
                 raise ValueError(str(err).replace(str(file), f"its {member}")) from err

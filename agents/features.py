@@ -869,16 +869,32 @@ def observation_wrappers(
     """The agent's observation stack over ``env``, innermost first: an
     :class:`~predictors.wrappers.EstimatorObservation` when ``estimators`` (roles
     ``"classifier"``/``"regressor"`` to estimators or files) are given, then
-    :class:`PolicyFeatures`. ``stack[-1]`` is the environment the policy acts in."""
+    :class:`PolicyFeatures`. With a ``"health"`` estimator alone, a
+    :class:`~predictors.health.wrapper.HealthObservation` and then
+    :class:`~agents.health_inputs.HealthPolicyInputs` (``features.horizon_steps`` its
+    horizon): no feature computed from the currents. ``stack[-1]`` is the environment the
+    policy acts in."""
     stack: list[gym.ObservationWrapper] = []
     inner = env
+    if estimators and "health" in estimators:
+        from agents.health_inputs import HealthPolicyInputs  # torch only with estimators
+        from predictors.health.wrapper import HealthObservation
+
+        if set(estimators) != {"health"}:
+            raise ValueError(
+                f"a health estimator is the policy's only estimator, got roles {sorted(estimators)}"
+            )
+        inner = HealthObservation(inner, estimators["health"])
+        horizon = (features or FeatureConfig()).horizon_steps
+        return [inner, HealthPolicyInputs(inner, horizon_steps=horizon)]
     if estimators:
         from predictors.wrappers import EstimatorObservation  # torch only with estimators
 
         unknown = sorted(set(estimators) - {"classifier", "regressor"})
         if unknown:
             raise ValueError(
-                f"estimator roles must be 'classifier' and/or 'regressor', got {unknown}"
+                "estimator roles must be 'classifier' and/or 'regressor' (or 'health' alone), "
+                f"got {unknown}"
             )
         inner = EstimatorObservation(
             inner, estimators.get("classifier"), estimators.get("regressor")

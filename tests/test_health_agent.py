@@ -1,0 +1,97 @@
+"""A policy on the health estimator: its inputs, and a real PPO run that saves and reloads."""
+
+from __future__ import annotations
+
+import zipfile
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from agent_helpers import tiny_config
+
+import scara_gym  # noqa: F401
+from agents.agent_io import ESTIMATOR_MEMBERS, load_policy
+from agents.evaluation import evaluate
+from agents.features import observation_wrappers
+from agents.health_inputs import HealthPolicyInputs
+from agents.training import train_agent
+from predictors.health.estimator import save_health_estimator, untrained_estimator
+from predictors.health.model import HealthConfig
+from predictors.health.wrapper import HealthObservation
+
+CHANNELS = ("J1_rms", "J2_rms", "J3_rms", "J4_rms")
+INPUTS = {
+    "wear",
+    "rul",
+    "rul_interval",
+    "obstruction_probs",
+    "speed",
+    "maintenance",
+    "operating",
+}
+
+
+@pytest.fixture(scope="module")
+def health_file(tmp_path_factory):
+    estimator = untrained_estimator(
+        CHANNELS, jitter=(), config=HealthConfig(inner_hidden=8, outer_hidden=8)
+    )
+    return save_health_estimator(tmp_path_factory.mktemp("health") / "h.safetensors", estimator)
+
+
+def _env(lead_time_s: float, steps: int = 12) -> gym.Env:
+    return gym.make(
+        "ScaraCurrent-v0",
+        randomize=True,
+        maintenance={"lead_time_s": lead_time_s, "downtime_s": 2.0},
+        max_episode_steps=steps,
+    )
+
+
+def test_the_inputs_are_the_estimate_and_the_operating_status(health_file):
+    stack = observation_wrappers(_env(3.0), {"health": health_file})
+    assert isinstance(stack[0], HealthObservation) and isinstance(stack[-1], HealthPolicyInputs)
+    env = stack[-1]
+    assert set(env.observation_space.spaces) == INPUTS | {"maintenance_call"}
+    obs, _ = env.reset(seed=3)
+    seen = []
+    for action in (0, 0, 2, 1, 0, 0, 0, 0):
+        obs, *_ = env.step(action)
+        assert env.observation_space.contains(obs), obs
+        seen.append(
+            (float(obs["operating"][0]), float(obs["maintenance_call"][0]), obs["maintenance"][0])
+        )
+    horizon = 600
+    # four working periods, a call counting down over the 3 s lead time, then the 2 s stop
+    assert [round(o * horizon) for o, _, _ in seen[:5]] == [1, 2, 3, 4, 5]
+    assert [round(c * 3.0) for _, c, _ in seen[2:6]] == [2, 1, 0, 0]
+    assert seen[5][2] > 0.0 and seen[5][0] == 0.0  # the stop: operating restarts
+    assert seen[6][0] == pytest.approx(1 / horizon)
+    env.close()
+
+
+def test_a_health_estimator_is_the_policys_only_estimator(health_file):
+    with pytest.raises(ValueError, match="only estimator"):
+        observation_wrappers(_env(0.0), {"health": health_file, "classifier": health_file})
+
+
+def test_ppo_trains_on_the_health_estimate_and_reloads_without_current_features(
+    health_file, tmp_path
+):
+    """A real PPO run (256 steps) on the health inputs: the agent file carries the health
+    estimator, and the reloaded policy acts in a fresh environment of its own kind."""
+    env_kwargs = {"randomize": True, "maintenance": {"lead_time_s": 5.0, "downtime_s": 2.0}}
+    cfg = tiny_config(env=env_kwargs)
+    outcome = train_agent(
+        cfg, tmp_path, estimator_files={"health": health_file}, progress=False, tensorboard=False
+    )
+    with zipfile.ZipFile(outcome.final) as zf:
+        assert ESTIMATOR_MEMBERS["health"] in zf.namelist()
+    env = gym.make("ScaraCurrent-v0", max_episode_steps=10, **env_kwargs)
+    policy = load_policy(outcome.final, env)
+    stats = evaluate(env, policy, [2_600_000])
+    assert stats[0].steps == 10 and np.isfinite(stats[0].episode_return)
+    assert set(policy.pipeline.wrappers[-1].observation_space.spaces) == INPUTS | {
+        "maintenance_call"
+    }
+    env.close()
