@@ -199,7 +199,9 @@ class LocalExecutor(Executor):
         cpus: int = 1,
     ) -> Iterator[tuple[int, Any]]:
         weights = _weights(weights, calls)
-        if self.workers == 1 or len(calls) <= 1:
+        if not calls:
+            return
+        if self.workers == 1:
             _initialise(init)
             for i, args in enumerate(calls):
                 result = fn(*args)
