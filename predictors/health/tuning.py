@@ -181,7 +181,7 @@ def tune_health(
         study_name=study_name,
         direction="minimize",
         sampler=make_sampler(sampler, seed, max(2, min(10, n_trials // 3))),
-        pruner=MedianPruner(n_startup_trials=3, n_warmup_steps=5),
+        pruner=MedianPruner(n_startup_trials=3, n_warmup_steps=20),
         load_if_exists=True,
     )
     study.set_user_attr("sampler", type(study.sampler).__name__)
