@@ -219,3 +219,23 @@ def test_wear_error_by_band_and_on_the_most_worn_joint():
     )
     assert rows[0]["rmse"] == 0.0
     assert largest_wear_rmse(true, pred) == (pytest.approx(0.1), 2)
+
+
+@pytest.mark.parametrize("layer", ["rnn", "lstm", "gru"])
+def test_the_numpy_step_equals_the_torch_network(layer):
+    import torch
+
+    from predictors.health.model import HealthConfig, HealthNet
+    from predictors.health.streaming import NumpyHealthStep
+
+    torch.manual_seed(1)
+    net = HealthNet(HealthConfig(layer=layer, n_inputs=6, inner_hidden=5, outer_hidden=7)).eval()
+    z = np.random.default_rng(0).standard_normal((3, 20, 6)).astype(np.float32)
+    speed = np.array([1.0, 0.5, 1.0], np.float32)
+    with torch.no_grad():
+        out, _ = net(torch.from_numpy(z)[None], torch.from_numpy(speed)[None])
+    step, state = NumpyHealthStep(net), None
+    for p in range(3):
+        est, state = step.step(z[p], float(speed[p]), state)
+        assert np.allclose(est["wear"], out.wear[0, p].numpy(), atol=1e-5)
+        assert np.allclose(np.log(est["rul_s_interval"]), out.log_rul[0, p][:, [0, 2]], atol=1e-4)

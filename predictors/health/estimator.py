@@ -28,6 +28,7 @@ from predictors.health.inputs import (
     recorded_inputs,
 )
 from predictors.health.model import HealthConfig, HealthNet
+from predictors.health.streaming import NumpyHealthStep
 from predictors.reference import ReferenceLevels
 
 FORMAT_NAME = "scara-pdm/health-estimator"
@@ -118,6 +119,7 @@ class HealthEstimator:
             raise ValueError("the model's config differs from the spec's")
         self.model = model.eval()
         self.spec = spec
+        self._numpy = NumpyHealthStep(model) if spec.config.inner == "pool" else None
         self._mean = np.asarray(spec.mean, np.float32)
         self._inv_std = (1.0 / np.asarray(spec.std, np.float32)).astype(np.float32)
 
@@ -137,10 +139,17 @@ class HealthEstimator:
     ) -> tuple[HealthEstimate, Any]:
         """One period: its filtered samples ``x`` (samples, channels), speed setting and
         whether the robot is in a maintenance stop; ``state`` from :meth:`init_state` or the
-        last step. A stop ends the life: the estimate is the fresh state's and the state
+        last step. A pooled inner encoder runs in numpy
+        (:class:`~predictors.health.streaming.NumpyHealthStep`), a recurrent one in torch. A stop ends the life: the estimate is the fresh state's and the state
         returned is the start of the next life."""
         rnn_state, levels = self.init_state() if state is None else state
         inputs = period_inputs(x, float(speed), bool(stop), levels)
+        if self._numpy is not None:  # the pooled encoder: numpy, a fraction of torch's cost
+            if stop:
+                fresh = self._numpy.head(np.zeros(self.spec.config.outer_hidden, np.float32))
+                return HealthEstimate(**fresh), (None, levels)
+            out, rnn_state = self._numpy.step(self.scale(inputs), float(speed), rnn_state)
+            return HealthEstimate(**out), (rnn_state, levels)
         if stop:
             h = torch.zeros(self.spec.config.outer_hidden)
             return HealthEstimate(**_estimate(self.model.head_outputs(h))), (None, levels)
