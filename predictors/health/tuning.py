@@ -1,10 +1,11 @@
 """Bayesian optimisation of the health estimator, as the study's models are tuned: an Optuna
 study (GPSampler by default, :func:`predictors.tuning.make_sampler`) in a storage
 (:func:`predictors.tuning.resolve_storage`: SQLite in the output folder by default), a median
-pruner on the per-epoch validation loss, and the best trial's estimator saved.
+pruner on the per-epoch validation loss from the space's fewest epochs on (earlier, a trial's
+loss under its cosine decay says little about its end), and the best trial's estimator saved.
 
-The validation robots are whole episodes (the last ``validation_fraction`` of the data set's
-episodes), never split: BO selects on robots the training never saw.
+The validation robots are whole episodes (``validation_fraction`` of the data set's episodes,
+spread over it), never split: BO selects on robots the training never saw.
 """
 
 from __future__ import annotations
@@ -181,7 +182,7 @@ def tune_health(
         study_name=study_name,
         direction="minimize",
         sampler=make_sampler(sampler, seed, max(2, min(10, n_trials // 3))),
-        pruner=MedianPruner(n_startup_trials=3, n_warmup_steps=20),
+        pruner=MedianPruner(n_startup_trials=3, n_warmup_steps=space.epochs[0]),
         load_if_exists=True,
     )
     study.set_user_attr("sampler", type(study.sampler).__name__)
