@@ -540,6 +540,11 @@ def teacher_seeds(config: AgentConfig) -> tuple[list[int], list[int]]:
     return list(range(first, end)), list(range(end, end + config.pretrain.obstructed_episodes))
 
 
+def teacher_env(config: AgentConfig, files: dict[str, str]) -> gym.Env:
+    """The observation stack a teacher run plays in (built again in a worker)."""
+    return observation_wrappers(make_env(config), files or None, config.features)[-1]
+
+
 def teacher_runs(
     config: AgentConfig,
     estimator_files: dict[str, str | os.PathLike] | None = None,
@@ -554,12 +559,19 @@ def teacher_runs(
     source, files = config, {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
     if not files:
         config = currents_alone(config)
-    env = observation_wrappers(make_env(config), files or None, config.features)[-1]
+    env = teacher_env(config, files)
     seeds, obstructed = teacher_seeds(config)
     gamma = float(config.hyperparams.get("gamma", 0.99))
     try:
         data = pretrain.collect(
-            env, config.pretrain, seeds, gamma, config.reward_scale, progress, obstructed
+            env,
+            config.pretrain,
+            seeds,
+            gamma,
+            config.reward_scale,
+            progress,
+            obstructed,
+            make_env=partial(teacher_env, config, files),
         )
     finally:
         env.close()

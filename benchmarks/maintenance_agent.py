@@ -12,7 +12,8 @@ evaluation table, the Markdown table for the README, and last the line
 with X = (PPO + estimator - best non-oracle baseline) / (oracle - best non-oracle baseline).
 
     python benchmarks/maintenance_agent.py [--out runs/bench_agent] [--preset small]
-        [--config ppo] [--seed 0] [--held-out-block 8000000]
+        [--config ppo] [--seed 0] [--held-out-block 8000000] [--executor local|ray]
+        [--ray-address HEAD:PORT]
 
 ``--config ppo_drag`` runs every stage with a ``"dq"`` sensor and the friction feature
 (``agents/configs/ppo_drag.toml``).
@@ -43,6 +44,9 @@ def main() -> int:
         "for each reported figure",
     )
     parser.add_argument("--no-progress", action="store_true")
+    from agents.commands import add_executor_arguments
+
+    add_executor_arguments(parser)
     args = parser.parse_args()
 
     from agents.evaluate import load_evaluation, markdown_table, paired_difference
@@ -56,6 +60,8 @@ def main() -> int:
         seed=args.seed,
         record=False,
         progress=not args.no_progress,
+        executor=args.executor,
+        ray_address=args.ray_address,
         **({} if args.held_out_block is None else {"held_out_block": args.held_out_block}),
     )
     result = load_evaluation(summary["paths"]["evaluation"])
