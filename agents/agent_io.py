@@ -330,19 +330,27 @@ def predict_action(model: Any, observation: dict[str, np.ndarray]) -> int:
     return int(np.asarray(action).reshape(-1)[0])
 
 
+def load_role_estimator(role: str, path: str | os.PathLike) -> Any:
+    """The estimator file of ``role`` (a key of :data:`ESTIMATOR_MEMBERS`), loaded and
+    verified: a health estimator by its own format, the others as estimator files."""
+    if role == "health":
+        from predictors.health.estimator import load_health_estimator  # torch only here
+
+        return load_health_estimator(path)
+    from predictors.estimator import load_estimator
+
+    return load_estimator(path)
+
+
 def estimators_from_bytes(estimator_bytes: dict[str, bytes]) -> dict[str, Any]:
     """Load the estimators stored in an agent file (verified as any estimator file)."""
-    from predictors.estimator import load_estimator  # torch loads only for stored estimators
-    from predictors.health.estimator import load_health_estimator
-
     out = {}
     with tempfile.TemporaryDirectory(prefix="scara-pdm-agent-") as tmp:
         for role, blob in estimator_bytes.items():
             file = Path(tmp) / f"{role}.safetensors"
             file.write_bytes(blob)
-            load = load_health_estimator if role == "health" else load_estimator
             try:
-                out[role] = load(file)
+                out[role] = load_role_estimator(role, file)
             except ValueError as err:
                 member = ESTIMATOR_MEMBERS.get(role, role)
                 raise ValueError(str(err).replace(str(file), f"its {member}")) from err
@@ -486,6 +494,7 @@ __all__ = [
     "estimators_from_bytes",
     "load_agent",
     "load_policy",
+    "load_role_estimator",
     "predict_action",
     "read_agent_meta",
     "save_agent",

@@ -61,22 +61,30 @@ ROLE_TASKS = {"classifier": "classification", "regressor": "regression"}
 
 
 def check_estimator_inputs(files: dict[str, str], env_kwargs: dict[str, Any]) -> None:
-    """Refuse a bad ``--classifier``/``--regressor`` before any work starts: each file is
-    loaded completely (:func:`predictors.estimator.check_estimator_file`, of its role's task)
-    and fitted to a ScaraCurrent-v0 of ``env_kwargs``; the error names the file."""
+    """Refuse a bad ``--classifier``/``--regressor``/``--health`` before any work starts: each
+    file is loaded completely (:func:`predictors.estimator.check_estimator_file`, of its
+    role's task; a health estimator by its wrapper) and fitted to a ScaraCurrent-v0 of
+    ``env_kwargs``; the error names the file."""
     import gymnasium as gym
 
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
     from predictors.estimator import check_estimator_file  # torch stays off --help
+    from predictors.health.wrapper import HealthObservation
     from predictors.wrappers import EstimatorObservation
 
     for role, path in files.items():
         if not Path(path).is_file():
             raise FileNotFoundError(f"{role} estimator file not found: {path}")
-        check_estimator_file(path, task=ROLE_TASKS[role])
+        if role == "health" and len(files) > 1:
+            raise ValueError("--health is the agent's only estimator: leave out the others")
+        if role != "health":
+            check_estimator_file(path, task=ROLE_TASKS[role])
         env = gym.make("ScaraCurrent-v0", **env_kwargs)
         try:
-            EstimatorObservation(env, **{role: path})
+            if role == "health":  # loads and verifies the file, and fits it to the env
+                HealthObservation(env, path)
+            else:
+                EstimatorObservation(env, **{role: path})
         except ValueError as err:
             raise ValueError(f"{path}: {err}") from err
         finally:
@@ -115,6 +123,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "either (the ablation)",
     )
     train.add_argument("--regressor", default=None, help="a regression estimator (anomaly score)")
+    train.add_argument(
+        "--health",
+        default=None,
+        help="a health estimator file (scara-pdm tune --task health) as the agent's only "
+        "estimator: the agent reads its wear, remaining useful life and obstruction "
+        "probabilities and the operating status, no current features",
+    )
     train.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")
     train.add_argument("--n-envs", type=int, default=None, help="override n_envs")
     train.add_argument(
@@ -240,6 +255,8 @@ def _train(args: argparse.Namespace) -> int:
         files["classifier"] = args.classifier
     if args.regressor:
         files["regressor"] = args.regressor
+    if args.health:
+        files["health"] = args.health
     check_estimator_inputs(files, cfg.env)
     try:
         outcome = train_agent(

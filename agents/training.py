@@ -30,7 +30,13 @@ import numpy as np
 
 from agents import pretrain
 from agents import seeds as seed_blocks
-from agents.agent_io import ALGORITHMS, AgentPolicy, _algorithm_class, save_agent
+from agents.agent_io import (
+    ALGORITHMS,
+    AgentPolicy,
+    _algorithm_class,
+    load_role_estimator,
+    save_agent,
+)
 from agents.evaluate import PolicySpec, run_specs
 from agents.evaluation import evaluate
 from agents.executors import LocalExecutor
@@ -809,9 +815,7 @@ def _train(
 
     def policy_for(model: Any, env: gym.Env) -> AgentPolicy:
         if files and not loaded_estimators:
-            from predictors.estimator import load_estimator  # torch only with estimator files
-
-            loaded_estimators.update({r: load_estimator(f) for r, f in files.items()})
+            loaded_estimators.update({r: load_role_estimator(r, f) for r, f in files.items()})
         return AgentPolicy(model, env, loaded_estimators or None, config.features, name=label)
 
     vec = make_vec_env(config, files)

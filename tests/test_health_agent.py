@@ -95,3 +95,34 @@ def test_ppo_trains_on_the_health_estimate_and_reloads_without_current_features(
         "maintenance_call"
     }
     env.close()
+
+
+def test_scara_pdm_train_takes_the_shipped_health_config_and_a_health_file(tmp_path, capsys):
+    """``scara-pdm train --config ppo_health --health FILE`` trains on the health inputs of a
+    dq robot with the commanded motion (the config's environment); a health file that does not
+    fit the environment is refused in one line before any training."""
+    from agents.cli import main
+
+    dq = tuple(f"J{j}_{axis}" for j in range(1, 5) for axis in ("d", "q"))
+    estimator = untrained_estimator(
+        dq,
+        jitter=tuple(c for c in dq if c.endswith("_q")),
+        sensor_mode="dq",
+        command=True,
+        config=HealthConfig(inner_hidden=8, outer_hidden=8),
+    )
+    path = save_health_estimator(tmp_path / "dq.safetensors", estimator)
+    out = tmp_path / "run"
+    args = ["train", "--config", "ppo_health", "--health", str(path), "--timesteps", "256"]
+    args += ["--n-envs", "1", "--eval-episodes", "1", "--max-episode-steps", "16"]
+    assert main([*args, "--out", str(out), "--no-progress", "--no-tensorboard"]) == 0
+    env = gym.make("ScaraCurrent-v0", sensor_mode="dq", command_observation=True)
+    policy = load_policy(out / "agent.zip", env)
+    assert "maintenance_call" in policy.pipeline.observation_space.spaces
+    env.close()
+    capsys.readouterr()
+    assert (
+        main(["train", "--config", "ppo", "--health", str(path), "--out", str(tmp_path / "x")]) == 2
+    )
+    err = capsys.readouterr().err
+    assert str(path) in err and "channels" in err and not (tmp_path / "x").exists()
