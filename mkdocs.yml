@@ -16,6 +16,7 @@ nav:
       - The environment: environment.md
       - The signal chain and its physics: signal-chain.md
       - Predictors and the study: predictors.md
+      - The health estimator: health-estimator.md
       - Your own current logs: own-logs.md
       - Maintenance agents: agents.md
       - Rerun replays: rerun.md

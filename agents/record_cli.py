@@ -42,7 +42,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     record.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     record.add_argument("--out", type=Path, required=True, help="the .rrd file to write")
     record.add_argument(
-        "--sensor-mode", default="rms", help="rms (default), abc or dq: what the sensors measure"
+        "--sensor-mode",
+        default=None,
+        help="rms, abc or dq: what the sensors measure (default: a trained policy's own "
+        "environment, else rms)",
     )
     record.add_argument(
         "--max-steps",
@@ -81,11 +84,17 @@ def _record(args: argparse.Namespace) -> int:
     from predictors.filters import anti_pulse_average
     from scara_gym.recording import DEFAULT_VIEWER_URL, RerunRecorder
 
-    kwargs = {"sensor_mode": args.sensor_mode}
+    kwargs: dict = {"sensor_mode": args.sensor_mode or "rms"}
     if args.policy.partition(":")[0] not in BASELINE_NAMES and Path(args.policy).is_file():
-        from agents.agent_io import check_agent_file
+        from agents.agent_io import check_agent_file, read_agent_meta
 
-        check_agent_file(args.policy, kwargs)  # a bad agent file is refused before any work
+        # the agent plays on the environment it was trained on (a bad file is refused here)
+        check_agent_file(args.policy)
+        kwargs = dict(read_agent_meta(args.policy).get("env_kwargs") or {})
+        if args.sensor_mode is not None:
+            kwargs["sensor_mode"] = args.sensor_mode
+            check_agent_file(args.policy, kwargs)
+    args.sensor_mode = kwargs.get("sensor_mode", "rms")
     if args.max_steps is not None:
         kwargs["max_episode_steps"] = args.max_steps
     env = gym.make("ScaraCurrent-v0", **kwargs)

@@ -44,4 +44,5 @@ def tiny_config(**changes) -> AgentConfig:
         net_arch=(16,),
     )
     hp = {**base.hyperparams, "n_steps": 128, "batch_size": 64, "n_epochs": 2}
-    return base.replace(hyperparams=hp, **{"pretrain": PretrainConfig(), **changes})
+    defaults = {"pretrain": PretrainConfig(), "env": {"randomize": True}}  # the env's lead time
+    return base.replace(hyperparams=hp, **{**defaults, **changes})

@@ -217,7 +217,7 @@ def test_dqn_trains_and_loads(tmp_path, make_env):
     hp = {"learning_starts": 50, "buffer_size": 1000, "batch_size": 32}
     cfg = cfg.replace(hyperparams={**cfg.hyperparams, **hp})
     outcome = train_agent(cfg, tmp_path, progress=False, tensorboard=False)
-    env = make_env(max_episode_steps=SHORT)
+    env = make_env(max_episode_steps=SHORT, **cfg.env)  # the config's, without a lead time
     policy = load_policy(outcome.final, env)
     obs, info = env.reset(seed=0)
     policy.reset()

@@ -191,7 +191,7 @@ def test_record_refuses_a_bad_agent_file_before_recording(agent_file, tmp_path, 
 
 def test_a_good_agent_file_passes_the_check(agent_file):
     check_agent_file(agent_file)
-    check_agent_file(agent_file, {"randomize": True})
+    check_agent_file(agent_file, {"randomize": True, "maintenance": {"lead_time_s": 0.0}})
 
 
 def test_an_agent_for_other_sensors_is_refused_naming_the_file(agent_file):

@@ -39,7 +39,6 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
         grids=grids,
         search_rounds=1,
         held_out_block=9_000_000,  # a block of the caller's choosing
-        env={"randomize": True, "maintenance": {"lead_time_s": 0.0}},  # the agent's own
     )
     result = evaluate_all(
         tmp_path,
