@@ -171,6 +171,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--classifier", default=None, help="estimator file for the estimator-threshold baseline"
     )
     ev.add_argument(
+        "--health",
+        default=None,
+        help="health estimator file for the health-threshold baseline (the estimator's largest "
+        "joint wear against a threshold searched on the tuning episodes)",
+    )
+    ev.add_argument(
         "--agent",
         action="append",
         type=_agent_item,
@@ -178,7 +184,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="NAME=PATH",
         help="a trained agent to include (repeatable), e.g. ppo_estimator=runs/a/best.zip; "
         "NAME must differ from the policies' (run_to_failure, always_slow, fixed_interval, "
-        "rms_threshold, estimator_threshold, oracle) and from the other agents'; every policy "
+        "rms_threshold, estimator_threshold, health_threshold, oracle) and from the other agents'; every policy "
         "plays on the environment the agents were trained on",
     )
     ev.add_argument("--episodes", type=int, default=50, help="held-out episodes (default 50)")
@@ -328,6 +334,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             agents=agents,
             settings=settings,
             progress=not args.no_progress,
+            health=args.health,
         )
     print_evaluation(result)
     print(pool.report.summary())

@@ -8,6 +8,8 @@ Policies (each a :class:`PolicySpec`, rebuilt inside worker processes):
 * ``rms_threshold``: :class:`agents.baselines.CurrentRMSThreshold`, threshold searched;
 * ``estimator_threshold``: :class:`EstimatorThreshold`, the estimator without RL, threshold
   searched;
+* ``health_threshold``: :class:`agents.health_threshold.HealthThreshold`, a health estimator
+  without RL (with ``health=``), threshold searched;
 * ``oracle``: :class:`agents.baselines.Oracle` (true wear from ``info``), threshold searched;
 * trained agents (``ppo_estimator``, ``ppo_currents``...): agent files.
 
@@ -53,6 +55,7 @@ DEFAULT_GRIDS: dict[str, tuple[float, ...]] = {
     "fixed_interval": (40, 60, 80, 100, 130, 160, 200),
     "rms_threshold": (1.5, 2.0, 3.0, 4.0, 6.0),
     "estimator_threshold": (0.2, 0.35, 0.5, 0.65, 0.8),
+    "health_threshold": (0.5, 0.6, 0.7, 0.8, 0.9),
     "oracle": (0.6, 0.7, 0.8, 0.9, 0.95),
 }
 #: The coordinates in which the search steps past an end of a grid (:func:`step_beyond`): a
@@ -62,6 +65,7 @@ SEARCH_SCALES: dict[str, tuple[Callable[[float], float], Callable[[float], float
     "fixed_interval": (math.log, math.exp),
     "rms_threshold": (lambda v: math.log(v - 1.0), lambda t: 1.0 + math.exp(t)),
     "estimator_threshold": (logit, expit),
+    "health_threshold": (logit, expit),
     "oracle": (logit, expit),
 }
 #: The open range of each searched parameter (the search's scale maps it onto the reals):
@@ -70,6 +74,7 @@ GRID_RANGES: dict[str, tuple[float, float]] = {
     "fixed_interval": (0.0, math.inf),
     "rms_threshold": (1.0, math.inf),
     "estimator_threshold": (0.0, 1.0),
+    "health_threshold": (0.0, 1.0),
     "oracle": (0.0, 1.0),
 }
 #: Significant digits of a searched threshold past its grid (a table shows 0.9757, not more).
@@ -81,6 +86,7 @@ BASELINES = (
     "fixed_interval",
     "rms_threshold",
     "estimator_threshold",
+    "health_threshold",
 )
 #: Every policy an evaluation plays besides the agents: an agent may not take one's name.
 POLICY_NAMES = (*BASELINES, "oracle")
@@ -137,6 +143,7 @@ KINDS = (
     "fixed_interval",
     "rms_threshold",
     "estimator_threshold",
+    "health_threshold",
     "oracle",
     "agent",
 )
@@ -155,7 +162,7 @@ class PolicySpec:
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
-        if self.kind in ("estimator_threshold", "agent") and not self.path:
+        if self.kind in ("estimator_threshold", "health_threshold", "agent") and not self.path:
             raise ValueError(f"policy {self.name!r} of kind {self.kind!r} needs a file (path)")
         if self.kind in DEFAULT_GRIDS and self.value is None:
             raise ValueError(f"policy {self.name!r} of kind {self.kind!r} needs a value")
@@ -196,6 +203,14 @@ def build_policy(spec: PolicySpec, env: gym.Env) -> Any:
 
             _CACHE[key] = load_estimator(spec.path, task="classification")
         return EstimatorThreshold(float(spec.value), _CACHE[key], env, name=spec.name)
+    if spec.kind == "health_threshold":
+        from agents.health_threshold import HealthThreshold
+        from predictors.health.estimator import load_health_estimator  # torch only here
+
+        key = ("health", spec.path)
+        if key not in _CACHE:
+            _CACHE[key] = load_health_estimator(spec.path)
+        return HealthThreshold(float(spec.value), _CACHE[key], env, name=spec.name)
     return load_policy(spec.path, env, name=spec.name)
 
 
@@ -482,10 +497,12 @@ def check_input_files(
     classifier: str | os.PathLike | None,
     agents: dict[str, str | os.PathLike],
     env_kwargs: dict[str, Any],
+    health: str | os.PathLike | None = None,
 ) -> None:
-    """Refuse a bad classifier or agent file before the first episode: each is loaded
-    completely (:func:`predictors.estimator.check_estimator_file`,
-    :func:`agents.agent_io.check_agent_file`) and fitted to the evaluation's environment."""
+    """Refuse a bad classifier, health estimator or agent file before the first episode: each
+    is loaded completely (:func:`predictors.estimator.check_estimator_file`, the health
+    estimator's wrapper, :func:`agents.agent_io.check_agent_file`) and fitted to the
+    evaluation's environment."""
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
     from predictors.estimator import check_estimator_file, load_estimator  # torch only for files
 
@@ -498,6 +515,18 @@ def check_input_files(
             EstimatorThreshold(0.5, load_estimator(classifier), env)
         except ValueError as err:
             raise ValueError(f"{classifier}: {err}") from err
+        finally:
+            env.close()
+    if health is not None:
+        from predictors.health.wrapper import HealthObservation
+
+        if not Path(health).is_file():
+            raise FileNotFoundError(f"health estimator file not found: {health}")
+        env = gym.make("ScaraCurrent-v0", **env_kwargs)
+        try:
+            HealthObservation(env, health)
+        except ValueError as err:
+            raise ValueError(f"{health}: {err}") from err
         finally:
             env.close()
     for name, path in agents.items():
@@ -525,18 +554,20 @@ def evaluate_all(
     settings: EvaluationSettings | None = None,
     primary: str = "ppo_estimator",
     progress: bool = True,
+    health: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Tune the baselines on the tuning seeds, run every policy on the held-out seeds, and write
     ``evaluation.json`` and ``evaluation.png`` into ``out_dir``; returns the JSON's content.
 
     ``agents`` maps a policy name (``"ppo_estimator"``, ``"ppo_currents"``) to an agent file;
-    ``primary`` names the agent whose ``gap_closed`` is reported.
+    ``primary`` names the agent whose ``gap_closed`` is reported; ``health`` (a health
+    estimator file) adds the ``health_threshold`` baseline.
     """
     s = settings or EvaluationSettings()
     out = Path(out_dir)
     agents = {k: str(v) for k, v in (agents or {}).items()}
     check_agent_names(agents)
-    check_input_files(classifier, agents, s.env)
+    check_input_files(classifier, agents, s.env, health)
     start = time.perf_counter()
     tuning = seed_blocks.seeds(seed_blocks.TUNING, s.tuning_episodes)
     held_out = seed_blocks.seeds(s.held_out_block, s.episodes)
@@ -549,6 +580,8 @@ def evaluate_all(
         tuned_specs.append(
             PolicySpec("estimator_threshold", "estimator_threshold", 0.5, str(classifier))
         )
+    if health is not None:
+        tuned_specs.append(PolicySpec("health_threshold", "health_threshold", 0.7, str(health)))
     tuned_specs.append(PolicySpec("oracle", "oracle", 0.9))
     search, chosen = search_parameters(
         tuned_specs,

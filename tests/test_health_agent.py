@@ -126,3 +126,38 @@ def test_scara_pdm_train_takes_the_shipped_health_config_and_a_health_file(tmp_p
     )
     err = capsys.readouterr().err
     assert str(path) in err and "channels" in err and not (tmp_path / "x").exists()
+
+
+def test_the_health_threshold_baseline_is_searched_and_evaluated(health_file, tmp_path):
+    """``evaluate_all(health=FILE)`` searches the health estimator's threshold on the tuning
+    episodes and plays it on the held-out ones beside the other baselines, with its slow
+    share; a health file that does not fit the environment is refused before any episode."""
+    from agents.evaluate import EvaluationSettings, evaluate_all
+
+    settings = EvaluationSettings(
+        episodes=2,
+        tuning_episodes=1,
+        workers=1,
+        max_episode_steps=12,
+        grids={
+            "fixed_interval": (6,),
+            "rms_threshold": (3.0,),
+            "health_threshold": (0.5, 0.9),
+            "oracle": (0.9,),
+        },
+        search_rounds=0,
+        env={"randomize": True, "maintenance": {"lead_time_s": 3.0, "downtime_s": 2.0}},
+    )
+    result = evaluate_all(tmp_path / "ev", health=health_file, settings=settings, progress=False)
+    entry = result["policies"]["health_threshold"]
+    assert entry["kind"] == "health_threshold" and entry["parameter"] in (0.5, 0.9)
+    assert entry["episodes"] == 2 and "slow_share" in entry
+    assert [r["value"] for r in result["tuning"]["search"]["health_threshold"]] == [0.5, 0.9]
+    with pytest.raises(ValueError, match="channels"):
+        evaluate_all(
+            tmp_path / "bad",
+            health=health_file,
+            settings=EvaluationSettings(episodes=2, env={"sensor_mode": "dq"}),
+            progress=False,
+        )
+    assert not (tmp_path / "bad").exists()
