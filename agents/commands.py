@@ -335,6 +335,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             settings=settings,
             progress=not args.no_progress,
             health=args.health,
+            primary=next(iter(agents), "ppo_estimator"),  # gap_closed of the first --agent
         )
     print_evaluation(result)
     print(pool.report.summary())
