@@ -27,7 +27,8 @@ def main(run: Path, episodes: int, out: Path) -> None:
     from predictors.wrappers import EstimatorObservation
     from scara_gym.recording import RerunRecorder
 
-    env = gym.make("ScaraCurrent-v0", randomize=True)  # a new robot of the class per episode
+    # a new robot of the class per episode; the stop at the flag, as the demo's agent was trained
+    env = gym.make("ScaraCurrent-v0", randomize=True, maintenance={"lead_time_s": 0.0})
     wrapped = EstimatorObservation(env, classifier=classifier)
     obs, info = wrapped.reset(seed=0)  # obs["currents"]: (240, 4) A, obs["state_probs"]
     obs, reward, terminated, truncated, info = wrapped.step(0)  # truth: info["health"]
