@@ -44,6 +44,38 @@ def digest(meta_json: str, tensors: dict[str, torch.Tensor]) -> str:
     return h.hexdigest()
 
 
+def read_safetensors(
+    path: Path, meta_key: str, format_name: str, what: str = "estimator"
+) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """The tensors and the header's metadata of the safetensors file ``path``, which must hold
+    ``meta_key``; no pickled code is executed. FileNotFoundError names ``what`` for a missing
+    file, ValueError a corrupt one or one of another format (``format_name``)."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load
+
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} file not found: {path}")
+    data = path.read_bytes()
+    try:
+        tensors = load(data)
+        header_len = int.from_bytes(data[:8], "little")
+        header = json.loads(data[8 : 8 + header_len])
+    except (SafetensorError, ValueError, OverflowError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path} is not a readable safetensors file (corrupt?): {err}") from err
+    meta = header.get("__metadata__") or {}
+    if meta_key not in meta:
+        raise ValueError(f"{path} is not a {format_name} file (no '{meta_key}' metadata)")
+    return tensors, meta
+
+
+def check_digest(
+    path: Path, meta: dict[str, str], tensors: dict[str, torch.Tensor], meta_key: str
+) -> None:
+    """ValueError where the stored digest is not that of ``meta[meta_key]`` and ``tensors``."""
+    if meta.get(_DIGEST_KEY) != digest(meta[meta_key], tensors):
+        raise ValueError(f"{path} fails its integrity check (sha256): the file was altered")
+
+
 def _tensors(estimator: Estimator | EnsembleEstimator) -> dict[str, torch.Tensor]:
     def cpu(model: torch.nn.Module) -> dict[str, torch.Tensor]:
         return {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
@@ -89,28 +121,13 @@ def load_estimator(
     match the file's. Raises FileNotFoundError for a missing file and ValueError for a corrupt
     or tampered file, another format or version, or a mismatch of architecture.
     """
-    from safetensors import SafetensorError
-    from safetensors.torch import load
-
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"estimator file not found: {path}")
-    data = path.read_bytes()
-    try:
-        tensors = load(data)
-        header_len = int.from_bytes(data[:8], "little")
-        header = json.loads(data[8 : 8 + header_len])
-    except (SafetensorError, ValueError, OverflowError, json.JSONDecodeError) as err:
-        raise ValueError(f"{path} is not a readable safetensors file (corrupt?): {err}") from err
-    meta = header.get("__metadata__") or {}
-    if _META_KEY not in meta:
-        raise ValueError(f"{path} is not a {FORMAT_NAME} file (no '{_META_KEY}' metadata)")
+    tensors, meta = read_safetensors(path, _META_KEY, FORMAT_NAME)
     try:
         spec = EstimatorSpec.from_json(meta[_META_KEY])
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from err
-    if meta.get(_DIGEST_KEY) != digest(meta[_META_KEY], tensors):
-        raise ValueError(f"{path} fails its integrity check (sha256): the file was altered")
+    check_digest(path, meta, tensors, _META_KEY)
     if layer is not None and validate_layer(layer) != spec.model.layer:
         raise ValueError(f"{path} holds a {spec.model.layer!r} estimator, not {layer!r}")
     if task is not None and validate_task(task) != spec.task:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from predictors.datasets.atomic import atomic_write
-from predictors.estimator_file import digest
+from predictors.estimator_file import check_digest, digest, read_safetensors
 from predictors.health.dataset import HealthDataset
 from predictors.health.inputs import (
     COMMAND_CHANNELS,
@@ -238,23 +238,9 @@ def save_health_estimator(path: str | os.PathLike, estimator: HealthEstimator) -
 def load_health_estimator(path: str | os.PathLike) -> HealthEstimator:
     """Load and verify a health estimator file; no pickled code is executed. Raises
     FileNotFoundError for a missing file and ValueError for a corrupt, altered or foreign one."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load
-
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"health estimator file not found: {path}")
-    data = path.read_bytes()
-    try:
-        tensors = load(data)
-        header = json.loads(data[8 : 8 + int.from_bytes(data[:8], "little")])
-    except (SafetensorError, ValueError, OverflowError, json.JSONDecodeError) as err:
-        raise ValueError(f"{path} is not a readable safetensors file (corrupt?): {err}") from err
-    meta = header.get("__metadata__") or {}
-    if _META_KEY not in meta:
-        raise ValueError(f"{path} is not a {FORMAT_NAME} file (no '{_META_KEY}' metadata)")
-    if meta.get(_DIGEST_KEY) != digest(meta[_META_KEY], tensors):
-        raise ValueError(f"{path} fails its integrity check (sha256): the file was altered")
+    tensors, meta = read_safetensors(path, _META_KEY, FORMAT_NAME, what="health estimator")
+    check_digest(path, meta, tensors, _META_KEY)
     try:
         spec = HealthSpec.from_json(meta[_META_KEY])
     except (ValueError, KeyError, TypeError) as err:

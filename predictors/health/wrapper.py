@@ -25,11 +25,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from predictors.filters import estimator_inputs
+from predictors.filters import estimator_channel_names, estimator_inputs
 from predictors.health.dataset import RUL_CAP_S
 from predictors.health.estimator import HealthEstimate, HealthEstimator, load_health_estimator
 from predictors.health.inputs import COMMAND_CHANNELS, command_inputs
-from predictors.wrappers import env_sensor_facts
+from predictors.wrappers import env_sensor_facts, jitter_indices
 
 #: The entries the wrapper adds.
 HEALTH_KEYS: tuple[str, ...] = ("wear", "rul_s", "rul_s_interval", "obstruction_probs")
@@ -61,15 +61,8 @@ class HealthObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs)
             raise ValueError(f"the observation already holds {sorted(taken)}: wrapped twice?")
         spec = estimator.spec
         facts = env_sensor_facts(env)
-        channels = facts["channel_names"]
-        missing = [c for c in spec.jitter if c not in channels]
-        if missing:
-            raise ValueError(
-                f"the estimator reads the jitter of channels {missing}, which the environment's "
-                f"channels {list(channels)} lack"
-            )
-        self._jitter = tuple(channels.index(c) for c in spec.jitter)
-        expected = channels + tuple(f"{c}_jitter" for c in spec.jitter)
+        self._jitter = jitter_indices(spec, facts)
+        expected = estimator_channel_names(facts["channel_names"], self._jitter)
         if spec.command:
             if "command_velocity" not in space.spaces:
                 raise ValueError(
