@@ -94,7 +94,7 @@ def _record(args: argparse.Namespace) -> int:
         if args.sensor_mode is not None:
             kwargs["sensor_mode"] = args.sensor_mode
             check_agent_file(args.policy, kwargs)
-    args.sensor_mode = kwargs.get("sensor_mode", "rms")
+    sensor_mode = kwargs.get("sensor_mode", "rms")
     if args.max_steps is not None:
         kwargs["max_episode_steps"] = args.max_steps
     env = gym.make("ScaraCurrent-v0", **kwargs)
@@ -104,7 +104,7 @@ def _record(args: argparse.Namespace) -> int:
             env,
             args.out,
             connect=DEFAULT_VIEWER_URL if args.connect is True else args.connect,
-            recording_name=f"{policy.name} seed {args.seed} ({args.sensor_mode})",
+            recording_name=f"{policy.name} seed {args.seed} ({sensor_mode})",
             current_filter=anti_pulse_average,
         )
     except BaseException:
@@ -114,7 +114,7 @@ def _record(args: argparse.Namespace) -> int:
         stats = run_episode(recorder, policy, args.seed)
     outcome = f"failure {stats.failure_reason}" if stats.failed else "no failure"
     print(
-        f"recorded {policy.name}, seed {args.seed}, sensor mode {args.sensor_mode}: "
+        f"recorded {policy.name}, seed {args.seed}, sensor mode {sensor_mode}: "
         f"{stats.steps} steps, return {stats.episode_return:.4g}, {outcome}, "
         f"{stats.maintenances} maintenance(s) ({stats.false_alarms} false alarm(s))"
     )
