@@ -15,8 +15,8 @@ and where the limit does not bind the current has the exact solution
     i' = p i + (1 - p) r + c (w - x),  a = exp(-R/L dt),  p = exp(-w_c dt),
     c = (a - p) / (L (w_c - R/L)),
 
-so a period is first a few vectorised first-order scans (the "free" solution, all joints at
-once), checked against the circle at each step's start and end. The flagged steps then go
+so a period is first one compiled pass of these recurrences (the "free" solution, all joints),
+checked against the circle at each step's start and end. The flagged steps then go
 through the limit together by Newton sweeps over the period
 (:func:`~scara_gym.motor.newton_sweep.sweep`, each sub-step solved by
 :func:`~scara_gym.motor.saturated_steps.solve_sub_steps`). Where that path does not
@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scara_gym._compiled import compiled
 from scara_gym._validation import check_instance, check_real
 from scara_gym.motor.current_loop import (
     REFERENCE_STEP_RATE,
@@ -39,7 +40,7 @@ from scara_gym.motor.current_loop import (
     integrate_sequential,
 )
 from scara_gym.motor.inverter import InverterParams
-from scara_gym.motor.newton_sweep import scan, sweep
+from scara_gym.motor.newton_sweep import sweep
 from scara_gym.motor.pmsm import TWO_PI, JointDrive
 from scara_gym.motor.transforms import dq_to_abc
 
@@ -148,7 +149,6 @@ class ElectricalBank:
         safe_gap = np.where(near, 1.0, gap)
         self._c = np.where(near, dt * self._p, (self._a - self._p) / safe_gap) / self.inductance
         self._bound = (self.voltage_limit * (1.0 + _LIMIT_SLACK)) ** 2
-        self._decay_table = np.ones((len(drives), 1))
         self.reset()
 
     def reset(self) -> None:
@@ -290,64 +290,65 @@ class ElectricalBank:
                 self._set_state(j, free, 0, m)
                 k += m
 
-    def _decay(self, rows, n: int) -> np.ndarray:
-        """a**k for k = 0 … n (rows, n + 1): how a deviation the integrator holds decays."""
-        if self._decay_table.shape[1] <= n:
-            self._decay_table = self._a[:, None] ** np.arange(n + 1)
-        return self._decay_table[rows, : n + 1]
-
     def _free(
         self, rows, k0: int, ref: np.ndarray, omega: np.ndarray, flux_plant: np.ndarray
     ) -> _Free:
         """The unsaturated solution of joints ``rows`` (an index array or a slice) from step
         ``k0``, starting from their state, and where its command leaves the circle.
 
-        Real arithmetic per axis; x (the back-EMF mismatch) lies on the q axis alone. An axis
-        whose state and drive are zero stays zero and is not computed.
+        x (the back-EMF mismatch) lies on the q axis alone. An axis whose state and drive are
+        zero stays zero (returned as None).
         """
         r, w = ref[rows, k0:], omega[rows, k0:]
         joints, n = r.shape
-        p, a, c = self._p[rows, None], self._a[rows, None], self._c[rows, None]
         i0 = self.current[rows]
         w0 = self.integrator[rows] - self.resistance[rows] * i0
         mismatch = flux_plant[rows] - self.flux_linkage[rows]
-        i_q = np.empty((joints, n + 1))
-        i_q[:, 0] = i0.imag
-        np.multiply(1.0 - p, r, out=i_q[:, 1:])
-        w_q = None
-        if mismatch.any():
-            x = w * mismatch[:, None]
-            w_q = np.empty((joints, n + 1))
-            w_q[:, 0] = w0.imag
-            np.multiply(1.0 - a, x, out=w_q[:, 1:])
-            scan(a, w_q)
-            i_q[:, 1:] += c * (w_q[:, :-1] - x)
-        elif w0.imag.any():  # no back-EMF mismatch: the deviation decays geometrically
-            w_q = w0.imag[:, None] * self._decay(rows, n)
-            i_q[:, 1:] += c * w_q[:, :-1]
-        scan(p, i_q)
-        # u_d = (R - K_p) i_d + w_d - w_e L i_q;  u_q = K_p r + (R - K_p) i_q + w_q + w_e (L i_d + Psi)
-        gain = self._gain[rows, None]
-        base = self._kp[rows, None] * r + w * self.flux_linkage[rows, None]
-        gi = gain * i_q
-        uq_start, uq_end = gi[:, :-1] + base, gi[:, 1:] + base
-        speed_l = w * self.inductance[rows, None]
-        ud_start, ud_end = i_q[:, :-1] * -speed_l, i_q[:, 1:] * -speed_l
-        if w_q is not None:
-            uq_start += w_q[:, :-1]
-            uq_end += w_q[:, 1:]
-        i_d = w_d = None
-        if w0.real.any() or i0.real.any():
-            w_d = w0.real[:, None] * self._decay(rows, n)
-            i_d = np.empty((joints, n + 1))
-            i_d[:, 0] = i0.real
-            np.multiply(c, w_d[:, :-1], out=i_d[:, 1:])
-            scan(p, i_d)
-            d_term = gain * i_d + w_d
-            ud_start += d_term[:, :-1]
-            ud_end += d_term[:, 1:]
-            uq_start += speed_l * i_d[:, :-1]
-            uq_end += speed_l * i_d[:, 1:]
-        over = ud_start * ud_start + uq_start * uq_start > self._bound
-        over |= ud_end * ud_end + uq_end * uq_end > self._bound
-        return _Free(i_q, w_q, i_d, w_d, ud_start, uq_start, ud_end, uq_end, over)
+        arrays = tuple(np.empty((joints, n + 1)) for _ in range(4))
+        voltages = tuple(np.empty((joints, n)) for _ in range(4))
+        over = np.empty((joints, n), dtype=np.bool_)
+        _free_response(
+            self._p[rows], self._a[rows], self._c[rows], self._gain[rows], self._kp[rows],
+            self.inductance[rows], self.flux_linkage[rows], mismatch,
+            np.ascontiguousarray(i0.real), np.ascontiguousarray(i0.imag),
+            np.ascontiguousarray(w0.real), np.ascontiguousarray(w0.imag),
+            r, w, self._bound, *arrays, *voltages, over,
+        )  # fmt: skip
+        i_q, w_q, i_d, w_d = arrays
+        q_deviation = mismatch.any() or w0.imag.any()
+        d_axis = w0.real.any() or i0.real.any()
+        return _Free(
+            i_q,
+            w_q if q_deviation else None,
+            i_d if d_axis else None,
+            w_d if d_axis else None,
+            *voltages,
+            over,
+        )
+
+
+@compiled
+def _free_response(
+    p, a, c, gain, kp, inductance, flux_control, mismatch, i0_d, i0_q, w0_d, w0_q, r, w, bound,
+    i_q, w_q, i_d, w_d, u_d_start, u_q_start, u_d_end, u_q_end, over,
+):  # fmt: skip
+    """The free solution's recurrences per joint (see the module docstring), into the output
+    arrays: currents and deviations (joints, steps + 1), voltages and flags (joints, steps)."""
+    joints, n = r.shape
+    for j in range(joints):
+        pj, aj, cj, gj, lj = p[j], a[j], c[j], gain[j], inductance[j]
+        iq, wq, id_, wd = i0_q[j], w0_q[j], i0_d[j], w0_d[j]
+        i_q[j, 0], w_q[j, 0], i_d[j, 0], w_d[j, 0] = iq, wq, id_, wd
+        for k in range(n):
+            x = w[j, k] * mismatch[j]
+            base = kp[j] * r[j, k] + w[j, k] * flux_control[j]
+            speed_l = w[j, k] * lj
+            ud0 = gj * id_ + wd - speed_l * iq
+            uq0 = gj * iq + base + wq + speed_l * id_
+            iq, wq = pj * iq + (1.0 - pj) * r[j, k] + cj * (wq - x), aj * wq + (1.0 - aj) * x
+            id_, wd = pj * id_ + cj * wd, aj * wd
+            ud1 = gj * id_ + wd - speed_l * iq
+            uq1 = gj * iq + base + wq + speed_l * id_
+            i_q[j, k + 1], w_q[j, k + 1], i_d[j, k + 1], w_d[j, k + 1] = iq, wq, id_, wd
+            u_d_start[j, k], u_q_start[j, k], u_d_end[j, k], u_q_end[j, k] = ud0, uq0, ud1, uq1
+            over[j, k] = ud0 * ud0 + uq0 * uq0 > bound or ud1 * ud1 + uq1 * uq1 > bound
