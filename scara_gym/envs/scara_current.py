@@ -52,7 +52,7 @@ from scara_gym.program.cycle import CycleProgram, ProgramParams, ProgramRunner
 from scara_gym.sensors.anti_alias import AntiAliasParams
 from scara_gym.sensors.current_sensor import CurrentSensorBank, SensorFaultState, full_scales
 from scara_gym.sensors.hall import ADCParams, HallSensorParams, RMSTransducerParams
-from scara_gym.servo.drive_loops import ServoBank, ServoParams
+from scara_gym.servo.drive_loops import ServoBank, ServoParams, interpolate_commands
 
 SCENARIOS = {
     # name: (speed setting, joint with a reaction force or None)
@@ -801,14 +801,10 @@ class ScaraCurrentEnv(gym.Env):
         between the command instants (the end of each sample's sub-steps), from ``before``,
         the last period's last (q, qd)."""
         q_before, qd_before = before
-        fraction = (np.arange(self.decimation) + 1.0) / self.decimation
-
-        def between(before: np.ndarray, knots: np.ndarray) -> np.ndarray:
-            start = np.hstack((before[:, None], knots[:, :-1]))
-            steps = start[:, :, None] + (knots - start)[:, :, None] * fraction
-            return steps.reshape(N_JOINTS, -1)
-
-        return between(q_before, ref.q), between(qd_before, ref.qd)
+        steps = self.decimation
+        return interpolate_commands(q_before, ref.q, steps), interpolate_commands(
+            qd_before, ref.qd, steps
+        )
 
     def _check_failure(self, i_q_demand: np.ndarray, qd: np.ndarray) -> str | None:
         """A drive's trip (:class:`~scara_gym.motor.drive_trips.DriveTrips`: overspeed at once,

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scara_gym._compiled import compiled
 from scara_gym._validation import check_real, check_sequence
 
 N_SERVOS = 4  # one per joint, J1..J4
@@ -84,3 +85,24 @@ class ServoBank:
         from ``current`` (4,) through each of the n commands (4, n), one command period apart."""
         knots = np.hstack((current[:, None], command))
         return np.repeat((np.diff(knots, axis=1) * (1.0 / period_s)).T, steps, axis=0)
+
+
+def interpolate_commands(before: np.ndarray, knots: np.ndarray, steps: int) -> np.ndarray:
+    """Values (joints, n * steps) at the end of each physics step as a drive interpolates them
+    linearly from ``before`` (joints,) through the n command instants ``knots`` (joints, n),
+    ``steps`` physics steps apart."""
+    out = np.empty((knots.shape[0], knots.shape[1] * steps))
+    _interpolate(np.ascontiguousarray(before, dtype=float), knots, steps, out)
+    return out
+
+
+@compiled
+def _interpolate(before, knots, steps, out):
+    joints, n = knots.shape
+    for j in range(joints):
+        start = before[j]
+        for i in range(n):
+            change = knots[j, i] - start
+            for f in range(steps):
+                out[j, i * steps + f] = start + change * ((f + 1.0) / steps)
+            start = knots[j, i]
