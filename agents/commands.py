@@ -263,6 +263,11 @@ def _train(args: argparse.Namespace) -> int:
         files["regressor"] = args.regressor
     if args.health:
         files["health"] = args.health
+    if cfg.estimator == "health" and not args.health:
+        raise ValueError(
+            f"--config {args.config}: its agent reads a health estimator (estimator = "
+            '"health"); give --health FILE (from scara-pdm tune --task health)'
+        )
     check_estimator_inputs(files, cfg.env)
     try:
         outcome = train_agent(

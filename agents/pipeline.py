@@ -30,6 +30,7 @@ from agents.evaluate import (
 )
 from agents.evaluation import run_episode
 from agents.executors import ExecutorReport, active, check_executor, make_executor
+from agents.health_data import HealthRecording, record_health_dataset
 from agents.maintenance_data import (
     maintenance_search_space,
     record_maintenance_dataset,
@@ -39,6 +40,7 @@ from agents.training import TeacherRuns, check_training, load_config, teacher_ru
 from agents.workers import check_workers
 from predictors.datasets.atomic import atomic_write
 from predictors.filters import anti_pulse_average
+from predictors.health.tuning import HealthSearchSpace, tune_health
 from scara_gym.recording import RerunRecorder
 
 
@@ -47,7 +49,8 @@ class PipelinePreset:
     """Sizes of one run (episodes and steps are decision periods of 1 s).
 
     ``dataset_*``: the estimator's recording; ``bo_*``: the Optuna study (``bo_space``
-    overrides bounds of the maintenance search space); ``timesteps`` and ``ppo``: the agents'
+    overrides bounds of the maintenance search space, ``health_space`` those of the health
+    estimator's where the config's ``estimator`` is ``"health"``); ``timesteps`` and ``ppo``: the agents'
     training (``ppo`` overrides the ``[ppo]`` table of the config); ``pretrain_episodes``: the
     teacher-labelled episodes of the warm start (when the config has one; its
     ``obstructed_fraction`` adds obstructed runs in proportion); ``ablation`` also
@@ -76,6 +79,7 @@ class PipelinePreset:
     validation_episodes: int = 2
     checkpoint_freq: int = 0
     record_steps: int = 300
+    health_space: dict[str, Any] = field(default_factory=dict)
     notes: str = ""
 
     def to_dict(self) -> dict[str, Any]:
@@ -109,6 +113,7 @@ PRESETS: dict[str, PipelinePreset] = {
         eval_freq=6_144,
         validation_episodes=2,
         record_steps=200,
+        health_space={"epochs": (10, 20)},
         notes="demo: 12 short recorded episodes, 3 BO trials, a warm start from 6 episodes and "
         "12k PPO steps, 8 held-out episodes (the CLI's evaluate uses >= 50); the numbers show "
         "the pipeline at work, not what it reaches",
@@ -183,22 +188,29 @@ class Stages:
 
 def _record_episode(
     agent_path: Path,
-    classifier_path: Path,
+    estimator: dict[str, Path],
     out: Path,
     steps: int,
     seed: int,
     console: Any,
     env_kwargs: dict[str, Any],
 ) -> Path | None:
-    """One held-out episode of the agent as a Rerun recording, if the recorder is available."""
+    """One held-out episode of the agent as a Rerun recording, if the recorder is available;
+    ``estimator`` maps the agent's estimator role (``"classifier"`` or ``"health"``) to its
+    file, whose outputs go into the recording too."""
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-    from predictors.wrappers import EstimatorObservation  # torch only when the stage runs
 
     env = gym.make("ScaraCurrent-v0", max_episode_steps=steps, **env_kwargs)
     try:
         policy = load_policy(agent_path, env, name="ppo_estimator")
-        # The estimator inside the recorder puts its probabilities into the recording too.
-        shown = EstimatorObservation(env, classifier_path)
+        if "health" in estimator:  # torch only when the stage runs
+            from predictors.health.wrapper import HealthObservation
+
+            shown = HealthObservation(env, estimator["health"])
+        else:
+            from predictors.wrappers import EstimatorObservation
+
+            shown = EstimatorObservation(env, estimator["classifier"])
         recorder = RerunRecorder(
             shown,
             out,
@@ -271,7 +283,16 @@ def run_pipeline(
     paths: dict[str, str] = {}
     env_kwargs = {"randomize": True, **cfg.env}
 
+    health = cfg.estimator == "health"
+
     def dataset() -> tuple[Path, Any]:
+        if health:  # one process: the health recording is not split over workers
+            recording = HealthRecording(
+                n_episodes=p.dataset_episodes, max_steps=p.dataset_max_steps
+            )
+            ds = record_health_dataset(recording, env_kwargs=env_kwargs, progress=progress)
+            console.print(ds.summary())
+            return ds.save(out / "dataset" / "health.npz"), ds
         with (
             make_executor(executor, workers=workers, ray_address=ray_address) as pool,
             active(pool),
@@ -289,11 +310,27 @@ def run_pipeline(
         console.print(pool.report.summary())
         return ds.save(out / "dataset" / "maintenance.npz"), ds
 
-    data_path, ds = stages.run("record the maintenance data set (randomised robots)", dataset)
+    kind = "health" if health else "maintenance"
+    data_path, ds = stages.run(f"record the {kind} data set (randomised robots)", dataset)
     paths["dataset"] = str(data_path)
 
     def estimator() -> Path:
         set_threads(workers)
+        if health:
+            tuned = tune_health(
+                ds,
+                out / "estimator",
+                n_trials=p.bo_trials,
+                space=dataclasses.replace(HealthSearchSpace(), **p.health_space),
+                seed=seed,
+                study_name=f"health-{p.name}",
+                progress=progress,
+            )
+            console.print(
+                f"best of {len(tuned.trials)} trials: validation loss {tuned.best_value:.4f}, "
+                f"params {tuned.best_params}"
+            )
+            return tuned.path
         result = tune_maintenance_estimator(
             ds,
             out / "estimator",
@@ -312,8 +349,12 @@ def run_pipeline(
         )
         return result.estimator_path
 
-    classifier = stages.run(f"tune the estimator ({p.bo_trials} BO trials)", estimator)
-    paths["classifier"] = str(classifier)
+    estimator_path = stages.run(
+        f"tune the {'health estimator' if health else 'estimator'} ({p.bo_trials} BO trials)",
+        estimator,
+    )
+    role = "health" if health else "classifier"
+    paths[role] = str(estimator_path)
 
     agents: dict[str, str] = {}
 
@@ -354,7 +395,7 @@ def run_pipeline(
     agents[f"{cfg.algorithm}_estimator"] = str(
         stages.run(
             f"train {cfg.algorithm.upper()} + estimator ({p.timesteps} steps)",
-            lambda: train(f"{cfg.algorithm}_estimator", {"classifier": classifier}),
+            lambda: train(f"{cfg.algorithm}_estimator", {role: estimator_path}),
         )
     )
     if p.ablation:
@@ -373,6 +414,7 @@ def run_pipeline(
         episodes=p.eval_episodes,
         tuning_episodes=p.tuning_episodes,
         workers=workers,
+        max_episode_steps=cfg.max_episode_steps,  # the episodes the agents were trained on
         grids=dict(p.grids or DEFAULT_GRIDS),
         search_rounds=p.search_rounds,
         env=env_kwargs,
@@ -386,7 +428,8 @@ def run_pipeline(
         ):
             return evaluate_all(
                 out / "evaluation",
-                classifier=classifier,
+                classifier=None if health else estimator_path,
+                health=estimator_path if health else None,
                 agents=evaluated,
                 settings=settings,
                 primary=f"{cfg.algorithm}_estimator",
@@ -404,7 +447,7 @@ def run_pipeline(
             "record one held-out episode for Rerun",
             lambda: _record_episode(
                 Path(agents[f"{cfg.algorithm}_estimator"]),
-                Path(classifier),
+                {role: Path(estimator_path)},
                 out / "recording" / "episode.rrd",
                 p.record_steps,
                 held_out_block,

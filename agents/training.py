@@ -58,6 +58,8 @@ from scara_gym.faults.obstruction import check_obstructed_fraction
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 VEC_ENVS = ("auto", "subproc", "dummy")
+#: The estimators the pipeline can build for an agent (:attr:`AgentConfig.estimator`).
+ESTIMATOR_KINDS = ("classifier", "health")
 ENV_ID = "ScaraCurrent-v0"
 #: What a training run writes into its folder besides ``tb/``: a folder holding any of them
 #: holds an earlier run, which a new run leaves whole until the new one is complete.
@@ -121,7 +123,11 @@ class AgentConfig:
     torque besides the averaged currents (:func:`agents.maintenance_data.jitter_channels`);
     the agents read what it outputs. ``estimator_obstructed_fraction`` (in [0, 1]): its
     recording adds that share of episodes again, each meeting an obstruction for certain
-    (:func:`agents.maintenance_data.record_maintenance_dataset`).
+    (:func:`agents.maintenance_data.record_maintenance_dataset`). ``estimator``: the estimator
+    the pipeline builds for the agent (:data:`ESTIMATOR_KINDS`): ``"classifier"`` (the
+    maintenance data set's state classifier, with the agent's engineered features) or
+    ``"health"`` (the health estimator of :mod:`predictors.health`, the agent's only input
+    besides its operating status).
     """
 
     algorithm: str = "ppo"
@@ -143,10 +149,13 @@ class AgentConfig:
     initial_action_probs: tuple[float, ...] | None = None
     estimator_jitter: bool = False
     estimator_obstructed_fraction: float = 0.0
+    estimator: str = "classifier"
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+        if self.estimator not in ESTIMATOR_KINDS:
+            raise ValueError(f"estimator must be one of {ESTIMATOR_KINDS}, got {self.estimator!r}")
         _positive_int("total_timesteps", self.total_timesteps)
         _positive_int("n_envs", self.n_envs)
         if self.n_envs > 64:
