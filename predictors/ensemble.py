@@ -26,6 +26,27 @@ def member_spec(spec: EstimatorSpec) -> EstimatorSpec:
     return dataclasses.replace(spec, ensemble_seeds=())
 
 
+def ensemble_of(members: Sequence[Estimator]) -> EnsembleEstimator:
+    """The ensemble of ``members``, trained on the same data and hyper-parameters with the
+    distinct seeds their ``spec.info["seed"]`` names; its info is the first member's, with
+    every member's info (seed, epochs, validation loss) under ``"members"``."""
+    members = tuple(members)
+    if len(members) < 2:
+        raise ValueError(f"an ensemble needs at least 2 members, got {len(members)}")
+    seeds = tuple(m.spec.info.get("seed") for m in members)
+    if any(isinstance(s, bool) or not isinstance(s, int) for s in seeds) or len(set(seeds)) < len(
+        seeds
+    ):
+        raise ValueError(f"members need distinct integer seeds in spec.info, got {list(seeds)}")
+    first = members[0].spec
+    spec = dataclasses.replace(
+        first,
+        ensemble_seeds=seeds,
+        info={**first.info, "seed": None, "members": [dict(m.spec.info) for m in members]},
+    )
+    return EnsembleEstimator(members, spec)
+
+
 class EnsembleEstimator(EstimatorFacts):
     """The average of :class:`~predictors.inference.Estimator` members that share one spec.
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from predictors.estimator import Estimator, HyperParams
+from predictors.estimator import EnsembleEstimator, Estimator, HyperParams
 from predictors.models import LAYER_DISPLAY, validate_layer
 from predictors.tuning.settings import TuneSettings
 from predictors.tuning.space import SearchSpace
@@ -33,12 +33,14 @@ class TuneResult:
     epochs_trained_total: int
     wall_s: float
     history: list[dict[str, Any]] = field(default_factory=list)
-    estimator: Estimator | None = None
+    estimator: Estimator | EnsembleEstimator | None = None
     estimator_path: Path | None = None
+    ensemble: dict[str, Any] | None = None  # a seed ensemble's members and scores
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready summary (without the estimator)."""
-        return {
+        """JSON-ready summary (without the estimator); a seed ensemble's members, their
+        seeds, validation losses and test scores beside the ensemble's under ``ensemble``."""
+        summary = {
             "study_name": self.study_name,
             "storage": redact(self.storage),
             "layer": self.settings.layer,
@@ -62,6 +64,9 @@ class TuneResult:
             "estimator_path": str(self.estimator_path) if self.estimator_path else None,
             "history": self.history,
         }
+        if self.ensemble is not None:
+            summary["ensemble"] = self.ensemble
+        return summary
 
 
 def trial_history(study: Any) -> list[dict[str, Any]]:

@@ -94,7 +94,8 @@ def tune(
     ``workers > 1`` starts that many local processes on the same study (the trials are shared
     out); other machines may join the same study with the same storage URL and name.
     ``build_estimator=False`` skips building (and saving) the best estimator, for workers whose
-    study is finished elsewhere.
+    study is finished elsewhere. With ``settings.ensemble_size`` > 1 the best estimator is a
+    seed ensemble (:func:`~predictors.tuning.final_fit.fit_final`).
     """
     space = space or SearchSpace()
     url, name = check_tune_inputs(
@@ -144,4 +145,5 @@ def tune(
         save,
         build_estimator,
         time.perf_counter() - start,
+        progress=progress,
     )

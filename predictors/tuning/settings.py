@@ -13,6 +13,8 @@ from predictors.training import DEVICES
 SAMPLERS: tuple[str, ...] = ("gp", "tpe", "random")
 #: Pruners of poor trials on the intermediate validation loss.
 PRUNERS: tuple[str, ...] = ("median", "none")
+#: The most members a final fit's seed ensemble may have (each costs one more final fit).
+MAX_ENSEMBLE_SIZE = 16
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,9 @@ class TuneSettings:
     ``grace_period`` [s] apply to RDB storages; a heartbeat-stale trial is re-queued up to
     ``max_retry`` times. ``enqueue`` holds parameter dicts to evaluate first. ``residual``
     needs the regression task and ``balanced_classes`` the classification task.
+    ``ensemble_size`` > 1 makes the best trial's final fit a seed ensemble of that many
+    members, trained with seeds ``seed``, ``seed + 1``, ... on the same data and
+    hyper-parameters (1: the single network, as the trials).
     """
 
     layer: str = "lstm"
@@ -47,6 +52,7 @@ class TuneSettings:
     max_retry: int = 2
     timeout_s: float | None = None
     enqueue: tuple[dict[str, Any], ...] = ()
+    ensemble_size: int = 1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "layer", validate_layer(self.layer))
@@ -67,6 +73,15 @@ class TuneSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+        size = self.ensemble_size
+        if (
+            isinstance(size, bool)
+            or not isinstance(size, int)
+            or not 1 <= size <= MAX_ENSEMBLE_SIZE
+        ):
+            raise ValueError(
+                f"ensemble_size must be an integer in 1..{MAX_ENSEMBLE_SIZE}, got {size!r}"
+            )
         if self.n_startup_trials is not None and (
             not isinstance(self.n_startup_trials, int) or self.n_startup_trials < 0
         ):
@@ -115,3 +130,8 @@ class TuneSettings:
     def default_study_name(self) -> str:
         """``<layer>-<task>-<sampler>``, e.g. ``lstm-classification-gp``."""
         return f"{self.layer}-{self.task}-{self.sampler}"
+
+    @property
+    def member_seeds(self) -> tuple[int, ...]:
+        """The training seeds of the final fit's members: ``seed``, ``seed + 1``, ..."""
+        return tuple(range(self.seed, self.seed + self.ensemble_size))
