@@ -9,6 +9,7 @@ from typing import Any
 
 from predictors.estimator import HyperParams
 from predictors.tuning import SearchSpace
+from predictors.tuning.settings import MAX_ENSEMBLE_SIZE
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,8 @@ class StudyPreset:
     ``balanced_classes`` weights the classification loss by inverse class frequency; None
     turns it on when the rarest training label has under a fifth of the commonest's samples
     (a fault log such as the UR3's protective stops).
+    ``ensemble_size`` > 1 fits each BO model as a seed ensemble of that many members (seeds
+    ``seed``, ``seed + 1``, ...; the hand-tuned twins stay single networks).
     """
 
     name: str
@@ -43,6 +46,7 @@ class StudyPreset:
     enqueue_hand_tuned: bool = False
     balanced_classes: bool | None = None
     notes: tuple[str, ...] = ()
+    ensemble_size: int = 1
 
     def __post_init__(self) -> None:
         if (
@@ -51,6 +55,15 @@ class StudyPreset:
             or (self.n_trials < 1)
         ):
             raise ValueError(f"n_trials must be an integer >= 1, got {self.n_trials!r}")
+        size = self.ensemble_size
+        if (
+            isinstance(size, bool)
+            or not isinstance(size, int)
+            or not 1 <= size <= MAX_ENSEMBLE_SIZE
+        ):
+            raise ValueError(
+                f"ensemble_size must be an integer in 1..{MAX_ENSEMBLE_SIZE}, got {size!r}"
+            )
         if self.max_train_windows is not None and self.max_train_windows < 16:
             raise ValueError(
                 f"max_train_windows must be None or >= 16, got {self.max_train_windows}"

@@ -82,6 +82,41 @@ def _groups(names: list[str]) -> str:
     )
 
 
+def ensemble_section(results: dict[str, Any], names: list[str]) -> list[str]:
+    """The seed ensembles against their members: each ensemble's score, the members' mean
+    ± sd over seeds and each member's score (nothing when no model is an ensemble)."""
+    rows = []
+    for n in names:
+        for label, part, key in (
+            ("accuracy", "classification", "accuracy"),
+            ("mean R²", "regression_mean", "r2"),
+        ):
+            entry = results[n].get(part) or {}
+            if f"member_{key}" in entry:
+                members = ", ".join(
+                    f"{s}: {v:.4f}"
+                    for s, v in zip(entry["ensemble_seeds"], entry[f"member_{key}"], strict=True)
+                )
+                rows.append(
+                    f"| {n} | {label} | {_fmt(entry[key])} | "
+                    f"{_fmt(entry[f'member_{key}_mean'])} ± {_fmt(entry[f'member_{key}_sd'])} | "
+                    f"{members} |"
+                )
+    if not rows:
+        return []
+    return [
+        "",
+        "## Seed ensembles",
+        "",
+        "Each ensemble averages its members' outputs; the members are scored alone on the same "
+        "test targets (mean ± sd over seeds; a member's score is its mean over folds).",
+        "",
+        "| model | score | ensemble | members mean ± sd | member by seed |",
+        "|---|---|---|---|---|",
+        *rows,
+    ]
+
+
 def render_report(results: dict[str, Any]) -> str:
     """The Markdown report of a results dict."""
     meta = results["meta"]
@@ -155,6 +190,7 @@ def render_report(results: dict[str, Any]) -> str:
                     f"{_sd(results[n]['regression_mean'], 'r2', n_folds)} | "
                     f"{_fmt(results[n].get('r2_over_naive'))} |"
                 )
+    lines += ensemble_section(results, names)
     bo_rows = [
         (n, t, results[n]["bo"]["per_task"][t])
         for n in names

@@ -1,7 +1,8 @@
 """The results dict of the study: every model scored on the test targets they all reach, the
 BO summaries and the run's provenance, combined over cross-validation folds (means, sds and
 per-fold lists) with the split's ``cv`` section, written as ``results.json`` and
-``report.md``."""
+``report.md``. A seed ensemble's entry adds its members' scores on the same targets
+(``member_accuracy``, ``member_r2``) with their mean and sd over seeds."""
 
 from __future__ import annotations
 
@@ -68,6 +69,13 @@ def assemble_results(
     """The results dict: per model its reports on the common test targets, BO summaries,
     scores relative to the naive forecast, and ``meta`` (preset, data, notes, machine)."""
     results: dict[str, Any] = {}
+    if p.ensemble_size > 1:
+        notes = [
+            *notes,
+            f"the recurrent models are seed ensembles of {p.ensemble_size} networks (seeds "
+            f"{seed}..{seed + p.ensemble_size - 1}; the mean of their outputs); member_accuracy "
+            "and member_r2 give each member's score on the same test targets",
+        ]
     names = []
     for r in runs:
         if r.name not in names:
@@ -88,6 +96,9 @@ def assemble_results(
             r.scored = s
             entry = results.setdefault(r.name, {"classification": None, "regression": None})
             entry[task] = rep
+            if r.members:
+                scores = [_member_score(restrict(m, common), task, ds) for m in r.members]
+                entry[f"{task}_members"] = {"seeds": list(r.member_seeds), "scores": scores}
             entry[f"{task}_training"] = r.info
             if r.bo is not None:
                 bo = entry.setdefault(
@@ -113,6 +124,13 @@ def assemble_results(
             r2s = [v["r2"] for v in entry["regression"].values()]
             rmses = [v["rmse"] for v in entry["regression"].values()]
             entry["regression_mean"] = {"r2": float(np.mean(r2s)), "rmse": float(np.mean(rmses))}
+        for task, target, key in (
+            ("classification", "classification", "accuracy"),
+            ("regression", "regression_mean", "r2"),
+        ):
+            members = entry.pop(f"{task}_members", None)
+            if members is not None:
+                entry[target].update(member_fields(members["seeds"], members["scores"], key))
     naive = results.get(BASELINE_FORECASTER, {}).get("regression")
     if naive:
         for name in names:
@@ -140,6 +158,41 @@ def assemble_results(
     return results
 
 
+def _member_score(scored: Scored, task: str, ds: CurrentDataset) -> float:
+    """One ensemble member's accuracy, or mean R² over channels, on the common targets."""
+    if task == "classification":
+        return float(
+            classification_report(scored.targets, scored.outputs, ds.label_names)["accuracy"]
+        )
+    rep = regression_report(scored.targets, scored.outputs, ds.channel_names)
+    return float(np.mean([v["r2"] for v in rep.values()]))
+
+
+def member_fields(seeds: Sequence[int], scores: Sequence[float], key: str) -> dict[str, Any]:
+    """``ensemble_seeds``, ``member_<key>`` (one score per seed) and its mean and sd over
+    the seeds (sd with ddof 1)."""
+    mean, sd = _mean_sd(scores)
+    return {
+        "ensemble_seeds": list(seeds),
+        f"member_{key}": [float(v) for v in scores],
+        f"member_{key}_mean": mean,
+        f"member_{key}_sd": sd,
+    }
+
+
+def _combine_members(reps: list[dict[str, Any]], key: str) -> dict[str, Any]:
+    """Members' scores over folds: each member's mean over the folds (a seed's
+    cross-validated score), its mean and sd over seeds, and the per-fold lists."""
+    if f"member_{key}" not in reps[0]:
+        return {}
+    per_fold = [r[f"member_{key}"] for r in reps]
+    scores = np.mean(np.asarray(per_fold, dtype=np.float64), axis=0).tolist()
+    return {
+        **member_fields(reps[0]["ensemble_seeds"], scores, key),
+        f"fold_member_{key}": per_fold,
+    }
+
+
 #: Classification scores averaged over folds (with a per-fold list and an sd).
 FOLD_MEAN_METRICS = ("accuracy", "balanced_accuracy", "macro_f1", "ece")
 #: Classification counts summed over folds.
@@ -160,6 +213,7 @@ def _combine_classification(reps: list[dict[str, Any]]) -> dict[str, Any]:
     for key in FOLD_SUM_METRICS:
         out[key] = int(sum(r[key] for r in reps))
     out["confusion"] = np.sum([r["confusion"] for r in reps], axis=0).tolist()
+    out.update(_combine_members(reps, "accuracy"))
     return out
 
 
@@ -194,6 +248,7 @@ def combine_folds(fold_results: list[dict[str, Any]]) -> dict[str, Any]:
                 "rmse": float(np.mean([e["regression_mean"]["rmse"] for e in entries])),
                 "r2_sd": sd,
                 "fold_r2": fold_r2,
+                **_combine_members([e["regression_mean"] for e in entries], "r2"),
             }
         for key in ("r2_over_naive", "rmse_ratio_to_naive"):
             if key in entry:

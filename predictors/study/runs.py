@@ -1,5 +1,7 @@
 """The study's models, each trained and run on its own test windows: a hand-tuned recurrent
-estimator, its Bayesian-optimised twin, MiniRocket and the naive next-step forecast."""
+estimator, its Bayesian-optimised twin, MiniRocket and the naive next-step forecast. With the
+preset's ``ensemble_size`` > 1 both recurrent models are seed ensembles, fitted by the tuning's
+:func:`~predictors.tuning.final_fit.fit_final`, and every member is scored too."""
 
 from __future__ import annotations
 
@@ -13,9 +15,10 @@ import numpy as np
 
 from predictors.baselines import MiniRocketRidge, NaiveForecaster
 from predictors.datasets import CurrentDataset
-from predictors.estimator import Estimator, build_windows, fit_estimator
+from predictors.estimator import EnsembleEstimator, Estimator, build_windows
 from predictors.study.preset import StudyPreset
 from predictors.tuning import TuneSettings, model_display_name, tune
+from predictors.tuning.final_fit import fit_final
 
 BASELINE_CLASSIFIER = "MiniRocket"
 BASELINE_FORECASTER = "Naive"
@@ -30,8 +33,11 @@ class Scored:
     targets: np.ndarray  # labels (N,) or next currents (N, C)
 
 
-def score_estimator(est: Estimator, ds: CurrentDataset) -> Scored:
-    """The estimator's outputs on every test window of its length."""
+def score_estimator(est: Estimator | EnsembleEstimator, ds: CurrentDataset) -> Scored:
+    """The estimator's outputs on every test window of its length, each recording normalised
+    as the estimator was trained (where its spec has a normalisation per recording)."""
+    if est.spec.recording_norm is not None:
+        ds = est.spec.recording_norm.apply_dataset(ds)
     X, y, _, keys = build_windows(ds, est.window, est.task, 1, return_keys=True)
     if X.shape[0] == 0:
         raise ValueError(f"the test part has no window of length {est.window}")
@@ -41,46 +47,72 @@ def score_estimator(est: Estimator, ds: CurrentDataset) -> Scored:
 
 @dataclass
 class ModelRun:
-    """One trained model of the study: its test outputs, training facts and BO summary."""
+    """One trained model of the study: its test outputs, training facts and BO summary;
+    for a seed ensemble also each member's test outputs and the members' seeds."""
 
     name: str
     task: str
     scored: Scored
     info: dict[str, Any] = field(default_factory=dict)
     bo: dict[str, Any] | None = None
-    estimator: Estimator | None = None
+    estimator: Estimator | EnsembleEstimator | None = None
+    members: list[Scored] = field(default_factory=list)
+    member_seeds: tuple[int, ...] = ()
+
+
+def fit_settings(p: StudyPreset, layer: str, task: str, seed: int, **extra: Any) -> TuneSettings:
+    """How the study fits one of its recurrent models: the preset's window cap, class
+    weights, residual regression and seed ensemble; ``extra`` for the BO study's own."""
+    return TuneSettings(
+        layer=layer,
+        task=task,
+        seed=seed,
+        max_windows=p.max_train_windows,
+        residual=p.residual_regression and task == "regression",
+        balanced_classes=bool(p.balanced_classes) and task == "classification",
+        ensemble_size=p.ensemble_size,
+        **extra,
+    )
+
+
+def _scored_run(
+    name: str,
+    task: str,
+    est: Estimator | EnsembleEstimator,
+    ds: CurrentDataset,
+    info: dict[str, Any],
+    bo: dict[str, Any] | None = None,
+) -> ModelRun:
+    """The run of a trained model: its test outputs and, for an ensemble, its members'."""
+    run = ModelRun(name, task, score_estimator(est, ds), info, bo=bo, estimator=est)
+    if isinstance(est, EnsembleEstimator):
+        run.members = [score_estimator(m, ds) for m in est.members]
+        run.member_seeds = est.spec.ensemble_seeds
+        info["ensemble_seeds"] = list(run.member_seeds)
+    return run
 
 
 def hand_tuned_run(
     ds: CurrentDataset, layer: str, task: str, p: StudyPreset, seed: int, out: Path, save: bool
 ) -> ModelRun:
-    """The hand-tuned configuration of the preset, trained once."""
-    fit = fit_estimator(
-        ds,
-        layer,
-        task,
-        p.hand_tuned,
-        seed=seed,
-        max_windows=p.max_train_windows,
-        train_overrides={
-            "patience": p.hand_patience,
-            "balanced_classes": bool(p.balanced_classes) and task == "classification",
-        },
-        residual=p.residual_regression and task == "regression",
-        desc=f"{model_display_name(layer, False)} {task}",
-    )
+    """The hand-tuned configuration of the preset, trained once (once per seed for an
+    ensemble)."""
+    start = time.perf_counter()
+    settings = fit_settings(p, layer, task, seed, patience=p.hand_patience)
+    est = fit_final(ds, settings, p.hand_tuned)
     name = model_display_name(layer, False)
     if save:
-        fit.estimator.save(out / "estimators" / f"{name}-{task}.safetensors")
+        est.save(out / "estimators" / f"{name}-{task}.safetensors")
+    facts = est.spec.info
     info = {
         "epochs": p.hand_tuned.epochs,
-        "epochs_trained": fit.train.epochs_trained,
-        "best_epoch": fit.train.best_epoch,
-        "val_loss": _finite(fit.train.best_val_loss),
-        "wall_s": fit.train.wall_s,
+        "epochs_trained": facts["epochs_trained"],
+        "best_epoch": facts["best_epoch"],
+        "val_loss": _finite(facts["best_val_loss"]),
+        "wall_s": time.perf_counter() - start,
         "hyperparams": p.hand_tuned.to_dict(),
     }
-    return ModelRun(name, task, score_estimator(fit.estimator, ds), info, estimator=fit.estimator)
+    return _scored_run(name, task, est, ds, info)
 
 
 def bayes_opt_run(
@@ -100,17 +132,15 @@ def bayes_opt_run(
     if p.enqueue_hand_tuned:  # once per readout the space offers, the twin's own first
         readouts = sorted(p.space.readouts, key=lambda r: r != p.hand_tuned.readout)
         enqueue = tuple({**p.hand_tuned.to_dict(), "readout": r} for r in readouts)
-    settings = TuneSettings(
-        layer=layer,
-        task=task,
+    settings = fit_settings(
+        p,
+        layer,
+        task,
+        seed,
         sampler=p.sampler,
         n_trials=p.n_trials,
-        seed=seed,
         patience=p.bo_patience,
         pruner_warmup_epochs=p.pruner_warmup_epochs,
-        max_windows=p.max_train_windows,
-        residual=p.residual_regression and task == "regression",
-        balanced_classes=bool(p.balanced_classes) and task == "classification",
         enqueue=enqueue,
     )
     result = tune(
@@ -154,7 +184,7 @@ def bayes_opt_run(
         "val_loss": result.best_value,
         "hyperparams": result.best_hyperparams.to_dict(),
     }
-    return ModelRun(name, task, score_estimator(est, ds), info, bo=bo, estimator=est)
+    return _scored_run(name, task, est, ds, info, bo=bo)
 
 
 def minirocket_run(ds: CurrentDataset, p: StudyPreset, seed: int, window: int) -> ModelRun:
