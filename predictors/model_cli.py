@@ -16,6 +16,7 @@ from predictors.dataset_cli import (
     window_range,
 )
 from predictors.limits import MAX_SAMPLES_PER_STATE
+from predictors.tuning.settings import MAX_ENSEMBLE_SIZE
 
 #: The most torch threads a command takes: the machine's CPUs (more only slow it down).
 MAX_THREADS = os.cpu_count() or 1
@@ -175,6 +176,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "part (default 0)",
     )
     add_model_options(tune)
+    add_ensemble_option(tune, "the best trial's final fit")
     add_log_options(tune)
     add_split_options(tune)
     tune.set_defaults(func=_run_tune)
@@ -241,6 +243,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     study.add_argument("--no-figures", action="store_true")
     study.add_argument("--no-progress", action="store_true")
     add_model_options(study)
+    add_ensemble_option(study, "each recurrent model (the hand-tuned twins and BO's)")
     add_log_options(study)
     add_split_options(study)
     study.set_defaults(func=_run_study)
@@ -267,6 +270,34 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_ensemble_option(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--ensemble-seeds K``: fit ``what`` as a seed ensemble of K networks."""
+    parser.add_argument(
+        "--ensemble-seeds",
+        default="1",
+        metavar="K",
+        help=f"fit {what} as K networks with seeds SEED, SEED+1, ... whose outputs are "
+        f"averaged, in one estimator file; K times the final fit's time, 1..{MAX_ENSEMBLE_SIZE} "
+        "(default 1: one network)",
+    )
+
+
+def ensemble_seeds(args: argparse.Namespace) -> int:
+    """The ``--ensemble-seeds`` count, refused in one line unless an integer in range (checked
+    before anything is read or written)."""
+    text = str(args.ensemble_seeds).strip()
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not 1 <= value <= MAX_ENSEMBLE_SIZE:
+        raise ValueError(
+            f"--ensemble-seeds must be an integer in 1..{MAX_ENSEMBLE_SIZE}, got "
+            f"{args.ensemble_seeds!r}"
+        )
+    return value
+
+
 def with_model_options(space, args: argparse.Namespace):
     """``space`` with the --front-end and --recording-norm choices."""
     return space.with_model_options(args.front_end, args.recording_norm)
@@ -277,7 +308,10 @@ def _split(text: str) -> list[str]:
 
 
 def _run_tune(args: argparse.Namespace) -> int:
+    n_members = ensemble_seeds(args)
     if args.task == "health":
+        if n_members != 1:
+            raise ValueError("--ensemble-seeds applies to --task classification or regression")
         return _run_health_tune(args)
     from predictors.study import PRESETS, load_data  # torch: loaded by the command, not --help
     from predictors.training import set_threads
@@ -314,6 +348,7 @@ def _run_tune(args: argparse.Namespace) -> int:
         timeout_s=args.timeout,
         pruner_warmup_epochs=preset.pruner_warmup_epochs,
         balanced_classes=args.balanced,
+        ensemble_size=n_members,
     )
     # a storage that cannot be used, or nothing to build from, fails before the data are read
     check_tune_inputs(
@@ -416,10 +451,22 @@ def with_windows(preset, windows: tuple[int, int] | None):
     )
 
 
+def _members(entry: dict, key: str) -> str:
+    """`` (members 0.9 ± 0.01 over K seeds)`` for a seed ensemble's entry, else nothing."""
+    if f"member_{key}" not in entry:
+        return ""
+    n = len(entry[f"member_{key}"])
+    return (
+        f" (members {entry[f'member_{key}_mean']:.4f} ± {entry[f'member_{key}_sd']:.4f} "
+        f"over {n} seeds)"
+    )
+
+
 def _run_study(args: argparse.Namespace) -> int:
     from predictors.study import get_preset, run_study  # torch: loaded by the command, not --help
 
     sizes = {
+        "ensemble_size": ensemble_seeds(args),
         "n_trials": args.n_trials,
         "max_train_windows": args.max_windows,
         "samples_per_state": args.samples_per_state,
@@ -451,10 +498,10 @@ def _run_study(args: argparse.Namespace) -> int:
         parts = [name]
         if cls:
             sd = f" ± {cls['accuracy_sd']:.4f} over {n_folds} folds" if n_folds > 1 else ""
-            parts.append(f"accuracy {cls['accuracy']:.4f}{sd}")
+            parts.append(f"accuracy {cls['accuracy']:.4f}{sd}{_members(cls, 'accuracy')}")
         if reg:
             sd = f" ± {reg['r2_sd']:.4f}" if n_folds > 1 else ""
-            parts.append(f"mean R² {reg['r2']:.4f}{sd}")
+            parts.append(f"mean R² {reg['r2']:.4f}{sd}{_members(reg, 'r2')}")
         print("  ".join(parts))
     print(f"results: {args.out}/results.json, report: {args.out}/report.md")
     return 0

@@ -387,3 +387,15 @@ def test_evaluate_refuses_a_seed_block_that_is_not_held_out(block, fragment, tmp
     assert _evaluate(out, "--seed-block", block) == 2
     _one_line_error(capsys, "evaluate", fragment)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["tune", "study"])
+@pytest.mark.parametrize("size", ["0", "2.5", "17", "two"])
+def test_an_ensemble_seed_count_out_of_range_is_refused_before_anything_is_written(
+    command, size, tmp_path, capsys
+):
+    out = tmp_path / "out"
+    argv = [command, "--data", str(tmp_path / "never-read.npz"), "--out", str(out)]
+    assert main([*argv, "--ensemble-seeds", size, "--no-progress"]) == 2
+    _one_line_error(capsys, command, "--ensemble-seeds", "1..16", repr(size))
+    assert not out.exists()
