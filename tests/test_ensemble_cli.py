@@ -182,3 +182,43 @@ def test_study_without_the_flag_fits_single_networks(tmp_path, data_file) -> Non
 def test_the_settings_refuse_an_ensemble_size_out_of_range(size) -> None:
     with pytest.raises(ValueError, match=r"ensemble_size must be an integer in 1\.\.16"):
         TuneSettings(ensemble_size=size)
+
+
+def test_cross_validated_members_are_each_seeds_mean_over_folds(tmp_path) -> None:
+    from test_splits import write_log
+    from test_study import TINY
+
+    from predictors.study import run_study
+
+    log = tmp_path / "log.csv"
+    write_log(log, rows=120)
+    options = {
+        "label_column": "label",
+        "time_column": "time",
+        "segment_column": "recording",
+        "channels": ["ia", "ib", "ic"],
+    }
+    preset = dataclasses.replace(TINY, n_trials=1, ensemble_size=2)
+    results = run_study(
+        preset,
+        log,
+        tmp_path / "study",
+        seed=1,
+        layers=["rnn"],
+        cv="group-kfold:2",
+        figures=False,
+        progress=False,
+        log_options=options,
+    )
+    for name in ("RNN", "BO-RNN"):
+        for entry, key in (
+            (results[name]["classification"], "accuracy"),
+            (results[name]["regression_mean"], "r2"),
+        ):
+            per_fold = np.array(entry[f"fold_member_{key}"])
+            assert per_fold.shape == (2, 2)  # folds x seeds
+            assert entry["ensemble_seeds"] == [1, 2]
+            assert entry[f"member_{key}"] == pytest.approx(per_fold.mean(axis=0).tolist())
+            assert entry[f"member_{key}_sd"] == pytest.approx(
+                np.std(entry[f"member_{key}"], ddof=1)
+            )
