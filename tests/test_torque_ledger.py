@@ -16,6 +16,8 @@ from scara_gym.envs.scara_current import TORQUE_TERM_NAMES
 from scara_gym.faults.config import FaultConfig
 from scara_gym.mechanics.robot import RobotParams
 from scara_gym.motor.inverter import InverterParams
+from scara_gym.motor.pmsm import JointMotion
+from scara_gym.motor.torque_ledger import PeriodicTorque
 from scara_gym.program.cycle import ProgramParams
 
 PARTS = [name for name in TORQUE_TERM_NAMES if name != "demand"]
@@ -253,3 +255,90 @@ def test_drive_limit_parameters_refuse_bad_values():
         ProgramParams(max_speed_fraction=1.2)
     with pytest.raises((ValueError, TypeError), match="RobotParams.inverter"):
         replace(RobotParams(), inverter=283.0)
+
+
+def ledger_and_motion(seed: int = 0, steps: int = 400):
+    """The default robot (closed), its ledger and a motion whose rotor speeds sweep from rest past the
+    speeds the physics step resolves, with random accelerations and actuator forces."""
+    env = ScaraCurrentEnv(sensor_mode="dq", ideal_sensor=True, faults=False)
+    env.close()
+    ledger = env.motors.ledger
+    rng = np.random.default_rng(seed)
+    sweep = np.linspace(-1.0, 1.0, steps) ** 3
+    top = 3.0 * ledger._resolved_rad_s / (6.0 * ledger.ratio)  # beyond cogging's band
+    qd = top * sweep + 1e-3 * rng.normal(size=(4, steps))
+    q = rng.uniform(-3.0, 3.0, (4, 1)) + np.cumsum(qd, axis=1) * 1e-4
+    motion = JointMotion(q, qd, rng.normal(size=(4, steps)), rng.normal(size=(4, steps)))
+    return env, ledger, motion
+
+
+def test_the_speed_loop_split_of_a_periodic_torque_follows_its_transfer_function():
+    """Cancelled + left is the whole torque A sin(k theta + phi), the left part is
+    A Im{j x e^{j(k theta + phi)} / (1 + j x)}, both faded to zero between a quarter and half
+    the physics rate."""
+    env, ledger, motion = ledger_and_motion()
+    rng = np.random.default_rng(1)
+    bearing = PeriodicTorque(
+        amplitude=rng.uniform(0.01, 0.1, (4, 1)),
+        order=np.full((4, 1), 3.6),
+        phase=rng.uniform(0.0, 2 * np.pi, (4, 1)),
+    )
+    split = ledger.periodic(motion.q, motion.qd, bearing)
+    theta, omega = ledger.ratio * motion.q, ledger.ratio * motion.qd
+    for part, cancelled, left in (
+        (ledger.cogging, split.cogging_cancelled, split.cogging_left),
+        (bearing, split.bearing_cancelled, split.bearing_left),
+    ):
+        k_omega = part.order * omega
+        weight = np.clip(2.0 - np.abs(k_omega) / ledger._resolved_rad_s, 0.0, 1.0)
+        rotor = np.exp(1j * (part.order * theta + part.phase))
+        x = k_omega / ledger.speed_loop_bandwidth
+        expected_left = part.amplitude * weight * np.imag(1j * x * rotor / (1 + 1j * x))
+        whole = part.amplitude * weight * np.imag(rotor)
+        np.testing.assert_allclose(left, expected_left, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(cancelled + left, whole, rtol=0, atol=1e-14)
+        assert 0.0 < weight.mean() < 1.0  # the sweep crosses the band
+    np.testing.assert_allclose(split.left, split.cogging_left + split.bearing_left)
+
+
+def test_periodic_torques_no_step_resolves_are_none_and_a_missing_part_is_zero():
+    env, ledger, motion = ledger_and_motion()
+    fast = np.full_like(motion.qd, 10.0 * ledger._resolved_rad_s) / ledger.ratio
+    assert ledger.periodic(motion.q, fast, None) is None
+    # a slow bearing order resolves where cogging's does not
+    slow = PeriodicTorque(np.full((4, 1), 0.1), np.full((4, 1), 1e-3), np.zeros((4, 1)))
+    split = ledger.periodic(motion.q, fast, slow)
+    assert not split.cogging_cancelled.any() and not split.cogging_left.any()
+    assert np.abs(split.bearing_cancelled).min() > 0.0
+    split = ledger.periodic(motion.q, motion.qd, None)
+    assert not split.bearing_cancelled.any() and not split.bearing_left.any()
+    assert split.cogging_cancelled.any()
+
+
+def test_the_gear_takes_its_mesh_loss_by_the_direction_of_the_power_through_it():
+    """load = ((F_out - F_nl) eta^(-flow) + F_nl) / N with flow the signed power through the
+    gear, smoothed to zero at rest: full either way over most of the sweep, partial near rest."""
+    env, ledger, motion = ledger_and_motion()
+    viscous, coulomb = np.array([0.3, 0.2, 5.0, 0.01]), np.array([0.5, 0.3, 8.0, 0.02])
+    periodic = ledger.periodic(motion.q, motion.qd, None)
+    terms = ledger.account(motion, viscous, coulomb, periodic)
+    n, qd = ledger.ratio, motion.qd
+    drives = env.robot_params.drives
+    eta = np.array([[d.transmission.efficiency] for d in drives])
+    smoothing = np.array([[d.motor.friction_smoothing_rad_s] for d in drives])
+    friction = ledger.motor_viscous * n * qd + ledger.motor_coulomb * np.clip(
+        n * qd / smoothing, -1, 1
+    )
+    output = motion.force - ledger.armature * motion.qdd - n * friction - n * periodic.left
+    joint_smoothing = np.asarray(env.servo_params.friction_smoothing)[:, None]
+    no_load = viscous[:, None] * qd + coulomb[:, None] * np.clip(qd / joint_smoothing, -1, 1)
+    transmitted = output - no_load
+    flow = np.clip(np.sign(transmitted) * n * qd / smoothing, -1, 1)
+    assert 0.05 < np.mean(np.abs(flow) < 1) < 0.95
+    expected = (transmitted * eta ** (-flow) + no_load) / n
+    np.testing.assert_allclose(terms.load, expected, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(terms.friction, friction, rtol=1e-13, atol=1e-15)
+    cogging = periodic.cogging_cancelled + periodic.cogging_left
+    np.testing.assert_allclose(terms.cogging, cogging, rtol=0, atol=1e-15)
+    parts = terms.inertia + terms.friction + terms.cogging + terms.bearing_ripple + terms.load
+    np.testing.assert_array_equal(terms.demand, parts)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scara_gym._compiled import compiled
 from scara_gym._validation import check_real
 from scara_gym.motor.current_loop import CurrentLoopParams
 from scara_gym.motor.electrical import ElectricalBank, ElectricalOutput
@@ -159,17 +160,26 @@ class MotorBank:
         ``winding_fault`` a stator fault of one motor (:mod:`scara_gym.motor.winding_faults`),
         present from its start in ``time_s`` (steps,), the sub-steps' end times [s]."""
         terms = self.ledger.account(motion, joint_viscous, joint_coulomb, periodic)
-        torque_per_amp = self.torque_constant * flux_scale[:, None]
-        demand = terms.demand / torque_per_amp
-        reference = np.clip(demand, -self.peak_current, self.peak_current)
-        omega_e = self._angle_gain * motion.qd
+        torque_per_amp = self.torque_constant[:, 0] * np.asarray(flux_scale, dtype=float)
+        (demand, reference, omega_e, theta_e), limited = _current_demand(
+            terms.demand,
+            np.ascontiguousarray(motion.q, dtype=float),
+            np.ascontiguousarray(motion.qd, dtype=float),
+            torque_per_amp,
+            self.peak_current[:, 0],
+            self._angle_gain[:, 0],
+        )
         electrical = self.electrical.run(reference, omega_e, flux_scale)
         shortfall = None
-        limited = reference != demand
         saturated = electrical.voltage_saturated
-        if limited.any() or saturated.any():
-            delivered = np.where(saturated, electrical.i_q_a, reference)
-            shortfall = (delivered - demand) * torque_per_amp
+        if limited or saturated.any():
+            shortfall = _shortfall(
+                np.ascontiguousarray(saturated),
+                np.ascontiguousarray(electrical.i_q_a, dtype=float),
+                reference,
+                demand,
+                torque_per_amp,
+            )
         winding = negative = None
         if winding_fault is not None and np.any(winding_fault.active(time_s)):
             deficit, negative, winding = self._winding_fault(
@@ -180,7 +190,7 @@ class MotorBank:
             terms=terms,
             i_q_demand_a=demand,
             electrical=electrical,
-            theta_e_rad=self._angle_gain * motion.q,
+            theta_e_rad=theta_e,
             omega_e_rad_s=omega_e,
             shortfall_nm=shortfall,
             winding=winding,
@@ -222,3 +232,38 @@ class MotorBank:
         negative = np.zeros(electrical.i_q_a.shape, dtype=complex)
         negative[j] = effect.negative_sequence_a
         return deficit, negative, effect.summary()
+
+
+@compiled
+def _current_demand(torque, q, qd, torque_per_amp, peak_current, angle_gain):
+    """The ledger's demand ``torque`` (joints, steps) as q current, the reference the current
+    limit leaves of it, and the electrical speed and angle, rows (4, joints, steps); and
+    whether the limit bound anywhere."""
+    joints, steps = torque.shape
+    out = np.empty((4, joints, steps))
+    limited = False
+    for j in range(joints):
+        for k in range(steps):
+            demand = torque[j, k] / torque_per_amp[j]
+            reference = demand
+            if reference > peak_current[j]:
+                reference = peak_current[j]
+            elif reference < -peak_current[j]:
+                reference = -peak_current[j]
+            limited = limited or reference != demand
+            out[0, j, k], out[1, j, k] = demand, reference
+            out[2, j, k], out[3, j, k] = angle_gain[j] * qd[j, k], angle_gain[j] * q[j, k]
+    return out, limited
+
+
+@compiled
+def _shortfall(saturated, i_q, reference, demand, torque_per_amp):
+    """Delivered minus demanded torque (joints, steps) [N·m]: the delivered current is the
+    current loop's where the voltage saturated, else the limited reference."""
+    joints, steps = demand.shape
+    out = np.empty((joints, steps))
+    for j in range(joints):
+        for k in range(steps):
+            delivered = i_q[j, k] if saturated[j, k] else reference[j, k]
+            out[j, k] = (delivered - demand[j, k]) * torque_per_amp[j]
+    return out

@@ -24,6 +24,9 @@ it the current loop's 400 Hz and the sensors' filters take most of such a ripple
 From MuJoCo's actuator force F the ledger gives the torque the drive asks of its motor; the
 identity ``demand = inertia + friction + cogging + bearing_ripple + load`` holds sample by
 sample (:class:`TorqueTerms`).
+
+Each account is one compiled pass over the period's (joints, steps) arrays
+(:mod:`scara_gym._compiled`), in double precision throughout.
 """
 
 from __future__ import annotations
@@ -32,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scara_gym._compiled import compiled
 from scara_gym.motor.pmsm import TWO_PI, JointDrive, JointMotion, joint_column
-from scara_gym.motor.transforms import fast_sin_cos
 
 #: Cogging torque of a surface PMSM: six periods per electrical revolution.
 COGGING_ORDER_PER_POLE_PAIR = 6.0
@@ -61,25 +64,16 @@ class TorqueTerms:
 @dataclass
 class PeriodicTorque:
     """A torque periodic in the rotor angle: amplitude (joints, 1) [N·m], ``order`` periods per
-    motor revolution (joints, 1), ``phase`` (joints, 1) [rad]."""
+    motor revolution (joints, 1), ``phase`` (joints, 1) [rad].
+
+    The speed loop of bandwidth w_s cancels the part A Im{e^{j(k theta + phi)} / (1 + j x)},
+    x = k w / w_s, of it at rotor angle theta and speed w, and leaves
+    A Im{j x e^{j(k theta + phi)} / (1 + j x)} (:meth:`TorqueLedger.periodic`).
+    """
 
     amplitude: np.ndarray
     order: np.ndarray
     phase: np.ndarray
-
-    def split(
-        self, theta_m: np.ndarray, omega_m: np.ndarray, weight: np.ndarray, bandwidth_rad_s: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The part of the torque (joints, steps) at rotor angles and speeds that the speed
-        loop of ``bandwidth_rad_s`` cancels, A Im{e^{j(k theta + phi)} / (1 + j x)} with
-        x = k w / w_s, and the part it leaves, A Im{j x e^{j(k theta + phi)} / (1 + j x)};
-        both times ``weight`` (joints, steps)."""
-        sin, cos = fast_sin_cos(self.order * theta_m + self.phase)
-        x = (self.order / bandwidth_rad_s) * omega_m
-        gain = (self.amplitude * weight) / (1.0 + x * x)
-        cancelled = gain * (sin - x * cos)
-        left = gain * x * (x * sin + cos)
-        return cancelled, left
 
 
 @dataclass
@@ -110,14 +104,10 @@ class TorqueLedger:
         m = [d.motor for d in drives]
         t = [d.transmission for d in drives]
         self.ratio = joint_column([x.ratio for x in t])
-        self._log_efficiency = np.log(joint_column([x.efficiency for x in t]))
         self.rotor_inertia = joint_column([x.rotor_inertia_kgm2 for x in m])
         self.armature = self.rotor_inertia * self.ratio**2
         self.motor_viscous = joint_column([x.viscous_friction_nms for x in m])
         self.motor_coulomb = joint_column([x.coulomb_friction_nm for x in m])
-        self._motor_smoothing_gain = self.ratio / joint_column(
-            [x.friction_smoothing_rad_s for x in m]
-        )
         self.rated_torque = joint_column([x.rated_torque_nm for x in m])
         pole_pairs = joint_column([x.pole_pairs for x in m])
         self.cogging = PeriodicTorque(
@@ -127,54 +117,47 @@ class TorqueLedger:
         )
         self.speed_loop_bandwidth = TWO_PI * speed_loop_bandwidth_hz
         self._resolved_rad_s = TWO_PI * RESOLVED_FRACTION_OF_PHYSICS_RATE * physics_rate_hz
-        self._joint_smoothing_gain = 1.0 / np.asarray(joint_friction_smoothing, float)[:, None]
-
-    def motor_friction(self, qd: np.ndarray) -> np.ndarray:
-        """Motor-side friction torque (joints, steps) [N·m] at joint speeds ``qd``."""
-        return self.motor_viscous * self.ratio * qd + self.motor_coulomb * np.clip(
-            self._motor_smoothing_gain * qd, -1.0, 1.0
-        )
+        # the compiled account's per-joint constants, rows (8, joints): N, J_m N, J_m N^2,
+        # b_m N, c_m, the motor's and the joint's friction smoothing gains, log eta
+        motor_smoothing = joint_column([x.friction_smoothing_rad_s for x in m])
+        joint_smoothing = np.asarray(joint_friction_smoothing, float)[:, None]
+        efficiency = joint_column([x.efficiency for x in t])
+        self._constants = np.concatenate(
+            (
+                self.ratio,
+                self.rotor_inertia * self.ratio,
+                self.armature,
+                self.motor_viscous * self.ratio,
+                self.motor_coulomb,
+                self.ratio / motor_smoothing,
+                1.0 / joint_smoothing,
+                np.log(efficiency),
+            ),
+            axis=1,
+        ).T.copy()
 
     def periodic(
         self, q: np.ndarray, qd: np.ndarray, bearing: PeriodicTorque | None
     ) -> PeriodicSplit | None:
         """Cogging and a bearing's torque (joints, steps) [N·m, motor side] at the reference
         motion ``q``, ``qd`` (joints, steps), split into what the speed loop cancels and what
-        it leaves to the mechanics; None where the physics step resolves none of it."""
-        theta_m, omega_m = self.ratio * q, self.ratio * qd
-        cogging = self._resolved(self.cogging, theta_m, omega_m)
-        ripple = self._resolved(bearing, theta_m, omega_m)
-        if cogging is None and ripple is None:
+        it leaves to the mechanics; None where the physics step resolves none of it (a part
+        no joint resolves at any step is zero)."""
+        c = self.cogging
+        b = c if bearing is None else bearing
+        split, resolved = _periodic_split(
+            np.ascontiguousarray(q, dtype=float),
+            np.ascontiguousarray(qd, dtype=float),
+            self._constants[0],
+            c.amplitude, c.order, c.phase,
+            *(np.asarray(x, dtype=float) for x in (b.amplitude, b.order, b.phase)),
+            bearing is not None,
+            self._resolved_rad_s,
+            self.speed_loop_bandwidth,
+        )  # fmt: skip
+        if not resolved:
             return None
-        zero = (np.zeros_like(q), np.zeros_like(q))
-        return PeriodicSplit(*(cogging or zero), *(ripple or zero))
-
-    def _resolved(
-        self, part: PeriodicTorque | None, theta_m: np.ndarray, omega_m: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """A periodic torque's cancelled and uncancelled parts (joints, steps), band limited to
-        the physics step and computed over the stretch of steps where some joint resolves it; None where
-        none does."""
-        if part is None:
-            return None
-        weight = np.abs(part.order * omega_m)
-        weight *= -1.0 / self._resolved_rad_s
-        weight += 2.0
-        np.minimum(weight, 1.0, out=weight)
-        np.maximum(weight, 0.0, out=weight)
-        steps = np.flatnonzero(weight.any(axis=0))
-        if not steps.size:
-            return None
-        # the stretch from the first resolved step to the last: slices are views, and a
-        # weight of zero leaves the steps between unmoved
-        span = slice(steps[0], steps[-1] + 1)
-        if span.start == 0 and span.stop == theta_m.shape[1]:
-            return part.split(theta_m, omega_m, weight, self.speed_loop_bandwidth)
-        cancelled, left = np.zeros_like(theta_m), np.zeros_like(theta_m)
-        cancelled[:, span], left[:, span] = part.split(
-            theta_m[:, span], omega_m[:, span], weight[:, span], self.speed_loop_bandwidth
-        )
-        return cancelled, left
+        return PeriodicSplit(*split)
 
     def joint_force(self, motor_torque: np.ndarray) -> np.ndarray:
         """The joint force (steps, joints) of motor-side torques (joints, steps) acting on the
@@ -192,30 +175,185 @@ class TorqueLedger:
         force); ``joint_viscous``/``joint_coulomb`` (joints,) the joint friction MuJoCo charged;
         ``periodic`` the cogging and bearing torques (:meth:`periodic`), whose uncancelled part
         MuJoCo was given. A periodic term is what the drive cancels plus what moved the robot."""
-        q, qd, qdd = motion.q, motion.qd, motion.qdd
-        inertia = self.rotor_inertia * self.ratio * qdd
-        friction = self.motor_friction(qd)
-        # the gear's output: MuJoCo's actuator force less what it charged on the motor side
-        output = motion.force - self.armature * qdd - self.ratio * friction
-        if periodic is None:
-            cogging = bearing_ripple = np.zeros_like(q)
-        else:
-            cogging = periodic.cogging_cancelled + periodic.cogging_left
-            bearing_ripple = periodic.bearing_cancelled + periodic.bearing_left
-            output = output - self.ratio * periodic.left
-        no_load = joint_viscous[:, None] * qd + joint_coulomb[:, None] * np.clip(
-            self._joint_smoothing_gain * qd, -1.0, 1.0
+        qd = np.ascontiguousarray(motion.qd, dtype=float)
+        p = periodic
+        parts = (
+            (qd,) * 4
+            if p is None
+            else (p.cogging_cancelled, p.cogging_left, p.bearing_cancelled, p.bearing_left)
         )
-        transmitted = output - no_load
-        power_flow = np.clip(np.sign(transmitted) * qd * self._motor_smoothing_gain, -1.0, 1.0)
-        # the gear factor eta^(-flow) lies in [eta, 1/eta]: single precision carries it to 1e-7
-        gear = np.exp((-power_flow * self._log_efficiency).astype(np.float32))
-        load = (transmitted * gear + no_load) / self.ratio
-        return TorqueTerms(
-            demand=inertia + friction + cogging + bearing_ripple + load,
-            inertia=inertia,
-            friction=friction,
-            cogging=cogging,
-            bearing_ripple=bearing_ripple,
-            load=load,
+        terms = _account(
+            qd,
+            np.ascontiguousarray(motion.qdd, dtype=float),
+            np.ascontiguousarray(motion.force, dtype=float),
+            self._constants,
+            np.asarray(joint_viscous, dtype=float),
+            np.asarray(joint_coulomb, dtype=float),
+            tuple(np.ascontiguousarray(x, dtype=float) for x in parts),
+            p is not None,
         )
+        return TorqueTerms(*terms)
+
+
+#: sin and cos on [-pi/4, pi/4]: fdlibm's kernel polynomials (to half an ulp there)
+_SIN = (
+    -1.66666666666666324348e-01,
+    8.33333333332248946124e-03,
+    -1.98412698298579493134e-04,
+    2.75573137070700676789e-06,
+    -2.50507602534068634195e-08,
+    1.58969099521155010221e-10,
+)
+_COS = (
+    4.16666666666666019037e-02,
+    -1.38888888888741095749e-03,
+    2.48015872894767294178e-05,
+    -2.75573143513906633035e-07,
+    2.08757232129817482790e-09,
+    -1.13596475577881948265e-11,
+)
+#: pi/2 in two parts (the first exact to 33 bits) and 2/pi, for the angle's reduction
+_PI_2_HIGH, _PI_2_LOW, _TWO_OVER_PI = 1.57079632673412561417, 6.07710050650619224932e-11, 2 / np.pi
+
+
+@compiled
+def _sin_cos(angle):
+    """sin and cos of ``angle`` [rad] to an ulp up to |angle| ~ 1e6, without branches, so that
+    a loop over them runs in vector instructions (the C library's functions do not)."""
+    n = np.rint(angle * _TWO_OVER_PI)
+    r = (angle - n * _PI_2_HIGH) - n * _PI_2_LOW
+    z = r * r
+    s1, s2, s3, s4, s5, s6 = _SIN
+    c1, c2, c3, c4, c5, c6 = _COS
+    sin = r + r * z * (s1 + z * (s2 + z * (s3 + z * (s4 + z * (s5 + z * s6)))))
+    cos = 1.0 - 0.5 * z + z * z * (c1 + z * (c2 + z * (c3 + z * (c4 + z * (c5 + z * c6)))))
+    # the quadrant n mod 4 in floating point (vector instructions convert no int64)
+    quadrant = n - 4.0 * np.floor(0.25 * n)
+    swap = (quadrant == 1.0) | (quadrant == 3.0)
+    sin_sign = 1.0 if quadrant < 2.0 else -1.0
+    cos_sign = 1.0 if (quadrant == 0.0) | (quadrant == 3.0) else -1.0
+    return sin_sign * (cos if swap else sin), cos_sign * (sin if swap else cos)
+
+
+@compiled
+def _unit_clip(x):
+    """x clipped to [-1, 1] (NaN stays NaN, as in ``np.clip``)."""
+    x = 1.0 if x > 1.0 else x
+    return -1.0 if x < -1.0 else x
+
+
+@compiled
+def _periodic_part(q, qd, ratio, amplitude, order, phase, fade, bandwidth_rad_s, out, row):
+    """One periodic torque (amplitude, order, phase (joints, 1)) at the rotor angles and
+    speeds of ``q``, ``qd`` (joints, steps): its cancelled and left parts into ``out[row]``,
+    ``out[row + 1]``, weighted by how well the physics step resolves it (1 up to a speed
+    1 / -``fade``, 0 from twice that); returns how many weights are not zero."""
+    joints, steps = q.shape
+    resolved = 0
+    for j in range(joints):
+        a, k_order, phi = amplitude[j, 0], order[j, 0], phase[j, 0]
+        speed_gain = k_order / bandwidth_rad_s
+        for k in range(steps):
+            omega = ratio[j] * qd[j, k]
+            weight = abs(k_order * omega) * fade + 2.0
+            weight = 1.0 if weight > 1.0 else weight
+            weight = 0.0 if weight < 0.0 else weight
+            resolved += 1 if weight != 0.0 else 0
+            sin, cos = _sin_cos(k_order * (ratio[j] * q[j, k]) + phi)
+            x = speed_gain * omega
+            gain = (a * weight) / (1.0 + x * x)
+            out[row, j, k] = gain * (sin - x * cos)
+            out[row + 1, j, k] = gain * x * (x * sin + cos)
+    return resolved
+
+
+@compiled
+def _periodic_split(
+    q, qd, ratio, cogging_amplitude, cogging_order, cogging_phase,
+    bearing_amplitude, bearing_order, bearing_phase, with_bearing, resolved_rad_s,
+    bandwidth_rad_s,
+):  # fmt: skip
+    """Cogging's and (``with_bearing``) a bearing's cancelled and left parts, rows
+    (4, joints, steps) (zero for no bearing), and whether the physics step resolves any."""
+    out = np.zeros((4,) + q.shape)
+    fade = -1.0 / resolved_rad_s
+    resolved = _periodic_part(
+        q, qd, ratio, cogging_amplitude, cogging_order, cogging_phase, fade, bandwidth_rad_s,
+        out, 0,
+    )  # fmt: skip
+    if with_bearing:
+        resolved += _periodic_part(
+            q, qd, ratio, bearing_amplitude, bearing_order, bearing_phase, fade,
+            bandwidth_rad_s, out, 2,
+        )  # fmt: skip
+    return out, resolved > 0
+
+
+@compiled
+def _sign(x):
+    """np.sign of a float: -1, 0 or 1 (NaN stays NaN), without branches."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
+
+
+@compiled
+def _sample(w, a, force, periodic, c, joint_viscous, joint_coulomb):
+    """One sample's inertia, friction, cogging and bearing terms, the torque the gear
+    transmits, the joint's no-load friction and the signed power flow through the gear, from
+    its speed ``w``, acceleration ``a``, actuator ``force``, periodic parts (cogging cancelled
+    and left, bearing cancelled and left) and the joint's constants ``c``."""
+    ratio, inertia_gain, armature, viscous_gain, coulomb, motor_smoothing, joint_smoothing = c
+    cogging_cancelled, cogging_left, bearing_cancelled, bearing_left = periodic
+    inertia = inertia_gain * a
+    friction = viscous_gain * w + coulomb * _unit_clip(motor_smoothing * w)
+    # the gear's output: MuJoCo's actuator force less what it charged on the motor side, and
+    # the uncancelled periodic torques MuJoCo was given
+    output = force - armature * a - ratio * friction - ratio * (cogging_left + bearing_left)
+    no_load = joint_viscous * w + joint_coulomb * _unit_clip(joint_smoothing * w)
+    transmitted = output - no_load
+    flow = _unit_clip(_sign(transmitted) * w * motor_smoothing)
+    cogging, bearing = cogging_cancelled + cogging_left, bearing_cancelled + bearing_left
+    return inertia, friction, cogging, bearing, transmitted, no_load, flow
+
+
+@compiled
+def _account(qd, qdd, force, constants, joint_viscous, joint_coulomb, periodic, with_periodic):
+    """The torque terms (demand, inertia, friction, cogging, bearing ripple, load) as rows
+    (6, joints, steps) of :meth:`TorqueLedger.account`; ``constants`` its rows (8, joints),
+    ``periodic`` the four arrays of a :class:`PeriodicSplit` (``with_periodic``).
+
+    The gear factor eta^(-flow) is one of two constants where the flow is full either way
+    (in vector instructions); the samples of a partial flow take the C library's exp after."""
+    joints, steps = qd.shape
+    out = np.empty((6, joints, steps))
+    # per sample: the flow, the transmitted torque, the no-load friction, the other terms' sum
+    kept = np.empty((4, steps))
+    p0, p1, p2, p3 = periodic
+    for j in range(joints):
+        c = (
+            constants[0, j], constants[1, j], constants[2, j], constants[3, j],
+            constants[4, j], constants[5, j], constants[6, j],
+        )  # fmt: skip
+        ratio, log_efficiency = constants[0, j], constants[7, j]
+        jv, jc = joint_viscous[j], joint_coulomb[j]
+        driving, driven = np.exp(-1.0 * log_efficiency), np.exp(1.0 * log_efficiency)
+        partial = 0
+        for k in range(steps):
+            parts = (p0[j, k], p1[j, k], p2[j, k], p3[j, k]) if with_periodic else (0.0,) * 4
+            inertia, friction, cogging, bearing, transmitted, no_load, flow = _sample(
+                qd[j, k], qdd[j, k], force[j, k], parts, c, jv, jc
+            )
+            gear = driving if flow == 1.0 else driven
+            partial += 0 if abs(flow) == 1.0 else 1
+            load = (transmitted * gear + no_load) / ratio
+            others = inertia + friction + cogging + bearing
+            out[0, j, k] = others + load
+            out[1, j, k], out[2, j, k], out[3, j, k] = inertia, friction, cogging
+            out[4, j, k], out[5, j, k] = bearing, load
+            kept[0, k], kept[1, k], kept[2, k], kept[3, k] = flow, transmitted, no_load, others
+        for k in range(steps if partial else 0):
+            flow = kept[0, k]
+            if abs(flow) != 1.0:
+                gear = np.exp(-flow * log_efficiency)
+                load = (kept[1, k] * gear + kept[2, k]) / ratio
+                out[0, j, k], out[5, j, k] = kept[3, k] + load, load
+    return out
