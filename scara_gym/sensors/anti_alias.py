@@ -19,6 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
+from scara_gym._compiled import compiled
 from scara_gym._validation import check_bool, check_int, check_real
 
 #: Butterworth orders an analog input module's filter has (1 = RC, 2 = Sallen–Key, ...).
@@ -69,28 +70,66 @@ class AntiAliasParams:
         return np.exp(1j * np.pi * (2 * k + n - 1) / (2 * n))
 
     @cached_property
-    def _denominator(self) -> tuple[np.ndarray, np.ndarray]:
+    def _denominator(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """1/H(j·u) = D_re(u²) + j·u·D_im(u²) (u the frequency over the cut-off): the real
-        polynomials' coefficients, highest power first, as ``np.polyval`` takes them."""
+        polynomials' coefficients, highest power first (Horner's order). Tuples: a compiled
+        loop reads them without the reference counting that an array passed to a function
+        costs on every sample."""
         poles = self.poles()
         coefficients = (np.poly(poles) / np.prod(-poles)).real[::-1]  # c_0 … c_n
         signs = (-1.0) ** (np.arange(self.order + 1) // 2)
         terms = coefficients * signs
-        return terms[0::2][::-1].copy(), terms[1::2][::-1].copy()
+        return tuple(terms[0::2][::-1].tolist()), tuple(terms[1::2][::-1].tolist())
+
+    def response_terms(
+        self, adc_rate_hz: float
+    ) -> tuple[float, tuple[float, ...], tuple[float, ...]]:
+        """What a compiled loop takes to evaluate 1/H per sample with
+        :func:`inverse_response_at`: (1/ω_c [s/rad], D_re's and D_im's coefficients)."""
+        return (1.0 / (TWO_PI * self.cutoff_hz(adc_rate_hz)), *self._denominator)
+
+
+@compiled
+def inverse_response_at(
+    u: float, even: tuple[float, ...], odd: tuple[float, ...]
+) -> tuple[float, float]:
+    """1/H(j·u) = D_re(u²) + j·u·D_im(u²) at u = ω/ω_c, as (re, im), by Horner's rule: the
+    filter's response at one sample, for the sensor bank's compiled loops."""
+    u2 = u * u
+    re = 0.0
+    for c in even:
+        re = re * u2 + c
+    im = 0.0
+    for c in odd:
+        im = im * u2 + c
+    return re, u * im
+
+
+@compiled
+def _inverse_responses(
+    u: np.ndarray,
+    even: tuple[float, ...],
+    odd: tuple[float, ...],
+    re: np.ndarray,
+    im: np.ndarray,
+) -> None:
+    """:func:`inverse_response_at` over the flat arrays ``u`` into ``re`` and ``im``."""
+    for i in range(u.size):
+        re[i], im[i] = inverse_response_at(u[i], even, odd)
 
 
 def inverse_response(
     params: AntiAliasParams, omega_rad_s: np.ndarray, adc_rate_hz: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Real and imaginary parts of 1/H(j·ω) at angular frequencies ``omega_rad_s`` [rad/s]
-    (signed), in real arithmetic (the sensor bank's hot path); (1, 0) with the filter off."""
+    (signed, any shape); (1, 0) with the filter off."""
     omega = np.asarray(omega_rad_s, dtype=float)
     if not params.enabled:
         return np.ones(omega.shape), np.zeros(omega.shape)
-    u = omega * (1.0 / (TWO_PI * params.cutoff_hz(adc_rate_hz)))
-    u2 = u * u
-    even, odd = params._denominator
-    return np.polyval(even, u2), u * np.polyval(odd, u2)
+    scale, even, odd = params.response_terms(adc_rate_hz)
+    re, im = np.empty(omega.shape), np.empty(omega.shape)
+    _inverse_responses((omega * scale).reshape(-1), even, odd, re.reshape(-1), im.reshape(-1))
+    return re, im
 
 
 def frequency_response(

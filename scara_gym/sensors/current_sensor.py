@@ -24,15 +24,15 @@ still read unclipped.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import lfilter
 
+from scara_gym._compiled import compiled
 from scara_gym.motor.pmsm import JointDrive, MotorOutput
-from scara_gym.motor.transforms import abc_to_dq, dq_to_abc, fast_sin_cos
-from scara_gym.sensors.anti_alias import AntiAliasParams, electrical_response, inverse_response
+from scara_gym.sensors.anti_alias import AntiAliasParams, inverse_response_at
 from scara_gym.sensors.hall import ADCParams, HallSensorParams, RMSTransducerParams
 
 SENSOR_MODES = ("rms", "abc", "dq")
@@ -46,6 +46,12 @@ SENSOR_RANGES = ("matched", "transducer")
 MATCHED_RANGE_FACTOR = 1.25
 #: The largest dq magnitude of clipped phases is 2/√3 x full scale; the space allows 2 x.
 DQ_BOUND_FACTOR = 2.0
+SQRT3 = math.sqrt(3.0)
+HALF_SQRT3 = 0.5 * SQRT3
+#: an empty (3, 0) draw of EMI spikes, for a period without any
+_NO_SPIKES = np.empty((3, 0))
+#: an empty negative sequence, for a healthy motor
+_NO_SEQUENCE = np.empty((0, 0), dtype=complex)
 
 
 def full_scales(
@@ -108,6 +114,9 @@ class CurrentSensorBank:
         96 Hz cut-off at 240 Hz; the filter's group delay there, about 2 ms, is not
         modelled), and the converter's ripple at 2·f_e, the one component that can alias, is
         multiplied by H(j·2ω_e) (linearised in the ripple).
+
+    Each stage is one compiled pass over the period's samples (:mod:`scara_gym._compiled`);
+    the random draws stay on the caller's generator, in the order the stages take them.
     """
 
     def __init__(
@@ -144,9 +153,7 @@ class CurrentSensorBank:
         self.range_scale = scales / hall.measuring_range_a
         self.anti_alias = anti_alias if anti_alias is not None else AntiAliasParams()
         self.adc_rate_hz = 1.0 / sample_period_s
-        self._fs = self._per_joint(self.full_scale_a)
-        self._lsb = self._per_joint(self.lsb_a)
-        self._noise = self._per_joint(hall.noise_rms_a * self.range_scale)
+        self._noise = hall.noise_rms_a * self.range_scale  # (joints,)
         self._rms_pole = float(np.exp(-sample_period_s / rms.averaging_time_constant_s))
         self._hall_delay_s = 0.0 if ideal else 1.0 / (2.0 * np.pi * hall.bandwidth_hz)
         self._emi_probability = adc.emi_rate_per_s * sample_period_s
@@ -155,6 +162,9 @@ class CurrentSensorBank:
                 f"ADCParams.emi_rate_per_s must be at most the ADC rate ({1.0 / sample_period_s:g} "
                 f"per second: one spike per sample), got {adc.emi_rate_per_s:g}"
             )
+        # (enabled, 1/ω_c, D_re, D_im): the filter as the compiled passes evaluate it
+        self._filter = (self.anti_alias.enabled, *self.anti_alias.response_terms(self.adc_rate_hz))
+        self._no_faults = SensorFaultState()
         self.reset(np.random.default_rng(0), error_scale=0.0)
 
     @property
@@ -188,51 +198,9 @@ class CurrentSensorBank:
             self.gain = rng.uniform(-1.0, 1.0, shape) * self.hall.gain_error * error_scale
             offset_bound = (self.hall.offset_a * self.range_scale)[:, None]
             self.offset_a = rng.uniform(-1.0, 1.0, shape) * offset_bound * error_scale
-        self._rms_state = np.zeros((self.n_joints, 1))
-        self._gain_factor = self._per_sample(1.0 + self.gain)
-        self._offset = self._per_sample(self.offset_a)
-        cubic = self.hall.linearity_error / self.full_scale_a**2
-        self._cubic = 0.0 if self.ideal else self._per_joint(cubic)
-
-    def _per_joint(self, per_joint: np.ndarray) -> np.ndarray:
-        """(joints,) constants shaped to broadcast over the signals: (joints, 1) in ``"rms"``
-        mode, (joints, 1, 1) otherwise."""
-        return per_joint.reshape((-1,) + (1,) * (1 if self.mode == "rms" else 2))
-
-    def _per_sample(self, per_channel: np.ndarray) -> np.ndarray:
-        """(joints, phases) constants shaped to broadcast over the sample axis of the signals:
-        (joints, 1) in ``"rms"`` mode, (joints, 1, phases) otherwise."""
-        return per_channel[:, 0:1] if self.mode == "rms" else per_channel[:, None, :]
-
-    def _transduce(self, current: np.ndarray, faults: SensorFaultState | None) -> np.ndarray:
-        """Hall output for true currents: (joints, samples, phases), or (joints, samples) in
-        ``"rms"`` mode where the RMS value is what the transducer reports."""
-        if self.ideal:
-            out = current
-        else:
-            out = current * (self._gain_factor + self._cubic * (current * current)) + self._offset
-        if faults is not None and faults.active:
-            out = out + self._per_sample(faults.drift_a)
-            out = np.where(self._per_sample(faults.dropout), 0.0, out)
-        return out
-
-    def _digitise(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """PLC input: noise, EMI spikes, clipping at full scale, quantisation (in place)."""
-        if self.ideal:
-            return x
-        # the same draws as rng.normal(0, noise, shape), without its per-element broadcast
-        x += rng.standard_normal(x.shape) * self._noise
-        n_spikes = int(rng.binomial(x.size, self._emi_probability))
-        if n_spikes:
-            where, height, sign = rng.random((3, n_spikes))
-            lo, hi = self.adc.emi_min_fraction, self.adc.emi_max_fraction
-            flat = (where * x.size).astype(np.intp)
-            fs = self.full_scale_a[flat // (x.size // self.n_joints)]  # x is (joints, ...)
-            x.reshape(-1)[flat] += (lo + (hi - lo) * height) * fs * np.where(sign < 0.5, -1.0, 1.0)
-        np.clip(x, -self._fs, self._fs - self._lsb, out=x)
-        np.rint(x * (1.0 / self._lsb), out=x)
-        x *= self._lsb
-        return x
+        self._rms_state = np.zeros(self.n_joints)
+        self._gain_factor = 1.0 + self.gain
+        self._cubic = self.hall.linearity_error / self.full_scale_a**2
 
     def measure(
         self, motor: MotorOutput, rng: np.random.Generator, faults: SensorFaultState | None = None
@@ -243,80 +211,281 @@ class CurrentSensorBank:
         errors: they commute with it (gain) or pass at its DC gain 1 (offset, drift), except
         the small cubic nonlinearity, whose harmonics it would attenuate a little more.
         """
+        if faults is None or not faults.active:
+            faults = self._no_faults
         if self.mode == "rms":
-            rms = self._transduce(self._true_rms(motor, faults), None)
-            return np.ascontiguousarray(self._digitise(rms, rng).T, dtype=np.float32)
-        delayed = motor.theta_e_rad - motor.omega_e_rad_s * self._hall_delay_s
-        i_d, i_q = motor.i_d_a, motor.i_q_a
-        if self.anti_alias.enabled and self.mode == "abc":
-            i_d, i_q = self._filtered(motor)
-        dq = np.stack((i_d, i_q), axis=-1)
-        samples = self._digitise(self._transduce(dq_to_abc(dq, delayed), faults), rng)
-        if self.mode == "dq":
-            samples = abc_to_dq(samples, motor.theta_e_rad)
-        n = samples.shape[1]
-        return np.ascontiguousarray(samples.transpose(1, 0, 2).reshape(n, -1), dtype=np.float32)
-
-    def _filtered(self, motor: MotorOutput) -> tuple[np.ndarray, np.ndarray]:
-        """The dq current (i_d, i_q) of the filtered phases: the positive sequence through
-        H(j·ω_e), a negative one (``motor.negative_sequence_a``) through H(-j·ω_e)."""
-        omega = motor.omega_e_rad_s
-        current = motor.i_d_a + 1j * motor.i_q_a
-        filtered = electrical_response(self.anti_alias, omega, self.adc_rate_hz) * current
+            rms = _true_rms(
+                motor.i_d_a,
+                motor.i_q_a,
+                motor.theta_e_rad,
+                motor.omega_e_rad_s,
+                self._hall_delay_s,
+                self._rms_pole,
+                self.rms.averaging_time_constant_s,
+                self._rms_state,
+                *self._filter,
+                faults.active,
+                faults.drift_a,
+                faults.dropout,
+            )
+            return _channels(self._digitise(self._transduce(rms[:, :, None], self._no_faults), rng))
         negative = motor.negative_sequence_a
-        if negative is not None:
-            turned = negative * np.exp(-2j * motor.theta_e_rad)  # the sequence seen in dq
-            change = electrical_response(self.anti_alias, -omega, self.adc_rate_hz)
-            change = change - electrical_response(self.anti_alias, omega, self.adc_rate_hz)
-            filtered = filtered + change * turned
-        return filtered.real, filtered.imag
-
-    def _true_rms(self, motor: MotorOutput, faults: SensorFaultState | None) -> np.ndarray:
-        """True-RMS of phase a (joints, samples): a first-order mean-square converter.
-
-        The phase current is a sinusoid of slowly varying amplitude, so the converter's output
-        is its slow part (filtered at the sample rate) plus the residue of its 2·f_e ripple
-        through the converter's response at 2·omega_e: exact at standstill, where the phase
-        carries DC, and at constant speed. The anti-alias filter after the converter passes
-        the slow part (DC gain 1) and multiplies the ripple by H(j·2·omega_e) (and a drift's
-        cross term at f_e by H(j·omega_e)): linear in the ripple, which the converter has
-        already made small against the level. Sensor faults act on the phase line (a drift
-        adds DC, a dropout reads zero).
-        """
-        tau = self.rms.averaging_time_constant_s
-        theta = motor.theta_e_rad - motor.omega_e_rad_s * self._hall_delay_s
-        i_d, i_q = motor.i_d_a, motor.i_q_a
-        a = self._rms_pole
-        slow, _ = lfilter(
-            [1.0 - a], [1.0, -a], 0.5 * (i_d * i_d + i_q * i_q), axis=1, zi=a * self._rms_state
+        phases, rotor = _phase_currents(
+            motor.i_d_a,
+            motor.i_q_a,
+            motor.theta_e_rad,
+            motor.omega_e_rad_s,
+            self._hall_delay_s,
+            *self._filter,
+            self.mode,
+            _NO_SEQUENCE if negative is None else negative,
+            negative is not None,
         )
-        self._rms_state = slow[:, -1:].copy()
-        # The ripple Re{(i_d + j·i_q)²/2 · e^{j2θ}} = (i_d² - i_q²)/2·cos 2θ - i_d·i_q·sin 2θ
-        # through the converter, 1 / (1 + j·2ω·tau), and the anti-alias filter at 2ω.
-        omega = motor.omega_e_rad_s
-        mean_square = slow + self._through(
-            0.5 * (i_d * i_d - i_q * i_q), i_d * i_q, 2.0 * omega, tau, 2.0 * theta
-        )
-        if faults is not None and faults.active:
-            drift = faults.drift_a[:, 0:1]
-            if np.any(drift != 0.0):
-                mean = self._through(i_d, i_q, omega, tau, theta)
-                mean_square = mean_square + 2.0 * drift * mean + drift * drift
-            mean_square = np.where(faults.dropout[:, 0:1], 0.0, mean_square)
-        return np.sqrt(np.maximum(mean_square, 0.0))
+        samples = self._digitise(self._transduce(phases, faults), rng)
+        if self.mode == "dq":
+            return _dq_report(samples, rotor)
+        return _channels(samples)
 
-    def _through(
-        self, re: np.ndarray, im: np.ndarray, omega: np.ndarray, tau: float, angle: np.ndarray
-    ) -> np.ndarray:
-        """Re{(re + j·im)·G·e^{j·angle}}: a component at the frequency ``omega`` [rad/s] with
-        the phasor re + j·im, through the converter's G_c = 1 / (1 + j·omega·tau) and the
-        anti-alias filter's H(j·omega) when it is on."""
-        # G = 1 / E with E = (1/H)·(1 + j·x): turned = e^{j·angle} / E, in real arithmetic
-        x = tau * omega
-        d_re, d_im = inverse_response(self.anti_alias, omega, self.adc_rate_hz)
-        e_re, e_im = d_re - d_im * x, d_im + d_re * x
-        scale = 1.0 / (e_re * e_re + e_im * e_im)
-        sin, cos = fast_sin_cos(angle)
-        turned_re = (e_re * cos + e_im * sin) * scale
-        turned_im = (e_re * sin - e_im * cos) * scale
-        return re * turned_re - im * turned_im
+    def _transduce(self, current: np.ndarray, faults: SensorFaultState) -> np.ndarray:
+        """Hall output for true currents (joints, samples, phases), in place: gain, cubic
+        nonlinearity and offset (none for ideal sensors), then the sensor faults."""
+        if not self.ideal or faults.active:
+            _hall_output(
+                current,
+                self.ideal,
+                self._gain_factor,
+                self._cubic,
+                self.offset_a,
+                faults.active,
+                faults.drift_a,
+                faults.dropout,
+            )
+        return current
+
+    def _digitise(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """PLC input: noise, EMI spikes, clipping at full scale, quantisation (in place)."""
+        if self.ideal:
+            return x
+        noise = rng.standard_normal(x.shape)
+        n_spikes = int(rng.binomial(x.size, self._emi_probability))
+        spikes = rng.random((3, n_spikes)) if n_spikes else _NO_SPIKES  # where, height, sign
+        _adc_codes(
+            x.reshape(self.n_joints, -1),
+            noise.reshape(self.n_joints, -1),
+            self._noise,
+            spikes,
+            self.adc.emi_min_fraction,
+            self.adc.emi_max_fraction,
+            self.full_scale_a,
+            self.lsb_a,
+        )
+        return x
+
+
+@compiled
+def _through(re, im, omega, tau, sin, cos, filtered, response, even, odd):
+    """Re{(re + j·im)·G·e^{j·angle}} (``sin``, ``cos`` of the angle): a component at the
+    frequency ``omega`` [rad/s] with the phasor re + j·im, through the converter's
+    G_c = 1 / (1 + j·omega·tau) and the anti-alias filter's H(j·omega) when ``filtered``."""
+    # G = 1 / E with E = (1/H)·(1 + j·x): turned = e^{j·angle} / E, in real arithmetic
+    x = tau * omega
+    d_re, d_im = 1.0, 0.0
+    if filtered:
+        d_re, d_im = inverse_response_at(omega * response, even, odd)
+    e_re, e_im = d_re - d_im * x, d_im + d_re * x
+    scale = 1.0 / (e_re * e_re + e_im * e_im)
+    turned_re = (e_re * cos + e_im * sin) * scale
+    turned_im = (e_re * sin - e_im * cos) * scale
+    return re * turned_re - im * turned_im
+
+
+@compiled
+def _true_rms(
+    i_d, i_q, theta_e, omega_e, delay_s, pole, tau, state, filtered, response, even, odd,
+    faulty, drift, dropout,
+):  # fmt: skip
+    """True-RMS of phase a (joints, samples): a first-order mean-square converter whose
+    output state ``state`` (joints,) carries over from period to period.
+
+    The phase current is a sinusoid of slowly varying amplitude, so the converter's output
+    is its slow part (filtered at the sample rate) plus the residue of its 2·f_e ripple
+    through the converter's response at 2·omega_e: exact at standstill, where the phase
+    carries DC, and at constant speed. The anti-alias filter after the converter passes
+    the slow part (DC gain 1) and multiplies the ripple by H(j·2·omega_e) (and a drift's
+    cross term at f_e by H(j·omega_e)): linear in the ripple, which the converter has
+    already made small against the level. Sensor faults act on the phase line (a drift
+    adds DC, a dropout reads zero).
+    """
+    joints, n = i_d.shape
+    out = np.empty((joints, n))
+    drifting = False
+    for j in range(joints):
+        drifting = drifting or (faulty and drift[j, 0] != 0.0)
+    gain = 1.0 - pole
+    for j in range(joints):
+        slow = state[j]
+        for k in range(n):
+            d, q, omega = i_d[j, k], i_q[j, k], omega_e[j, k]
+            theta = theta_e[j, k] - omega * delay_s
+            sin, cos = math.sin(theta), math.cos(theta)
+            slow = gain * (0.5 * (d * d + q * q)) + pole * slow
+            # The ripple Re{(i_d + j·i_q)²/2 · e^{j2θ}} = (i_d² - i_q²)/2·cos 2θ - i_d·i_q·sin
+            # 2θ through the converter, 1 / (1 + j·2ω·tau), and the anti-alias filter at 2ω.
+            ripple = _through(
+                0.5 * (d * d - q * q), d * q, 2.0 * omega, tau, 2.0 * sin * cos,
+                (cos - sin) * (cos + sin), filtered, response, even, odd,
+            )  # fmt: skip
+            mean_square = slow + ripple
+            if drifting:
+                c = drift[j, 0]
+                mean = _through(d, q, omega, tau, sin, cos, filtered, response, even, odd)
+                mean_square = mean_square + 2.0 * c * mean + c * c
+            if faulty and dropout[j, 0]:
+                mean_square = 0.0
+            out[j, k] = math.sqrt(0.0 if mean_square < 0.0 else mean_square)
+        state[j] = slow
+    return out
+
+
+@compiled
+def _phase_currents(
+    i_d, i_q, theta_e, omega_e, delay_s, enabled, response, even, odd, mode, negative,
+    with_negative,
+):  # fmt: skip
+    """Phase currents (joints, samples, 3) at the Hall's delayed angle: the inverse of the
+    study's Eq. 1 (amplitude-invariant Park and Clarke). In ``"abc"`` ``mode`` (with the
+    filter ``enabled``) the current i_d + j·i_q goes through H(j·ω_e) first and a winding
+    fault's ``negative`` sequence (the coefficient of e^(-jθ) in i_alpha + j·i_beta) through
+    H(-j·ω_e). In ``"dq"`` mode also the rotor's (cos θ_e, sin θ_e), rows (2, joints,
+    samples), for the drive's report: the Hall's angle θ_e - ω_e·delay turns from θ_e by the
+    small angle ω_e·delay, so one sine and cosine of a large angle per sample serves both."""
+    joints, n = i_d.shape
+    out = np.empty((joints, n, 3))
+    report = mode == "dq"
+    rotor = np.empty((2, joints, n) if report else (2, 0, 0))
+    filtered = enabled and mode == "abc"
+    for j in range(joints):
+        for k in range(n):
+            d, q, theta, omega = i_d[j, k], i_q[j, k], theta_e[j, k], omega_e[j, k]
+            if filtered:
+                h_re, h_im = _reciprocal(*inverse_response_at(omega * response, even, odd))
+                d, q = h_re * d - h_im * q, h_re * q + h_im * d
+                if with_negative:
+                    # the sequence seen in dq, negative·e^{-j2θ}, through H(-jω) - H(jω); a
+                    # real filter's H(-jω) is the conjugate of H(jω)
+                    turn_cos, turn_sin = math.cos(-2.0 * theta), math.sin(-2.0 * theta)
+                    seq = negative[j, k]
+                    t_re = seq.real * turn_cos - seq.imag * turn_sin
+                    t_im = seq.real * turn_sin + seq.imag * turn_cos
+                    c_re, c_im = h_re - h_re, -h_im - h_im
+                    d, q = d + (c_re * t_re - c_im * t_im), q + (c_re * t_im + c_im * t_re)
+            if report:
+                rotor_cos, rotor_sin = math.cos(theta), math.sin(theta)
+                rotor[0, j, k], rotor[1, j, k] = rotor_cos, rotor_sin
+                lag_cos, lag_sin = math.cos(omega * delay_s), math.sin(omega * delay_s)
+                cos = rotor_cos * lag_cos + rotor_sin * lag_sin
+                sin = rotor_sin * lag_cos - rotor_cos * lag_sin
+            else:
+                angle = theta - omega * delay_s
+                cos, sin = math.cos(angle), math.sin(angle)
+            alpha, beta = d * cos - q * sin, d * sin + q * cos
+            half_sqrt3_beta = HALF_SQRT3 * beta
+            out[j, k, 0] = alpha
+            out[j, k, 1] = -0.5 * alpha + half_sqrt3_beta
+            out[j, k, 2] = -0.5 * alpha - half_sqrt3_beta
+    return out, rotor
+
+
+@compiled
+def _reciprocal(re, im):
+    """1/(re + j·im) as (re, im), by Smith's method (as numpy divides complex numbers)."""
+    if abs(re) >= abs(im):
+        ratio = im / re
+        scale = 1.0 / (re + im * ratio)
+        return scale, -(ratio * scale)
+    ratio = re / im
+    scale = 1.0 / (im + re * ratio)
+    return ratio * scale, -scale
+
+
+@compiled
+def _hall_output(current, ideal, gain_factor, cubic, offset, faulty, drift, dropout):
+    """The transducer's output for true currents (joints, samples, phases), in place:
+    gain, cubic nonlinearity (``cubic`` per joint) and offset unless ``ideal``, then with
+    ``faulty`` the faults' drift added and dropouts read as zero."""
+    joints, n, phases = current.shape
+    for j in range(joints):
+        for p in range(phases):
+            g, o = gain_factor[j, p], offset[j, p]
+            for k in range(n):
+                x = current[j, k, p]
+                if not ideal:
+                    x = x * (g + cubic[j] * (x * x)) + o
+                if faulty:
+                    x = 0.0 if dropout[j, p] else x + drift[j, p]
+                current[j, k, p] = x
+
+
+@compiled
+def _adc_codes(x, noise, noise_rms, spikes, emi_min, emi_max, full_scale, lsb):
+    """The PLC's input on the signals ``x`` (joints, values), in place: standard-normal
+    ``noise`` times each joint's rms, the EMI ``spikes`` (rows where, height, sign in [0, 1)),
+    clipping at full scale and quantisation to the joint's ``lsb``."""
+    joints, m = x.shape
+    for j in range(joints):
+        for k in range(m):
+            x[j, k] += noise[j, k] * noise_rms[j]
+    # A spike adds to the value before it (two on one value: the later one's stands)
+    size = joints * m
+    n_spikes = spikes.shape[1]
+    where = np.empty(n_spikes, dtype=np.intp)
+    spiked = np.empty(n_spikes)
+    for s in range(n_spikes):
+        flat = int(spikes[0, s] * size)
+        j = flat // m
+        sign = -1.0 if spikes[2, s] < 0.5 else 1.0
+        height = (emi_min + (emi_max - emi_min) * spikes[1, s]) * full_scale[j] * sign
+        where[s] = flat
+        spiked[s] = x[j, flat - j * m] + height
+    for s in range(n_spikes):
+        x[where[s] // m, where[s] % m] = spiked[s]
+    for j in range(joints):
+        low, high, per_code = -full_scale[j], full_scale[j] - lsb[j], 1.0 / lsb[j]
+        for k in range(m):
+            v = x[j, k]
+            if v < low:
+                v = low
+            elif v > high:
+                v = high
+            x[j, k] = np.rint(v * per_code) * lsb[j]
+
+
+@compiled
+def _dq_report(abc, rotor):
+    """The drive's report (samples, joints·2) float32 of sampled phases ``abc`` (joints,
+    samples, 3): Clarke and Park at the encoder's angle θ_e (``rotor``: its cosine and sine,
+    rows (2, joints, samples)), the study's Eq. 1."""
+    joints, n, _ = abc.shape
+    out = np.empty((n, 2 * joints), dtype=np.float32)
+    for j in range(joints):
+        for k in range(n):
+            a, b, c = abc[j, k, 0], abc[j, k, 1], abc[j, k, 2]
+            alpha = (2.0 / 3.0) * (a - 0.5 * b - 0.5 * c)
+            beta = (b - c) / SQRT3
+            cos, sin = rotor[0, j, k], rotor[1, j, k]
+            out[k, 2 * j] = alpha * cos + beta * sin
+            out[k, 2 * j + 1] = -alpha * sin + beta * cos
+    return out
+
+
+@compiled
+def _channels(x):
+    """Samples (samples, channels) float32 of the signals ``x`` (joints, samples, width): a
+    joint's ``width`` channels side by side, in joint order."""
+    joints, n, width = x.shape
+    out = np.empty((n, joints * width), dtype=np.float32)
+    for j in range(joints):
+        for k in range(n):
+            for p in range(width):
+                out[k, j * width + p] = x[j, k, p]
+    return out
