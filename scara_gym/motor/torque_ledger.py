@@ -243,21 +243,34 @@ def _unit_clip(x):
 
 
 @compiled
+def _resolved_weight(order_omega, fade):
+    """How well the physics step resolves a torque of frequency ``order_omega`` [rad/s]: 1 up
+    to 1 / -``fade``, fading to 0 at twice that."""
+    weight = abs(order_omega) * fade + 2.0
+    weight = 1.0 if weight > 1.0 else weight
+    return 0.0 if weight < 0.0 else weight
+
+
+@compiled
 def _periodic_part(q, qd, ratio, amplitude, order, phase, fade, bandwidth_rad_s, out, row):
     """One periodic torque (amplitude, order, phase (joints, 1)) at the rotor angles and
     speeds of ``q``, ``qd`` (joints, steps): its cancelled and left parts into ``out[row]``,
-    ``out[row + 1]``, weighted by how well the physics step resolves it (1 up to a speed
-    1 / -``fade``, 0 from twice that); returns how many weights are not zero."""
+    ``out[row + 1]``, weighted by how well the physics step resolves it; returns how many
+    weights are not zero. A joint where its amplitude is zero has zero parts."""
     joints, steps = q.shape
     resolved = 0
     for j in range(joints):
         a, k_order, phi = amplitude[j, 0], order[j, 0], phase[j, 0]
         speed_gain = k_order / bandwidth_rad_s
+        if a == 0.0:
+            for k in range(steps):
+                weight = _resolved_weight(k_order * (ratio[j] * qd[j, k]), fade)
+                resolved += 1 if weight != 0.0 else 0
+                out[row, j, k] = out[row + 1, j, k] = 0.0
+            continue
         for k in range(steps):
             omega = ratio[j] * qd[j, k]
-            weight = abs(k_order * omega) * fade + 2.0
-            weight = 1.0 if weight > 1.0 else weight
-            weight = 0.0 if weight < 0.0 else weight
+            weight = _resolved_weight(k_order * omega, fade)
             resolved += 1 if weight != 0.0 else 0
             sin, cos = _sin_cos(k_order * (ratio[j] * q[j, k]) + phi)
             x = speed_gain * omega
@@ -275,7 +288,7 @@ def _periodic_split(
 ):  # fmt: skip
     """Cogging's and (``with_bearing``) a bearing's cancelled and left parts, rows
     (4, joints, steps) (zero for no bearing), and whether the physics step resolves any."""
-    out = np.zeros((4,) + q.shape)
+    out = np.empty((4,) + q.shape)
     fade = -1.0 / resolved_rad_s
     resolved = _periodic_part(
         q, qd, ratio, cogging_amplitude, cogging_order, cogging_phase, fade, bandwidth_rad_s,
@@ -286,6 +299,8 @@ def _periodic_split(
             q, qd, ratio, bearing_amplitude, bearing_order, bearing_phase, fade,
             bandwidth_rad_s, out, 2,
         )  # fmt: skip
+    else:
+        out[2:] = 0.0
     return out, resolved > 0
 
 
