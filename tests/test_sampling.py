@@ -148,6 +148,26 @@ def test_rms_mode_passes_the_level_and_filters_the_converter_ripple():
     assert ripple_on / ripple_off == pytest.approx(design, rel=0.03)
 
 
+def test_the_rms_converter_carries_its_state_from_period_to_period():
+    """Two periods measured in turn read as one period of twice their length: the converter's
+    averaging state carries over (ideal sensors: nothing else acts)."""
+    motor = constant_speed([30.0, 0.0, 75.0, 130.0], [2.0, 1.0, 1.5, 0.5], n=480, i_d=0.2)
+    whole = bank("rms").measure(motor, np.random.default_rng(0))
+    sensors = bank("rms")
+    fields = ("i_d_a", "i_q_a", "theta_e_rad", "omega_e_rad_s")
+    halves = [
+        sensors.measure(
+            types.SimpleNamespace(
+                negative_sequence_a=None, **{k: getattr(motor, k)[:, part] for k in fields}
+            ),
+            np.random.default_rng(0),
+        )
+        for part in (slice(0, 240), slice(240, 480))
+    ]
+    np.testing.assert_array_equal(np.concatenate(halves), whole)
+    assert whole[0, 0] < 0.5 * whole[-1, 0]  # the level rises from an empty converter
+
+
 def test_ideal_sensors_keep_the_filter_unless_it_is_switched_off():
     motor = constant_speed([300.0] * 4, [1.0] * 4)
     ideal = bank("abc", ideal=True).measure(motor, np.random.default_rng(0)).reshape(-1, 4, 3)
