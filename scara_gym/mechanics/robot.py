@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from scara_gym._compiled import compiled
 from scara_gym._validation import check_instance, check_real
 from scara_gym.motor.current_loop import CurrentLoopParams
 from scara_gym.motor.inverter import InverterParams
@@ -250,9 +251,24 @@ class Mechanics:
         A sensor row holds the state a step started from; the state row of the same step holds
         the velocity it ended with.
         """
-        sensors = self._out_sensor[0].T.copy()  # the buffers are the next run's
         j = N_JOINTS
-        qd = sensors[j : 2 * j]
-        qd_next = self._out_state[0, :, self._qvel_column : self._qvel_column + j].T
-        qdd = (qd_next - qd) * self.params.physics_rate_hz
-        return JointMotion(sensors[:j], qd, qdd, sensors[2 * j : 3 * j])
+        out = np.empty((4, j, self._out_sensor.shape[1]))  # the buffers are the next run's
+        _joint_motion(
+            self._out_sensor[0], self._out_state[0], self._qvel_column,
+            self.params.physics_rate_hz, out,
+        )  # fmt: skip
+        return JointMotion(out[0], out[1], out[2], out[3])
+
+
+@compiled
+def _joint_motion(sensors, states, qvel_column, rate_hz, out):
+    """out[0..3] (joints, steps): position, velocity, acceleration and actuator force from
+    the sensor rows (position, velocity, force per joint) and the state rows' end velocity."""
+    joints = out.shape[1]
+    for k in range(sensors.shape[0]):
+        for j in range(joints):
+            qd = sensors[k, joints + j]
+            out[0, j, k] = sensors[k, j]
+            out[1, j, k] = qd
+            out[2, j, k] = (states[k, qvel_column + j] - qd) * rate_hz
+            out[3, j, k] = sensors[k, 2 * joints + j]

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from scara_gym._compiled import compiled
 from scara_gym._validation import check_choice, check_instance, check_real, check_sequence
 from scara_gym.program import profile as profiles
 from scara_gym.program.kinematics import inverse_kinematics
@@ -147,8 +148,8 @@ class CycleProgram:
         than the controller's command period at any speed setting up to 100 %).
         """
         x = np.mod(s_nominal, self.cycle_s) * (1.0 / TABLE_STEP_S)
-        i = x.astype(np.intp)
-        out = self._table[:, i] + (x - i) * self._table_step[:, i]
+        out = np.empty((self._table.shape[0], x.size))
+        _interpolate_table(self._table, self._table_step, x, out)
         return out[0:4], out[4:8], out[8:12]
 
     def evaluate_exact(self, s_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -163,6 +164,16 @@ class CycleProgram:
         dq = delta * (vel / duration)[:, None]
         ddq = delta * (acc / duration**2)[:, None]
         return q, dq, ddq
+
+
+@compiled
+def _interpolate_table(table, table_step, x, out):
+    """out[:, n] = table[:, i] + (x[n] - i) table_step[:, i], i the integer part of x[n]."""
+    for n in range(x.size):
+        i = int(x[n])
+        frac = x[n] - i
+        for r in range(table.shape[0]):
+            out[r, n] = table[r, i] + frac * table_step[r, i]
 
 
 @dataclass
