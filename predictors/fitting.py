@@ -7,7 +7,6 @@ per seed and averages them."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,7 +16,7 @@ import numpy as np
 
 from predictors.datasets import CurrentDataset
 from predictors.datasets.splits import validation_parts
-from predictors.ensemble import EnsembleEstimator
+from predictors.ensemble import EnsembleEstimator, ensemble_of
 from predictors.estimator_spec import EstimatorSpec
 from predictors.hyperparams import HyperParams
 from predictors.inference import Estimator
@@ -190,10 +189,4 @@ def fit_ensemble(
     if len(seeds) < 2 or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be two or more distinct integers >= 0, got {seeds!r}")
     fits = [fit_estimator(datasets, layer, task, hyperparams, seed=s, **kwargs) for s in seeds]
-    first = fits[0].estimator.spec
-    spec = dataclasses.replace(
-        first,
-        ensemble_seeds=seeds,
-        info={**first.info, "seed": None, "members": [f.estimator.spec.info for f in fits]},
-    )
-    return EnsembleEstimator([f.estimator for f in fits], spec), fits
+    return ensemble_of([f.estimator for f in fits]), fits
