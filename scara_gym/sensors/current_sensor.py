@@ -50,6 +50,8 @@ SQRT3 = math.sqrt(3.0)
 HALF_SQRT3 = 0.5 * SQRT3
 #: an empty (3, 0) draw of EMI spikes, for a period without any
 _NO_SPIKES = np.empty((3, 0))
+#: no noise draws, for ideal sensors
+_NO_NOISE = np.empty((0, 0, 0))
 #: an empty negative sequence, for a healthy motor
 _NO_SEQUENCE = np.empty((0, 0), dtype=complex)
 
@@ -153,7 +155,6 @@ class CurrentSensorBank:
         self.range_scale = scales / hall.measuring_range_a
         self.anti_alias = anti_alias if anti_alias is not None else AntiAliasParams()
         self.adc_rate_hz = 1.0 / sample_period_s
-        self._noise = hall.noise_rms_a * self.range_scale  # (joints,)
         self._rms_pole = float(np.exp(-sample_period_s / rms.averaging_time_constant_s))
         self._hall_delay_s = 0.0 if ideal else 1.0 / (2.0 * np.pi * hall.bandwidth_hz)
         self._emi_probability = adc.emi_rate_per_s * sample_period_s
@@ -162,8 +163,18 @@ class CurrentSensorBank:
                 f"ADCParams.emi_rate_per_s must be at most the ADC rate ({1.0 / sample_period_s:g} "
                 f"per second: one spike per sample), got {adc.emi_rate_per_s:g}"
             )
-        # (enabled, 1/ω_c, D_re, D_im): the filter as the compiled passes evaluate it
+        # the stages' constants as the compiled passes take them: the filter (enabled, 1/ω_c,
+        # D_re, D_im), the converter (Hall delay, pole, tau) and the ADC (noise rms, EMI
+        # heights, full scale, step); the transducer's (:meth:`reset`)
         self._filter = (self.anti_alias.enabled, *self.anti_alias.response_terms(self.adc_rate_hz))
+        self._converter = (self._hall_delay_s, self._rms_pole, rms.averaging_time_constant_s)
+        self._adc = (
+            hall.noise_rms_a * self.range_scale,
+            adc.emi_min_fraction,
+            adc.emi_max_fraction,
+            self.full_scale_a,
+            self.lsb_a,
+        )
         self._no_faults = SensorFaultState()
         self.reset(np.random.default_rng(0), error_scale=0.0)
 
@@ -199,8 +210,8 @@ class CurrentSensorBank:
             offset_bound = (self.hall.offset_a * self.range_scale)[:, None]
             self.offset_a = rng.uniform(-1.0, 1.0, shape) * offset_bound * error_scale
         self._rms_state = np.zeros(self.n_joints)
-        self._gain_factor = 1.0 + self.gain
-        self._cubic = self.hall.linearity_error / self.full_scale_a**2
+        cubic = self.hall.linearity_error / self.full_scale_a**2
+        self._transducer = (self.ideal, 1.0 + self.gain, cubic, self.offset_a.copy())
 
     def measure(
         self, motor: MotorOutput, rng: np.random.Generator, faults: SensorFaultState | None = None
@@ -213,73 +224,84 @@ class CurrentSensorBank:
         """
         if faults is None or not faults.active:
             faults = self._no_faults
+        noise, spikes = self._draws(motor.i_d_a.shape + (self.n_phases,), rng)
+        fault = (faults.active, faults.drift_a, faults.dropout)
+        currents = (motor.i_d_a, motor.i_q_a, motor.theta_e_rad, motor.omega_e_rad_s)
         if self.mode == "rms":
-            rms = _true_rms(
-                motor.i_d_a,
-                motor.i_q_a,
-                motor.theta_e_rad,
-                motor.omega_e_rad_s,
-                self._hall_delay_s,
-                self._rms_pole,
-                self.rms.averaging_time_constant_s,
+            return _rms_samples(
+                *currents,
                 self._rms_state,
-                *self._filter,
-                faults.active,
-                faults.drift_a,
-                faults.dropout,
+                self._converter,
+                self._filter,
+                fault,
+                self._transducer,
+                self._adc,
+                noise,
+                spikes,
             )
-            return _channels(self._digitise(self._transduce(rms[:, :, None], self._no_faults), rng))
         negative = motor.negative_sequence_a
-        phases, rotor = _phase_currents(
-            motor.i_d_a,
-            motor.i_q_a,
-            motor.theta_e_rad,
-            motor.omega_e_rad_s,
-            self._hall_delay_s,
-            *self._filter,
-            self.mode,
+        return _phase_samples(
+            *currents,
             _NO_SEQUENCE if negative is None else negative,
             negative is not None,
-        )
-        samples = self._digitise(self._transduce(phases, faults), rng)
-        if self.mode == "dq":
-            return _dq_report(samples, rotor)
-        return _channels(samples)
-
-    def _transduce(self, current: np.ndarray, faults: SensorFaultState) -> np.ndarray:
-        """Hall output for true currents (joints, samples, phases), in place: gain, cubic
-        nonlinearity and offset (none for ideal sensors), then the sensor faults."""
-        if not self.ideal or faults.active:
-            _hall_output(
-                current,
-                self.ideal,
-                self._gain_factor,
-                self._cubic,
-                self.offset_a,
-                faults.active,
-                faults.drift_a,
-                faults.dropout,
-            )
-        return current
-
-    def _digitise(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """PLC input: noise, EMI spikes, clipping at full scale, quantisation (in place)."""
-        if self.ideal:
-            return x
-        noise = rng.standard_normal(x.shape)
-        n_spikes = int(rng.binomial(x.size, self._emi_probability))
-        spikes = rng.random((3, n_spikes)) if n_spikes else _NO_SPIKES  # where, height, sign
-        _adc_codes(
-            x.reshape(self.n_joints, -1),
-            noise.reshape(self.n_joints, -1),
-            self._noise,
+            self._hall_delay_s,
+            self._filter,
+            self.mode == "dq",
+            fault,
+            self._transducer,
+            self._adc,
+            noise,
             spikes,
-            self.adc.emi_min_fraction,
-            self.adc.emi_max_fraction,
-            self.full_scale_a,
-            self.lsb_a,
         )
-        return x
+
+    def _draws(
+        self, shape: tuple[int, ...], rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The ADC's random draws for signals of ``shape``, in this order on ``rng``: white
+        noise (standard normals, scaled per joint by the compiled pass), the number of EMI
+        spikes and their (where, height, sign) in [0, 1); none for ideal sensors."""
+        if self.ideal:
+            return _NO_NOISE, _NO_SPIKES
+        noise = rng.standard_normal(shape)
+        n_spikes = int(rng.binomial(noise.size, self._emi_probability))
+        return noise, rng.random((3, n_spikes)) if n_spikes else _NO_SPIKES
+
+
+@compiled
+def _rms_samples(
+    i_d, i_q, theta_e, omega_e, state, converter, anti_alias, faults, transducer, adc, noise,
+    spikes,
+):  # fmt: skip
+    """``"rms"`` mode's samples (samples, joints) float32: the true-RMS converter (faults act
+    on its phase line), the transducer's errors, the ADC (none for an ideal transducer)."""
+    rms = _true_rms(i_d, i_q, theta_e, omega_e, state, converter, anti_alias, faults)
+    x = rms.reshape((rms.shape[0], rms.shape[1], 1))
+    _hall_output(x, transducer, (False, faults[1], faults[2]))
+    if not transducer[0]:
+        _adc_codes(rms, noise.reshape(rms.shape), spikes, adc)
+    return _channels(x)
+
+
+@compiled
+def _phase_samples(
+    i_d, i_q, theta_e, omega_e, negative, with_negative, delay_s, anti_alias, report, faults,
+    transducer, adc, noise, spikes,
+):  # fmt: skip
+    """``"abc"`` (``report`` False) or ``"dq"`` mode's samples (samples, channels) float32:
+    the phase currents (through the anti-alias filter in ``"abc"``), the transducer with its
+    faults, the ADC (none for an ideal transducer), and in ``"dq"`` the drive's report."""
+    filtered = anti_alias[0] and not report
+    phases, rotor = _phase_currents(
+        i_d, i_q, theta_e, omega_e, negative, with_negative, delay_s, anti_alias, filtered,
+        report,
+    )  # fmt: skip
+    _hall_output(phases, transducer, faults)
+    if not transducer[0]:
+        joints = phases.shape[0]
+        _adc_codes(phases.reshape((joints, -1)), noise.reshape((joints, -1)), spikes, adc)
+    if report:
+        return _dq_report(phases, rotor)
+    return _channels(phases)
 
 
 @compiled
@@ -300,10 +322,7 @@ def _through(re, im, omega, tau, sin, cos, filtered, response, even, odd):
 
 
 @compiled
-def _true_rms(
-    i_d, i_q, theta_e, omega_e, delay_s, pole, tau, state, filtered, response, even, odd,
-    faulty, drift, dropout,
-):  # fmt: skip
+def _true_rms(i_d, i_q, theta_e, omega_e, state, converter, anti_alias, faults):
     """True-RMS of phase a (joints, samples): a first-order mean-square converter whose
     output state ``state`` (joints,) carries over from period to period.
 
@@ -316,6 +335,9 @@ def _true_rms(
     already made small against the level. Sensor faults act on the phase line (a drift
     adds DC, a dropout reads zero).
     """
+    delay_s, pole, tau = converter
+    filtered, response, even, odd = anti_alias
+    faulty, drift, dropout = faults
     joints, n = i_d.shape
     out = np.empty((joints, n))
     drifting = False
@@ -349,21 +371,18 @@ def _true_rms(
 
 @compiled
 def _phase_currents(
-    i_d, i_q, theta_e, omega_e, delay_s, enabled, response, even, odd, mode, negative,
-    with_negative,
+    i_d, i_q, theta_e, omega_e, negative, with_negative, delay_s, anti_alias, filtered, report,
 ):  # fmt: skip
     """Phase currents (joints, samples, 3) at the Hall's delayed angle: the inverse of the
-    study's Eq. 1 (amplitude-invariant Park and Clarke). In ``"abc"`` ``mode`` (with the
-    filter ``enabled``) the current i_d + j·i_q goes through H(j·ω_e) first and a winding
-    fault's ``negative`` sequence (the coefficient of e^(-jθ) in i_alpha + j·i_beta) through
-    H(-j·ω_e). In ``"dq"`` mode also the rotor's (cos θ_e, sin θ_e), rows (2, joints,
-    samples), for the drive's report: the Hall's angle θ_e - ω_e·delay turns from θ_e by the
+    study's Eq. 1 (amplitude-invariant Park and Clarke). ``filtered``: the current
+    i_d + j·i_q goes through H(j·ω_e) first and a winding fault's ``negative`` sequence (the
+    coefficient of e^(-jθ) in i_alpha + j·i_beta) through H(-j·ω_e). With ``report`` also the
+    rotor's (cos θ_e, sin θ_e), rows (2, joints, samples), for the drive's report: the Hall's angle θ_e - ω_e·delay turns from θ_e by the
     small angle ω_e·delay, so one sine and cosine of a large angle per sample serves both."""
+    _, response, even, odd = anti_alias
     joints, n = i_d.shape
     out = np.empty((joints, n, 3))
-    report = mode == "dq"
     rotor = np.empty((2, joints, n) if report else (2, 0, 0))
-    filtered = enabled and mode == "abc"
     for j in range(joints):
         for k in range(n):
             d, q, theta, omega = i_d[j, k], i_q[j, k], theta_e[j, k], omega_e[j, k]
@@ -409,10 +428,15 @@ def _reciprocal(re, im):
 
 
 @compiled
-def _hall_output(current, ideal, gain_factor, cubic, offset, faulty, drift, dropout):
+def _hall_output(current, transducer, faults):
     """The transducer's output for true currents (joints, samples, phases), in place:
-    gain, cubic nonlinearity (``cubic`` per joint) and offset unless ``ideal``, then with
-    ``faulty`` the faults' drift added and dropouts read as zero."""
+    gain, cubic nonlinearity and offset (``transducer``: ideal, 1 + gain, cubic per joint,
+    offset) unless ideal, then with active ``faults`` their drift added and dropouts read as
+    zero."""
+    ideal, gain_factor, cubic, offset = transducer
+    faulty, drift, dropout = faults
+    if ideal and not faulty:
+        return
     joints, n, phases = current.shape
     for j in range(joints):
         for p in range(phases):
@@ -427,10 +451,12 @@ def _hall_output(current, ideal, gain_factor, cubic, offset, faulty, drift, drop
 
 
 @compiled
-def _adc_codes(x, noise, noise_rms, spikes, emi_min, emi_max, full_scale, lsb):
+def _adc_codes(x, noise, spikes, adc):
     """The PLC's input on the signals ``x`` (joints, values), in place: standard-normal
     ``noise`` times each joint's rms, the EMI ``spikes`` (rows where, height, sign in [0, 1)),
-    clipping at full scale and quantisation to the joint's ``lsb``."""
+    clipping at full scale and quantisation to the joint's step (``adc``: noise rms, EMI
+    height bounds as fractions of full scale, full scale, step, per joint)."""
+    noise_rms, emi_min, emi_max, full_scale, lsb = adc
     joints, m = x.shape
     for j in range(joints):
         for k in range(m):
