@@ -86,6 +86,9 @@ class _Free:
     u_d_end: np.ndarray
     u_q_end: np.ndarray
     over: np.ndarray  # bool: the command outside the circle at the step's start or end
+    flagged: np.ndarray  # bool (rows,): ``over`` somewhere in the row
+    end_current: np.ndarray  # complex (rows,): i_d + j i_q at the end, where nothing is flagged
+    end_integrator: np.ndarray  # complex (rows,): z_d + j z_q there
 
     def state(self, row: int, k: int) -> tuple[complex, complex]:
         """(current, deviation) of ``row`` at column ``k``."""
@@ -158,11 +161,7 @@ class ElectricalBank:
         self.integrator = np.zeros(joints, dtype=complex)  # z_d + j z_q [V]
 
     def _inputs(self, i_q_reference_a, omega_e_rad_s, flux_scale) -> tuple[np.ndarray, ...]:
-        ref = np.clip(
-            np.asarray(i_q_reference_a, dtype=float),
-            -self.peak_current[:, None],
-            self.peak_current[:, None],
-        )
+        ref = np.asarray(i_q_reference_a, dtype=float)
         omega = np.asarray(omega_e_rad_s, dtype=float)
         if ref.shape != omega.shape or ref.ndim != 2 or ref.shape[0] != len(self.drives):
             raise ValueError(
@@ -170,7 +169,7 @@ class ElectricalBank:
                 f" steps), got {ref.shape} and {omega.shape}"
             )
         scale = np.ones(len(self.drives)) if flux_scale is None else np.asarray(flux_scale, float)
-        return ref, omega, self.flux_linkage * scale.reshape(-1)
+        return _limited(ref, self.peak_current), omega, self.flux_linkage * scale.reshape(-1)
 
     def run(
         self,
@@ -191,13 +190,20 @@ class ElectricalBank:
             for j in range(joints):
                 self._finish_joint(j, 0, ref, omega, flux_plant, out)
             return ElectricalOutput(*out[:4], ref, out[4])
-        at_rest = (self.current.real == 0.0) & (self.integrator.real == 0.0)
         free = self._free(slice(None), 0, ref, omega, flux_plant)
+        flagged = free.flagged
         i_q = free.i_q[:, 1:].copy()
         i_d = np.zeros((joints, steps)) if free.i_d is None else free.i_d[:, 1:].copy()
         out = (i_d, i_q, free.u_d_end, free.u_q_end, np.zeros((joints, steps), dtype=bool))
-        flagged = free.over.any(axis=1)
-        self._set_end_states(np.flatnonzero(~flagged), free)
+        if not flagged.any():  # the common case: the free solution holds throughout
+            self.current[:], self.integrator[:] = free.end_current, free.end_integrator
+            return ElectricalOutput(*out[:4], ref, out[4])
+        at_rest = (self.current.real == 0.0) & (self.integrator.real == 0.0)  # before the period
+        done = ~flagged
+        self.current[done], self.integrator[done] = (
+            free.end_current[done],
+            free.end_integrator[done],
+        )
         fast = flagged & at_rest if self.fast_saturation else np.zeros_like(flagged)
         rows = np.flatnonzero(fast)
         slow = set(np.flatnonzero(flagged & ~fast))
@@ -243,22 +249,6 @@ class ElectricalBank:
         self.current[j] = complex(state[0], state[1])
         self.integrator[j] = complex(state[2], state[3])
 
-    def _set_end_states(self, joints: np.ndarray | slice, free: _Free) -> None:
-        """The state of ``joints`` (rows of ``free`` over all joints) at the period's end."""
-        if not joints.size:
-            return
-        if joints.size == self.current.size:
-            joints = slice(None)  # every joint (the common case): views, not copies
-
-        def end(y: np.ndarray | None) -> np.ndarray | float:
-            return 0.0 if y is None else y[joints, -1]
-
-        current = end(free.i_d) + 1j * end(free.i_q)
-        self.current[joints] = current
-        self.integrator[joints] = (
-            end(free.w_d) + 1j * end(free.w_q) + self.resistance[joints] * current
-        )
-
     def _set_state(self, joint: int, free: _Free, row: int, k: int) -> None:
         current, deviation = free.state(row, k)
         self.current[joint] = current
@@ -301,22 +291,20 @@ class ElectricalBank:
         """
         r, w = ref[rows, k0:], omega[rows, k0:]
         joints, n = r.shape
-        i0 = self.current[rows]
-        w0 = self.integrator[rows] - self.resistance[rows] * i0
-        mismatch = flux_plant[rows] - self.flux_linkage[rows]
         arrays = tuple(np.empty((joints, n + 1)) for _ in range(4))
         voltages = tuple(np.empty((joints, n)) for _ in range(4))
         over = np.empty((joints, n), dtype=np.bool_)
+        flagged = np.empty(joints, dtype=np.bool_)
+        ends = np.empty((2, joints), dtype=complex)
+        axes = np.zeros(2, dtype=np.bool_)  # the q deviation, the d axis: somewhere non-zero
         _free_response(
             self._p[rows], self._a[rows], self._c[rows], self._gain[rows], self._kp[rows],
-            self.inductance[rows], self.flux_linkage[rows], mismatch,
-            np.ascontiguousarray(i0.real), np.ascontiguousarray(i0.imag),
-            np.ascontiguousarray(w0.real), np.ascontiguousarray(w0.imag),
-            r, w, self._bound, *arrays, *voltages, over,
+            self.inductance[rows], self.flux_linkage[rows], self.resistance[rows],
+            flux_plant[rows], self.current[rows], self.integrator[rows],
+            r, w, self._bound, *arrays, *voltages, over, flagged, ends, axes,
         )  # fmt: skip
         i_q, w_q, i_d, w_d = arrays
-        q_deviation = mismatch.any() or w0.imag.any()
-        d_axis = w0.real.any() or i0.real.any()
+        q_deviation, d_axis = axes
         return _Free(
             i_q,
             w_q if q_deviation else None,
@@ -324,23 +312,45 @@ class ElectricalBank:
             w_d if d_axis else None,
             *voltages,
             over,
+            flagged,
+            ends[0],
+            ends[1],
         )
 
 
 @compiled
+def _limited(reference, peak):
+    """The q reference (joints, steps) limited to each joint's peak current (joints,)."""
+    out = np.empty_like(reference)
+    for j in range(reference.shape[0]):
+        for k in range(reference.shape[1]):
+            out[j, k] = min(max(reference[j, k], -peak[j]), peak[j])
+    return out
+
+
+@compiled
 def _free_response(
-    p, a, c, gain, kp, inductance, flux_control, mismatch, i0_d, i0_q, w0_d, w0_q, r, w, bound,
-    i_q, w_q, i_d, w_d, u_d_start, u_q_start, u_d_end, u_q_end, over,
+    p, a, c, gain, kp, inductance, flux_control, resistance, flux_plant, current, integrator,
+    r, w, bound, i_q, w_q, i_d, w_d, u_d_start, u_q_start, u_d_end, u_q_end, over, flagged,
+    ends, axes,
 ):  # fmt: skip
     """The free solution's recurrences per joint (see the module docstring), into the output
-    arrays: currents and deviations (joints, steps + 1), voltages and flags (joints, steps)."""
+    arrays: currents and deviations (joints, steps + 1), voltages and flags (joints, steps),
+    whether a row is flagged anywhere, the end's current and integrator (``ends``, complex
+    (2, joints)), and whether the q deviation and the d axis are non-zero anywhere."""
     joints, n = r.shape
     for j in range(joints):
         pj, aj, cj, gj, lj = p[j], a[j], c[j], gain[j], inductance[j]
-        iq, wq, id_, wd = i0_q[j], w0_q[j], i0_d[j], w0_d[j]
+        mismatch = flux_plant[j] - flux_control[j]
+        id_, iq = current[j].real, current[j].imag
+        wd = integrator[j].real - resistance[j] * id_
+        wq = integrator[j].imag - resistance[j] * iq
+        axes[0] |= mismatch != 0.0 or wq != 0.0
+        axes[1] |= wd != 0.0 or id_ != 0.0
         i_q[j, 0], w_q[j, 0], i_d[j, 0], w_d[j, 0] = iq, wq, id_, wd
+        any_over = False
         for k in range(n):
-            x = w[j, k] * mismatch[j]
+            x = w[j, k] * mismatch
             base = kp[j] * r[j, k] + w[j, k] * flux_control[j]
             speed_l = w[j, k] * lj
             ud0 = gj * id_ + wd - speed_l * iq
@@ -351,4 +361,9 @@ def _free_response(
             uq1 = gj * iq + base + wq + speed_l * id_
             i_q[j, k + 1], w_q[j, k + 1], i_d[j, k + 1], w_d[j, k + 1] = iq, wq, id_, wd
             u_d_start[j, k], u_q_start[j, k], u_d_end[j, k], u_q_end[j, k] = ud0, uq0, ud1, uq1
-            over[j, k] = ud0 * ud0 + uq0 * uq0 > bound or ud1 * ud1 + uq1 * uq1 > bound
+            flag = ud0 * ud0 + uq0 * uq0 > bound or ud1 * ud1 + uq1 * uq1 > bound
+            over[j, k] = flag
+            any_over |= flag
+        flagged[j] = any_over
+        ends[0, j] = complex(id_, iq)
+        ends[1, j] = complex(wd + resistance[j] * id_, wq + resistance[j] * iq)
