@@ -285,6 +285,7 @@ class ScaraCurrentEnv(gym.Env):
         self.physics_dt = 1.0 / self.physics_rate
         # the sub-steps that start at a sample instant (a slice: the samples are views)
         self._sample_rows = slice(self.decimation - 1, None, self.decimation)
+        self._sample_offsets_s = (np.arange(self.samples_per_step) + 1.0) / self.adc_rate
         self._substep_ends = (np.arange(self.physics_steps) + 1.0) * self.physics_dt
         self.randomize = bool(randomize)
         self.command_observation = bool(command_observation)
@@ -430,6 +431,9 @@ class ScaraCurrentEnv(gym.Env):
             robot.current_loop,
         )
         self.model.dof_armature[:N_JOINTS] = self.motors.armature[:, 0]
+        # a shortfall pass changes the joint forces by less than this: the period stands
+        peak_torque = np.max(self.motors.peak_current * self.motors.torque_constant)
+        self._shortfall_tolerance = SHORTFALL_TOLERANCE * peak_torque * np.max(self.motors.ratio)
         speed_limit, *brake = self.motors.speed_limits()
         self.mechanics.set_speed_limits(speed_limit, *brake)
         self.trips = DriveTrips(
@@ -662,8 +666,9 @@ class ScaraCurrentEnv(gym.Env):
 
     def _apply_faults(self) -> tuple[Obstruction | None, np.ndarray]:
         """Write this period's fault effects into the model; returns the active obstruction and Psi_f scale."""
-        viscous = self.mechanics.base_viscous * self.friction_scale * self.wear.friction_scale()
-        coulomb = self.mechanics.base_coulomb * self.friction_scale * self.wear.friction_scale()
+        worn = self.wear.friction_scale()
+        viscous = self.mechanics.base_viscous * self.friction_scale * worn
+        coulomb = self.mechanics.base_coulomb * self.friction_scale * worn
         active = None
         contact = False
         for o in self.obstructions:
@@ -699,7 +704,6 @@ class ScaraCurrentEnv(gym.Env):
         mech.run(ctrl, external)
         motion = mech.motion()
         drive = motors.run(motion, *self._joint_friction, periodic, flux_scale, *winding)
-        tolerance = SHORTFALL_TOLERANCE * np.max(motors.peak_current * motors.torque_constant)
         correction = 0.0
         for _ in range(SHORTFALL_PASSES):
             # what a drive could not give does not move the robot: the period once more, with
@@ -708,7 +712,7 @@ class ScaraCurrentEnv(gym.Env):
             if shortfall is None:
                 break
             change = motors.ledger.joint_force(-shortfall) - correction
-            if np.abs(change).max() <= tolerance * np.max(motors.ratio):
+            if np.abs(change).max() <= self._shortfall_tolerance:
                 break
             correction += change
             mech.run(ctrl, correction if external is None else external + correction, again=True)
@@ -739,11 +743,7 @@ class ScaraCurrentEnv(gym.Env):
             obs["maintenance_call"] = np.array([self.call_left_s], dtype=np.float32)
         if self.command_observation:
             obs["command_velocity"] = ref.qd.T.astype(np.float32)
-        times = (
-            self.time_s
-            - self.decision_period
-            + (np.arange(self.samples_per_step) + 1) / self.adc_rate
-        )
+        times = self.time_s - self.decision_period + self._sample_offsets_s
         info = {
             "state": self._state_label(obstruction),
             "health": self.wear.wear.copy(),

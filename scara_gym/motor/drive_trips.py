@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from scara_gym._compiled import compiled
 from scara_gym.mechanics.robot import JOINT_NAMES
 
 
@@ -35,6 +36,7 @@ class DriveTrips:
         self.overcurrent_s = overcurrent_s
         self.physics_dt = physics_dt
         self.saturated_run_s = np.zeros(self.trip_speed.size)
+        self._peak = np.ascontiguousarray(np.asarray(peak_current, dtype=float).reshape(-1))
 
     def reset(self) -> None:
         """No time at the limit carried in (a new episode)."""
@@ -43,13 +45,13 @@ class DriveTrips:
     def check(self, i_q_demand: np.ndarray, qd: np.ndarray) -> str | None:
         """The trip of one period, or None: ``i_q_demand`` (joints, physics steps) the q current
         the drives were asked for, ``qd`` (joints, physics steps) the joint speeds."""
-        excess = np.abs(qd).max(axis=1) / self.trip_speed
-        if excess.max() > 1.0:
-            return f"overspeed:{JOINT_NAMES[int(np.argmax(excess))]}"  # the worst one
-        saturated = np.abs(i_q_demand) >= self.peak_current
-        if not saturated.any():
+        excess, worst, at_peak = _limits(qd, i_q_demand, self.trip_speed, self._peak)
+        if excess > 1.0:
+            return f"overspeed:{JOINT_NAMES[worst]}"  # the worst one
+        if not at_peak:
             self.saturated_run_s[:] = 0.0
             return None
+        saturated = np.abs(i_q_demand) >= self.peak_current
         for j in range(self.trip_speed.size):
             longest, self.saturated_run_s[j] = saturation_runs(
                 saturated[j], self.saturated_run_s[j], self.physics_dt
@@ -57,6 +59,22 @@ class DriveTrips:
             if longest >= self.overcurrent_s:
                 return f"overcurrent:{JOINT_NAMES[j]}"
         return None
+
+
+@compiled
+def _limits(qd, i_q_demand, trip_speed, peak):
+    """The largest joint speed over its trip speed, the joint it is on (the first of equals),
+    and whether any demand reached its joint's peak current."""
+    worst, joint, at_peak = -1.0, 0, False
+    for j in range(qd.shape[0]):
+        fastest = 0.0
+        for k in range(qd.shape[1]):
+            fastest = max(fastest, abs(qd[j, k]))
+            at_peak |= abs(i_q_demand[j, k]) >= peak[j]
+        excess = fastest / trip_speed[j]
+        if excess > worst:
+            worst, joint = excess, j
+    return worst, joint, at_peak
 
 
 def saturation_runs(flag: np.ndarray, carried_s: float, dt: float) -> tuple[float, float]:

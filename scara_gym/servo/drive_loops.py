@@ -61,30 +61,58 @@ class ServoBank:
         omega = 2.0 * np.pi * np.asarray(params.position_bandwidth_hz)
         self.kp = inertia * omega**2
         self.kv = 2.0 * params.damping_ratio * inertia * omega
-        # Column vectors: references are (joints, instants).
-        self._kp, self._kv = self.kp[:, None], self.kv[:, None]
-        self._inertia = inertia[:, None]
-        self._viscous = viscous[:, None]
-        self._coulomb = coulomb[:, None]
-        self._gravity = gravity_force[:, None]
-        self._inv_smoothing = 1.0 / np.asarray(params.friction_smoothing)[:, None]
+        # per joint: command = kp q + (kv + b) qd + J qdd + c clip(qd / smoothing) - gravity
+        self._gains = tuple(
+            np.ascontiguousarray(g, dtype=float)
+            for g in (
+                self.kp,
+                self.kv + viscous,
+                inertia,
+                coulomb,
+                1.0 / np.asarray(params.friction_smoothing),
+                gravity_force,
+            )
+        )
 
     def command(self, q_ref: np.ndarray, qd_ref: np.ndarray, qdd_ref: np.ndarray) -> np.ndarray:
-        """The drive command (4, n) [N·m; N] for references (4, n) at command instants."""
-        return (
-            self._kp * q_ref
-            + (self._kv + self._viscous) * qd_ref
-            + self._inertia * qdd_ref
-            + self._coulomb * np.clip(qd_ref * self._inv_smoothing, -1.0, 1.0)
-            - self._gravity
-        )
+        """The drive command (4, n) [N·m; N] for references (4, n) at command instants:
+        kp q + (kv + b) qd + J qdd + c clip(qd / smoothing, -1, 1) - gravity."""
+        out = np.empty_like(q_ref)
+        _command(*self._gains, q_ref, qd_ref, qdd_ref, out)
+        return out
 
     @staticmethod
     def slopes(command: np.ndarray, current: np.ndarray, period_s: float, steps: int) -> np.ndarray:
         """Actuator ``ctrl`` per physics step (n * steps, 4): the slope that carries the command
         from ``current`` (4,) through each of the n commands (4, n), one command period apart."""
-        knots = np.hstack((current[:, None], command))
-        return np.repeat((np.diff(knots, axis=1) * (1.0 / period_s)).T, steps, axis=0)
+        out = np.empty((command.shape[1] * steps, command.shape[0]))
+        _slopes(command, np.ascontiguousarray(current, dtype=float), 1.0 / period_s, steps, out)
+        return out
+
+
+@compiled
+def _command(kp, kv, inertia, coulomb, inv_smoothing, gravity, q, qd, qdd, out):
+    for j in range(q.shape[0]):
+        for i in range(q.shape[1]):
+            friction = min(max(qd[j, i] * inv_smoothing[j], -1.0), 1.0)
+            out[j, i] = (
+                kp[j] * q[j, i]
+                + kv[j] * qd[j, i]
+                + inertia[j] * qdd[j, i]
+                + coulomb[j] * friction
+                - gravity[j]
+            )
+
+
+@compiled
+def _slopes(command, current, rate, steps, out):
+    for j in range(command.shape[0]):
+        before = current[j]
+        for i in range(command.shape[1]):
+            slope = (command[j, i] - before) * rate
+            for f in range(steps):
+                out[i * steps + f, j] = slope
+            before = command[j, i]
 
 
 def interpolate_commands(before: np.ndarray, knots: np.ndarray, steps: int) -> np.ndarray:
