@@ -10,10 +10,10 @@ from scara_gym.motor.transforms import (
     abc_to_dq,
     clarke,
     dq_to_abc,
-    fast_sin_cos,
     inverse_clarke,
     inverse_park,
     park,
+    sin_cos,
 )
 
 angles = st.floats(-100.0, 100.0, allow_nan=False)
@@ -63,12 +63,18 @@ def test_vectorised_over_leading_axes():
     np.testing.assert_allclose(abc_to_dq(abc, theta), dq, atol=1e-12)
 
 
-def test_fast_sin_cos_holds_single_precision_at_large_angles():
-    """The hot path's sine keeps ~3e-7 even at the rotor angles of a long episode (1e6 rad),
-    where a plain single-precision angle would be off by a tenth of a radian."""
-    angle = np.random.default_rng(0).uniform(-1e6, 1e6, 10_000)
-    sin, cos = fast_sin_cos(angle)
-    assert sin.dtype == np.float32
-    np.testing.assert_allclose(sin, np.sin(angle), atol=5e-7)
-    np.testing.assert_allclose(cos, np.cos(angle), atol=5e-7)
-    assert np.abs(np.sin(angle.astype(np.float32)) - np.sin(angle)).max() > 1e-2
+def test_sin_cos_is_within_an_ulp_of_the_c_library_at_rotor_angles():
+    """The hot path's branch-free sine and cosine hold to ~an ulp up to the rotor angles of a
+    long episode (1e6 rad), in every quadrant and at the quadrants' edges."""
+    rng = np.random.default_rng(0)
+    angles = np.concatenate(
+        (
+            rng.uniform(-1e6, 1e6, 2_000),
+            rng.uniform(-10.0, 10.0, 2_000),
+            np.arange(-8, 9) * (np.pi / 4),
+            [0.0, -0.0, 1e-300],
+        )
+    )
+    got = np.array([sin_cos(float(a)) for a in angles])
+    assert np.abs(got[:, 0] - np.sin(angles)).max() <= 2.3e-16
+    assert np.abs(got[:, 1] - np.cos(angles)).max() <= 2.3e-16

@@ -37,6 +37,7 @@ import numpy as np
 
 from scara_gym._compiled import compiled
 from scara_gym.motor.pmsm import TWO_PI, JointDrive, JointMotion, joint_column
+from scara_gym.motor.transforms import sin_cos
 
 #: Cogging torque of a surface PMSM: six periods per electrical revolution.
 COGGING_ORDER_PER_POLE_PAIR = 6.0
@@ -195,46 +196,6 @@ class TorqueLedger:
         return TorqueTerms(*terms)
 
 
-#: sin and cos on [-pi/4, pi/4]: fdlibm's kernel polynomials (to half an ulp there)
-_SIN = (
-    -1.66666666666666324348e-01,
-    8.33333333332248946124e-03,
-    -1.98412698298579493134e-04,
-    2.75573137070700676789e-06,
-    -2.50507602534068634195e-08,
-    1.58969099521155010221e-10,
-)
-_COS = (
-    4.16666666666666019037e-02,
-    -1.38888888888741095749e-03,
-    2.48015872894767294178e-05,
-    -2.75573143513906633035e-07,
-    2.08757232129817482790e-09,
-    -1.13596475577881948265e-11,
-)
-#: pi/2 in two parts (the first exact to 33 bits) and 2/pi, for the angle's reduction
-_PI_2_HIGH, _PI_2_LOW, _TWO_OVER_PI = 1.57079632673412561417, 6.07710050650619224932e-11, 2 / np.pi
-
-
-@compiled
-def _sin_cos(angle):
-    """sin and cos of ``angle`` [rad] to an ulp up to |angle| ~ 1e6, without branches, so that
-    a loop over them runs in vector instructions (the C library's functions do not)."""
-    n = np.rint(angle * _TWO_OVER_PI)
-    r = (angle - n * _PI_2_HIGH) - n * _PI_2_LOW
-    z = r * r
-    s1, s2, s3, s4, s5, s6 = _SIN
-    c1, c2, c3, c4, c5, c6 = _COS
-    sin = r + r * z * (s1 + z * (s2 + z * (s3 + z * (s4 + z * (s5 + z * s6)))))
-    cos = 1.0 - 0.5 * z + z * z * (c1 + z * (c2 + z * (c3 + z * (c4 + z * (c5 + z * c6)))))
-    # the quadrant n mod 4 in floating point (vector instructions convert no int64)
-    quadrant = n - 4.0 * np.floor(0.25 * n)
-    swap = (quadrant == 1.0) | (quadrant == 3.0)
-    sin_sign = 1.0 if quadrant < 2.0 else -1.0
-    cos_sign = 1.0 if (quadrant == 0.0) | (quadrant == 3.0) else -1.0
-    return sin_sign * (cos if swap else sin), cos_sign * (sin if swap else cos)
-
-
 @compiled
 def _unit_clip(x):
     """x clipped to [-1, 1] (NaN stays NaN, as in ``np.clip``)."""
@@ -272,7 +233,7 @@ def _periodic_part(q, qd, ratio, amplitude, order, phase, fade, bandwidth_rad_s,
             omega = ratio[j] * qd[j, k]
             weight = _resolved_weight(k_order * omega, fade)
             resolved += 1 if weight != 0.0 else 0
-            sin, cos = _sin_cos(k_order * (ratio[j] * q[j, k]) + phi)
+            sin, cos = sin_cos(k_order * (ratio[j] * q[j, k]) + phi)
             x = speed_gain * omega
             gain = (a * weight) / (1.0 + x * x)
             out[row, j, k] = gain * (sin - x * cos)
