@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -c constraints.txt torch==2.13.0
 	$(PY) -m pip install -q -c constraints.txt -e ".[all]"
+	$(PY) -m scara_gym.envs.compile_kernels
 	touch $(STAMP)
 
 demo: $(STAMP)
