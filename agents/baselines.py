@@ -224,6 +224,13 @@ class Oracle:
         """The largest joint wear after ``seconds`` more at ``speed``."""
         return float(np.max(wear + self._rate(speed) * (seconds / self.decision_period_s)))
 
+    def ran(self, action: int) -> None:
+        """The action that ran this period, where it differs from the oracle's own (the oracle
+        labelling another policy's states): its wear rates are then kept at that speed."""
+        if self._last is not None:
+            speed = ACTION_SLOW if action == ACTION_SLOW else ACTION_NOMINAL
+            self._last = (*self._last[:2], speed)
+
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
         health = info.get("health")
         if health is None or _in_maintenance(obs):

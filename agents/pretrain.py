@@ -29,6 +29,13 @@ estimator gets its labels: from ground truth at training time only.
   is fitted, the labels also say "maintain" wherever the features cannot see a joint
   (:func:`relabel_unseen`): its channel reads dead, or its reference lies above the class's
   (:func:`fit_reference_bound`), which an obstruction through the reference periods causes.
+* Lead time: where the environment has one (``MaintenanceConfig.lead_time_s`` > 0), the labels
+  and the behaviour are those of the lead-aware oracle
+  (:meth:`agents.baselines.Oracle.for_env`): "maintain" calls the technician when the wear
+  projected to the arrival reaches ``threshold`` (or the rules above say so, while no call is
+  pending), and while the call is pending the label is "slow" wherever the nominal speed would
+  not carry the worn joint to the arrival; the behaviour is the same oracle at the drawn
+  overshooting threshold.
 * Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
   joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
   carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
@@ -54,6 +61,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.baselines import Oracle
 from agents.features import RATIO_FLOOR, nominal_references
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 from scara_gym.episodes import play
@@ -221,6 +229,11 @@ def _teacher_run(
     obs_rows: dict[str, list[np.ndarray]] = {}
     at = config.threshold + rng.uniform(*config.overshoot)  # drawn per run and maintenance
     recent: list[np.ndarray] = []  # the wear of the last periods since a maintenance
+    # with a lead time the labels and the behaviour are the lead-aware oracle's: it calls the
+    # technician ahead and slows a worn joint while it waits (Oracle.for_env)
+    ahead = float(env.unwrapped.maintenance_config.lead_time_s) > 0.0
+    labeller = Oracle.for_env(config.threshold, env) if ahead else None
+    behaviour = Oracle.for_env(min(at, 1.0), env) if ahead else None
 
     def teach(obs: dict[str, Any], info: dict[str, Any]) -> int:
         """The teacher's action in one state; records the state and its label."""
@@ -240,10 +253,15 @@ def _teacher_run(
             or sensor_dropout(info)
             or failing_soon(health, rate, lead, failure_wear)
         )
-        label = ACTION_MAINTAIN if not stopped and due else ACTION_NOMINAL
-        act = ACTION_MAINTAIN if not stopped and wear >= at else ACTION_NOMINAL
+        if ahead:
+            label, act = _lead_aware(labeller, behaviour, obs, info, due and not stopped)
+        else:
+            label = ACTION_MAINTAIN if not stopped and due else ACTION_NOMINAL
+            act = ACTION_MAINTAIN if not stopped and wear >= at else ACTION_NOMINAL
         if act == ACTION_MAINTAIN:
             at = config.threshold + rng.uniform(*config.overshoot)
+            if behaviour is not None:
+                behaviour.threshold = min(at, 1.0)
         for key, value in obs.items():
             obs_rows.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
         rows["actions"].append(label)
@@ -259,6 +277,21 @@ def _teacher_run(
         g = r + gamma * g
         back.append(g)
     return {"obs": obs_rows, "returns": list(reversed(back)), **rows}
+
+
+def _lead_aware(
+    labeller: Oracle, behaviour: Oracle, obs: dict[str, Any], info: dict[str, Any], due: bool
+) -> tuple[int, int]:
+    """The label and the action of one state under a maintenance lead time: the label is the
+    lead-aware oracle's at the teacher's threshold ("maintain" also wherever ``due``, while no
+    call is pending), the action the same oracle's at the overshooting threshold."""
+    pending = float(info.get("maintenance_call_s", 0.0)) > 0.0
+    label = labeller.act(obs, info)
+    if due and not pending:
+        label = ACTION_MAINTAIN
+    act = behaviour.act(obs, info)
+    labeller.ran(act)
+    return label, act
 
 
 def _teacher_run_in_worker(

@@ -16,7 +16,7 @@ from agents.features import ESTIMATOR_FEATURES, FeatureConfig, PolicyFeatures
 from agents.pretrain import PretrainConfig
 from agents.training import AgentConfig, currents_alone, teacher_runs, train_agent
 from agents.wear_readout import WearReadout
-from scara_gym.envs.maintenance import ACTION_MAINTAIN
+from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL, ACTION_SLOW
 
 
 def test_the_reference_bound_passes_over_tainted_runs():
@@ -113,10 +113,10 @@ class _WristObstruction(gym.Wrapper):
 
 def _wrist_obstruction_features(make_env, duration_s: float | None = None) -> PolicyFeatures:
     """25-period episodes of a strongly obstructed wrist (for ``duration_s``; None: to the end)
-    under the default features."""
-    return PolicyFeatures(
-        _WristObstruction(make_env(max_episode_steps=25), duration_s), FeatureConfig()
-    )
+    under the default features, the stop at the flag (the teacher's rules without a lead
+    time)."""
+    env = make_env(max_episode_steps=25, maintenance={"lead_time_s": 0.0})
+    return PolicyFeatures(_WristObstruction(env, duration_s), FeatureConfig())
 
 
 def test_the_teacher_maintains_ahead_of_a_fast_wear(make_env):
@@ -404,3 +404,32 @@ def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(tmp_pat
         own.for_agent(cfg, files)
     with pytest.raises(ValueError, match="the config has no warm start"):
         train_agent(tiny_config(), tmp_path / "none", progress=False, teacher=shared)
+
+
+def test_with_a_lead_time_the_teacher_calls_ahead_and_labels_slow_while_it_waits(make_env):
+    """At a lead time the labels are the lead-aware oracle's: "maintain" only while no call is
+    pending (a call while one is pending does nothing), "slow" only while one is, and the
+    behaviour calls the technician before the wear reaches its threshold."""
+    from agents.pretrain import collect
+
+    env = PolicyFeatures(
+        _WristObstruction(
+            make_env(max_episode_steps=40, maintenance={"lead_time_s": 20.0, "downtime_s": 3.0}),
+            None,
+        ),
+        FeatureConfig(),
+    )
+    config = PretrainConfig(teacher="oracle", threshold=0.5, overshoot=(0.1, 0.1))
+    data = collect(env, config, seeds=[3], gamma=0.99, reward_scale=0.02)
+    labels = np.asarray(data["actions"])
+    call = data["obs"]["maintenance_call"][:, 0]
+    stopped = data["obs"]["maintenance"][:, 0] > 0
+    pending = call > 0
+    assert (labels == ACTION_MAINTAIN).any() and (labels == ACTION_SLOW).any()
+    assert not (labels[pending] == ACTION_MAINTAIN).any()
+    assert not (labels[~pending] == ACTION_SLOW).any()
+    assert not (labels[stopped] != ACTION_NOMINAL).any()
+    # the behaviour called: a call counted down, then the stop came
+    assert pending.any() and stopped.any() and np.argmax(pending) < np.argmax(stopped)
+    wrist = data["wear"][:, 3]
+    assert wrist[np.argmax(pending)] < 0.6  # called before the threshold plus overshoot
