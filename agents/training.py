@@ -594,11 +594,13 @@ def teacher_runs(
     data["obstructed_seeds"] = obstructed
     data["teacher_actions"] = data["actions"]  # before the read-out relabels unseen joints
     obs = data["obs"]
-    sensitivity = config.features.peak_sensitivity or pretrain.fit_peak_sensitivity(
-        obs["peak_ratio"], data["wear"]
-    )
-    features = dataclasses.replace(config.features, peak_sensitivity=sensitivity)
-    obs["wear_index"] = wear_index(obs["peak_ratio"], obs["peak_ratio_fast"], sensitivity)
+    features = config.features
+    if "peak_ratio" in obs:  # the engineered features' wear index (not on the health estimate)
+        sensitivity = features.peak_sensitivity or pretrain.fit_peak_sensitivity(
+            obs["peak_ratio"], data["wear"]
+        )
+        features = dataclasses.replace(features, peak_sensitivity=sensitivity)
+        obs["wear_index"] = wear_index(obs["peak_ratio"], obs["peak_ratio_fast"], sensitivity)
     if "columns" in data:
         readout = features.readout or fit_wear_readout(
             data["columns"], data["wear"], seed=config.seed, increasing=features.readout_increasing

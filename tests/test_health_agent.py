@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import zipfile
 
 import gymnasium as gym
@@ -95,6 +96,25 @@ def test_ppo_trains_on_the_health_estimate_and_reloads_without_current_features(
         "maintenance_call"
     }
     env.close()
+
+
+def test_a_health_agent_warm_starts_from_the_lead_aware_teacher(health_file, tmp_path):
+    """The warm start works on the health inputs: the teacher (the lead-aware oracle at this
+    lead time) labels the health stack's observations, which carry no engineered feature to
+    calibrate, and the cloned policy is written before RL."""
+    from agents.pretrain import PretrainConfig
+
+    env_kwargs = {"randomize": True, "maintenance": {"lead_time_s": 5.0, "downtime_s": 2.0}}
+    teacher = PretrainConfig(teacher="oracle", threshold=0.05, episodes=2, epochs=2)
+    cfg = tiny_config(env=env_kwargs, pretrain=teacher)
+    outcome = train_agent(
+        cfg, tmp_path, estimator_files={"health": health_file}, progress=False, tensorboard=False
+    )
+    assert outcome.pretrained is not None and outcome.pretrained.is_file()
+    report = json.loads((tmp_path / "pretrain.json").read_text())
+    assert report["peak_sensitivity"] == [] and report["samples"] > 0
+    policy = load_policy(outcome.pretrained, _env(5.0))
+    assert "wear_index" not in policy.pipeline.observation_space.spaces
 
 
 def test_scara_pdm_train_takes_the_shipped_health_config_and_a_health_file(tmp_path, capsys):
