@@ -9,7 +9,7 @@ from typing import Any
 
 from predictors.estimator import HyperParams
 from predictors.tuning import SearchSpace
-from predictors.tuning.settings import MAX_ENSEMBLE_SIZE
+from predictors.tuning.settings import check_ensemble_size
 
 
 @dataclass(frozen=True)
@@ -55,15 +55,7 @@ class StudyPreset:
             or (self.n_trials < 1)
         ):
             raise ValueError(f"n_trials must be an integer >= 1, got {self.n_trials!r}")
-        size = self.ensemble_size
-        if (
-            isinstance(size, bool)
-            or not isinstance(size, int)
-            or not 1 <= size <= MAX_ENSEMBLE_SIZE
-        ):
-            raise ValueError(
-                f"ensemble_size must be an integer in 1..{MAX_ENSEMBLE_SIZE}, got {size!r}"
-            )
+        check_ensemble_size(self.ensemble_size)
         if self.max_train_windows is not None and self.max_train_windows < 16:
             raise ValueError(
                 f"max_train_windows must be None or >= 16, got {self.max_train_windows}"

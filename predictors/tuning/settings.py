@@ -17,6 +17,16 @@ PRUNERS: tuple[str, ...] = ("median", "none")
 MAX_ENSEMBLE_SIZE = 16
 
 
+def check_ensemble_size(size: object) -> int:
+    """``size`` if it is a number of seed-ensemble members (an integer in
+    1..``MAX_ENSEMBLE_SIZE``), else a ValueError that says so."""
+    if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_ENSEMBLE_SIZE:
+        raise ValueError(
+            f"ensemble_size must be an integer in 1..{MAX_ENSEMBLE_SIZE}, got {size!r}"
+        )
+    return size
+
+
 @dataclass(frozen=True)
 class TuneSettings:
     """How one study is run.
@@ -73,15 +83,7 @@ class TuneSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-        size = self.ensemble_size
-        if (
-            isinstance(size, bool)
-            or not isinstance(size, int)
-            or not 1 <= size <= MAX_ENSEMBLE_SIZE
-        ):
-            raise ValueError(
-                f"ensemble_size must be an integer in 1..{MAX_ENSEMBLE_SIZE}, got {size!r}"
-            )
+        check_ensemble_size(self.ensemble_size)
         if self.n_startup_trials is not None and (
             not isinstance(self.n_startup_trials, int) or self.n_startup_trials < 0
         ):
