@@ -135,6 +135,7 @@ def test_scara_pdm_train_takes_the_shipped_health_config_and_a_health_file(tmp_p
     out = tmp_path / "run"
     args = ["train", "--config", "ppo_health", "--health", str(path), "--timesteps", "256"]
     args += ["--n-envs", "1", "--eval-episodes", "1", "--max-episode-steps", "16"]
+    args += ["--teacher-episodes", "2"]
     assert main([*args, "--out", str(out), "--no-progress", "--no-tensorboard"]) == 0
     env = gym.make("ScaraCurrent-v0", sensor_mode="dq", command_observation=True)
     policy = load_policy(out / "agent.zip", env)

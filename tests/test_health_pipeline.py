@@ -31,6 +31,7 @@ TINY = PipelinePreset(
     },
     search_rounds=0,
     ppo={"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+    pretrain_episodes=2,
     eval_freq=0,
     record_steps=20,
     health_space={"epochs": (2, 2), "inner_hidden": (8, 8), "outer_hidden": (8, 8)},
