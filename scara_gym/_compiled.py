@@ -14,3 +14,11 @@ from numba import njit
 
 #: Decorator for a compiled kernel: cached, GIL released, numpy's error model.
 compiled = njit(cache=True, nogil=True, error_model="numpy")
+
+
+@compiled
+def clip(x: float, low: float, high: float) -> float:
+    """``x`` clipped to [``low``, ``high``] inside a compiled loop (NaN stays NaN, as in
+    ``np.clip``)."""
+    x = high if x > high else x
+    return low if x < low else x

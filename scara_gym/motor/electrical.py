@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scara_gym._compiled import compiled
+from scara_gym._compiled import clip, compiled
 from scara_gym._validation import check_instance, check_real
 from scara_gym.motor.current_loop import (
     REFERENCE_STEP_RATE,
@@ -324,7 +324,7 @@ def _limited(reference, peak):
     out = np.empty_like(reference)
     for j in range(reference.shape[0]):
         for k in range(reference.shape[1]):
-            out[j, k] = min(max(reference[j, k], -peak[j]), peak[j])
+            out[j, k] = clip(reference[j, k], -peak[j], peak[j])
     return out
 
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scara_gym._compiled import compiled
+from scara_gym._compiled import clip, compiled
 from scara_gym.motor.pmsm import TWO_PI, JointDrive, JointMotion, joint_column
 from scara_gym.motor.transforms import sin_cos
 
@@ -197,13 +197,6 @@ class TorqueLedger:
 
 
 @compiled
-def _unit_clip(x):
-    """x clipped to [-1, 1] (NaN stays NaN, as in ``np.clip``)."""
-    x = 1.0 if x > 1.0 else x
-    return -1.0 if x < -1.0 else x
-
-
-@compiled
 def _resolved_weight(order_omega, fade):
     """How well the physics step resolves a torque of frequency ``order_omega`` [rad/s]: 1 up
     to 1 / -``fade``, fading to 0 at twice that."""
@@ -280,13 +273,13 @@ def _sample(w, a, force, periodic, c, joint_viscous, joint_coulomb):
     ratio, inertia_gain, armature, viscous_gain, coulomb, motor_smoothing, joint_smoothing = c
     cogging_cancelled, cogging_left, bearing_cancelled, bearing_left = periodic
     inertia = inertia_gain * a
-    friction = viscous_gain * w + coulomb * _unit_clip(motor_smoothing * w)
+    friction = viscous_gain * w + coulomb * clip(motor_smoothing * w, -1.0, 1.0)
     # the gear's output: MuJoCo's actuator force less what it charged on the motor side, and
     # the uncancelled periodic torques MuJoCo was given
     output = force - armature * a - ratio * friction - ratio * (cogging_left + bearing_left)
-    no_load = joint_viscous * w + joint_coulomb * _unit_clip(joint_smoothing * w)
+    no_load = joint_viscous * w + joint_coulomb * clip(joint_smoothing * w, -1.0, 1.0)
     transmitted = output - no_load
-    flow = _unit_clip(_sign(transmitted) * w * motor_smoothing)
+    flow = clip(_sign(transmitted) * w * motor_smoothing, -1.0, 1.0)
     cogging, bearing = cogging_cancelled + cogging_left, bearing_cancelled + bearing_left
     return inertia, friction, cogging, bearing, transmitted, no_load, flow
 

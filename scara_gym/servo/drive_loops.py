@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scara_gym._compiled import compiled
+from scara_gym._compiled import clip, compiled
 from scara_gym._validation import check_real, check_sequence
 
 N_SERVOS = 4  # one per joint, J1..J4
@@ -94,7 +94,7 @@ class ServoBank:
 def _command(kp, kv, inertia, coulomb, inv_smoothing, gravity, q, qd, qdd, out):
     for j in range(q.shape[0]):
         for i in range(q.shape[1]):
-            friction = min(max(qd[j, i] * inv_smoothing[j], -1.0), 1.0)
+            friction = clip(qd[j, i] * inv_smoothing[j], -1.0, 1.0)
             out[j, i] = (
                 kp[j] * q[j, i]
                 + kv[j] * qd[j, i]
