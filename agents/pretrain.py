@@ -47,6 +47,11 @@ estimator gets its labels: from ground truth at training time only.
   half sure; 1: inverse frequency, it maintains on the slightest doubt; 0.5 between), and a
   regression of the value function on the runs' discounted returns, so that the first RL
   updates start from sensible advantages.
+* Sharpening: ``sharpen`` > 1 multiplies the cloned policy's action logits (the action head's
+  weights and bias), so the deterministic actions stay the clone's while the stochastic
+  policy that RL samples from acts like them. An unsharpened clone is unsure of its rare
+  actions: sampled, it calls maintenance at random in a few per cent of ordinary periods,
+  and RL then learns from episodes that the deterministic agent never plays.
 
 The agent itself still acts from its observations alone (currents, estimator outputs); the
 teacher reads ``info`` only while the training data are collected.
@@ -77,6 +82,9 @@ MAX_LEAD = 1000.0
 #: The most teacher runs of one warm start (ordinary and obstructed): the training seed block's
 #: sub-block of a run, less the 500 seeds before the teacher's.
 MAX_EPISODES = 500
+#: The largest ``sharpen`` of :class:`PretrainConfig`: beyond it the policy is nearly
+#: deterministic and RL's gradients through its probabilities vanish.
+MAX_SHARPEN = 20.0
 #: The periods over which :func:`collect` averages a joint's wear rise for :func:`failing_soon`.
 RATE_PERIODS = 3
 
@@ -88,7 +96,8 @@ class PretrainConfig:
     number of decision periods, 0: no look-ahead, see :func:`failing_soon`;
     ``obstructed_fraction`` the extra obstructed runs per ordinary one, in [0, 1]: 0.5 adds 15
     to 30 episodes, see :attr:`obstructed_episodes`; ``obstruction_lead``: an obstructed
-    joint's look-ahead reaches to the obstruction's end, see :func:`obstruction_periods`)."""
+    joint's look-ahead reaches to the obstruction's end, see :func:`obstruction_periods`;
+    ``sharpen``: the factor in [1, MAX_SHARPEN] on the clone's action logits, 1: as fitted)."""
 
     teacher: str = "none"
     threshold: float = 0.6
@@ -102,6 +111,7 @@ class PretrainConfig:
     lead_periods: float = 0.0
     obstructed_fraction: float = 0.0
     obstruction_lead: bool = False
+    sharpen: float = 1.0
 
     def __post_init__(self) -> None:
         if self.teacher not in TEACHERS:
@@ -132,6 +142,13 @@ class PretrainConfig:
                 f"pretrain lead_periods must be a number in [0, {MAX_LEAD:g}] (periods), got {v!r}"
             )
         object.__setattr__(self, "lead_periods", float(v))
+        v = self.sharpen
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 1.0 <= v <= MAX_SHARPEN:
+            raise ValueError(
+                f"pretrain sharpen must be a number in [1, {MAX_SHARPEN:g}] (a factor on the "
+                f"action logits), got {v!r}"
+            )
+        object.__setattr__(self, "sharpen", float(v))
         if not isinstance(self.obstruction_lead, bool):
             raise ValueError(
                 f"pretrain obstruction_lead must be true or false, got {self.obstruction_lead!r}"
@@ -447,8 +464,9 @@ def relabel_unseen(
 def clone(
     model: Any, data: dict[str, Any], config: PretrainConfig, seed: int = 0
 ) -> dict[str, Any]:
-    """Fit the SB3 policy (and its value function) to the teacher's data; returns the losses on
-    all of it at the end and the policy's agreement with the teacher per action."""
+    """Fit the SB3 policy (and its value function) to the teacher's data, then sharpen its
+    action logits by ``config.sharpen``; returns the fit's losses on all of it and the policy's
+    agreement with the teacher per action."""
     import torch
 
     policy = model.policy
@@ -486,6 +504,8 @@ def clone(
     with torch.no_grad():
         logits, ce, vf = losses(obs, slice(None))
         pred = logits.argmax(dim=1).numpy()
+        policy.action_net.weight.mul_(config.sharpen)  # after the report: it scores the fit
+        policy.action_net.bias.mul_(config.sharpen)
     agree = {
         name: float(np.mean(pred[data["actions"] == a] == a))
         if np.any(data["actions"] == a)
@@ -507,6 +527,7 @@ __all__ = [
     "clone",
     "MAX_EPISODES",
     "MAX_LEAD",
+    "MAX_SHARPEN",
     "RATE_PERIODS",
     "collect",
     "failing_soon",

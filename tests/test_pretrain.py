@@ -351,6 +351,44 @@ def test_the_clone_reports_its_fit_on_all_the_teacher_data():
     assert report["samples"] == 600
 
 
+def test_sharpening_keeps_the_clones_actions_and_makes_sampling_follow_them():
+    """``sharpen`` multiplies the clone's action logits: the same fit and deterministic
+    actions, but a sampled action leaves the deterministic one far less often, so RL's
+    rollouts play what the evaluated agent plays; out-of-range factors are refused."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.pretrain import MAX_SHARPEN, clone
+
+    class Toy(gym.Env):
+        observation_space = gym.spaces.Dict({"x": gym.spaces.Box(-3.0, 3.0, (2,), np.float32)})
+        action_space = gym.spaces.Discrete(3)
+
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(600, 2)).astype(np.float32)
+    data = {
+        "obs": {"x": x},
+        "actions": np.where(x[:, 0] > 1.0, ACTION_MAINTAIN, 0).astype(np.int64),
+        "returns": x[:, 1].copy(),
+    }
+    obs = {"x": torch.as_tensor(x)}
+    fitted = {}
+    for factor in (1.0, 4.0):
+        model = PPO("MultiInputPolicy", Toy(), seed=0, device="cpu", n_steps=64, batch_size=64)
+        config = PretrainConfig(teacher="oracle", epochs=10, batch_size=100, sharpen=factor)
+        report = clone(model, data, config)
+        with torch.no_grad():
+            probs = model.policy.get_distribution(obs).distribution.probs
+        fitted[factor] = (report, probs.argmax(dim=1), 1.0 - probs.max(dim=1).values.mean())
+    (plain, plain_actions, plain_off), (sharp, sharp_actions, sharp_off) = fitted.values()
+    assert plain == sharp  # the report scores the fit, before sharpening
+    assert torch.equal(plain_actions, sharp_actions)
+    assert sharp_off < 0.5 * plain_off
+    for bad in (0.5, MAX_SHARPEN + 1.0, True, "2"):
+        with pytest.raises(ValueError, match=r"pretrain sharpen must be a number in \[1, 20\]"):
+            PretrainConfig(teacher="oracle", sharpen=bad)
+
+
 def test_one_collection_of_teacher_runs_serves_an_agent_and_its_ablation(tmp_path, classifier_file):
     """The teacher acts on ``info`` alone, so its runs with the estimator in the observation
     are those without it plus the estimator's features and the wear read-out (a model fitted
