@@ -36,7 +36,7 @@ and reported on the check cycles (tuning seed block):
   the drag ratios (each joint's over its drag per unit of wear, fitted alike), and
   ``drag_index, J4 by its peak``, the same with the wrist's peak ratio over its sensitivity
   instead (the wrist's drag spreads more between robots than its peak,
-  ``studies/wear_signatures.py``); with the ``ripple_rise`` too (``--config ppo_ripple``):
+  ``studies/wear_signatures.py``); with the ``ripple_rise`` too (``--config engineered_features``):
   ``ripple_index, J3 by its drag``, the ripple rises over their rise per unit of wear, with the
   vertical axis's drag ratio instead (its screw shows almost no ripple);
 * ``fitted_wear feature``, where the agent's features have one: that feature itself, with the

@@ -1,6 +1,6 @@
 """How far a reference taken after maintenance lies from the robot's own level, joint by joint.
 
-For ``--robots`` randomised robots of the class (``ppo_ripple``'s environment: a ``"dq"``
+For ``--robots`` randomised robots of the class (``engineered_features``'s environment: a ``"dq"``
 sensor, ``randomize=True``), runs ``--periods`` periods at nominal speed from a reset and takes
 each period's RMS of each joint's EMI-filtered q current, as the agents' features do. Every
 window of ``reference_steps`` consecutive periods (after the first, which starts from rest)
@@ -72,7 +72,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=60)
     parser.add_argument("--periods", type=int, default=40)
-    parser.add_argument("--config", default="ppo_ripple", help="the agent config whose [env] runs")
+    parser.add_argument("--config", default="engineered_features", help="the agent config whose [env] runs")
     args = parser.parse_args()
     if not 1 <= args.robots <= 10_000:
         parser.error(f"--robots must be in 1..10000, got {args.robots}")

@@ -25,7 +25,7 @@ as in the agents; references are not checked for obstructions (no bound is fitte
 The last line is ``readout_rmse_high: X``, the as-fitted read-out's RMSE at a true largest wear
 of 0.8-1.0.
 
-    python studies/wear_readout_error.py [--config ppo_ripple] [--seed 1] [--episodes 60] [--held 50]
+    python studies/wear_readout_error.py [--config engineered_features] [--seed 1] [--episodes 60] [--held 50]
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ HELD_START = 20_000
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", default="ppo_ripple", help="agent config (name or .toml)")
+    parser.add_argument("--config", default="engineered_features", help="agent config (name or .toml)")
     parser.add_argument("--seed", type=int, default=1, help="training seed (0..999)")
     parser.add_argument("--episodes", type=int, default=60, help="teacher episodes (>= 4)")
     parser.add_argument("--held", type=int, default=50, help="judged episodes (>= 1)")

@@ -24,14 +24,14 @@ def test_configs_load_and_validate(tmp_path):
     assert drag.env["sensor_mode"] == "dq" and drag.env["command_observation"] is True
     assert drag.features.drag and not ppo.features.drag
     assert drag.hyperparams == ppo.hyperparams
-    ripple = load_config("ppo_ripple")
+    ripple = load_config("engineered_features")
     assert ripple.env == drag.env and ripple.features.drag and ripple.features.ripple
     assert not drag.features.ripple and ripple.hyperparams == ppo.hyperparams
     assert ppo.selection_margin == 0.0 and ripple.selection_margin == 2.0
     assert not ppo.estimator_jitter and ripple.estimator_jitter
     assert ppo.pretrain.lead_periods == 0.0 and ripple.pretrain.lead_periods == 8.0
     assert not ppo.pretrain.obstruction_lead and ripple.pretrain.obstruction_lead
-    assert not load_config("ppo_ripple", estimator_jitter=False).estimator_jitter
+    assert not load_config("engineered_features", estimator_jitter=False).estimator_jitter
     assert ppo.estimator_obstructed_fraction == 0.0
     assert ripple.estimator_obstructed_fraction == 1.0
     dqn = load_config("dqn")
