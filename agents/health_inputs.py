@@ -14,6 +14,9 @@ and keeps only generic quantities, each scaled to about [0, 1]:
   the lead time;
 * ``"operating"`` (1,): the periods since the last maintenance over ``horizon_steps``.
 
+The status entries (the last four) are :class:`agents.policy_status.OperatingStatus`'s, which the no-estimator
+ablation's inputs (:class:`agents.current_inputs.CurrentSummaryInputs`) share.
+
 Nothing here is computed from the currents: where the estimator learns what a robot's
 currents say about its health, the policy learns what to do about it.
 """
@@ -26,11 +29,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from agents.policy_status import DEFAULT_HORIZON_STEPS, OperatingStatus
 from predictors.health.dataset import RUL_CAP_S
 from predictors.health.wrapper import HEALTH_KEYS
-
-#: Periods since maintenance at which ``"operating"`` reads 1 (an episode's default length).
-DEFAULT_HORIZON_STEPS = 600
 
 
 def _box(shape: tuple[int, ...], high: float = 1.0) -> spaces.Box:
@@ -43,10 +44,6 @@ class HealthPolicyInputs(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
     def __init__(self, env: gym.Env, horizon_steps: int = DEFAULT_HORIZON_STEPS) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, horizon_steps=horizon_steps)
         gym.ObservationWrapper.__init__(self, env)
-        if isinstance(horizon_steps, bool) or not isinstance(horizon_steps, int):
-            raise ValueError(f"horizon_steps must be an integer >= 1, got {horizon_steps!r}")
-        if horizon_steps < 1:
-            raise ValueError(f"horizon_steps must be an integer >= 1, got {horizon_steps}")
         space = env.observation_space
         needed = {*HEALTH_KEYS, "speed", "maintenance"}
         if not isinstance(space, spaces.Dict) or not needed <= set(space.spaces):
@@ -54,29 +51,21 @@ class HealthPolicyInputs(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
                 f"HealthPolicyInputs needs a HealthObservation's Dict with {sorted(needed)}, "
                 f"got {space}"
             )
-        config = env.unwrapped.maintenance_config
+        self.status = OperatingStatus(env, horizon_steps)
         self.horizon_steps = horizon_steps
-        self.nominal_speed = float(config.nominal_speed)
-        self.downtime_s = float(config.downtime_s) or 1.0
-        self.lead_time_s = float(config.lead_time_s)
-        self.with_call = "maintenance_call" in space.spaces
         entries = {
             "wear": _box((4,)),
             "rul": _box((4,)),
             "rul_interval": _box((4, 2)),
             "obstruction_probs": _box((4,)),
-            "speed": _box((1,), 1.0 / self.nominal_speed),
-            "maintenance": _box((1,)),
-            "operating": _box((1,)),
+            **self.status.spaces,
         }
-        if self.with_call:
-            entries["maintenance_call"] = _box((1,))
         self.observation_space = spaces.Dict(entries)
         self.reset_state()
 
     def reset_state(self) -> None:
         """Forget the episode: the next observation (a reset's, the period at rest) counts 0."""
-        self._operating = -1
+        self.status.reset()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset the environment and the count of periods since maintenance."""
@@ -85,10 +74,8 @@ class HealthPolicyInputs(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 
     def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The scaled inputs of one step (counts the periods since maintenance)."""
-        downtime = float(observation["maintenance"][0])
-        self._operating = 0 if downtime > 0.0 else self._operating + 1
         scale = np.log1p(RUL_CAP_S)
-        out = {
+        return {
             "wear": np.clip(observation["wear"], 0.0, 1.0).astype(np.float32),
             "rul": np.clip(np.log1p(observation["rul_s"]) / scale, 0.0, 1.0).astype(np.float32),
             "rul_interval": np.clip(np.log1p(observation["rul_s_interval"]) / scale, 0.0, 1.0)
@@ -97,14 +84,8 @@ class HealthPolicyInputs(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
             "obstruction_probs": np.clip(observation["obstruction_probs"], 0.0, 1.0).astype(
                 np.float32
             ),
-            "speed": np.array([float(observation["speed"][0]) / self.nominal_speed], np.float32),
-            "maintenance": np.array([min(downtime / self.downtime_s, 1.0)], np.float32),
-            "operating": np.array([min(self._operating / self.horizon_steps, 1.0)], np.float32),
+            **self.status(observation),
         }
-        if self.with_call:
-            call = float(observation["maintenance_call"][0]) / self.lead_time_s
-            out["maintenance_call"] = np.array([min(call, 1.0)], np.float32)
-        return out
 
 
 __all__ = ["DEFAULT_HORIZON_STEPS", "HealthPolicyInputs"]
