@@ -359,8 +359,9 @@ def estimators_from_bytes(estimator_bytes: dict[str, bytes]) -> dict[str, Any]:
 
 class AgentPolicy:
     """A trained model as a :class:`agents.baselines.Policy`: it turns each raw observation
-    into the policy's features (estimator, then :class:`agents.features.PolicyFeatures`) and
-    acts deterministically. It never reads ``info``."""
+    into the policy's inputs (the stack :func:`agents.features.observation_wrappers` builds from
+    the estimators and the feature settings, ``features.inputs`` included) and acts
+    deterministically. It never reads ``info``."""
 
     def __init__(
         self,

@@ -161,11 +161,21 @@ HELD_WHEN_DEAD = ("level", "level_ratio", "level_ratio_fast", "peak_ratio", "pea
 #: ``fitted_wear`` of a joint with a dead channel: its wear cannot be seen, so it counts as worn
 #: out, and a maintenance (which clears the fault) is due.
 UNSEEN_WEAR = 1.0
+#: What a policy without an estimator reads (:attr:`FeatureConfig.inputs`): the engineered
+#: features of :class:`PolicyFeatures`, or the generic per-period summaries of the health
+#: estimator's input streams (:class:`agents.current_inputs.CurrentSummaryInputs`), which a
+#: health config's agent reads without its estimator (the ablation).
+POLICY_INPUTS = ("engineered", "current_summaries")
 
 
 @dataclass(frozen=True)
 class FeatureConfig:
-    """Settings of :class:`PolicyFeatures` (``ema_steps`` and the counts are in periods)."""
+    """Settings of :class:`PolicyFeatures` (``ema_steps`` and the counts are in periods).
+
+    ``inputs`` (:data:`POLICY_INPUTS`) picks what a policy without an estimator reads:
+    ``"engineered"`` (these features) or ``"current_summaries"``
+    (:class:`agents.current_inputs.CurrentSummaryInputs`, with ``filter_n``,
+    ``reference_steps``, ``ema_steps`` and ``horizon_steps``; the other settings unused)."""
 
     filter_n: int = 12
     ema_steps: float = 8.0
@@ -181,6 +191,7 @@ class FeatureConfig:
     reference_bound: tuple[float, ...] | None = None
     drag: bool = False
     ripple: bool = False
+    inputs: str = "engineered"
 
     @property
     def readout_ratios(self) -> tuple[str, ...]:
@@ -206,6 +217,8 @@ class FeatureConfig:
 
     def __post_init__(self) -> None:
         validate_filter_n(self.filter_n)
+        if self.inputs not in POLICY_INPUTS:
+            raise ValueError(f"inputs must be one of {POLICY_INPUTS}, got {self.inputs!r}")
         for name in ("ema_steps", "fast_ema_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and 1.0 <= v <= 1000.0):
@@ -872,10 +885,30 @@ def observation_wrappers(
     :class:`PolicyFeatures`. With a ``"health"`` estimator alone, a
     :class:`~predictors.health.wrapper.HealthObservation` and then
     :class:`~agents.health_inputs.HealthPolicyInputs` (``features.horizon_steps`` its
-    horizon): no feature computed from the currents. ``stack[-1]`` is the environment the
-    policy acts in."""
+    horizon): no feature computed from the currents. With ``features.inputs`` of
+    ``"current_summaries"`` (no estimator: a health config's ablation), a
+    :class:`~agents.current_inputs.CurrentSummaryInputs` alone. ``stack[-1]`` is the
+    environment the policy acts in."""
     stack: list[gym.ObservationWrapper] = []
     inner = env
+    features = features or FeatureConfig()
+    if features.inputs == "current_summaries":
+        if estimators:
+            raise ValueError(
+                "features inputs='current_summaries' are the inputs of a policy without an "
+                f"estimator, got estimator roles {sorted(estimators)}"
+            )
+        from agents.current_inputs import CurrentSummaryInputs
+
+        return [
+            CurrentSummaryInputs(
+                env,
+                filter_n=features.filter_n,
+                reference_steps=features.reference_steps,
+                ema_steps=features.ema_steps,
+                horizon_steps=features.horizon_steps,
+            )
+        ]
     if estimators and "health" in estimators:
         from agents.health_inputs import HealthPolicyInputs  # torch only with estimators
         from predictors.health.wrapper import HealthObservation
@@ -885,8 +918,7 @@ def observation_wrappers(
                 f"a health estimator is the policy's only estimator, got roles {sorted(estimators)}"
             )
         inner = HealthObservation(inner, estimators["health"])
-        horizon = (features or FeatureConfig()).horizon_steps
-        return [inner, HealthPolicyInputs(inner, horizon_steps=horizon)]
+        return [inner, HealthPolicyInputs(inner, horizon_steps=features.horizon_steps)]
     if estimators:
         from predictors.wrappers import EstimatorObservation  # torch only with estimators
 
@@ -906,6 +938,7 @@ def observation_wrappers(
 
 __all__ = [
     "ESTIMATOR_FEATURES",
+    "POLICY_INPUTS",
     "FeatureConfig",
     "ObservationPipeline",
     "PolicyFeatures",

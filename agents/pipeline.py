@@ -54,8 +54,11 @@ class PipelinePreset:
     training (``ppo`` overrides the ``[ppo]`` table of the config); ``pretrain_episodes``: the
     teacher-labelled episodes of the warm start (when the config has one; its
     ``obstructed_fraction`` adds obstructed runs in proportion); ``ablation`` also
-    trains the agent without the estimator and the wear read-out
-    (:func:`agents.training.currents_alone`); ``eval_*``: held-out and tuning episodes;
+    trains the agent without the estimator with the same budget and warm start: for a
+    classifier config on the engineered features without the wear read-out
+    (:func:`agents.training.currents_alone`), for a health config on the generic summaries of
+    the health estimator's input streams (:func:`agents.training.current_summaries`);
+    ``eval_*``: held-out and tuning episodes;
     ``grids``: candidate parameters of the tuned baselines and ``search_rounds`` the steps the
     search may take past their ends (:class:`agents.evaluate.EvaluationSettings`);
     ``record_steps``: length of the recorded episode.
@@ -359,22 +362,25 @@ def run_pipeline(
     agents: dict[str, str] = {}
 
     warm_starts: dict[str, str] = {}
-    teacher: list[TeacherRuns] = []  # collected once, with the estimator, for both agents
+    # An engineered config's runs are collected once, with the estimator, for both agents; a
+    # health config's ablation reads other inputs (the current summaries) and has its own.
+    teachers: dict[bool, TeacherRuns] = {}  # by whether they are a health ablation's own
 
     def train(name: str, files: dict[str, Path] | None) -> Path:
-        if cfg.pretrain.enabled and not teacher:
+        own = health and not files
+        if cfg.pretrain.enabled and own not in teachers:
             with (
                 make_executor(executor, workers=workers, ray_address=ray_address) as pool,
                 active(pool),
             ):
-                teacher.append(teacher_runs(cfg, files, progress))
+                teachers[own] = teacher_runs(cfg, files, progress)
         outcome = train_agent(
             cfg,
             out / "agents" / name,
             estimator_files=files,
             name=name,
             progress=progress,
-            teacher=teacher[0] if teacher else None,
+            teacher=teachers.get(own),
         )
         if outcome.pretrained is not None:
             # the same file when validation kept the warm start, so it is evaluated once
@@ -399,9 +405,10 @@ def run_pipeline(
         )
     )
     if p.ablation:
+        inputs = "current summaries" if health else "currents alone"
         agents[f"{cfg.algorithm}_currents"] = str(
             stages.run(
-                f"train {cfg.algorithm.upper()} on the currents alone (ablation)",
+                f"train {cfg.algorithm.upper()} on the {inputs} (ablation, no estimator)",
                 lambda: train(f"{cfg.algorithm}_currents", None),
             )
         )

@@ -1,7 +1,9 @@
 """Training of the maintenance agents with Stable-Baselines3 (PPO by default, DQN as an option).
 
 The policy is SB3's ``MultiInputPolicy`` on the Dict of :class:`agents.features.PolicyFeatures`
-(with or without an estimator inside: the agent and its ablation). Environments run in
+(with or without an estimator inside: the agent and its ablation), or, for a health config,
+of :class:`agents.health_inputs.HealthPolicyInputs` on the health estimator (its ablation on
+:class:`agents.current_inputs.CurrentSummaryInputs`, :func:`current_summaries`). Environments run in
 parallel (``SubprocVecEnv`` when there is more than one CPU and more than one environment),
 episodes come from their own seed block (:mod:`agents.seeds`), the reward is scaled by
 ``reward_scale`` for the learner only (returns are reported unscaled). Callbacks validate the
@@ -500,8 +502,10 @@ class TeacherRuns:
 
     ``source`` is the config they were collected with, ``config`` the same with the features
     fitted on them, ``estimator_files`` the estimators in their observation. The teacher acts
-    on ``info``, never on the observation, so the runs with an estimator hold those without
-    it: one collection serves an agent and its ablation alike (:meth:`for_agent`).
+    on ``info``, never on the observation, so the runs with a classifier hold the engineered
+    features without it: one collection serves an engineered config's agent and its ablation
+    alike (:meth:`for_agent`). A health config's ablation reads other inputs than its agent
+    (:func:`current_summaries`), so it has runs of its own.
     """
 
     source: AgentConfig
@@ -515,7 +519,17 @@ class TeacherRuns:
         """The fitted config and the data for an agent of ``config`` with ``estimator_files``
         (none: :func:`currents_alone`, whose runs leave out the estimator's features,
         :data:`agents.features.ESTIMATOR_FEATURES`, the read-out's ``fitted_wear`` and its
-        relabelling of unseen joints); a ``ValueError`` where the runs cannot serve it."""
+        relabelling of unseen joints; for a health config :func:`current_summaries`, which
+        only runs collected without the estimator hold); a ``ValueError`` where the runs
+        cannot serve it."""
+        config = _own_inputs(config, estimator_files)
+        summaries = config.features.inputs == "current_summaries"
+        if summaries and self.estimator_files:
+            raise ValueError(
+                "an agent on the current summaries (a health config's without its estimator) "
+                f"cannot learn from teacher runs in the observation of {self.estimator_files}: "
+                "collect its own (teacher_runs(config) without estimator files)"
+            )
         if config.to_dict() != self.source.to_dict():
             raise ValueError(
                 "teacher runs were collected with another config than the agent's: collect "
@@ -531,11 +545,29 @@ class TeacherRuns:
         learned = (*ESTIMATOR_FEATURES, "fitted_wear")
         obs = {k: v for k, v in self.data["obs"].items() if k not in learned}
         data = {**self.data, "obs": obs, "actions": self.data["teacher_actions"]}
-        return currents_alone(self.config), data
+        return (self.config if summaries else currents_alone(self.config)), data
+
+
+def current_summaries(config: AgentConfig) -> AgentConfig:
+    """``config`` for a health config's agent without its estimator (the ablation): it reads the
+    generic per-period summaries of the streams the health estimator reads, with the same
+    operating status (:class:`agents.current_inputs.CurrentSummaryInputs`), and no engineered
+    feature, so that beside the agent on the estimator it shows what the learned estimator
+    adds."""
+    return config.replace(features=dataclasses.replace(config.features, inputs="current_summaries"))
+
+
+def _own_inputs(config: AgentConfig, files: dict[str, Any] | None) -> AgentConfig:
+    """``config`` as its agent reads with estimator ``files``: a health config's without them
+    reads the current summaries (:func:`current_summaries`); any other is left as it is."""
+    if files or config.estimator != "health":
+        return config
+    return current_summaries(config)
 
 
 def currents_alone(config: AgentConfig) -> AgentConfig:
-    """``config`` for an agent on the current features alone (the ablation): without the wear
+    """``config`` for an engineered config's agent on the current features alone (the
+    ablation; a health config's reads :func:`current_summaries` instead): without the wear
     read-out, which is fitted on the teacher's labels of the true wear as the estimator is on
     the environment's, and so without its ``reference_bound`` (which only marks joints the
     read-out cannot see). The features' other calibration, the wear index's
@@ -570,9 +602,13 @@ def teacher_runs(
     observation of an agent with ``estimator_files``, and the config with the wear index's
     ``peak_sensitivity`` and, with ``readout_quantiles`` set, the wear ``readout`` and the
     ``reference_bound`` fitted on them (unless the config sets them); the runs' observations
-    get those features too, and their labels say "maintain" where a joint is unseen."""
-    source, files = config, {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
-    if not files:
+    get those features too, and their labels say "maintain" where a joint is unseen. Without
+    ``estimator_files`` a health config's runs play in the current summaries' observation
+    (:func:`current_summaries`): the teacher acts on ``info``, so any observation serves it."""
+    files = {k: str(Path(v)) for k, v in (estimator_files or {}).items()}
+    config = _own_inputs(config, files)
+    source = config
+    if not files and config.features.inputs == "engineered":
         config = currents_alone(config)
     env = teacher_env(config, files)
     seeds, obstructed = teacher_seeds(config)
@@ -765,7 +801,9 @@ def train_agent(
     validation seeds), ``checkpoints/``, ``validation.json``, ``config.json`` and TensorBoard
     logs in ``tb/``. ``estimator_files`` (roles ``classifier``/``regressor``) put estimators in
     the observation; without them the agent acts on the current features alone
-    (:func:`currents_alone`: no wear read-out either). ``teacher``
+    (:func:`currents_alone`: no wear read-out either), or, for a health config (``estimator``
+    ``"health"``), on the generic summaries of the health estimator's input streams
+    (:func:`current_summaries`). ``teacher``
     (:func:`teacher_runs`, collected with the same config) spares the warm start its own
     collection: an agent and its ablation can share one (:meth:`TeacherRuns.for_agent`).
 
@@ -786,6 +824,7 @@ def train_agent(
     if teacher is not None and not config.pretrain.enabled:
         raise ValueError("teacher runs were given, but the config has no warm start (pretrain)")
     label = name or (f"{config.algorithm}_estimator" if files else f"{config.algorithm}_currents")
+    config = _own_inputs(config, files)
     if threads:
         import torch
 
@@ -870,6 +909,7 @@ __all__ = [
     "build_model",
     "check_training",
     "config_path",
+    "current_summaries",
     "currents_alone",
     "load_config",
     "make_env",
