@@ -1,94 +1,159 @@
 """Recurrent estimators against MiniRocket on a log with several recordings per class,
-leave-one-recording-out: do the front-end and the normalisation per recording earn the LSTM
-its place on logs like a user's own?
+leave-one-recording-out: does the BO-tuned recurrent model match MiniRocket on logs like a
+user's own, and how much does it move from one training seed to the next?
 
 The log is made from the simulator like a user's fast three-phase log: the study's six states
 S1-S6, phase currents (``sensor_mode="abc"``, 12 channels) at a 1 kHz ADC, anti-pulse filter
 N = 4 (250 Hz), and ``randomize=True``, so that every episode is another robot of the class
 (payload, friction, motor constants, sensor gains and offsets). Recording ``r`` of every state
-is ``record_study_dataset(seed=first_seed + r)``; fold ``r`` trains on the other recordings
-of every state and tests on recording ``r`` of every state (sklearn's ``LeaveOneGroupOut``
-over the recording index). All models are scored on the same test targets: the samples that
-end a window of the longest model's length.
+is ``record_study_dataset(seed=first_seed + r)``, and it is one group (``recording r``). Fold
+``r`` tests on recording ``r`` of every state and trains on the others (sklearn's
+``LeaveOneGroupOut`` over the recordings; ``--folds N`` runs the first N folds).
 
-Models: MiniRocket + ridge (:class:`~predictors.baselines.MiniRocketRidge`); the plain LSTM
-(Eq. 4 as the study's, no front-end, global scaling); the LSTM with the learned front-end
-(strided convolutions); the same with the causal normalisation per recording; and the seed
-ensemble of the front-end LSTM (the mean of its seeds' probabilities). Each figure is the mean accuracy over folds,
-given as mean ± sd over ``--seeds`` training seeds (MiniRocket: its kernels' seed).
+Each fold runs :func:`predictors.study.run_study` on its split (a fixed hold-out of that
+recording) with the LSTM only and the classification task: the hand-tuned front-end LSTM
+(strided convolutions, a 1 s window), its BO twin (:data:`SPACE`: the front-end's sizes, the
+window, the normalisation per recording and the training sizes; the twin's configuration is
+its first trial) and MiniRocket + ridge, all scored on the same test targets. With
+``--validation groups`` (the default) early stopping and BO score one whole training
+recording (another robot) instead of the tail of each training recording.
+``--ensemble-seeds K`` fits both LSTMs as seed ensembles of K networks (the study's
+``ensemble_size``); training seed ``i`` is ``i * K``, so that no two ensembles share a member.
+Each figure is the mean accuracy over folds, given as mean ± sd over ``--seeds`` training
+seeds (MiniRocket: its kernels' seed).
 
-The models' settings below were chosen on recordings of seeds 100-102 (one fold, one seed:
-the normalisation's mode, the front-end's stride, epochs and windows per fit); the reported
-figure uses recordings of seeds 0-4 (the default) and was run once.
+The hand-tuned settings were chosen on recordings of seeds 100-102 (one fold, one seed: the
+normalisation's mode, the front-end's stride, epochs and windows per fit); the reported figure
+uses recordings of seeds 0-4 (the default).
 
-    python benchmarks/recurrent_vs_minirocket.py --threads 1
+    python benchmarks/recurrent_vs_minirocket.py --threads 1 --folds 2 --trials 6
 
-Last lines: ``front_lstm_minus_minirocket_accuracy: X`` and ``front_lstm_accuracy_sd: X``.
+Last lines: ``bo_recurrent_minus_minirocket_accuracy: X`` (BO-LSTM's mean accuracy minus
+MiniRocket's, on the same folds) and ``bo_recurrent_accuracy_sd: X`` (BO-LSTM's sd over seeds).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from predictors.baselines import MiniRocketRidge  # noqa: E402
 from predictors.datasets import CurrentDataset  # noqa: E402
+from predictors.datasets.splits import VALIDATION_KINDS, SplitSpec, make_folds  # noqa: E402
 from predictors.datasets.study_protocol import record_study_dataset  # noqa: E402
-from predictors.estimator import HyperParams, build_windows, fit_estimator  # noqa: E402
-from predictors.training import set_threads  # noqa: E402
+from predictors.estimator import HyperParams  # noqa: E402
+from predictors.model_cli import add_ensemble_option, ensemble_seeds  # noqa: E402
+from predictors.study import StudyPreset, run_study  # noqa: E402
+from predictors.tuning import SearchSpace  # noqa: E402
 
 #: The simulated sensor: phase currents at a fast ADC, every episode another robot.
 ENV_KWARGS = {"randomize": True, "sensor_mode": "abc", "adc_rate": "plc_fast", "physics_rate": 4000}
 #: Anti-pulse block length: 1 kHz ADC to 250 Hz samples.
 FILTER_N = 4
-#: Filtered samples per recording [samples] (6 s at 250 Hz).
+#: Filtered samples per state and recording [samples] (6 s at 250 Hz).
 SAMPLES_PER_RECORDING = 1500
-#: Training windows per fit, evenly subsampled (bounds the CPU time of a fold).
-MAX_TRAIN_WINDOWS = 2000
-#: Training windows per recurrent fit (their CPU time bounds a run to about 15 minutes).
+#: Training windows per recurrent fit, evenly subsampled (bounds the CPU time of a fit).
 MAX_RECURRENT_WINDOWS = 1200
-#: MiniRocket's feature budget and window [samples].
+#: MiniRocket's training windows (evenly subsampled) and feature budget.
+MAX_TRAIN_WINDOWS = 2000
 MINIROCKET_KERNELS = 10_000
-MINIROCKET_WINDOW = 200
-#: The plain LSTM: the study's Eq. 4 on a window of the quick preset's range.
-PLAIN = HyperParams(
-    learning_rate=3e-3, hidden_size=64, dropout=0.1, batch_size=64, epochs=12, window=50
+#: The hand-tuned LSTM with the front-end: a 1 s window (several electrical periods), seen
+#: by the cell as 16 steps of 16 samples each.
+HAND = HyperParams(
+    learning_rate=3e-3,
+    hidden_size=64,
+    dropout=0.1,
+    batch_size=64,
+    epochs=12,
+    window=250,
+    front_channels=32,
+    front_kernel=8,
+    front_stride=4,
+    front_layers=2,
 )
-#: The LSTM with the front-end: a 1 s window (several electrical periods), seen by the cell
-#: as 16 steps of 16 samples each.
-FRONT = dataclasses.replace(
-    PLAIN, window=250, front_channels=32, front_kernel=8, front_stride=4, front_layers=2
+#: What BO searches around :data:`HAND` (which lies inside it): the front-end's sizes, windows
+#: of 0.4-1 s, the normalisation per recording, and the cell's and training's sizes.
+SPACE = SearchSpace(
+    learning_rate=(1e-3, 1e-2),
+    hidden_size=(32, 96),
+    num_layers=(1, 1),
+    dropout=(0.0, 0.3),
+    batch_size=(64,),
+    epochs=(8, 16),
+    optimizers=("adam", "adamw"),
+    window=(100, 250),
+    front_channels=(16, 32),
+    front_stride=(2, 4),
+    front_kernel=(4, 16),
+    front_layers=(1, 2),
+    recording_norms=("none", "center"),
 )
-#: The same with the causal normalisation per recording (running mean taken out).
-FRONT_NORM = dataclasses.replace(FRONT, recording_norm="center")
+#: The recordings' provenance that the merged log keeps (the first recording's).
+SHARED_META = (
+    "source",
+    "protocol",
+    "env_id",
+    "env_kwargs",
+    "env_config",
+    "raw_sample_rate_hz",
+    "sample_rate_hz",
+    "filter",
+    "samples_per_state",
+    "scenarios",
+)
+#: The models of a fold, as the study names them.
+MODELS = ("MiniRocket", "LSTM", "BO-LSTM")
 
 
-def record_log(first_seed: int, n_recordings: int) -> tuple[list[CurrentDataset], int]:
-    """One data set per recording index (every state once), all rows training rows."""
-    out = []
-    for r in range(n_recordings):
-        ds = record_study_dataset(
+def bench_preset(n_trials: int, ensemble_size: int) -> StudyPreset:
+    """The study's sizes for this log: :data:`HAND` and its BO twin over :data:`SPACE` with
+    ``n_trials`` trials, each LSTM a seed ensemble of ``ensemble_size`` networks."""
+    return StudyPreset(
+        name="recordings",
+        hand_tuned=HAND,
+        space=SPACE,
+        n_trials=n_trials,
+        bo_patience=4,
+        pruner_warmup_epochs=2,
+        max_train_windows=MAX_RECURRENT_WINDOWS,
+        minirocket_kernels=MINIROCKET_KERNELS,
+        minirocket_max_windows=MAX_TRAIN_WINDOWS,
+        enqueue_hand_tuned=True,
+        balanced_classes=False,
+        ensemble_size=ensemble_size,
+        notes=("benchmarks/recurrent_vs_minirocket.py: leave-one-recording-out",),
+    )
+
+
+def record_log(
+    first_seed: int, n_recordings: int, samples: int = SAMPLES_PER_RECORDING
+) -> CurrentDataset:
+    """The log: every state once per recording (seeds ``first_seed``, ``first_seed + 1``,
+    ...), all rows training rows, each recording one group (``recording r``)."""
+    parts = [
+        record_study_dataset(
             seed=first_seed + r,
-            samples_per_state=SAMPLES_PER_RECORDING,
+            samples_per_state=samples,
             filter_n=FILTER_N,
             env_kwargs=ENV_KWARGS,
             progress=False,
             test_fraction=0.0,
         )
-        out.append(ds)
-    return out, len(out[0].label_names)
+        for r in range(n_recordings)
+    ]
+    return merge(parts)
 
 
 def merge(parts: list[CurrentDataset]) -> CurrentDataset:
-    """The recordings as one training data set (segments kept apart)."""
+    """The recordings as one data set: segments kept apart, group ``r`` = recording ``r``."""
     segs, ts, offset, clock = [], [], 0, 0.0
     for ds in parts:
         segs.append(ds.segment + offset)
@@ -105,116 +170,176 @@ def merge(parts: list[CurrentDataset]) -> CurrentDataset:
         channel_names=first.channel_names,
         label_names=first.label_names,
         sample_rate_hz=first.sample_rate_hz,
-        meta={"source": "simulator", "filter": {"name": "anti_pulse_average", "n": FILTER_N}},
+        meta={
+            **{k: v for k, v in first.meta.items() if k in SHARED_META},
+            "recording_seeds": [d.meta.get("seed") for d in parts],
+        },
+        group=np.concatenate([np.full(len(d), r, dtype=np.int64) for r, d in enumerate(parts)]),
+        group_names=tuple(f"recording {r}" for r in range(len(parts))),
     )
 
 
-def windows_on(ds: CurrentDataset, window: int, keys: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Test windows of ``ds`` whose target keys are in ``keys``, in the order of ``keys``."""
-    X, y, _, k = build_windows(ds, window, "classification", 0, return_keys=True)
-    pos = {int(v): i for i, v in enumerate(k)}
-    idx = np.array([pos[int(v)] for v in keys])
-    return X[idx], y[idx]
-
-
-def common_keys(ds: CurrentDataset, windows: list[int]) -> np.ndarray:
-    """Target keys that every window length has (those ending a window of the longest)."""
-    sets = [set(build_windows(ds, w, "classification", 0, return_keys=True)[3]) for w in windows]
-    return np.array(sorted(set.intersection(*sets)), dtype=np.int64)
-
-
-def run(first_seed: int, n_recordings: int, seeds: list[int]) -> dict[str, np.ndarray]:
-    """Accuracy per (seed, fold) for every model."""
-    from sklearn.model_selection import LeaveOneGroupOut
-
-    parts, n_classes = record_log(first_seed, n_recordings)
-    groups = np.arange(n_recordings)
-    folds = list(LeaveOneGroupOut().split(groups, groups=groups))
-    names = ("minirocket", "plain_lstm", "front_lstm", "front_norm_lstm", "front_lstm_ensemble")
-    acc = {n: np.full((len(seeds), len(folds)), np.nan) for n in names}
-    for f, (train_idx, test_idx) in enumerate(folds):
-        train = merge([parts[i] for i in train_idx])
-        test = merge([parts[i] for i in test_idx])
-        keys = common_keys(test, [MINIROCKET_WINDOW, PLAIN.window, FRONT.window])
-        Xm, y_true = windows_on(test, MINIROCKET_WINDOW, keys)
-        Xp, _ = windows_on(test, PLAIN.window, keys)
-        Xtr, ytr, _ = build_windows(
-            train, MINIROCKET_WINDOW, "classification", 0, max_windows=MAX_TRAIN_WINDOWS
+def fold_spec(ds: CurrentDataset, fold: int, validation: str) -> SplitSpec:
+    """Fold ``fold`` of leave-one-recording-out as the study's fixed hold-out of that
+    recording; with ``validation="groups"`` refused (ValueError) where no whole training
+    recording can validate."""
+    spec = SplitSpec(test_groups=(ds.group_names[fold],), validation=validation)
+    if validation == "groups" and not make_folds(ds, spec)[0].validation_groups:
+        raise ValueError(
+            f"validation='groups' needs at least 2 training recordings, fold {fold} has "
+            f"{len(ds.group_names) - 1}"
         )
-        probs = []
-        for s, seed in enumerate(seeds):
-            t0 = time.perf_counter()
-            mr = MiniRocketRidge(n_kernels=MINIROCKET_KERNELS, seed=seed).fit(Xtr, ytr, n_classes)
-            acc["minirocket"][s, f] = float(np.mean(mr.predict(Xm) == y_true))
-            plain = fit_estimator(
-                train, "lstm", "classification", PLAIN, seed=seed, max_windows=MAX_RECURRENT_WINDOWS
-            ).estimator
-            acc["plain_lstm"][s, f] = float(np.mean(plain.predict(Xp) == y_true))
-            front = fit_estimator(
-                train, "lstm", "classification", FRONT, seed=seed, max_windows=MAX_RECURRENT_WINDOWS
-            ).estimator
-            Xf, _ = windows_on(test, FRONT.window, keys)
-            p = front.predict_proba(Xf)
-            probs.append(p)
-            normed = fit_estimator(
-                train,
-                "lstm",
-                "classification",
-                FRONT_NORM,
-                seed=seed,
-                max_windows=MAX_RECURRENT_WINDOWS,
-            ).estimator
-            test_normed = dataclasses.replace(
-                test, x=normed.spec.recording_norm.apply_dataset(test).x
-            )
-            Xn, _ = windows_on(test_normed, FRONT.window, keys)
-            acc["front_norm_lstm"][s, f] = float(np.mean(normed.predict(Xn) == y_true))
-            acc["front_lstm"][s, f] = float(np.mean(p.argmax(axis=1) == y_true))
-            acc["front_lstm_ensemble"][s, f] = float(
-                np.mean(np.mean(probs, axis=0).argmax(axis=1) == y_true)
-            )
-            print(
-                f"fold {f} seed {seed}: "
-                + " ".join(f"{n} {acc[n][s, f]:.3f}" for n in names)
-                + f" ({time.perf_counter() - t0:.0f} s)",
-                flush=True,
-            )
-    return acc
+    return spec
+
+
+def run(
+    ds: CurrentDataset,
+    preset: StudyPreset,
+    seeds: list[int],
+    n_folds: int,
+    validation: str = "groups",
+    threads: int | None = 1,
+) -> dict[str, Any]:
+    """One study per fold and seed: accuracy per (seed, fold) of every model (``acc``); for
+    seed ensembles their members' accuracies per (seed, fold, member) (``members``) and
+    seeds per training seed (``ensemble_seeds``); each fold's validation groups as the
+    study used them (empty: the tails)."""
+    if not 1 <= n_folds <= len(ds.group_names):
+        raise ValueError(f"n_folds must be in 1..{len(ds.group_names)}, got {n_folds!r}")
+    k = preset.ensemble_size
+    acc = {n: np.full((len(seeds), n_folds), np.nan) for n in MODELS}
+    members = {n: np.full((len(seeds), n_folds, k), np.nan) for n in MODELS[1:]} if k > 1 else {}
+    ensemble_seeds: dict[int, list[int]] = {}
+    val_groups: list[list[str]] = []
+    with tempfile.TemporaryDirectory(prefix="recurrent_vs_minirocket-") as tmp:
+        for f in range(n_folds):
+            spec = fold_spec(ds, f, validation)
+            for s, seed in enumerate(seeds):
+                t0 = time.perf_counter()
+                res = run_study(
+                    preset,
+                    ds,
+                    Path(tmp) / f"fold-{f}",
+                    seed=seed,
+                    layers=("lstm",),
+                    tasks=("classification",),
+                    threads=threads,
+                    figures=False,
+                    save_estimators=False,
+                    progress=False,
+                    cv=spec,
+                )
+                if s == 0:
+                    val_groups.append(res["cv"]["folds"][0]["validation_groups"])
+                for n in MODELS:
+                    cls = res[n]["classification"]
+                    acc[n][s, f] = cls["accuracy"]
+                    if n in members:
+                        members[n][s, f] = cls["member_accuracy"]
+                        ensemble_seeds[seed] = cls["ensemble_seeds"]
+                print(
+                    f"fold {f} seed {seed}: "
+                    + " ".join(f"{n} {acc[n][s, f]:.3f}" for n in MODELS)
+                    + f" (validation: {', '.join(val_groups[f]) or 'tails'}; "
+                    f"{time.perf_counter() - t0:.0f} s)",
+                    flush=True,
+                )
+    return {
+        "acc": acc,
+        "members": members,
+        "ensemble_seeds": ensemble_seeds,
+        "validation_groups": val_groups,
+    }
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, checked (a bad value exits with one line naming the option)."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--first-seed", type=int, default=0, help="seed of recording 0")
+    parser.add_argument(
+        "--recordings",
+        type=int,
+        default=5,
+        help="recordings per state (>= 3; >= 2 with --validation tail)",
+    )
+    parser.add_argument(
+        "--folds",
+        type=int,
+        default=None,
+        help="the first N folds (default: all, one per recording)",
+    )
+    parser.add_argument(
+        "--samples",
+        type=int,
+        default=SAMPLES_PER_RECORDING,
+        help=f"filtered samples per state and recording (>= 300; default {SAMPLES_PER_RECORDING})",
+    )
+    parser.add_argument("--seeds", type=int, default=3, help="training seeds (>= 2)")
+    parser.add_argument("--trials", type=int, default=6, help="BO trials per fold and seed")
+    parser.add_argument(
+        "--validation",
+        default="groups",
+        choices=VALIDATION_KINDS,
+        help="early stopping and BO validate on a whole training recording (groups, the "
+        "default) or on the tail of each training recording (tail)",
+    )
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    add_ensemble_option(parser, "both LSTMs (the hand-tuned one and BO's)")
+    args = parser.parse_args(argv)
+    try:
+        args.ensemble_seeds = ensemble_seeds(args)
+    except ValueError as err:
+        parser.error(str(err))
+    least = 3 if args.validation == "groups" else 2  # a training recording must validate
+    if args.recordings < least:
+        parser.error(
+            f"--recordings must be >= {least} with --validation {args.validation}, "
+            f"got {args.recordings}"
+        )
+    if args.samples < 300:  # the hand-tuned window (250) and a few targets
+        parser.error(f"--samples must be >= 300, got {args.samples}")
+    if args.first_seed < 0:
+        parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
+    if args.seeds < 2 or args.trials < 1 or args.threads < 1:
+        parser.error("--seeds must be >= 2, --trials and --threads >= 1")
+    if args.folds is None:
+        args.folds = args.recordings
+    if not 1 <= args.folds <= args.recordings:
+        parser.error(f"--folds must be in 1..{args.recordings} (--recordings), got {args.folds}")
+    return args
+
+
+def mean_sd(values: np.ndarray) -> str:
+    return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--first-seed", type=int, default=0, help="seed of recording 0")
-    parser.add_argument("--recordings", type=int, default=5, help="recordings per state (>= 2)")
-    parser.add_argument("--seeds", type=int, default=3, help="training seeds (>= 2)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    args = parser.parse_args(argv)
-    if args.recordings < 2 or args.seeds < 2 or args.first_seed < 0:
-        raise SystemExit("--recordings and --seeds must be >= 2, --first-seed >= 0")
-    set_threads(args.threads)
+    args = parse_args(argv)
+    k = args.ensemble_seeds
+    seeds = [i * k for i in range(args.seeds)]
     start = time.perf_counter()
-    acc = run(args.first_seed, args.recordings, list(range(args.seeds)))
-    print(f"recordings per state: {args.recordings} (seeds {args.first_seed}..)")
-    print("mean accuracy over leave-one-recording-out folds, mean ± sd over training seeds:")
-    means = {}
-    for name, a in acc.items():
-        per_seed = a.mean(axis=1)
-        means[name] = per_seed
-        if name == "front_lstm_ensemble":  # the ensemble of all seeds is the last row
-            print(f"  {name:20s} {per_seed[-1]:.3f} (all {len(per_seed)} seeds averaged)")
-            continue
-        print(
-            f"  {name:20s} {statistics.mean(per_seed):.3f} ± {statistics.stdev(per_seed):.3f}"
-            f"  folds {np.round(a.mean(axis=0), 3).tolist()}"
-        )
-    print(f"wall_s: {time.perf_counter() - start:.0f}")
-    diff = statistics.mean(means["front_lstm"]) - statistics.mean(means["minirocket"])
+    ds = record_log(args.first_seed, args.recordings, args.samples)
+    out = run(ds, bench_preset(args.trials, k), seeds, args.folds, args.validation, args.threads)
+    acc = out["acc"]
     print(
-        f"plain_lstm_minus_minirocket_accuracy: "
-        f"{statistics.mean(means['plain_lstm']) - statistics.mean(means['minirocket']):.3f}"
+        f"recordings per state: {args.recordings} (seeds {args.first_seed}..) of "
+        f"{args.samples} samples, folds "
+        f"{args.folds}, validation {args.validation}, BO trials {args.trials}, ensemble of {k}"
     )
-    print(f"front_lstm_minus_minirocket_accuracy: {diff:.3f}")
-    print(f"front_lstm_accuracy_sd: {statistics.stdev(means['front_lstm']):.3f}")
+    print("mean accuracy over leave-one-recording-out folds, mean ± sd over training seeds:")
+    per_seed = {n: a.mean(axis=1) for n, a in acc.items()}
+    for n, a in acc.items():
+        line = f"  {n:10s} {mean_sd(per_seed[n])}  folds {np.round(a.mean(axis=0), 3).tolist()}"
+        if n in out["members"]:  # each member's mean over folds, pooled over the seeds
+            line += f"  (members {mean_sd(out['members'][n].mean(axis=1).ravel())})"
+        print(line)
+    print(f"wall_s: {time.perf_counter() - start:.0f}")
+    rocket = statistics.mean(per_seed["MiniRocket"])
+    print(f"front_lstm_minus_minirocket_accuracy: {statistics.mean(per_seed['LSTM']) - rocket:.3f}")
+    print(
+        f"bo_recurrent_minus_minirocket_accuracy: {statistics.mean(per_seed['BO-LSTM']) - rocket:.3f}"
+    )
+    print(f"bo_recurrent_accuracy_sd: {statistics.stdev(per_seed['BO-LSTM']):.3f}")
 
 
 if __name__ == "__main__":
