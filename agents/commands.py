@@ -97,8 +97,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "train",
         help="train a maintenance agent (PPO by default, DQN as an option) with SB3",
         description=(
-            "Train an SB3 agent (MultiInputPolicy) on ScaraCurrent-v0 from current features and, "
-            "with --classifier, a saved estimator's state probabilities. Writes agent.zip, "
+            "Train an SB3 agent (MultiInputPolicy) on ScaraCurrent-v0. The default config, "
+            "ppo_health, reads a health estimator's estimate (--health FILE); without the file "
+            "it trains the ablation on summaries of the same currents. The engineered configs "
+            "read hand-made current features and, with --classifier, a saved estimator's state "
+            "probabilities. Writes agent.zip, "
             "best.zip (best on validation episodes), checkpoints/, validation.json and "
             "TensorBoard logs (tb/) into --out. Where --out holds an earlier run, it stays "
             "whole until the new run is complete."
@@ -106,8 +109,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     train.add_argument(
         "--config",
-        default="ppo",
-        help="a TOML file or the name of one in agents/configs (ppo, dqn; default ppo)",
+        default="ppo_health",
+        help="a TOML file or the name of one in agents/configs (ppo_health, the recommended "
+        "one and the default; engineered_features, ppo, ppo_drag, dqn: agents on hand-made "
+        "current features)",
     )
     train.add_argument(
         "--algorithm",
@@ -128,7 +133,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="a health estimator file (scara-pdm tune --task health) as the agent's only "
         "estimator: the agent reads its wear, remaining useful life and obstruction "
-        "probabilities and the operating status, no current features",
+        "probabilities and the operating status, no current features; a health config "
+        "without it trains the ablation on the summaries of the currents the estimator reads",
     )
     train.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")
     train.add_argument("--n-envs", type=int, default=None, help="override n_envs")
@@ -264,9 +270,17 @@ def _train(args: argparse.Namespace) -> int:
     if args.health:
         files["health"] = args.health
     if cfg.estimator == "health" and not args.health:
-        raise ValueError(
-            f"--config {args.config}: its agent reads a health estimator (estimator = "
-            '"health"); give --health FILE (from scara-pdm tune --task health)'
+        if args.classifier or args.regressor:
+            raise ValueError(
+                f"--config {args.config}: its agent reads a health estimator (estimator = "
+                '"health"), not --classifier/--regressor; give --health FILE (from scara-pdm '
+                "tune --task health), or no estimator for the ablation"
+            )
+        print(
+            f"--config {args.config} without --health: training the ablation, which reads the "
+            "per-period summaries of the currents the health estimator would read "
+            "(agents.current_inputs); give --health FILE for the agent on the estimator",
+            file=sys.stderr,
         )
     check_estimator_inputs(files, cfg.env)
     try:

@@ -2,21 +2,24 @@
 closes, on held-out episodes of randomised robots.
 
 Runs the whole pipeline with the ``small`` preset (:mod:`agents.pipeline`; under an hour on 2
-CPU cores): records the maintenance data set, Bayesian-optimises the estimator, trains PPO with
-the estimator and PPO on the currents alone (the ablation, same budget), tunes the baselines
-and the oracle on tuning episodes and evaluates everything on 50 held-out episodes. Prints the
-evaluation table, the Markdown table for the README, and last the line
+CPU cores) and the recommended config ``ppo_health``: records the health data set,
+Bayesian-optimises the health estimator, trains PPO on its estimate and PPO on the summaries of
+the same currents without it (the ablation, same budget), tunes the baselines and the oracle
+on tuning episodes and evaluates everything, the agent's warm start too, on 50 held-out
+episodes. Prints the evaluation table, the Markdown table for the README, the paired
+differences agent − ablation and agent − warm start, and last the line
 
     gap_closed: X
 
 with X = (PPO + estimator - best non-oracle baseline) / (oracle - best non-oracle baseline).
 
     python benchmarks/maintenance_agent.py [--out runs/bench_agent] [--preset small]
-        [--config ppo] [--seed 0] [--held-out-block 8000000] [--executor local|ray]
+        [--config ppo_health] [--seed 0] [--held-out-block 8000000] [--executor local|ray]
         [--ray-address HEAD:PORT]
 
-``--config ppo_drag`` runs every stage with a ``"dq"`` sensor and the friction feature
-(``agents/configs/ppo_drag.toml``).
+``--config engineered_features`` (or ``ppo``, ``ppo_drag``) runs the agents on hand-made
+current features and the maintenance estimator instead, the baseline the health agent is
+measured against.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ def main() -> int:
     parser.add_argument("--out", default="runs/bench_agent")
     parser.add_argument("--preset", default="small", choices=("demo", "small", "full"))
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--config", default="ppo", help="agents/configs name or a TOML path")
+    parser.add_argument("--config", default="ppo_health", help="agents/configs name or a TOML path")
     parser.add_argument("--seed", type=int, default=0, help="estimator tuning and training seed")
     parser.add_argument(
         "--held-out-block",
@@ -67,14 +70,19 @@ def main() -> int:
     result = load_evaluation(summary["paths"]["evaluation"])
     print()
     print(markdown_table(result))
-    delta = paired_difference(result, "ppo_estimator", "ppo_currents")
-    if delta is not None:
-        ci = delta["ci95"]
-        ci_text = f" [{ci[0]:+.1f}, {ci[1]:+.1f}]" if ci else ""
-        print(
-            f"\nPPO + estimator - PPO on currents alone: {delta['difference']:+.1f}{ci_text} "
-            f"mean return (95 % CI, paired over {delta['episodes']} seeds)"
-        )
+    print()
+    for other, label in (
+        ("ppo_currents", "the ablation"),
+        ("warm_start_estimator", "its warm start"),
+    ):
+        delta = paired_difference(result, "ppo_estimator", other)
+        if delta is not None:
+            ci = delta["ci95"]
+            ci_text = f" [{ci[0]:+.1f}, {ci[1]:+.1f}]" if ci else ""
+            print(
+                f"PPO + estimator - {label}: {delta['difference']:+.1f}{ci_text} mean return "
+                f"(95 % CI, paired over {delta['episodes']} seeds)"
+            )
     print(f"best non-oracle baseline: {result.get('best_baseline')}")
     gap = result.get("gap_closed")
     print(f"gap_closed: {gap:.3f}" if gap is not None else "gap_closed: nan")

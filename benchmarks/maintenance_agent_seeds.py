@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out-prefix", default="runs/bench_agent_s")
     parser.add_argument("--preset", default="small", choices=("demo", "small", "full"))
-    parser.add_argument("--config", default="ppo", help="agents/configs name or a TOML path")
+    parser.add_argument("--config", default="ppo_health", help="agents/configs name or a TOML path")
     parser.add_argument("--workers", type=int, default=2, help="processes of each run")
     parser.add_argument(
         "--parallel", type=int, default=1, help="with --executor local: runs at a time"

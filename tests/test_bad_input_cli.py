@@ -271,7 +271,8 @@ def test_train_refuses_a_bad_estimator_before_training(case, classifier_file, tm
     make, fragment = BAD_ESTIMATORS[case]
     bad = make(classifier_file, tmp_path)
     out = tmp_path / "train"
-    argv = ["train", "--classifier", str(bad), "--timesteps", "64", "--out", str(out)]
+    argv = ["train", "--config", "ppo", "--classifier", str(bad), "--timesteps", "64"]
+    argv += ["--out", str(out)]
     assert main([*argv, "--no-tensorboard", "--no-progress"]) == 2
     _one_line_error(capsys, "train", str(bad), fragment)
     assert not out.exists()
@@ -279,7 +280,8 @@ def test_train_refuses_a_bad_estimator_before_training(case, classifier_file, tm
 
 def test_a_regressor_given_as_the_classifier_is_refused(regressor_file, tmp_path, capsys):
     out = tmp_path / "train"
-    argv = ["train", "--classifier", str(regressor_file), "--out", str(out), "--no-progress"]
+    argv = ["train", "--config", "ppo", "--classifier", str(regressor_file), "--out", str(out)]
+    argv += ["--no-progress"]
     assert main(argv) == 2
     _one_line_error(capsys, "train", str(regressor_file), "'regression' estimator")
     assert not out.exists()

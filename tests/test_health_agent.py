@@ -149,6 +149,33 @@ def test_scara_pdm_train_takes_the_shipped_health_config_and_a_health_file(tmp_p
     assert str(path) in err and "channels" in err and not (tmp_path / "x").exists()
 
 
+def test_scara_pdm_train_defaults_to_ppo_health_and_without_a_file_trains_the_ablation(
+    tmp_path, capsys
+):
+    """``scara-pdm train`` takes the recommended ``ppo_health`` by default; without ``--health``
+    it trains, and says so, the ablation on the summaries of the currents the estimator reads
+    (its agent file rebuilds that observation); a state estimator instead of a health one is
+    refused in one line, before any work."""
+    from agents.agent_io import read_agent_meta
+    from agents.cli import main
+
+    out = tmp_path / "ablation"
+    args = ["train", "--timesteps", "256", "--n-envs", "1", "--eval-episodes", "1"]
+    args += ["--max-episode-steps", "16", "--teacher-episodes", "2"]
+    assert main([*args, "--out", str(out), "--no-progress", "--no-tensorboard"]) == 0
+    assert "training the ablation" in capsys.readouterr().err
+    meta = read_agent_meta(out / "agent.zip")
+    assert meta["config"]["estimator"] == "health"
+    assert meta["features"]["inputs"] == "current_summaries"
+    env = gym.make("ScaraCurrent-v0", sensor_mode="dq", command_observation=True)
+    policy = load_policy(out / "agent.zip", env)
+    assert "wear" not in policy.pipeline.observation_space.spaces
+    env.close()
+    bad = ["train", "--classifier", str(tmp_path / "est.safetensors"), "--out", str(tmp_path / "x")]
+    assert main(bad) == 2
+    assert "--classifier" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
 def test_the_health_threshold_baseline_is_searched_and_evaluated(health_file, tmp_path):
     """``evaluate_all(health=FILE)`` searches the health estimator's threshold on the tuning
     episodes and plays it on the held-out ones beside the other baselines, with its slow

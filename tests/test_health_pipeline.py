@@ -68,13 +68,3 @@ def test_a_health_config_runs_the_pipeline_on_the_health_estimator(tmp_path, hea
         members = set(zf.namelist())
     assert ESTIMATOR_MEMBERS["health"] in members
     assert ESTIMATOR_MEMBERS["classifier"] not in members
-
-
-def test_training_a_health_config_without_its_estimator_is_refused(tmp_path, capsys):
-    from agents.cli import main
-
-    out = tmp_path / "train"
-    assert main(["train", "--config", "ppo_health", "--timesteps", "64", "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "--health FILE" in err and "ppo_health" in err
-    assert not out.exists()
