@@ -23,8 +23,10 @@ Each figure is the mean accuracy over folds, given as mean ± sd over ``--seeds`
 seeds (MiniRocket: its kernels' seed).
 
 The hand-tuned settings were chosen on recordings of seeds 100-102 (one fold, one seed: the
-normalisation's mode, the front-end's stride, epochs and windows per fit); the reported figure
-uses recordings of seeds 0-4 (the default).
+normalisation's mode, the front-end's stride, epochs and windows per fit), BO's ranges on
+recordings of seeds 100-104 (fold 0, seed 0: BO-LSTM 0.663 with these ranges, 0.532 with
+learning rates from 1e-3, hidden sizes from 32, dropout to 0.3 and epochs from 8); the
+reported figure uses recordings of seeds 0-4 (the default).
 
     python benchmarks/recurrent_vs_minirocket.py --threads 1 --folds 2 --trials 6
 
@@ -80,14 +82,16 @@ HAND = HyperParams(
     front_layers=2,
 )
 #: What BO searches around :data:`HAND` (which lies inside it): the front-end's sizes, windows
-#: of 0.4-1 s, the normalisation per recording, and the cell's and training's sizes.
+#: of 0.4-1 s, the normalisation per recording, and the cell's and training's sizes, down to
+#: slow learning rates and heavy dropout (on the design recordings the hand-tuned network's
+#: validation loss on another robot is lowest after one or two epochs, then rises).
 SPACE = SearchSpace(
-    learning_rate=(1e-3, 1e-2),
-    hidden_size=(32, 96),
+    learning_rate=(3e-4, 1e-2),
+    hidden_size=(16, 96),
     num_layers=(1, 1),
-    dropout=(0.0, 0.3),
+    dropout=(0.0, 0.5),
     batch_size=(64,),
-    epochs=(8, 16),
+    epochs=(4, 16),
     optimizers=("adam", "adamw"),
     window=(100, 250),
     front_channels=(16, 32),
