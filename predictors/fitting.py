@@ -2,7 +2,8 @@
 with the scaling from the training rows, windows for the task, the chronological validation
 split with a gap against overlapping windows, and the data sets' filter and sensor facts in
 its spec; with ``hyperparams.recording_norm``, each recording is first normalised on its own
-(:class:`~predictors.scaling.RecordingNorm`); :func:`fit_ensemble` trains one such estimator
+(:class:`~predictors.scaling.RecordingNorm`); with ``augment``, the training batches are seen
+as other robots' (:mod:`predictors.augment`); :func:`fit_ensemble` trains one such estimator
 per seed and averages them."""
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from predictors.augment import AugmentConfig, Augmenter
 from predictors.datasets import CurrentDataset
 from predictors.datasets.splits import validation_parts
 from predictors.ensemble import EnsembleEstimator, ensemble_of
@@ -68,15 +70,23 @@ def fit_estimator(
     callback: EpochCallback | None = None,
     progress: bool = False,
     desc: str | None = None,
+    augment: AugmentConfig | None = None,
 ) -> FitResult:
     """Train an estimator on the training part (split 0) of ``datasets``.
 
     The validation split is the chronological tail of each training segment; scaling comes
     from the training rows (after the normalisation per recording, whose prior is the raw
     training rows' statistics). ``max_windows`` subsamples the training windows evenly.
+    ``augment`` (classification only) draws robot-to-robot variation for every training
+    batch, seeded with ``seed``; off (None or all spreads 0), the fit is exactly as without.
     """
     layer = validate_layer(layer)
     task = validate_task(task)
+    if augment is not None and not isinstance(augment, AugmentConfig):
+        raise ValueError(f"augment must be None or an AugmentConfig, got {augment!r}")
+    augmenting = augment is not None and augment.enabled
+    if augmenting and task != "classification":
+        raise ValueError(f"augment needs task='classification' (its targets), got task={task!r}")
     items = as_dataset_list(datasets)
     if task == "classification" and any(ds.y is None for ds in items):
         raise ValueError("task='classification' needs labelled data sets (y is None)")
@@ -137,6 +147,10 @@ def fit_estimator(
         **hyperparams.front_end_kwargs(),
     )
     train_cfg = hyperparams.train_config(seed=seed, **overrides)
+    extra: dict[str, Any] = {}
+    if augmenting:  # passed only when on, so that a fit without is the same call as before
+        center = [m / s for m, s in zip(scaling.mean, scaling.std, strict=True)]
+        extra["augment"] = Augmenter(augment, center, seed=seed)
     result = train_model(
         model_cfg,
         Xs,
@@ -147,6 +161,7 @@ def fit_estimator(
         callback=callback,
         progress=progress,
         desc=desc or f"{layer} {task}",
+        **extra,
     )
     filter_n, sensor_mode, reference_steps, jitter = _dataset_facts(first)
     spec = EstimatorSpec(
@@ -169,6 +184,7 @@ def fit_estimator(
             "n_train_windows": int(n_windows),
             "train_overrides": dict(train_overrides or {}),
             "source": (first.meta or {}).get("source"),
+            **({"augment": augment.to_dict()} if augmenting else {}),
         },
     )
     return FitResult(Estimator(result.model, spec), result)

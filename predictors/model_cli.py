@@ -251,7 +251,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def add_model_options(parser: argparse.ArgumentParser) -> None:
     """What BO may put in front of the recurrent cell (for logs whose windows must span
-    several electrical periods): the front-end and the normalisation per recording."""
+    several electrical periods): the front-end and the normalisation per recording; and the
+    training-time augmentation that makes each training window look like another robot's."""
     parser.add_argument(
         "--front-end",
         choices=("off", "search"),
@@ -267,6 +268,15 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
         help="causal normalisation per recording before the scaling (running mean, or mean "
         "and sd, of the recording so far), or searched by BO; it hurts where each recording "
         "holds one class, whose level it takes out (default none)",
+    )
+    parser.add_argument(
+        "--augment",
+        choices=("off", "search"),
+        default="off",
+        help="robot-to-robot variation of the training windows (per window and channel a "
+        "random gain and offset; classification only): off, or its spreads searched by BO "
+        "(log-gain sd 0-0.3, offset sd 0-0.5 training sds); nothing changes at inference "
+        "(default off)",
     )
 
 
@@ -299,8 +309,8 @@ def ensemble_seeds(args: argparse.Namespace) -> int:
 
 
 def with_model_options(space, args: argparse.Namespace):
-    """``space`` with the --front-end and --recording-norm choices."""
-    return space.with_model_options(args.front_end, args.recording_norm)
+    """``space`` with the --front-end, --recording-norm and --augment choices."""
+    return space.with_model_options(args.front_end, args.recording_norm).with_augment(args.augment)
 
 
 def _split(text: str) -> list[str]:
@@ -436,34 +446,9 @@ def _tuning_fold(ds, spec, fold: int):
     return fold_dataset(ds, folds[fold], spec)
 
 
-def with_windows(preset, windows: tuple[int, int] | None):
-    """``preset`` whose BO searches ``windows`` and whose hand-tuned window is clipped into it."""
-    if windows is None:
-        return preset
-    lo, hi = windows
-    hand = dataclasses.replace(preset.hand_tuned, window=min(max(preset.hand_tuned.window, lo), hi))
-    note = f"windows {lo}-{hi} samples (--windows), the hand-tuned window {hand.window}"
-    return dataclasses.replace(
-        preset,
-        space=dataclasses.replace(preset.space, window=(lo, hi)),
-        hand_tuned=hand,
-        notes=(*preset.notes, note),
-    )
-
-
-def _members(entry: dict, key: str) -> str:
-    """`` (members 0.9 ± 0.01 over K seeds)`` for a seed ensemble's entry, else nothing."""
-    if f"member_{key}" not in entry:
-        return ""
-    n = len(entry[f"member_{key}"])
-    return (
-        f" (members {entry[f'member_{key}_mean']:.4f} ± {entry[f'member_{key}_sd']:.4f} "
-        f"over {n} seeds)"
-    )
-
-
 def _run_study(args: argparse.Namespace) -> int:
     from predictors.study import get_preset, run_study  # torch: loaded by the command, not --help
+    from predictors.study.report import members_text
 
     sizes = {
         "ensemble_size": ensemble_seeds(args),
@@ -474,7 +459,7 @@ def _run_study(args: argparse.Namespace) -> int:
     preset = dataclasses.replace(
         get_preset(args.preset), **{k: v for k, v in sizes.items() if v is not None}
     )
-    preset = with_windows(preset, args.windows)
+    preset = preset.with_windows(args.windows)
     preset = dataclasses.replace(preset, space=with_model_options(preset.space, args))
     results = run_study(
         preset,
@@ -498,10 +483,10 @@ def _run_study(args: argparse.Namespace) -> int:
         parts = [name]
         if cls:
             sd = f" ± {cls['accuracy_sd']:.4f} over {n_folds} folds" if n_folds > 1 else ""
-            parts.append(f"accuracy {cls['accuracy']:.4f}{sd}{_members(cls, 'accuracy')}")
+            parts.append(f"accuracy {cls['accuracy']:.4f}{sd}{members_text(cls, 'accuracy')}")
         if reg:
             sd = f" ± {reg['r2_sd']:.4f}" if n_folds > 1 else ""
-            parts.append(f"mean R² {reg['r2']:.4f}{sd}{_members(reg, 'r2')}")
+            parts.append(f"mean R² {reg['r2']:.4f}{sd}{members_text(reg, 'r2')}")
         print("  ".join(parts))
     print(f"results: {args.out}/results.json, report: {args.out}/report.md")
     return 0

@@ -74,6 +74,22 @@ class StudyPreset:
         d["notes"] = list(self.notes)
         return d
 
+    def with_windows(self, windows: tuple[int, int] | None) -> StudyPreset:
+        """This preset with BO searching ``windows`` [samples] and the hand-tuned window
+        clipped into them (None: unchanged)."""
+        if windows is None:
+            return self
+        lo, hi = windows
+        window = min(max(self.hand_tuned.window, lo), hi)
+        hand = dataclasses.replace(self.hand_tuned, window=window)
+        note = f"windows {lo}-{hi} samples (--windows), the hand-tuned window {hand.window}"
+        return dataclasses.replace(
+            self,
+            space=dataclasses.replace(self.space, window=(lo, hi)),
+            hand_tuned=hand,
+            notes=(*self.notes, note),
+        )
+
 
 PRESETS: dict[str, StudyPreset] = {
     "quick": StudyPreset(

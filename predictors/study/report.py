@@ -23,6 +23,17 @@ def _sd(entry: dict[str, Any], key: str, n_folds: int) -> str:
     return f" ± {entry[f'{key}_sd']:.4f} (folds {', '.join(f'{v:.3f}' for v in folds)})"
 
 
+def members_text(entry: dict[str, Any], key: str) -> str:
+    """`` (members 0.9 ± 0.01 over K seeds)`` for a seed ensemble's entry, else nothing."""
+    if f"member_{key}" not in entry:
+        return ""
+    n = len(entry[f"member_{key}"])
+    return (
+        f" (members {entry[f'member_{key}_mean']:.4f} ± {entry[f'member_{key}_sd']:.4f} "
+        f"over {n} seeds)"
+    )
+
+
 def split_section(cv: dict[str, Any]) -> list[str]:
     """The split rule, each fold's groups and the train / validation / test samples per label."""
     folds = cv["folds"]

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from predictors.augment import AugmentConfig
 from predictors.datasets import CurrentDataset
 from predictors.datasets.atomic import atomic_write
 from predictors.ensemble import EnsembleEstimator, ensemble_of
@@ -20,7 +21,7 @@ from predictors.metrics import accuracy, r2
 from predictors.scaling import as_dataset_list
 from predictors.task_windows import build_windows
 from predictors.tuning.objective import FAIL_REASON_ATTR, BestKeeper, fit_with_settings
-from predictors.tuning.result import TuneResult, best_hyperparams, trial_history
+from predictors.tuning.result import TuneResult, best_augment, best_hyperparams, trial_history
 from predictors.tuning.settings import TuneSettings
 from predictors.tuning.space import SearchSpace
 
@@ -58,10 +59,13 @@ def finish_study(
         )
     best = study.best_trial
     hp = best_hyperparams(best.params, space)
+    augment = best_augment(best.params, space)
     estimator = None
     if build_estimator:
         kept = keeper.estimator if keeper.number == best.number else None
-        estimator = fit_final(datasets, settings, hp, first=kept, progress=progress)
+        estimator = fit_final(
+            datasets, settings, hp, first=kept, progress=progress, augment=augment
+        )
     epochs_total = sum(int(t.user_attrs.get("epochs_trained", 0)) for t in trials)
     result = TuneResult(
         study_name=name,
@@ -82,6 +86,7 @@ def finish_study(
         history=trial_history(study),
         estimator=estimator,
         ensemble=ensemble_summary(estimator, datasets) if estimator is not None else None,
+        best_augment=augment,
     )
     if save:
         stem = f"best-{settings.layer}-{settings.task}"
@@ -99,13 +104,15 @@ def fit_final(
     *,
     first: Estimator | None = None,
     progress: bool = False,
+    augment: AugmentConfig | None = None,
 ) -> Estimator | EnsembleEstimator:
     """The final fit of hyper-parameters ``hp`` (the best trial's, or a study's hand-tuned
     ones): one network per seed of ``settings.member_seeds`` on the same data, averaged by an
     :class:`~predictors.ensemble.EnsembleEstimator` (saved as a format-2 file); with
     ``ensemble_size`` 1 the single network, as before. ``first``, the best trial's network
     when this process trained it, is the first member (the trial's seed and data give the
-    same weights again), so that only the other members are trained."""
+    same weights again), so that only the other members are trained. ``augment``: the
+    training-time augmentation of every member (None: off)."""
     from tqdm.auto import tqdm
 
     seeds = settings.member_seeds
@@ -122,7 +129,8 @@ def fit_final(
                 members.append(first)
             else:
                 member_settings = dataclasses.replace(settings, seed=seed)
-                members.append(fit_with_settings(datasets, member_settings, hp).estimator)
+                fit = fit_with_settings(datasets, member_settings, hp, augment=augment)
+                members.append(fit.estimator)
     return members[0] if len(members) == 1 else ensemble_of(members)
 
 

@@ -1,5 +1,6 @@
-"""The objective of a trial: train an estimator with the trial's hyper-parameters, report
-every epoch's validation loss to the pruner, and return the best validation loss."""
+"""The objective of a trial: train an estimator with the trial's hyper-parameters (and
+augmentation), report every epoch's validation loss to the pruner, and return the best
+validation loss."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from predictors.augment import AugmentConfig
 from predictors.datasets import CurrentDataset
 from predictors.estimator import Estimator, fit_estimator
 from predictors.training import EpochRecord
@@ -28,9 +30,11 @@ def fit_with_settings(
     settings: TuneSettings,
     hp: Any,
     callback: Any = None,
+    augment: AugmentConfig | None = None,
 ) -> Any:
     """:func:`fit_estimator` with the study's layer, task, seed, window cap, training overrides
-    and residual flag: a trial's fit, and the best trial's again where it was trained elsewhere."""
+    and residual flag: a trial's fit, and the best trial's again where it was trained elsewhere.
+    ``augment`` is the trial's augmentation (None: off)."""
     return fit_estimator(
         datasets,
         settings.layer,
@@ -41,6 +45,7 @@ def fit_with_settings(
         train_overrides=settings.train_overrides(),
         residual=settings.residual,
         callback=callback,
+        augment=augment,
     )
 
 
@@ -84,6 +89,7 @@ def make_objective(
 
     def objective(trial: optuna.Trial) -> float:
         hp = space.suggest(trial)
+        augment = space.suggest_augment(trial)
         trial.set_user_attr("worker", worker_id)
         start = time.perf_counter()
         best_so_far = [math.inf]
@@ -102,7 +108,8 @@ def make_objective(
                 raise optuna.TrialPruned(f"pruned at epoch {rec.epoch}")
 
         try:
-            fit = fit_with_settings(datasets, settings, hp, callback=on_epoch)
+            extra = {"augment": augment} if augment.enabled else {}  # off: the call as before
+            fit = fit_with_settings(datasets, settings, hp, callback=on_epoch, **extra)
         except _StoppedByPruner:
             if not math.isfinite(best_so_far[0]):  # no finite loss: not a point for the GP
                 trial.set_user_attr(FAIL_REASON_ATTR, "the validation loss diverged (not finite)")

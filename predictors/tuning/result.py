@@ -1,5 +1,5 @@
 """What a study returns: :class:`TuneResult` (the best trial, counts, the per-trial history)
-and the best trial's hyper-parameters and display name."""
+and the best trial's hyper-parameters, augmentation and display name."""
 
 from __future__ import annotations
 
@@ -8,10 +8,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from predictors.augment import AugmentConfig
 from predictors.estimator import EnsembleEstimator, Estimator, HyperParams
 from predictors.models import LAYER_DISPLAY, validate_layer
 from predictors.tuning.settings import TuneSettings
-from predictors.tuning.space import SearchSpace
+from predictors.tuning.space import AUGMENT_DIMENSIONS, SearchSpace
 from predictors.tuning.storage import redact
 
 
@@ -36,6 +37,7 @@ class TuneResult:
     estimator: Estimator | EnsembleEstimator | None = None
     estimator_path: Path | None = None
     ensemble: dict[str, Any] | None = None  # a seed ensemble's members and scores
+    best_augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary (without the estimator); a seed ensemble's members, their
@@ -54,6 +56,7 @@ class TuneResult:
             "best_value": self.best_value,
             "best_params": self.best_params,
             "best_hyperparams": self.best_hyperparams.to_dict(),
+            "best_augment": self.best_augment.to_dict(),
             "best_epochs": (
                 self.estimator.spec.info.get("epochs_trained")
                 if self.estimator is not None
@@ -100,9 +103,17 @@ def trial_history(study: Any) -> list[dict[str, Any]]:
 
 
 def best_hyperparams(params: dict[str, Any], space: SearchSpace) -> HyperParams:
-    """HyperParams from a trial's params; fixed dimensions of ``space`` fill the rest."""
+    """HyperParams from a trial's params; fixed dimensions of ``space`` fill the rest (the
+    augmentation's are not hyper-parameters of the network: :func:`best_augment`)."""
     fixed = {name: values[0] for name, values in space.dimensions().items()}
-    return HyperParams.from_dict({**fixed, **params})
+    merged = {**fixed, **params}
+    return HyperParams.from_dict({k: v for k, v in merged.items() if k not in AUGMENT_DIMENSIONS})
+
+
+def best_augment(params: dict[str, Any], space: SearchSpace) -> AugmentConfig:
+    """The augmentation of a trial's params; fixed ranges of ``space`` fill the rest."""
+    values = {name: params.get(name, getattr(space, name)[0]) for name in AUGMENT_DIMENSIONS}
+    return AugmentConfig(**{k.removeprefix("augment_"): float(v) for k, v in values.items()})
 
 
 def model_display_name(layer: str, tuned: bool) -> str:

@@ -4,7 +4,9 @@ draws one point from them.
 The front-end (:mod:`predictors.front_end`) and the normalisation per recording are
 dimensions too; by default each has one value (off), so that no trial samples them and the
 study's spaces are what they were. The front-end's stride, kernel and depth are sampled only
-in trials whose ``front_channels`` is not 0 (a conditional dimension)."""
+in trials whose ``front_channels`` is not 0 (a conditional dimension). The augmentation's
+spreads (:mod:`predictors.augment`) are training-time dimensions outside
+:class:`HyperParams`: :meth:`SearchSpace.suggest_augment` draws them, by default 0 (off)."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from predictors.augment import MAX_GAIN, MAX_OFFSET, MAX_STRETCH, AugmentConfig
 from predictors.estimator import HyperParams
 from predictors.front_end import FRONT_END_OFF, FrontEndConfig
 from predictors.models import READOUTS
@@ -26,6 +29,11 @@ FRONT_END_SEARCH = {
     "front_kernel": (4, 16),
     "front_layers": (1, 2),
 }
+#: The augmentation's ranges when BO searches it (``--augment search``): per-channel log-gain
+#: sd 0-0.3 and offset sd 0-0.5 training sds; no time stretch.
+AUGMENT_SEARCH = {"augment_gain": (0.0, 0.3), "augment_offset": (0.0, 0.5)}
+#: The dimensions that :meth:`SearchSpace.suggest_augment` draws (not HyperParams fields).
+AUGMENT_DIMENSIONS: tuple[str, ...] = ("augment_gain", "augment_offset", "augment_stretch")
 
 
 @dataclass(frozen=True)
@@ -35,7 +43,9 @@ class SearchSpace:
     ``learning_rate`` [1/step] and ``hidden_size`` are sampled on a log scale; ``window`` is
     the input length in filtered samples. ``front_channels`` are the front-end widths to
     choose from (``0``: off), ``front_stride``, ``front_kernel`` and ``front_layers`` the
-    ranges of its sizes; ``recording_norms`` the normalisations per recording to choose from.
+    ranges of its sizes; ``recording_norms`` the normalisations per recording to choose from;
+    ``augment_gain``, ``augment_offset`` and ``augment_stretch`` the ranges of
+    :class:`~predictors.augment.AugmentConfig`'s spreads (``(0, 0)``: off).
     """
 
     learning_rate: tuple[float, float] = (1e-4, 1e-2)
@@ -53,6 +63,9 @@ class SearchSpace:
     front_kernel: tuple[int, int] = (4, 4)
     front_layers: tuple[int, int] = (1, 1)
     recording_norms: tuple[str, ...] = ("none",)
+    augment_gain: tuple[float, float] = (0.0, 0.0)
+    augment_offset: tuple[float, float] = (0.0, 0.0)
+    augment_stretch: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         lo, hi = self.learning_rate
@@ -92,6 +105,11 @@ class SearchSpace:
                 f"recording_norms must be a non-empty subset of {RECORDING_NORMS}, got "
                 f"{self.recording_norms}"
             )
+        for name, top in zip(AUGMENT_DIMENSIONS, (MAX_GAIN, MAX_OFFSET, MAX_STRETCH), strict=True):
+            bounds = getattr(self, name)
+            numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in bounds)
+            if len(bounds) != 2 or not numbers or not 0.0 <= bounds[0] <= bounds[1] <= top:
+                raise ValueError(f"{name} range must satisfy 0 <= lo <= hi <= {top}, got {bounds}")
 
     def _check_front_end(self) -> None:
         channels = self.front_channels
@@ -154,6 +172,25 @@ class SearchSpace:
             recording_norm=str(choose("recording_norm", self.recording_norms)),
         )
 
+    def suggest_augment(self, trial: Any) -> AugmentConfig:
+        """The augmentation's spreads of an Optuna trial (a fixed range is not sampled)."""
+        values = {}
+        for name in AUGMENT_DIMENSIONS:
+            lo, hi = getattr(self, name)
+            values[name.removeprefix("augment_")] = (
+                float(lo) if lo == hi else trial.suggest_float(name, lo, hi)
+            )
+        return AugmentConfig(**values)
+
+    def with_augment(self, augment: str) -> SearchSpace:
+        """This space with the augmentation ``"off"`` or searched (``"search"``:
+        :data:`AUGMENT_SEARCH`)."""
+        if augment not in ("off", "search"):
+            raise ValueError(f"augment must be 'off' or 'search', got {augment!r}")
+        if augment == "search":
+            return dataclasses.replace(self, **AUGMENT_SEARCH)
+        return dataclasses.replace(self, **{name: (0.0, 0.0) for name in AUGMENT_DIMENSIONS})
+
     def with_model_options(self, front_end: str, recording_norm: str) -> SearchSpace:
         """This space with the front-end ``"off"`` or searched (``"search"``:
         :data:`FRONT_END_SEARCH`) and the normalisation per recording fixed to one mode or
@@ -174,8 +211,9 @@ class SearchSpace:
         return {k: list(v) for k, v in dataclasses.asdict(self).items()}
 
     def dimensions(self) -> dict[str, tuple]:
-        """The values or bounds of every dimension, keyed by its :class:`HyperParams` name (a
-        dimension with one distinct value is fixed: no trial samples it)."""
+        """The values or bounds of every dimension, keyed by its :class:`HyperParams` name
+        (the augmentation's by its trial parameter's, :data:`AUGMENT_DIMENSIONS`; a dimension
+        with one distinct value is fixed: no trial samples it)."""
         plural = {
             "optimizers": "optimizer",
             "readouts": "readout",
