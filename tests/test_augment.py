@@ -102,7 +102,7 @@ def test_bad_spreads_are_refused_by_name_and_range(kwargs: dict, match: str) -> 
 
 
 def test_bad_search_ranges_and_uses_are_refused() -> None:
-    from predictors.tuning.space import SearchSpace
+    from predictors.tuning import SearchSpace, TuneSettings, tune
 
     with pytest.raises(ValueError, match=r"augment_gain range must satisfy 0 <= lo <= hi <= 1.0"):
         SearchSpace(augment_gain=(0.2, 0.1))
@@ -112,6 +112,12 @@ def test_bad_search_ranges_and_uses_are_refused() -> None:
         SearchSpace().with_augment("on")
     with pytest.raises(ValueError, match="augment needs task='classification'"):
         fit_estimator(synthetic_dataset(), "lstm", "regression", HP, augment=ON)
+    with pytest.raises(ValueError, match="augmentation needs task='classification'"):
+        tune(
+            synthetic_dataset(),
+            TuneSettings(task="regression"),
+            SearchSpace().with_augment("search"),
+        )
     with pytest.raises(ValueError, match="augment must be None or an AugmentConfig"):
         fit_estimator(synthetic_dataset(), "lstm", "classification", HP, augment={"gain": 0.1})
 
@@ -164,6 +170,7 @@ def test_search_space_samples_the_spreads_only_when_asked() -> None:
     trial = study.ask()
     assert SearchSpace().suggest_augment(trial) == AugmentConfig() and not trial.params
     space = SearchSpace().with_augment("search")
+    assert space.augments and not SearchSpace().augments
     assert space.with_augment("off") == SearchSpace()
     drawn = space.suggest_augment(trial)
     assert set(trial.params) == {"augment_gain", "augment_offset"}

@@ -98,6 +98,10 @@ def tune(
     seed ensemble (:func:`~predictors.tuning.final_fit.fit_final`).
     """
     space = space or SearchSpace()
+    if space.augments and settings.task != "classification":
+        raise ValueError(
+            f"the search space's augmentation needs task='classification', got {settings.task!r}"
+        )
     url, name = check_tune_inputs(
         settings,
         storage=storage,

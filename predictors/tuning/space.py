@@ -182,6 +182,11 @@ class SearchSpace:
             )
         return AugmentConfig(**values)
 
+    @property
+    def augments(self) -> bool:
+        """Whether a trial may draw a spread above zero (the augmentation is not off)."""
+        return any(getattr(self, name)[1] > 0 for name in AUGMENT_DIMENSIONS)
+
     def with_augment(self, augment: str) -> SearchSpace:
         """This space with the augmentation ``"off"`` or searched (``"search"``:
         :data:`AUGMENT_SEARCH`)."""
