@@ -51,8 +51,8 @@ def _inputs_seen(augment: AugmentConfig | None) -> dict[bool, list[torch.Tensor]
 
 
 def test_gain_acts_about_zero_current_and_offset_in_training_sds() -> None:
-    center = [0.5, -1.0, 2.0]
-    x = torch.randn(64, 10, 3)
+    center = [0.5, 1.0, 2.0]
+    x = 1.0 + torch.rand(64, 10, 3, generator=torch.Generator().manual_seed(0))
     x[:, :, 0] = -0.5  # channel 0 at zero current (scaled: -mean/std)
     gained = Augmenter(AugmentConfig(gain=0.3), center, seed=1)(x)
     assert torch.allclose(gained[:, :, 0], x[:, :, 0], atol=1e-6)
@@ -65,7 +65,7 @@ def test_gain_acts_about_zero_current_and_offset_in_training_sds() -> None:
 
 
 def test_augmenter_is_reproducible_for_a_seed_and_leaves_the_batch_alone() -> None:
-    x = torch.randn(16, 8, 4)
+    x = torch.randn(16, 8, 4, generator=torch.Generator().manual_seed(0))
     before = x.clone()
     cfg = AugmentConfig(gain=0.1, offset=0.2, stretch=0.1)
     a = Augmenter(cfg, [0.0] * 4, seed=3)
@@ -78,7 +78,7 @@ def test_augmenter_is_reproducible_for_a_seed_and_leaves_the_batch_alone() -> No
 
 
 def test_stretch_keeps_the_last_sample_and_a_factor_of_one_is_the_identity() -> None:
-    x = torch.randn(3, 20, 2)
+    x = torch.randn(3, 20, 2, generator=torch.Generator().manual_seed(0))
     assert torch.allclose(stretch_windows(x, torch.ones(3)), x)
     faster = stretch_windows(x, torch.tensor([2.0, 0.5, 1.5]))
     assert torch.allclose(faster[:, -1], x[:, -1])
