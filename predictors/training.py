@@ -260,12 +260,15 @@ def train_model(
     callback: EpochCallback | None = None,
     progress: bool = False,
     desc: str = "train",
+    augment: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> TrainResult:
     """Train an Eq. 4 network on windows ``X`` and targets ``y``.
 
     ``groups`` (segment id per window, default one segment) and ``gap`` (default ``T - 1``)
     define the chronological validation split. The same seed on the same device gives the same
     weights. ``callback`` sees every epoch's record and may raise to stop (pruning).
+    ``augment`` maps each training batch's inputs to the inputs the network is trained on
+    (e.g. :class:`~predictors.augment.Augmenter`); validation windows are never passed to it.
     """
     cfg = config or TrainConfig()
     X = np.asarray(X, dtype=np.float32)
@@ -311,7 +314,8 @@ def train_model(
             for i in range(0, perm.numel(), cfg.batch_size):
                 b = perm[i : i + cfg.batch_size]
                 optimizer.zero_grad(set_to_none=True)
-                loss = loss_fn(model(x_tr[b]), y_tr[b])
+                xb = x_tr[b] if augment is None else augment(x_tr[b])
+                loss = loss_fn(model(xb), y_tr[b])
                 loss.backward()
                 if cfg.grad_clip > 0:
                     nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
