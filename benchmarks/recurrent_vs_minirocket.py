@@ -117,13 +117,14 @@ SHARED_META = (
 MODELS = ("MiniRocket", "LSTM", "BO-LSTM")
 
 
-def bench_preset(n_trials: int, ensemble_size: int) -> StudyPreset:
+def bench_preset(n_trials: int, ensemble_size: int, augment: str = "off") -> StudyPreset:
     """The study's sizes for this log: :data:`HAND` and its BO twin over :data:`SPACE` with
-    ``n_trials`` trials, each LSTM a seed ensemble of ``ensemble_size`` networks."""
+    ``n_trials`` trials (the augmentation ``"off"`` or searched), each LSTM a seed ensemble of
+    ``ensemble_size`` networks."""
     return StudyPreset(
         name="recordings",
         hand_tuned=HAND,
-        space=SPACE,
+        space=SPACE.with_augment(augment),
         n_trials=n_trials,
         bo_patience=4,
         pruner_warmup_epochs=2,
@@ -288,6 +289,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "default) or on the tail of each training recording (tail)",
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--augment",
+        choices=("off", "search"),
+        default="off",
+        help="BO also searches the robot-variation augmentation of the training windows",
+    )
     add_ensemble_option(parser, "both LSTMs (the hand-tuned one and BO's)")
     args = parser.parse_args(argv)
     try:
@@ -323,7 +330,8 @@ def main(argv: list[str] | None = None) -> None:
     seeds = [i * k for i in range(args.seeds)]
     start = time.perf_counter()
     ds = record_log(args.first_seed, args.recordings, args.samples)
-    out = run(ds, bench_preset(args.trials, k), seeds, args.folds, args.validation, args.threads)
+    preset = bench_preset(args.trials, k, args.augment)
+    out = run(ds, preset, seeds, args.folds, args.validation, args.threads)
     acc = out["acc"]
     print(
         f"recordings per state: {args.recordings} (seeds {args.first_seed}..) of "
