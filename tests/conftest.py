@@ -38,6 +38,24 @@ def classifier_file(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def dq_health_file(tmp_path_factory):
+    """An untrained, small health estimator of ``ppo_health``'s environment: the dq currents,
+    the q jitter and the commanded motion."""
+    from predictors.health.estimator import save_health_estimator, untrained_estimator
+    from predictors.health.model import HealthConfig
+
+    dq = tuple(f"J{j}_{axis}" for j in range(1, 5) for axis in ("d", "q"))
+    estimator = untrained_estimator(
+        dq,
+        jitter=tuple(c for c in dq if c.endswith("_q")),
+        sensor_mode="dq",
+        command=True,
+        config=HealthConfig(inner_hidden=8, outer_hidden=8),
+    )
+    return save_health_estimator(tmp_path_factory.mktemp("health") / "dq.safetensors", estimator)
+
+
+@pytest.fixture(scope="module")
 def trained(tmp_path_factory, classifier_file):
     """A PPO agent with the estimator, trained for 256 steps."""
     from agent_helpers import tiny_config

@@ -117,21 +117,15 @@ def test_a_health_agent_warm_starts_from_the_lead_aware_teacher(health_file, tmp
     assert "wear_index" not in policy.pipeline.observation_space.spaces
 
 
-def test_scara_pdm_train_takes_the_shipped_health_config_and_a_health_file(tmp_path, capsys):
+def test_scara_pdm_train_takes_the_shipped_health_config_and_a_health_file(
+    tmp_path, capsys, dq_health_file
+):
     """``scara-pdm train --config ppo_health --health FILE`` trains on the health inputs of a
     dq robot with the commanded motion (the config's environment); a health file that does not
     fit the environment is refused in one line before any training."""
     from agents.cli import main
 
-    dq = tuple(f"J{j}_{axis}" for j in range(1, 5) for axis in ("d", "q"))
-    estimator = untrained_estimator(
-        dq,
-        jitter=tuple(c for c in dq if c.endswith("_q")),
-        sensor_mode="dq",
-        command=True,
-        config=HealthConfig(inner_hidden=8, outer_hidden=8),
-    )
-    path = save_health_estimator(tmp_path / "dq.safetensors", estimator)
+    path = dq_health_file
     out = tmp_path / "run"
     args = ["train", "--config", "ppo_health", "--health", str(path), "--timesteps", "256"]
     args += ["--n-envs", "1", "--eval-episodes", "1", "--max-episode-steps", "16"]

@@ -9,9 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from predictors.health.estimator import save_health_estimator, untrained_estimator
-from predictors.health.model import HealthConfig
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import health_agent_seeds  # noqa: E402
@@ -38,16 +35,8 @@ def _tiny_config(path: Path) -> Path:
     return path
 
 
-def test_two_seeds_are_trained_evaluated_and_compared(tmp_path, capsys):
-    dq = tuple(f"J{j}_{axis}" for j in range(1, 5) for axis in ("d", "q"))
-    estimator = untrained_estimator(
-        dq,
-        jitter=tuple(c for c in dq if c.endswith("_q")),
-        sensor_mode="dq",
-        command=True,
-        config=HealthConfig(inner_hidden=8, outer_hidden=8),
-    )
-    health = save_health_estimator(tmp_path / "dq.safetensors", estimator)
+def test_two_seeds_are_trained_evaluated_and_compared(tmp_path, capsys, dq_health_file):
+    health = dq_health_file
     config = _tiny_config(tmp_path / "tiny.toml")
     prefix = str(tmp_path / "run_s")
     args = ["--health", str(health), "--seeds", "0", "1", "--config", str(config)]
