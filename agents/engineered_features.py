@@ -88,57 +88,40 @@ the observation alone (never from ``info``):
   ``state_probs`` (K,) as given and ``state_probs_ema`` (K,) smoothed over ``ema_steps``;
   ``anomaly`` (2,): log(1 + anomaly score), now and smoothed.
 
-:class:`ObservationPipeline` applies the same wrappers' transforms to raw observations, so a
-trained agent can act in an environment that is not wrapped (evaluation, recording).
+The settings are :class:`agents.feature_config.FeatureConfig`; the per-joint statistics and
+their references are kept by the trackers of :mod:`agents.current_trackers`, and
+:mod:`agents.observation_stack` puts the wrapper over an estimator.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
-from typing import Any, Generic, TypeVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from agents.baselines import joint_samples
-from agents.wear_readout import WearReadout
-from predictors.filters import anti_pulse_average, validate_filter_n
-from predictors.reference import (
-    LEVEL_FLOOR_A,
-    ReferenceLevels,
-    channel_levels,
-    speed_key,
-    usual_periods,
+from agents.current_trackers import (
+    DragTracker,
+    LevelTracker,
+    PooledTracker,
+    ema_alpha,
+    ema_update,
+    moving_changes,
+    quantile_tracker,
+    ripple_level,
 )
+from agents.feature_config import DRAG_RATIOS, N_JOINTS, RIPPLE_RISES, FeatureConfig
+from agents.wear_readout import WearReadout
+from predictors.filters import anti_pulse_average
+from predictors.reference import LEVEL_FLOOR_A, channel_levels
 
-N_JOINTS = 4
-Period, Reference = TypeVar("Period"), TypeVar("Reference")
-#: The ratio features a joint's wear read-out reads first, in this order (:func:`wear_readout`).
-READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_fast")
-#: The drag feature (with ``FeatureConfig.drag``), read by the read-out after ``READOUT_RATIOS``.
-DRAG_RATIOS = ("drag_ratio",)
-#: The ripple features (with ``FeatureConfig.ripple``), read by the read-out after the drag's.
-RIPPLE_RISES = ("ripple_rise", "ripple_rise_fast")
 #: The features an estimator inside adds (:class:`~predictors.wrappers.EstimatorObservation`);
 #: an agent without one sees the others alone.
 ESTIMATOR_FEATURES = ("state_probs", "state_probs_ema", "anomaly")
-#: A joint moves (:func:`moving_samples`, for the drag and the ripple) where its commanded
-#: speed exceeds this share of its top commanded speed over the periods read.
-MOVING_SHARE = 0.05
-#: Periods after a maintenance (or a start) before the drag's reference periods: the
-#: program's first cycles from rest differ (from the second period on, a sound elbow's drag
-#: ratio reads 0.13 high over 12 robots; from the fourth on, within 0.05; ad hoc).
-DRAG_REFERENCE_SKIP = 3
-#: The quantile of the absolute sample-to-sample change of the raw q current where the joint
-#: moves, behind the ripple features: an EMI spike (two changes in a period) barely moves it.
-#: Over 16 randomised robots at a wear of 0.9 its rise spreads by 0.02-0.03 of a unit of wear
-#: on J1-J4 at 0.75, 0.03-0.04 at the median, 0.12-0.79 for the median over all samples,
-#: whose dwells hold it near the noise (ad hoc).
-RIPPLE_QUANTILE = 0.75
 #: The floor of the ratio features [log-ratio] (the policy's and the read-out's) and of the
 #: read-out's rises [A]. Wear only adds current (friction, ripple, a weaker magnet); a joint
 #: far below its reference has a sensor fault (a dropout reads a log-ratio near -4). Unfloored,
@@ -161,343 +144,10 @@ HELD_WHEN_DEAD = ("level", "level_ratio", "level_ratio_fast", "peak_ratio", "pea
 #: ``fitted_wear`` of a joint with a dead channel: its wear cannot be seen, so it counts as worn
 #: out, and a maintenance (which clears the fault) is due.
 UNSEEN_WEAR = 1.0
-#: What a policy without an estimator reads (:attr:`FeatureConfig.inputs`): the engineered
-#: features of :class:`PolicyFeatures`, or the generic per-period summaries of the health
-#: estimator's input streams (:class:`agents.current_inputs.CurrentSummaryInputs`), which a
-#: health config's agent reads without its estimator (the ablation).
-POLICY_INPUTS = ("engineered", "current_summaries")
-
-
-@dataclass(frozen=True)
-class FeatureConfig:
-    """Settings of :class:`PolicyFeatures` (``ema_steps`` and the counts are in periods).
-
-    ``inputs`` (:data:`POLICY_INPUTS`) picks what a policy without an estimator reads:
-    ``"engineered"`` (these features) or ``"current_summaries"``
-    (:class:`agents.current_inputs.CurrentSummaryInputs`, with ``filter_n``,
-    ``reference_steps``, ``ema_steps`` and ``horizon_steps``; the other settings unused)."""
-
-    filter_n: int = 12
-    ema_steps: float = 8.0
-    fast_ema_steps: float = 2.0
-    reference_steps: int = 5
-    horizon_steps: int = 600
-    peak_quantile: float = 0.95
-    rise_quantiles: tuple[float, ...] = ()
-    reference_skip: int = 0
-    peak_sensitivity: tuple[float, ...] | None = None
-    readout_quantiles: tuple[float, ...] | None = None
-    readout: WearReadout | None = None
-    reference_bound: tuple[float, ...] | None = None
-    drag: bool = False
-    ripple: bool = False
-    inputs: str = "engineered"
-
-    @property
-    def readout_ratios(self) -> tuple[str, ...]:
-        """The ratio (and ripple) features the read-out reads, in its column order."""
-        return (
-            READOUT_RATIOS
-            + (DRAG_RATIOS if self.drag else ())
-            + (RIPPLE_RISES if self.ripple else ())
-        )
-
-    @property
-    def readout_increasing(self) -> tuple[int, ...]:
-        """The read-out columns along which it never falls (:func:`~agents.wear_readout.
-        fit_wear_readout` ``increasing``): the ripple's, which only wear raises."""
-        return tuple(i for i, k in enumerate(self.readout_ratios) if k in RIPPLE_RISES)
-
-    @property
-    def readout_columns(self) -> int:
-        """Columns of a joint's read-out (:func:`wear_readout`); 0 without a read-out."""
-        if self.readout_quantiles is None:
-            return 0
-        return len(self.readout_ratios) + len(self.readout_quantiles) + 1
-
-    def __post_init__(self) -> None:
-        validate_filter_n(self.filter_n)
-        if self.inputs not in POLICY_INPUTS:
-            raise ValueError(f"inputs must be one of {POLICY_INPUTS}, got {self.inputs!r}")
-        for name in ("ema_steps", "fast_ema_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and 1.0 <= v <= 1000.0):
-                raise ValueError(f"{name} must be a number in [1, 1000] periods, got {v!r}")
-        for name in ("reference_steps", "horizon_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        for name in ("drag", "ripple"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        v = self.reference_skip
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise ValueError(f"reference_skip must be an integer >= 0 (periods), got {v!r}")
-        q = self.peak_quantile
-        if isinstance(q, bool) or not (isinstance(q, (int, float)) and 0.5 <= q <= 1.0):
-            raise ValueError(f"peak_quantile must be a number in [0.5, 1], got {q!r}")
-        object.__setattr__(
-            self,
-            "rise_quantiles",
-            _quantiles("rise_quantiles", self.rise_quantiles, "none: no current_rise feature"),
-        )
-        if self.readout_quantiles is not None:
-            object.__setattr__(
-                self,
-                "readout_quantiles",
-                _quantiles("readout_quantiles", self.readout_quantiles, "none: the ratios only"),
-            )
-        if self.readout is not None:
-            n = self.readout_columns
-            if not n:
-                raise ValueError(
-                    "a readout needs readout_quantiles (a list of quantiles whose rise the "
-                    "read-out reads, [] for the ratios only)"
-                )
-            readout = WearReadout.from_dict(self.readout, N_JOINTS)
-            if readout.n_columns != n:
-                raise ValueError(
-                    f"the readout reads {readout.n_columns} columns per joint, but "
-                    f"readout_quantiles={list(self.readout_quantiles or ())} give {n} (the "
-                    "ratios, the rise of each quantile, a constant)"
-                )
-            object.__setattr__(self, "readout", readout)
-        if self.peak_sensitivity is not None:
-            values = tuple(self.peak_sensitivity)
-            if len(values) != N_JOINTS or not all(_is_number(v) and v >= 0.0 for v in values):
-                raise ValueError(
-                    f"peak_sensitivity must be {N_JOINTS} finite numbers >= 0 (log-ratio per "
-                    f"unit of wear; 0 leaves a joint out), got {self.peak_sensitivity!r}"
-                )
-            object.__setattr__(self, "peak_sensitivity", tuple(float(v) for v in values))
-        if self.reference_bound is not None:
-            values = tuple(self.reference_bound)
-            if len(values) != N_JOINTS or not all(_is_number(v) for v in values):
-                raise ValueError(
-                    f"reference_bound must be {N_JOINTS} finite numbers (the log of a sound "
-                    f"joint's largest reference RMS [log A]), got {self.reference_bound!r}"
-                )
-            object.__setattr__(self, "reference_bound", tuple(float(v) for v in values))
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-JSON form."""
-        d = asdict(replace(self, readout=None))
-        d["rise_quantiles"] = list(self.rise_quantiles)
-        for key in ("peak_sensitivity", "reference_bound"):
-            if getattr(self, key) is not None:
-                d[key] = list(getattr(self, key))
-        if self.readout_quantiles is not None:
-            d["readout_quantiles"] = list(self.readout_quantiles)
-        if self.readout is not None:
-            d["readout"] = self.readout.to_dict()
-        return d
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> FeatureConfig:
-        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown feature settings {unknown}; known: {sorted(known)}")
-        data = dict(data)
-        for key in ("peak_sensitivity", "reference_bound", "rise_quantiles", "readout_quantiles"):
-            if data.get(key) is not None:
-                data[key] = tuple(data[key])
-        return cls(**data)
-
-
-def moving_samples(command_velocity: np.ndarray) -> np.ndarray:
-    """Where each joint moves (joints, n): its commanded speed above :data:`MOVING_SHARE` of
-    its top commanded speed over ``command_velocity`` (joints, n); nowhere if it stands."""
-    speed = np.abs(np.asarray(command_velocity, dtype=np.float64))
-    top = speed.max(axis=-1, keepdims=True)
-    return (speed > MOVING_SHARE * top) & (top > 0.0)
-
-
-def moving_changes(current_q: np.ndarray, command_velocity: np.ndarray) -> list[np.ndarray]:
-    """Per joint, the absolute sample-to-sample changes of ``current_q`` (joints, n) [A] where
-    the joint moves at both samples (:func:`moving_samples` of ``command_velocity`` (joints,
-    n), sampled alike): what the ripple features take their quantile of."""
-    moving = moving_samples(command_velocity)
-    both = moving[:, 1:] & moving[:, :-1]
-    changes = np.abs(np.diff(np.asarray(current_q, dtype=np.float64), axis=1))
-    return [c[m] for c, m in zip(changes, both, strict=True)]
-
-
-def friction_current(
-    current_q: np.ndarray, command_velocity: np.ndarray, typical_speed: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per joint, the q current that friction draws at the joint's typical speed [A], and that
-    speed: a least-squares fit of ``current_q`` (joints, n) [A] on the commanded motion
-    ``command_velocity`` (joints, n), sampled alike: a Coulomb term (the direction of motion,
-    where the joint moves, :data:`MOVING_SHARE`), a viscous term (the velocity), an inertia term
-    (its change per sample) and a constant (gravity, the sensor's offset). The friction
-    current is the Coulomb term plus the viscous one at ``typical_speed`` (joints,), by default
-    the mean commanded speed where the joint moves.
-
-    The inertia's current, which the payload and the arm make differ from robot to robot, goes
-    to its own term, so the friction that wear raises is read apart from it."""
-    current_q = np.asarray(current_q, dtype=np.float64)
-    command = np.asarray(command_velocity, dtype=np.float64)
-    friction, speeds = np.zeros(len(command)), np.zeros(len(command))
-    for j, (q, v, moving) in enumerate(
-        zip(current_q, command, moving_samples(command), strict=True)
-    ):
-        if moving.sum() < 4:
-            continue
-        x = np.column_stack([np.sign(v) * moving, v, np.gradient(v), np.ones_like(v)])
-        coef = np.linalg.lstsq(x, q, rcond=None)[0]
-        speeds[j] = np.abs(v[moving]).mean() if typical_speed is None else typical_speed[j]
-        friction[j] = coef[0] + coef[1] * speeds[j]
-    return friction, speeds
-
-
-def _is_number(v: Any) -> bool:
-    """Whether ``v`` is a finite int or float (not a bool)."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _quantiles(name: str, values: Any, empty: str) -> tuple[float, ...]:
-    """``values`` as a tuple of floats, checked distinct, increasing and in [0, 1]."""
-    q = tuple(values)
-    if not all(_is_number(v) and 0.0 <= v <= 1.0 for v in q) or list(q) != sorted(set(q)):
-        raise ValueError(
-            f"{name} must be distinct increasing numbers in [0, 1] ({empty}), got {values!r}"
-        )
-    return tuple(float(v) for v in q)
 
 
 def _box(n: int, low: float = -np.inf, high: float = np.inf) -> spaces.Box:
     return spaces.Box(low, high, (n,), np.float32)
-
-
-def _alpha(steps: float) -> float:
-    """The weight of the newest value in an exponential average over ``steps`` values."""
-    return 1.0 - math.exp(-1.0 / steps)
-
-
-class _LevelTracker:
-    """One per-joint statistic since the last maintenance: per speed, its RMS over the last
-    ``ema_steps`` and ``fast_ema_steps`` periods (exponential averages of its square) and
-    its log-ratios to the :class:`ReferenceLevels` reference (0 until that is complete)."""
-
-    def __init__(self, config: FeatureConfig) -> None:
-        self.alpha, self.alpha_fast = _alpha(config.ema_steps), _alpha(config.fast_ema_steps)
-        self._reference = ReferenceLevels(config.reference_steps)
-        self._slow: dict[float, np.ndarray] = {}
-        self._fast: dict[float, np.ndarray] = {}
-
-    def update(
-        self, value: np.ndarray, speed: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """Feed one operating period's ``value`` [A]; returns (level, ratio, fast ratio, this
-        period's ratio), the ratios 0 and this period's None until the reference is complete."""
-        key, square = speed_key(speed), value * value
-        slow = _ema(self._slow.get(key), square, self.alpha)
-        fast = _ema(self._fast.get(key), square, self.alpha_fast)
-        self._slow[key], self._fast[key] = slow, fast
-        level = np.sqrt(slow)
-        reference = self._reference.update(value, speed, 0.0)
-        if reference is None:
-            zero = np.zeros_like(level)
-            return level, zero, zero, None
-        return (
-            level,
-            np.log((level + LEVEL_FLOOR_A) / reference),
-            np.log((np.sqrt(fast) + LEVEL_FLOOR_A) / reference),
-            np.log((value + LEVEL_FLOOR_A) / reference),
-        )
-
-
-class _ReferencePeriods(Generic[Period, Reference]):
-    """Per speed, one statistic's last ``window`` periods and its reference: ``summarise`` of
-    the ``steps`` periods at this speed after the first ``skip`` since the last maintenance."""
-
-    def __init__(
-        self,
-        window: int,
-        steps: int,
-        skip: int,
-        summarise: Callable[[list[Period]], Reference],
-    ) -> None:
-        self.window, self.steps, self.skip, self.summarise = window, steps, skip, summarise
-        self._recent: dict[float, deque[Period]] = {}
-        self._seen: dict[float, int] = {}
-        self._first: dict[float, list[Period]] = {}
-        self._reference: dict[float, Reference] = {}
-
-    def update(self, period: Period, speed: float) -> tuple[list[Period], Reference] | None:
-        """Feed one operating period's statistic; returns (the recent periods at this speed,
-        oldest first, and the reference), None until the reference is complete."""
-        key = speed_key(speed)
-        recent = self._recent.setdefault(key, deque(maxlen=self.window))
-        recent.append(period)
-        if key not in self._reference:
-            self._seen[key] = self._seen.get(key, 0) + 1
-            if self._seen[key] <= self.skip:
-                return None
-            first = self._first.setdefault(key, [])
-            first.append(period)
-            if len(first) < self.steps:
-                return None
-            self._reference[key] = self.summarise(first)
-            del self._first[key]
-        return list(recent), self._reference[key]
-
-
-def ripple_level(periods: list[list[np.ndarray]]) -> np.ndarray:
-    """(joints,) :data:`RIPPLE_QUANTILE` of each joint's :func:`moving_changes`, given per
-    period, pooled over ``periods`` [A]; 0 for a joint that did not move."""
-    pooled = [np.concatenate(changes) for changes in zip(*periods, strict=True)]
-    return np.array([np.quantile(x, RIPPLE_QUANTILE) if x.size else 0.0 for x in pooled])
-
-
-class _PooledTracker(Generic[Period]):
-    """Per speed, a statistic ``pool`` of the last ``ema_steps`` and ``fast_ema_steps`` periods
-    (rounded), and ``reference`` (``pool`` if not given) of the reference periods: the
-    ``reference_steps`` periods at this speed since the last maintenance after its first
-    ``reference_skip`` (the robot starts from rest, which lowers the low quantiles)."""
-
-    def __init__(
-        self,
-        config: FeatureConfig,
-        pool: Callable[[list[Period]], np.ndarray],
-        reference: Callable[[list[Period]], np.ndarray] | None = None,
-    ) -> None:
-        self.pool = pool
-        self.fast_steps = max(1, round(config.fast_ema_steps))
-        window = max(self.fast_steps, round(config.ema_steps))
-        self._periods = _ReferencePeriods(
-            window, config.reference_steps, config.reference_skip, reference or pool
-        )
-
-    def update(
-        self, period: Period, speed: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Feed one operating period's data; returns the pooled statistic (slow, fast,
-        reference), None until the reference is complete."""
-        got = self._periods.update(period, speed)
-        if got is None:
-            return None
-        periods, reference = got
-        return self.pool(periods), self.pool(periods[-self.fast_steps :]), reference
-
-
-def _quantile_tracker(config: FeatureConfig, quantiles: tuple[float, ...]) -> _PooledTracker:
-    """A tracker of each joint's absolute filtered current (fed as (joints, n) [A]): its
-    (joints, quantiles) ``quantiles`` pooled over the periods [A]; the reference leaves out
-    the periods :func:`usual_periods` leaves out."""
-    q = np.asarray(quantiles, dtype=np.float64)
-
-    def pooled(periods: list[np.ndarray]) -> np.ndarray:
-        return np.quantile(np.concatenate(periods, axis=1), q, axis=1).T
-
-    def reference(first: list[np.ndarray]) -> np.ndarray:
-        stacked = np.stack(first)  # (periods, joints, n)
-        keep = usual_periods(np.stack([channel_levels(period.T) for period in first]))
-        return np.stack([np.quantile(stacked[keep[:, j], j], q) for j in range(keep.shape[1])])
-
-    return _PooledTracker(config, pooled, reference)
 
 
 def wear_index(
@@ -550,39 +200,6 @@ def tainted_references(features: dict[str, np.ndarray], bound: tuple[float, ...]
     return read & (reference > np.asarray(bound, dtype=np.float64))
 
 
-def _ema(previous: Any, value: Any, alpha: float) -> Any:
-    return value if previous is None else previous + alpha * (value - previous)
-
-
-class _DragTracker:
-    """Per speed, each joint's :func:`friction_current` [A] fitted over the last ``ema_steps``
-    periods (rounded) and over its reference: the ``reference_steps`` periods at this speed
-    after the first :data:`DRAG_REFERENCE_SKIP` since the last maintenance."""
-
-    def __init__(self, config: FeatureConfig) -> None:
-        self._periods = _ReferencePeriods(
-            max(1, round(config.ema_steps)), config.reference_steps, DRAG_REFERENCE_SKIP, self._fit
-        )
-
-    @staticmethod
-    def _fit(periods: list[tuple[np.ndarray, np.ndarray]], speed: np.ndarray | None = None):
-        q = np.concatenate([p[0] for p in periods], axis=1)
-        v = np.concatenate([p[1] for p in periods], axis=1)
-        return friction_current(q, v, speed)
-
-    def update(
-        self, current_q: np.ndarray, command: np.ndarray, speed: float
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """Feed one operating period's filtered q currents and commanded velocities (joints,
-        n); returns the (joints,) friction currents (recent, reference) [A], None until the
-        reference is complete."""
-        got = self._periods.update((current_q, command), speed)
-        if got is None:
-            return None
-        periods, (reference, typical) = got
-        return self._fit(periods, typical)[0], reference
-
-
 class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Compact, self-calibrating features of a ScaraCurrent-v0 observation (see the module)."""
 
@@ -623,7 +240,7 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self.nominal_speed = float(getattr(mc, "nominal_speed", 1.0))
         self.downtime_s = float(getattr(mc, "downtime_s", 1.0)) or 1.0
         self.lead_time_s = float(getattr(mc, "lead_time_s", 0.0)) or 1.0
-        self.alpha = _alpha(self.config.ema_steps)
+        self.alpha = ema_alpha(self.config.ema_steps)
         bound = float(np.max(space["currents"].high))
         log_lo, log_hi = math.log(LEVEL_FLOOR_A), math.log(bound + LEVEL_FLOOR_A)
         n_rise = len(self.config.rise_quantiles)
@@ -682,8 +299,8 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
         self._anomaly_ema: float | None = None
 
     def _since_maintenance(self) -> None:
-        self._rms = _LevelTracker(self.config)
-        self._quantiles = _quantile_tracker(
+        self._rms = LevelTracker(self.config)
+        self._quantiles = quantile_tracker(
             self.config,
             (
                 self.config.peak_quantile,
@@ -691,8 +308,8 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
                 *(self.config.readout_quantiles or ()),
             ),
         )
-        self._drag = _DragTracker(self.config)
-        self._ripple = _PooledTracker(self.config, ripple_level)  # of moving_changes
+        self._drag = DragTracker(self.config)
+        self._ripple = PooledTracker(self.config, ripple_level)  # of moving_changes
         self._operating = np.zeros(2)
         self._period_ratios: deque[np.ndarray] = deque(maxlen=DEAD_CHANNEL_PERIODS)
         self._held: dict[str, np.ndarray] = {}
@@ -820,12 +437,12 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             )
         if self.has_probs:
             p = np.asarray(observation["state_probs"], dtype=np.float64)
-            self._probs_ema = _ema(self._probs_ema, p, self.alpha)
+            self._probs_ema = ema_update(self._probs_ema, p, self.alpha)
             out["state_probs"] = p.astype(np.float32)
             out["state_probs_ema"] = self._probs_ema.astype(np.float32)
         if self.has_anomaly:
             a = math.log1p(float(observation["anomaly_score"][0]))
-            self._anomaly_ema = _ema(self._anomaly_ema, a, self.alpha)
+            self._anomaly_ema = ema_update(self._anomaly_ema, a, self.alpha)
             out["anomaly"] = np.array([a, self._anomaly_ema], dtype=np.float32)
         return out
 
@@ -845,104 +462,17 @@ class PolicyFeatures(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             held[~dead] = out[key][~dead]
 
 
-class ObservationPipeline:
-    """The transforms of a stack of observation wrappers, applied to raw observations.
-
-    ``wrappers`` are innermost first; each must have ``observation(obs)`` and
-    ``reset_state()``. Call :meth:`reset` at the start of every episode.
-    """
-
-    def __init__(self, wrappers: list[gym.ObservationWrapper]) -> None:
-        for w in wrappers:
-            if not hasattr(w, "reset_state"):
-                raise ValueError(f"{type(w).__name__} has no reset_state(): cannot be replayed")
-        self.wrappers = list(wrappers)
-
-    @property
-    def observation_space(self) -> spaces.Space:
-        """The space of the transformed observations."""
-        return self.wrappers[-1].observation_space
-
-    def reset(self) -> None:
-        """Forget the episode in every stage."""
-        for w in self.wrappers:
-            w.reset_state()
-
-    def __call__(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        for w in self.wrappers:
-            observation = w.observation(observation)
-        return observation
-
-
-def observation_wrappers(
-    env: gym.Env,
-    estimators: dict[str, Any] | None = None,
-    features: FeatureConfig | None = None,
-) -> list[gym.ObservationWrapper]:
-    """The agent's observation stack over ``env``, innermost first: an
-    :class:`~predictors.wrappers.EstimatorObservation` when ``estimators`` (roles
-    ``"classifier"``/``"regressor"`` to estimators or files) are given, then
-    :class:`PolicyFeatures`. With a ``"health"`` estimator alone, a
-    :class:`~predictors.health.wrapper.HealthObservation` and then
-    :class:`~agents.health_inputs.HealthPolicyInputs` (``features.horizon_steps`` its
-    horizon): no feature computed from the currents. With ``features.inputs`` of
-    ``"current_summaries"`` (no estimator: a health config's ablation), a
-    :class:`~agents.current_inputs.CurrentSummaryInputs` alone. ``stack[-1]`` is the
-    environment the policy acts in."""
-    stack: list[gym.ObservationWrapper] = []
-    inner = env
-    features = features or FeatureConfig()
-    if features.inputs == "current_summaries":
-        if estimators:
-            raise ValueError(
-                "features inputs='current_summaries' are the inputs of a policy without an "
-                f"estimator, got estimator roles {sorted(estimators)}"
-            )
-        from agents.current_inputs import CurrentSummaryInputs
-
-        return [
-            CurrentSummaryInputs(
-                env,
-                filter_n=features.filter_n,
-                reference_steps=features.reference_steps,
-                ema_steps=features.ema_steps,
-                horizon_steps=features.horizon_steps,
-            )
-        ]
-    if estimators and "health" in estimators:
-        from agents.health_inputs import HealthPolicyInputs  # torch only with estimators
-        from predictors.health.wrapper import HealthObservation
-
-        if set(estimators) != {"health"}:
-            raise ValueError(
-                f"a health estimator is the policy's only estimator, got roles {sorted(estimators)}"
-            )
-        inner = HealthObservation(inner, estimators["health"])
-        return [inner, HealthPolicyInputs(inner, horizon_steps=features.horizon_steps)]
-    if estimators:
-        from predictors.wrappers import EstimatorObservation  # torch only with estimators
-
-        unknown = sorted(set(estimators) - {"classifier", "regressor"})
-        if unknown:
-            raise ValueError(
-                "estimator roles must be 'classifier' and/or 'regressor' (or 'health' alone), "
-                f"got {unknown}"
-            )
-        inner = EstimatorObservation(
-            inner, estimators.get("classifier"), estimators.get("regressor")
-        )
-        stack.append(inner)
-    stack.append(PolicyFeatures(inner, features))
-    return stack
-
-
 __all__ = [
+    "DEAD_CHANNEL_PERIODS",
+    "DEAD_CHANNEL_RATIO",
     "ESTIMATOR_FEATURES",
-    "POLICY_INPUTS",
-    "FeatureConfig",
-    "ObservationPipeline",
+    "HELD_WHEN_DEAD",
+    "RATIO_FLOOR",
+    "READOUT_RISE_FLOOR_A",
+    "UNSEEN_WEAR",
     "PolicyFeatures",
-    "observation_wrappers",
+    "nominal_references",
+    "tainted_references",
     "wear_index",
     "wear_readout",
 ]

@@ -1,0 +1,81 @@
+"""The environments of a training run: ``ScaraCurrent-v0`` with a config's arguments
+(:func:`make_env`), the learner's vectorised environments (:func:`make_vec_env`: the observation
+stack, a Monitor of unscaled returns, the reward scaled by ``reward_scale``) and how many
+processes play the validation episodes (:func:`validation_workers`).
+"""
+
+from __future__ import annotations
+
+import os
+from functools import partial
+from typing import Any
+
+import gymnasium as gym
+
+from agents.config import AgentConfig
+from agents.observation_stack import observation_wrappers
+
+ENV_ID = "ScaraCurrent-v0"
+
+
+def make_env(config: AgentConfig) -> gym.Env:
+    """A plain ``ScaraCurrent-v0`` with the config's arguments and time limit."""
+    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+
+    return gym.make(ENV_ID, max_episode_steps=config.max_episode_steps, **config.env)
+
+
+def _scale_reward(reward: float, scale: float) -> float:
+    return reward * scale
+
+
+def _make_train_env(config: AgentConfig, estimator_files: dict[str, str], threads: int) -> gym.Env:
+    """One training environment: the observation stack, a Monitor (unscaled returns), then the
+    learner's reward scaling. Runs in a worker process for ``SubprocVecEnv``."""
+    from stable_baselines3.common.monitor import Monitor
+
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    env = make_env(config)
+    env = observation_wrappers(env, estimator_files or None, config.features)[-1]
+    env = Monitor(env)
+    return gym.wrappers.TransformReward(env, partial(_scale_reward, scale=config.reward_scale))
+
+
+def resolve_vec_env(config: AgentConfig) -> str:
+    """``"subproc"`` or ``"dummy"``: subprocesses pay only with several envs and CPUs."""
+    if config.vec_env != "auto":
+        return config.vec_env
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cpus = os.cpu_count() or 1
+    return "subproc" if config.n_envs > 1 and cpus > 1 else "dummy"
+
+
+def make_vec_env(config: AgentConfig, estimator_files: dict[str, str] | None = None) -> Any:
+    """The vectorised training environments (not yet seeded)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    kind = resolve_vec_env(config)
+    files = {k: str(v) for k, v in (estimator_files or {}).items()}
+    fns = [
+        partial(_make_train_env, config, files, 1 if kind == "subproc" else 0)
+        for _ in range(config.n_envs)
+    ]
+    if kind == "subproc":
+        return SubprocVecEnv(fns)
+    return DummyVecEnv(fns)
+
+
+def validation_workers(config: AgentConfig) -> int:
+    """Processes that play the validation episodes: as many as the training's environments
+    (at most one per episode) when those run in subprocesses, else one (in-process)."""
+    if resolve_vec_env(config) != "subproc":
+        return 1
+    return min(config.n_envs, config.eval_episodes)
+
+
+__all__ = ["ENV_ID", "make_env", "make_vec_env", "resolve_vec_env", "validation_workers"]
