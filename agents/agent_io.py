@@ -41,7 +41,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
+from agents.feature_config import FeatureConfig
+from agents.observation_stack import ObservationPipeline, observation_wrappers
 from predictors.datasets.atomic import atomic_write
 from scara_gym.envs.arguments import resolve_adc_rate
 from scara_gym.envs.maintenance import MaintenanceConfig
@@ -359,8 +360,8 @@ def estimators_from_bytes(estimator_bytes: dict[str, bytes]) -> dict[str, Any]:
 
 class AgentPolicy:
     """A trained model as a :class:`agents.baselines.Policy`: it turns each raw observation
-    into the policy's inputs (the stack :func:`agents.features.observation_wrappers` builds from
-    the estimators and the feature settings, ``features.inputs`` included) and acts
+    into the policy's inputs (the stack :func:`agents.observation_stack.observation_wrappers` builds
+    from the estimators and the feature settings, ``features.inputs`` included) and acts
     deterministically. It never reads ``info``."""
 
     def __init__(

@@ -79,9 +79,9 @@ def search_parameters(
     progress: bool = True,
 ) -> tuple[dict[str, list[dict[str, float]]], dict[str, float]]:
     """Each spec's parameter searched on ``seeds``: every candidate of its kind's grid
-    (``grids``, default :data:`DEFAULT_GRIDS`), then up to ``search_rounds`` steps past an end
-    where the best so far lies (:func:`step_beyond`). Returns per spec name the rows searched
-    (``value``, ``mean_return``; sorted by value) and the chosen (best) value."""
+    (``grids``, default :data:`agents.policy_specs.DEFAULT_GRIDS`), then up to ``search_rounds``
+    steps past an end where the best so far lies (:func:`step_beyond`). Returns per spec name the
+    rows searched (``value``, ``mean_return``; sorted by value) and the chosen (best) value."""
     grids = {**DEFAULT_GRIDS, **(grids or {})}
     search: dict[str, list[dict[str, float]]] = {}
     candidates = [spec.with_value(v) for spec in specs for v in grids[spec.kind]]

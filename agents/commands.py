@@ -243,11 +243,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from agents.training import (  # the simulator stays off --help
-        TrainingInterrupted,
-        load_config,
-        train_agent,
-    )
+    from agents.config import load_config  # the simulator stays off --help
+    from agents.training import TrainingInterrupted, train_agent
 
     cfg = load_config(
         args.config,
@@ -325,8 +322,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         EvaluationSettings,
         check_agent_names,
         evaluate_all,
-        print_evaluation,
     )
+    from agents.evaluation_report import print_evaluation
 
     agents = dict(args.agent)
     if len(agents) != len(args.agent):
@@ -382,8 +379,8 @@ def agents_environment(agents: dict[str, str]) -> dict[str, Any] | None:
 
 
 def _demo(args: argparse.Namespace) -> int:
+    from agents.config import load_config
     from agents.pipeline import run_pipeline  # the simulator stays off --help
-    from agents.training import load_config
 
     load_config(args.config)  # a bad --config is refused before the output folder is made
     out = args.out or f"runs/{args.preset}"

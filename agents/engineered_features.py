@@ -58,22 +58,23 @@ the observation alone (never from ``info``):
   periods (:func:`tainted_references`);
 * with ``drag`` (a ``"dq"`` sensor and the environment's ``command_observation``):
   ``drag_ratio`` (4,), the log-ratio of each joint's friction current
-  (:func:`friction_current`, fitted on its q current and the commanded motion over the last
-  ``ema_steps`` periods) to the same fitted on its reference periods, floored
+  (:func:`agents.current_trackers.friction_current`, fitted on its q current and the commanded
+  motion over the last ``ema_steps`` periods) to the same fitted on its reference periods, floored
   (:data:`RATIO_FLOOR`); the read-out reads it too. The peak and the RMS weigh the inertia of
   the arm and the payload, which differ from robot to robot, so on J1-J3 they read a joint's
   wear less well than its friction does (``studies/wear_signatures.py``);
 * with ``ripple`` (as ``drag``): ``ripple_rise`` and ``ripple_rise_fast`` (4,) each, how much
-  the :data:`RIPPLE_QUANTILE` of each joint's absolute sample-to-sample change of its raw q
-  current where the joint moves (:func:`moving_changes`), pooled over the last ``ema_steps``
-  (``fast_ema_steps``) periods at the same speed, exceeds the same pooled over its reference
-  periods [A]; the read-out reads them too. A bearing defect's torque ripple (periodic in the
-  motor angle, an absolute share of the rated torque that grows with the wear) makes the q
-  current of a turning motor jitter from sample to sample, which the EMI filter of the other
-  features averages away and the RMS transducer's averaging hides. It reads the wear itself,
-  not a ratio to the robot's own friction or inertia: at a wear of 0.9 its rise spreads over
-  robots of the class by 0.02-0.03 of its mean on J1-J4, the drag ratio by 0.08-0.18 and the
-  RMS sensor's peak ratio by 0.13-0.39 (``studies/wear_signatures.py``, rows ``ripple``);
+  the :data:`agents.current_trackers.RIPPLE_QUANTILE` of each joint's absolute sample-to-sample
+  change of its raw q current where the joint moves
+  (:func:`agents.current_trackers.moving_changes`), pooled over the last ``ema_steps``
+  (``fast_ema_steps``) periods at the same speed, exceeds the same pooled over its reference periods
+  [A]; the read-out reads them too. A bearing defect's torque ripple (periodic in the motor angle,
+  an absolute share of the rated torque that grows with the wear) makes the q current of a turning
+  motor jitter from sample to sample, which the EMI filter of the other features averages away and
+  the RMS transducer's averaging hides. It reads the wear itself, not a ratio to the robot's own
+  friction or inertia: at a wear of 0.9 its rise spreads over robots of the class by 0.02-0.03 of
+  its mean on J1-J4, the drag ratio by 0.08-0.18 and the RMS sensor's peak ratio by 0.13-0.39
+  (``studies/wear_signatures.py``, rows ``ripple``);
 * with a ``"dq"`` sensor, every feature reads each joint's q channel alone: field-oriented
   control holds the d current near 0, so it carries no torque, and pooled with the q samples
   it would lower every quantile and dilute the RMS (at a wear of 0.9 the elbow's 95th

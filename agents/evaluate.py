@@ -1,13 +1,13 @@
 """Every maintenance policy on the same held-out episodes: baselines, the estimator alone, the
 RL agents and the oracle, with their parameters searched on separate tuning episodes.
 
-Policies (each a :class:`PolicySpec`, rebuilt inside worker processes):
+Policies (each a :class:`agents.policy_specs.PolicySpec`, rebuilt inside worker processes):
 
 * ``run_to_failure`` (always nominal speed), ``always_slow``;
 * ``fixed_interval``: maintain every N periods, N searched on the tuning seeds;
 * ``rms_threshold``: :class:`agents.baselines.CurrentRMSThreshold`, threshold searched;
-* ``estimator_threshold``: :class:`EstimatorThreshold`, the estimator without RL, threshold
-  searched;
+* ``estimator_threshold``: :class:`agents.policy_specs.EstimatorThreshold`, the estimator without
+  RL, threshold searched;
 * ``health_threshold``: :class:`agents.health_threshold.HealthThreshold`, a health estimator
   without RL (with ``health=``), threshold searched;
 * ``oracle``: :class:`agents.baselines.Oracle` (true wear from ``info``), threshold searched;
@@ -16,10 +16,10 @@ Policies (each a :class:`PolicySpec`, rebuilt inside worker processes):
 The seeds come from disjoint blocks (:mod:`agents.seeds`): tuning from ``TUNING``, the report
 from ``HELD_OUT`` (or the block ``EvaluationSettings.held_out_block`` names), which nothing
 else uses. Where a parameter's best candidate lies at an end
-of its grid, the search goes on past that end (:func:`step_beyond`). ``evaluation.json`` holds
-per policy the mean return with a 95 % confidence interval (Student t), failures, false
-alarms, maintenances, throughput (cycles) and downtime [s], per-episode records and the chosen
-parameters; a rich table and a PNG plot go with it.
+of its grid, the search goes on past that end (:func:`agents.baseline_search.step_beyond`).
+``evaluation.json`` holds per policy the mean return with a 95 % confidence interval (Student t),
+failures, false alarms, maintenances, throughput (cycles) and downtime [s], per-episode records and
+the chosen parameters; a rich table and a PNG plot go with it.
 
 The policies are built in :mod:`agents.policy_specs`, their parameters searched in
 :mod:`agents.baseline_search`, the statistics computed in :mod:`agents.evaluation_stats` and
@@ -61,9 +61,9 @@ EVALUATION_FORMAT = "scara-pdm-evaluation"
 class EvaluationSettings:
     """Sizes of one evaluation: episodes (held-out and tuning), workers, the environment, the
     baselines' candidate ``grids`` and ``search_rounds``: how many times at most the search
-    steps past an end of a grid where the best candidate so far lies (:func:`step_beyond`;
-    0: the grids alone); ``held_out_block`` the first seed of the block the policies are
-    judged on (:func:`agents.seeds.held_out_block`)."""
+    steps past an end of a grid where the best candidate so far lies
+    (:func:`agents.baseline_search.step_beyond`; 0: the grids alone); ``held_out_block`` the first
+    seed of the block the policies are judged on (:func:`agents.seeds.held_out_block`)."""
 
     episodes: int = 50
     tuning_episodes: int = 12

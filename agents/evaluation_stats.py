@@ -58,7 +58,7 @@ def summarise(stats: Sequence[EpisodeStats]) -> dict[str, Any]:
 
 def gap_closed(results: dict[str, dict[str, Any]], agent: str = "ppo_estimator") -> dict[str, Any]:
     """(agent - best baseline) / (oracle - best baseline), on mean returns; the best baseline is
-    the best of :data:`BASELINES` present."""
+    the best of :data:`agents.policy_specs.BASELINES` present."""
     present = [b for b in BASELINES if b in results]
     if agent not in results or "oracle" not in results or not present:
         return {"gap_closed": None, "best_baseline": None}

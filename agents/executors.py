@@ -16,7 +16,7 @@ episodes each node played (the ``weights`` of the calls), for the run's summary.
   Ray is an optional extra (``pip install 'scara-pdm[ray]'``); every node needs the same
   environment, and the files a job names (estimators, agents) at the same paths.
 
-:func:`active` makes an executor the one that :func:`agents.evaluate.run_specs` uses when none
+:func:`active` makes an executor the one that :func:`agents.policy_specs.run_specs` uses when none
 is passed, so that a whole evaluation runs on it without threading it through every call.
 """
 

@@ -16,22 +16,25 @@ from agents.wear_readout import WearReadout
 from predictors.filters import validate_filter_n
 
 N_JOINTS = 4
-#: The ratio features a joint's wear read-out reads first, in this order (:func:`wear_readout`).
+#: The ratio features a joint's wear read-out reads first, in this order
+#: (:func:`agents.engineered_features.wear_readout`).
 READOUT_RATIOS = ("peak_ratio", "peak_ratio_fast", "level_ratio", "level_ratio_fast")
 #: The drag feature (with ``FeatureConfig.drag``), read by the read-out after ``READOUT_RATIOS``.
 DRAG_RATIOS = ("drag_ratio",)
 #: The ripple features (with ``FeatureConfig.ripple``), read by the read-out after the drag's.
 RIPPLE_RISES = ("ripple_rise", "ripple_rise_fast")
 #: What a policy without an estimator reads (:attr:`FeatureConfig.inputs`): the engineered
-#: features of :class:`PolicyFeatures`, or the generic per-period summaries of the health
-#: estimator's input streams (:class:`agents.current_inputs.CurrentSummaryInputs`), which a
-#: health config's agent reads without its estimator (the ablation).
+#: features of :class:`agents.engineered_features.PolicyFeatures`, or the generic per-period
+#: summaries of the health estimator's input streams
+#: (:class:`agents.current_inputs.CurrentSummaryInputs`), which a health config's agent reads
+#: without its estimator (the ablation).
 POLICY_INPUTS = ("engineered", "current_summaries")
 
 
 @dataclass(frozen=True)
 class FeatureConfig:
-    """Settings of :class:`PolicyFeatures` (``ema_steps`` and the counts are in periods).
+    """Settings of :class:`agents.engineered_features.PolicyFeatures` (``ema_steps`` and the counts
+    are in periods).
 
     ``inputs`` (:data:`POLICY_INPUTS`) picks what a policy without an estimator reads:
     ``"engineered"`` (these features) or ``"current_summaries"``
@@ -71,7 +74,8 @@ class FeatureConfig:
 
     @property
     def readout_columns(self) -> int:
-        """Columns of a joint's read-out (:func:`wear_readout`); 0 without a read-out."""
+        """Columns of a joint's read-out (:func:`agents.engineered_features.wear_readout`); 0
+        without a read-out."""
         if self.readout_quantiles is None:
             return 0
         return len(self.readout_ratios) + len(self.readout_quantiles) + 1

@@ -13,7 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.features import ObservationPipeline
+from agents.observation_stack import ObservationPipeline
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 
 

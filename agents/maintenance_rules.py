@@ -125,7 +125,7 @@ def renewal_return(
 def demag_aware_index(records: Records, sound: np.ndarray, demag: np.ndarray) -> np.ndarray:
     """The slow wear index with each joint's sensitivity (``sound`` or ``demag``, per joint)
     taken by its true demagnetisation (a joint whose sensitivity is 0 is left out, as in
-    :func:`agents.features.wear_index`)."""
+    :func:`agents.engineered_features.wear_index`)."""
     scale = np.where(records.demag > 0, demag, sound)
     used = scale > 0
     per_joint = np.divide(

@@ -58,7 +58,7 @@ def observation_wrappers(
     """The agent's observation stack over ``env``, innermost first: an
     :class:`~predictors.wrappers.EstimatorObservation` when ``estimators`` (roles
     ``"classifier"``/``"regressor"`` to estimators or files) are given, then
-    :class:`PolicyFeatures`. With a ``"health"`` estimator alone, a
+    :class:`agents.engineered_features.PolicyFeatures`. With a ``"health"`` estimator alone, a
     :class:`~predictors.health.wrapper.HealthObservation` and then
     :class:`~agents.health_inputs.HealthPolicyInputs` (``features.horizon_steps`` its
     horizon): no feature computed from the currents. With ``features.inputs`` of

@@ -21,14 +21,10 @@ import gymnasium as gym
 
 from agents import seeds as seed_blocks
 from agents.agent_io import load_policy
-from agents.evaluate import (
-    DEFAULT_GRIDS,
-    EvaluationSettings,
-    evaluate_all,
-    print_evaluation,
-    report_console,
-)
+from agents.config import load_config
+from agents.evaluate import EvaluationSettings, evaluate_all
 from agents.evaluation import run_episode
+from agents.evaluation_report import print_evaluation, report_console
 from agents.executors import ExecutorReport, active, check_executor, make_executor
 from agents.health_data import HealthRecording, record_health_dataset
 from agents.maintenance_data import (
@@ -36,7 +32,9 @@ from agents.maintenance_data import (
     record_maintenance_dataset,
     tune_maintenance_estimator,
 )
-from agents.training import TeacherRuns, check_training, load_config, teacher_runs, train_agent
+from agents.policy_specs import DEFAULT_GRIDS
+from agents.teacher_runs import TeacherRuns, teacher_runs
+from agents.training import check_training, train_agent
 from agents.workers import check_workers
 from predictors.datasets.atomic import atomic_write
 from predictors.filters import anti_pulse_average
@@ -56,8 +54,8 @@ class PipelinePreset:
     ``obstructed_fraction`` adds obstructed runs in proportion); ``ablation`` also
     trains the agent without the estimator with the same budget and warm start: for a
     classifier config on the engineered features without the wear read-out
-    (:func:`agents.training.currents_alone`), for a health config on the generic summaries of
-    the health estimator's input streams (:func:`agents.training.current_summaries`);
+    (:func:`agents.teacher_runs.currents_alone`), for a health config on the generic summaries of
+    the health estimator's input streams (:func:`agents.teacher_runs.current_summaries`);
     ``eval_*``: held-out and tuning episodes;
     ``grids``: candidate parameters of the tuned baselines and ``search_rounds`` the steps the
     search may take past their ends (:class:`agents.evaluate.EvaluationSettings`);

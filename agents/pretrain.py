@@ -17,7 +17,7 @@ estimator gets its labels: from ground truth at training time only.
   fails.
 * Labels: the teacher's action in every visited state: maintain when the largest true wear is
   at least ``threshold`` or a sensor channel has dropped out (a joint that cannot be seen; the
-  features read it as worn out, :data:`agents.features.UNSEEN_WEAR`), unless the robot is
+  features read it as worn out, :data:`agents.engineered_features.UNSEEN_WEAR`), unless the robot is
   stopped; else run at nominal speed. With ``lead_periods``, also where a joint's wear, rising
   as fast as over the last periods, would reach failure within that many periods
   (:func:`failing_soon`): an obstruction that wears the wrist out in seconds is due for a
@@ -38,8 +38,8 @@ estimator gets its labels: from ground truth at training time only.
   overshooting threshold.
 * Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
   joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
-  carry a wear index (:func:`agents.features.wear_index`) that one threshold reads for all
-  joints. Where the features ask for it (``readout_quantiles``),
+  carry a wear index (:func:`agents.engineered_features.wear_index`) that one threshold reads for
+  all joints. Where the features ask for it (``readout_quantiles``),
   :func:`agents.wear_readout.fit_wear_readout` fits boosted trees that read each joint's wear
   from its own features, which the agent then sees as ``fitted_wear``.
 * Learning: cross-entropy of the policy on the labels, classes weighted by their frequency to
@@ -67,7 +67,7 @@ from typing import Any
 import numpy as np
 
 from agents.baselines import Oracle
-from agents.features import RATIO_FLOOR, nominal_references
+from agents.engineered_features import RATIO_FLOOR, nominal_references
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL
 from scara_gym.episodes import play
 from scara_gym.faults.obstruction import (
@@ -345,8 +345,9 @@ def collect(
     observations stacked per key, the teacher's actions, the discounted returns of the scaled
     rewards, the true per-joint wear that came with each observation (``wear``, for
     calibration only) and, where the features have a wear read-out
-    (:class:`agents.features.PolicyFeatures` ``joint_columns``), its columns (``columns``,
-    (periods, joints, n)) and which joints' channels read dead (``dead``, (periods, joints)).
+    (:class:`agents.engineered_features.PolicyFeatures` ``joint_columns``), its columns
+    (``columns``, (periods, joints, n)) and which joints' channels read dead (``dead``, (periods,
+    joints)).
 
     With ``make_env`` (a picklable function that builds the same stack), the runs go to
     ``executor`` (else the one :func:`agents.executors.active` set, else this process); each
@@ -431,8 +432,8 @@ def fit_reference_bound(features: dict[str, np.ndarray]) -> tuple[float, ...] | 
     references in the policy ``features`` of the teacher's runs (``level`` less
     ``level_ratio``, over the periods at the nominal speed whose ratio is set and above the
     floor). The median and the deviation pass over the few runs whose reference an obstruction
-    tainted; :func:`agents.features.tainted_references` reads the bound. None (no bound) where
-    a joint has fewer than :data:`SENSITIVITY_MIN_PERIODS` such periods."""
+    tainted; :func:`agents.engineered_features.tainted_references` reads the bound. None (no bound)
+    where a joint has fewer than :data:`SENSITIVITY_MIN_PERIODS` such periods."""
     level, ratio = np.shape(features["level"]), np.shape(features["level_ratio"])
     if level != ratio or len(level) != 2:
         raise ValueError(

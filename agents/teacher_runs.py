@@ -51,8 +51,8 @@ class TeacherRuns:
     ) -> tuple[AgentConfig, dict[str, Any]]:
         """The fitted config and the data for an agent of ``config`` with ``estimator_files``
         (none: :func:`currents_alone`, whose runs leave out the estimator's features,
-        :data:`agents.features.ESTIMATOR_FEATURES`, the read-out's ``fitted_wear`` and its
-        relabelling of unseen joints; for a health config :func:`current_summaries`, which
+        :data:`agents.engineered_features.ESTIMATOR_FEATURES`, the read-out's ``fitted_wear`` and
+        its relabelling of unseen joints; for a health config :func:`current_summaries`, which
         only runs collected without the estimator hold); a ``ValueError`` where the runs
         cannot serve it."""
         config = own_inputs(config, estimator_files)

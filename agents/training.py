@@ -1,15 +1,15 @@
 """Training of the maintenance agents with Stable-Baselines3 (PPO by default, DQN as an option).
 
-The policy is SB3's ``MultiInputPolicy`` on the Dict of :class:`agents.features.PolicyFeatures`
-(with or without an estimator inside: the agent and its ablation), or, for a health config,
-of :class:`agents.health_inputs.HealthPolicyInputs` on the health estimator (its ablation on
-:class:`agents.current_inputs.CurrentSummaryInputs`, :func:`current_summaries`). Environments run in
-parallel (``SubprocVecEnv`` when there is more than one CPU and more than one environment),
-episodes come from their own seed block (:mod:`agents.seeds`), the reward is scaled by
-``reward_scale`` for the learner only (returns are reported unscaled). Callbacks validate the
-agent on validation seeds (in as many processes as the training environments; the best is
-kept as ``best.zip``) and write checkpoints; every file is written atomically.
-Hyper-parameters live in TOML files (``agents/configs/``).
+The policy is SB3's ``MultiInputPolicy`` on the Dict of
+:class:`agents.engineered_features.PolicyFeatures` (with or without an estimator inside: the agent
+and its ablation), or, for a health config, of :class:`agents.health_inputs.HealthPolicyInputs` on
+the health estimator (its ablation on :class:`agents.current_inputs.CurrentSummaryInputs`,
+:func:`agents.teacher_runs.current_summaries`). Environments run in parallel (``SubprocVecEnv`` when
+there is more than one CPU and more than one environment), episodes come from their own seed block
+(:mod:`agents.seeds`), the reward is scaled by ``reward_scale`` for the learner only (returns are
+reported unscaled). Callbacks validate the agent on validation seeds (in as many processes as the
+training environments; the best is kept as ``best.zip``) and write checkpoints; every file is
+written atomically. Hyper-parameters live in TOML files (``agents/configs/``).
 """
 
 from __future__ import annotations
@@ -226,11 +226,12 @@ def train_agent(
     validation seeds), ``checkpoints/``, ``validation.json``, ``config.json`` and TensorBoard
     logs in ``tb/``. ``estimator_files`` (roles ``classifier``/``regressor``) put estimators in
     the observation; without them the agent acts on the current features alone
-    (:func:`currents_alone`: no wear read-out either), or, for a health config (``estimator``
-    ``"health"``), on the generic summaries of the health estimator's input streams
-    (:func:`current_summaries`). ``teacher``
-    (:func:`teacher_runs`, collected with the same config) spares the warm start its own
-    collection: an agent and its ablation can share one (:meth:`TeacherRuns.for_agent`).
+    (:func:`agents.teacher_runs.currents_alone`: no wear read-out either), or, for a health config
+    (``estimator`` ``"health"``), on the generic summaries of the health estimator's input streams
+    (:func:`agents.teacher_runs.current_summaries`). ``teacher``
+    (:func:`agents.teacher_runs.teacher_runs`, collected with the same config) spares the warm start
+    its own collection: an agent and its ablation can share one
+    (:meth:`agents.teacher_runs.TeacherRuns.for_agent`).
 
     The config is checked first (:func:`check_training`): a bad one writes nothing. An
     interruption (Ctrl-C, a kill) leaves only complete files: each is written to a temporary

@@ -19,9 +19,9 @@ from agents import seeds as seed_blocks
 from agents.agent_io import AgentPolicy
 from agents.config import AgentConfig
 from agents.environments import make_env, validation_workers
-from agents.evaluate import PolicySpec, run_specs
 from agents.evaluation import evaluate
 from agents.executors import LocalExecutor
+from agents.policy_specs import PolicySpec, run_specs
 from predictors.datasets.atomic import atomic_write
 
 

@@ -1,8 +1,8 @@
 """A joint's wear read from its own features: gradient-boosted regression trees per joint.
 
 The warm start fits, on its teacher's runs, how each joint's true wear follows from that
-joint's read-out columns (:class:`agents.features.PolicyFeatures` ``joint_columns``: its peak
-and level ratios, slow and fast, and the rise of some quantiles of its current). The mapping
+joint's read-out columns (:class:`agents.engineered_features.PolicyFeatures` ``joint_columns``: its
+peak and level ratios, slow and fast, and the rise of some quantiles of its current). The mapping
 is not linear: a shoulder whose magnet weakens reads, at a wear of 0.35, what a sound shoulder
 reads at 0.9, and the rise of its median tells the two apart only jointly with the ratios.
 A linear read-out fitted over all wears splits that difference, so its largest-joint value
@@ -274,7 +274,7 @@ def fit_wear_readout(
 
     Along the columns ``increasing`` (indices) the read-out never falls, whatever the other
     columns read: a feature that only wear raises (a bearing's ripple,
-    :data:`agents.features.RIPPLE_RISES`) then cannot lower it. Unconstrained, trees fitted on
+    :data:`agents.feature_config.RIPPLE_RISES`) then cannot lower it. Unconstrained, trees fitted on
     a few robots can read a rising level with a rising ripple as less wear (on one held-out
     robot a worn wrist's read-out fell from 0.85 to 0.76 while its true wear rose to 0.94); on
     average over robots the constraint changes the error little

@@ -2,7 +2,7 @@
 side by side in one run.
 
 Each executor plays the same evaluation-shaped work: ``--rounds`` calls of
-:func:`agents.evaluate.run_specs` (an evaluation makes several: the baselines' search rounds,
+:func:`agents.policy_specs.run_specs` (an evaluation makes several: the baselines' search rounds,
 then the held-out episodes), each of four baselines on ``--episodes`` episodes of
 ``--max-steps`` decision periods, in calls of ``--chunk`` episodes. The local pool spawns its
 ``--workers`` processes at every call, as an evaluation does; the Ray workers stay up between
@@ -30,8 +30,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents import seeds as seed_blocks  # noqa: E402
-from agents.evaluate import PolicySpec, run_specs  # noqa: E402
 from agents.executors import Executor, LocalExecutor, RayExecutor  # noqa: E402
+from agents.policy_specs import PolicySpec, run_specs  # noqa: E402
 
 SPECS = [
     PolicySpec("run_to_failure", "run_to_failure"),

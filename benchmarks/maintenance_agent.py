@@ -52,7 +52,9 @@ def main() -> int:
     add_executor_arguments(parser)
     args = parser.parse_args()
 
-    from agents.evaluate import load_evaluation, markdown_table, paired_difference
+    from agents.evaluate import load_evaluation
+    from agents.evaluation_report import markdown_table
+    from agents.evaluation_stats import paired_difference
     from agents.pipeline import run_pipeline
 
     summary = run_pipeline(

@@ -36,7 +36,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.evaluate import load_evaluation, mean_ci95, paired_difference  # noqa: E402
+from agents.evaluate import load_evaluation  # noqa: E402
+from agents.evaluation_stats import mean_ci95, paired_difference  # noqa: E402
 
 AGENT, ABLATION, WARM_START = "ppo_estimator", "ppo_currents", "warm_start_estimator"
 GOAL = 0.8  # the gap_closed the issue asks for

@@ -1,7 +1,7 @@
 """The maintenance decision is a real problem: returns of simple policies on fixed seeds.
 
 Interval and threshold are searched on training seeds (the evaluation's search,
-:func:`agents.evaluate.search_parameters`: a grid, then steps past its end where the best
+:func:`agents.baseline_search.search_parameters`: a grid, then steps past its end where the best
 lies), then every policy runs on the same held-out seeds (>= 30 episodes) of the default
 (not randomised) robot:
 
@@ -24,7 +24,9 @@ from __future__ import annotations
 import argparse
 import time
 
-from agents.evaluate import PolicySpec, run_specs, search_parameters, summarise
+from agents.baseline_search import search_parameters
+from agents.evaluation_stats import summarise
+from agents.policy_specs import PolicySpec, run_specs
 from scara_gym.envs.maintenance import MaintenanceConfig
 
 TRAIN_SEEDS = range(10_000, 10_008)

@@ -1,8 +1,8 @@
 """Maintenance rules ranked on the same recorded run-to-failure cycles: what the features tell.
 
 Plays the first maintenance cycle of each seed to failure at nominal speed, in the agent's
-observation stack (:func:`agents.features.observation_wrappers`: an agent file's estimator and
-features with ``--agent``, else the features of ``--config``, by default ``ppo.toml``, whose
+observation stack (:func:`agents.observation_stack.observation_wrappers`: an agent file's estimator
+and features with ``--agent``, else the features of ``--config``, by default ``ppo.toml``, whose
 ``[env]`` the cycles run in either way), and records per period the
 features, the true wear and which joints demagnetise. Each rule's first "maintain" is exact on
 these records (:func:`agents.maintenance_rules.first_maintain`), and an episode's return is
@@ -94,8 +94,8 @@ FIT_START, CHECK_START = 900, 300
 
 def record(env: Any, seeds: list[int], progress: bool, label: str) -> Records:
     """Each seed's first cycle, run to failure at nominal speed in ``env`` (the top of an
-    observation stack, :class:`agents.features.PolicyFeatures` with a read-out), its true wear
-    read from ``info``."""
+    observation stack, :class:`agents.engineered_features.PolicyFeatures` with a read-out), its true
+    wear read from ``info``."""
     from tqdm.auto import tqdm
 
     from scara_gym.envs.maintenance import ACTION_NOMINAL
@@ -180,9 +180,11 @@ def main() -> int:
     import torch
 
     from agents import seeds as seed_blocks
-    from agents.features import observation_wrappers, wear_index, wear_readout
+    from agents.config import load_config
+    from agents.engineered_features import wear_index, wear_readout
+    from agents.environments import make_env
+    from agents.observation_stack import observation_wrappers
     from agents.pretrain import fit_peak_sensitivity
-    from agents.training import load_config, make_env
     from agents.wear_readout import TreeSettings, fit_wear_readout, readout_ready
 
     torch.set_num_threads(1)

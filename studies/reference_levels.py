@@ -16,8 +16,8 @@ EMI spikes of opposite polarity within one filter block pass the anti-pulse filt
 ``loud`` column (periods louder than the rule in use allows over the robot's lower quartile)
 is far above the other joints'. A wrist reference about 0.7 in log above the
 robot's level lies above the warm starts' reference bound: it reads as tainted by an
-obstruction (:func:`agents.features.tainted_references`), the wrist's wear as unseen, and the
-agent maintains a sound robot; the ``> 0.7`` column counts those.
+obstruction (:func:`agents.engineered_features.tainted_references`), the wrist's wear as unseen, and
+the agent maintains a sound robot; the ``> 0.7`` column counts those.
 
     python studies/reference_levels.py [--robots 60] [--periods 40]
 """
@@ -45,7 +45,8 @@ def period_levels(robots: int, periods: int, config_name: str) -> np.ndarray:
     from tqdm.auto import tqdm
 
     from agents.baselines import joint_samples
-    from agents.training import load_config, make_env
+    from agents.config import load_config
+    from agents.environments import make_env
     from predictors.reference import channel_levels
     from scara_gym.envs.maintenance import ACTION_NOMINAL
 
@@ -72,12 +73,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=60)
     parser.add_argument("--periods", type=int, default=40)
-    parser.add_argument("--config", default="engineered_features", help="the agent config whose [env] runs")
+    parser.add_argument(
+        "--config", default="engineered_features", help="the agent config whose [env] runs"
+    )
     args = parser.parse_args()
     if not 1 <= args.robots <= 10_000:
         parser.error(f"--robots must be in 1..10000, got {args.robots}")
 
-    from agents.training import load_config
+    from agents.config import load_config
     from predictors.reference import OUTLIER_ANCHOR_QUANTILE, OUTLIER_RATIO, quadratic_mean
 
     steps = load_config(args.config).features.reference_steps

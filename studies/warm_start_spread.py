@@ -33,15 +33,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.evaluate import (  # noqa: E402
-    BASELINES,
-    PolicySpec,
-    gap_closed,
-    load_evaluation,
-    run_specs,
-    summarise,
-)
+from agents.evaluate import load_evaluation  # noqa: E402
 from agents.evaluation import EpisodeStats  # noqa: E402
+from agents.evaluation_stats import gap_closed, summarise  # noqa: E402
+from agents.policy_specs import BASELINES, PolicySpec, run_specs  # noqa: E402
 from predictors.cli import integer_at_least  # noqa: E402
 
 AGENT = "ppo_estimator"
@@ -71,7 +66,10 @@ def clone_files(
 
     from agents import pretrain
     from agents.agent_io import save_agent
-    from agents.training import AgentConfig, agent_meta, build_model, make_vec_env, teacher_runs
+    from agents.config import AgentConfig
+    from agents.environments import make_vec_env
+    from agents.teacher_runs import teacher_runs
+    from agents.training import agent_meta, build_model
 
     saved = json.loads((run / "agents" / AGENT / "config.json").read_text())
     config = AgentConfig.from_dict(saved["config"])

@@ -1,11 +1,11 @@
 """The wear read-out's error on teacher runs it was not fitted on, by band of the true wear.
 
-An agent's ``fitted_wear`` (:func:`agents.features.wear_readout`) is the largest over the
+An agent's ``fitted_wear`` (:func:`agents.engineered_features.wear_readout`) is the largest over the
 joints of boosted trees fitted on the warm start's teacher runs
 (:func:`agents.wear_readout.fit_wear_readout`); where it reads a worn joint low, a policy
 cloned from a teacher that maintains at a true wear waits too long. This collects the teacher
 runs that ``--seed``'s warm start collects with ``--episodes`` (:func:`agents.pretrain.collect`
-on :func:`agents.training.teacher_seeds`, obstructed runs in the config's proportion),
+on :func:`agents.teacher_runs.teacher_seeds`, obstructed runs in the config's proportion),
 in two halves, and fits the read-out on them as the warm start does, then with one choice
 changed at a time:
 
@@ -19,8 +19,9 @@ Each is judged on ``--held`` teacher runs of the tuning seed block (from offset
 :data:`HELD_START`, which no baseline search reaches): the mean (bias) and RMSE of the
 largest-joint read-out against the true largest wear, per band of the true wear, and the mean
 error at a true wear of 0.8-1.0 of the worst episodes (error between robots, which no
-threshold undoes). A joint whose channel reads dead counts as :data:`agents.features.UNSEEN_WEAR`,
-as in the agents; references are not checked for obstructions (no bound is fitted here).
+threshold undoes). A joint whose channel reads dead counts as
+:data:`agents.engineered_features.UNSEEN_WEAR`, as in the agents; references are not checked for
+obstructions (no bound is fitted here).
 
 The last line is ``readout_rmse_high: X``, the as-fitted read-out's RMSE at a true largest wear
 of 0.8-1.0.
@@ -47,7 +48,9 @@ HELD_START = 20_000
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", default="engineered_features", help="agent config (name or .toml)")
+    parser.add_argument(
+        "--config", default="engineered_features", help="agent config (name or .toml)"
+    )
     parser.add_argument("--seed", type=int, default=1, help="training seed (0..999)")
     parser.add_argument("--episodes", type=int, default=60, help="teacher episodes (>= 4)")
     parser.add_argument("--held", type=int, default=50, help="judged episodes (>= 1)")
@@ -63,8 +66,11 @@ def main() -> int:
 
     from agents import pretrain
     from agents import seeds as seed_blocks
-    from agents.features import observation_wrappers, wear_readout
-    from agents.training import load_config, make_env, teacher_seeds
+    from agents.config import load_config
+    from agents.engineered_features import wear_readout
+    from agents.environments import make_env
+    from agents.observation_stack import observation_wrappers
+    from agents.teacher_runs import teacher_seeds
     from agents.wear_readout import TreeSettings, fit_wear_readout
 
     torch.set_num_threads(1)

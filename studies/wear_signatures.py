@@ -20,10 +20,10 @@ better sensing of the amplitude undoes.
 
 The ``drag, motor`` rows give the mean of the motor's q-axis current along the motion
 (``i_q`` times the sign of the joint's velocity, where the joint moves faster than
-``agents.features.MOVING_SHARE`` of its top speed): over a move from rest to rest the inertia's current
-cancels, and what stays is the current that drives against friction, which wear raises. Its
-spread bounds what an inertia-free statistic could read; reading it needs the currents' sign
-and the motion's direction, which the RMS transducer does not give. Demagnetisation scales it
+``agents.current_trackers.MOVING_SHARE`` of its top speed): over a move from rest to rest the
+inertia's current cancels, and what stays is the current that drives against friction, which wear
+raises. Its spread bounds what an inertia-free statistic could read; reading it needs the currents'
+sign and the motion's direction, which the RMS transducer does not give. Demagnetisation scales it
 like every current of the joint (rows ``drag, motor, demag``). The ``drag, dq sensor`` rows
 read the same from the q channel of ``sensor_mode="dq"`` (EMI-filtered, with the sensor's
 errors), the direction and the moving samples taken from the program's commanded velocity
@@ -91,8 +91,8 @@ def pooled_statistics(
 def along_motion(current: np.ndarray, velocity: np.ndarray) -> np.ndarray:
     """Per joint, the mean of signed ``current`` (samples, joints) [A] times the sign of
     ``velocity`` (samples, joints) where the joint moves (faster than
-    :data:`agents.features.MOVING_SHARE` of its top speed over the pooled periods)."""
-    from agents.features import MOVING_SHARE
+    :data:`agents.current_trackers.MOVING_SHARE` of its top speed over the pooled periods)."""
+    from agents.current_trackers import MOVING_SHARE
 
     moving = np.abs(velocity) > MOVING_SHARE * np.abs(velocity).max(axis=0)
     return np.array(
@@ -107,9 +107,10 @@ def dq_sensor_statistics(
     ``command_observation=True``, pooled over ``periods`` periods after one: :func:`along_motion`
     of the q channel along the commanded velocity [A], the ``quantile`` of the absolute q
     channel, the same of the d and q channels pooled [A]; and the
-    :func:`agents.features.ripple_level` of the raw q channel [A]."""
+    :func:`agents.current_trackers.ripple_level` of the raw q channel [A]."""
     from agents.baselines import joint_samples
-    from agents.features import FeatureConfig, moving_changes, ripple_level
+    from agents.current_trackers import moving_changes, ripple_level
+    from agents.feature_config import FeatureConfig
     from predictors.filters import anti_pulse_average
 
     env.reset(seed=seed, options={"wear": wear} if wear else None)

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from agents.config import AgentConfig, load_config
 from agents.pretrain import PretrainConfig
-from agents.training import AgentConfig, load_config
 from agents.wear_readout import WearReadout
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

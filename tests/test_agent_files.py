@@ -18,7 +18,7 @@ from agent_helpers import REPO_ROOT, SHORT
 
 from agents.agent_io import META_MEMBER, load_policy, read_agent_meta
 from agents.cli import main as cli_main
-from agents.features import observation_wrappers
+from agents.observation_stack import observation_wrappers
 
 
 def test_loaded_agent_acts_like_the_trained_model(trained, make_env):
@@ -125,7 +125,8 @@ def test_policies_resolve_an_agent_file(trained, make_env):
 _INTERRUPTED = """
 import sys
 from agents.pretrain import PretrainConfig
-from agents.training import load_config, train_agent
+from agents.config import load_config
+from agents.training import train_agent
 cfg = load_config("ppo", total_timesteps=100000, n_envs=1, vec_env="dummy", max_episode_steps=20,
                   eval_freq=0, checkpoint_freq=64, net_arch=(8,))
 cfg = cfg.replace(hyperparams={**cfg.hyperparams, "n_steps": 64, "batch_size": 32, "n_epochs": 1},

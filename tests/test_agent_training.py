@@ -11,10 +11,14 @@ import pytest
 from agent_helpers import SHORT, stump_readout, tiny_config
 
 from agents.agent_io import load_policy, read_agent_meta
+from agents.config import AgentConfig, load_config
+from agents.environments import make_env as make_config_env
+from agents.environments import validation_workers
 from agents.evaluation import evaluate
-from agents.features import FeatureConfig, observation_wrappers
-from agents.training import AgentConfig, beats, load_config, train_agent, validation_workers
-from agents.training import make_env as make_config_env
+from agents.feature_config import FeatureConfig
+from agents.observation_stack import observation_wrappers
+from agents.training import train_agent
+from agents.training_callbacks import beats
 
 
 def test_configs_load_and_validate(tmp_path):

@@ -149,14 +149,14 @@ def test_a_config_file_that_is_not_utf8_toml_is_named(tmp_path, capsys, content)
     ids=["gamma", "n_epochs", "nan", "tau", "eps", "train_freq", "dqn-unknown", "env", "int"],
 )
 def test_load_config_refuses_bad_values_naming_them(source, overrides, match):
-    from agents.training import load_config
+    from agents.config import load_config
 
     with pytest.raises(ValueError, match=match):
         load_config(source, **overrides)
 
 
 def test_the_shipped_configs_and_their_algorithm_switch_still_load():
-    from agents.training import CONFIG_DIR, load_config
+    from agents.config import CONFIG_DIR, load_config
 
     for path in sorted(CONFIG_DIR.glob("*.toml")):
         load_config(path)
@@ -302,8 +302,9 @@ def test_workers_outside_one_to_four_per_cpu_are_refused(tmp_path, capsys, comma
 
 
 def test_the_workers_bound_holds_in_the_library_too(tmp_path):
-    from agents.evaluate import EvaluationSettings, run_specs
+    from agents.evaluate import EvaluationSettings
     from agents.pipeline import run_pipeline
+    from agents.policy_specs import run_specs
     from agents.workers import max_workers
 
     with pytest.raises(ValueError, match=rf"workers must be an integer in 1\.\.{max_workers()}"):

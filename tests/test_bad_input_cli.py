@@ -49,8 +49,11 @@ def regressor_file(tmp_path_factory) -> Path:
 def agent_file(tmp_path_factory, classifier_file) -> Path:
     """An untrained PPO agent (8 hidden units) that reads the classifier: a real agent file."""
     from agents.agent_io import save_agent
+    from agents.config import load_config
+    from agents.environments import make_vec_env
     from agents.pretrain import PretrainConfig
-    from agents.training import agent_meta, build_model, currents_alone, load_config, make_vec_env
+    from agents.teacher_runs import currents_alone
+    from agents.training import agent_meta, build_model
 
     cfg = load_config("ppo", n_envs=1, vec_env="dummy", max_episode_steps=30, net_arch=(8,))
     cfg = currents_alone(cfg.replace(pretrain=PretrainConfig()))

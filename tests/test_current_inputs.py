@@ -16,9 +16,11 @@ import scara_gym  # noqa: F401
 from agents.agent_io import ESTIMATOR_MEMBERS, check_agent_file, load_policy
 from agents.current_inputs import SUMMARY_KEYS, CurrentSummaryInputs
 from agents.evaluation import evaluate
-from agents.features import FeatureConfig, ObservationPipeline, observation_wrappers
+from agents.feature_config import FeatureConfig
+from agents.observation_stack import ObservationPipeline, observation_wrappers
 from agents.pretrain import PretrainConfig
-from agents.training import current_summaries, teacher_runs, train_agent
+from agents.teacher_runs import current_summaries, teacher_runs
+from agents.training import train_agent
 from predictors.filters import estimator_inputs
 from predictors.health.estimator import save_health_estimator, untrained_estimator
 from predictors.health.inputs import command_inputs, recorded_inputs
@@ -206,8 +208,8 @@ def test_the_health_pipelines_ablation_trains_on_the_current_summaries(tmp_path)
 
     from test_health_pipeline import TINY
 
+    from agents.config import CONFIG_DIR
     from agents.pipeline import run_pipeline
-    from agents.training import CONFIG_DIR
 
     text = (CONFIG_DIR / "ppo_health.toml").read_text()
     for old, new in (

@@ -6,14 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.features import FeatureConfig, PolicyFeatures
+from agents.engineered_features import PolicyFeatures
+from agents.feature_config import FeatureConfig
 
 
 def test_friction_current_is_read_apart_from_the_inertia():
     """On synthetic q currents (Coulomb + viscous friction + inertia + a constant), the fitted
     friction current does not move with the inertia (a heavier payload) and doubles with the
     friction, where the peak of |i| moves with both."""
-    from agents.features import friction_current
+    from agents.current_trackers import friction_current
 
     t = np.linspace(0.0, 8.0, 160)
     command = np.stack([np.sin(2 * np.pi * t / 1.7) * (1 + 0.5 * j) for j in range(4)])
@@ -73,7 +74,7 @@ def test_the_ripple_level_reads_the_changes_where_a_joint_moves():
     both samples, and ``ripple_level`` pools them over periods into their 0.75 quantile: a
     jitter during the moves counts, whatever the current does at the dwells, and a joint that
     stands reads 0."""
-    from agents.features import RIPPLE_QUANTILE, moving_changes, ripple_level
+    from agents.current_trackers import RIPPLE_QUANTILE, moving_changes, ripple_level
 
     n = 200
     command = np.zeros((4, n))
@@ -98,7 +99,8 @@ def test_ripple_rise_reads_a_worn_wrist_on_a_real_robot(make_env):
     ripple rises stay near 0 A and a wrist worn after the reference raises its own by about
     what its bearing's torque ripple adds, the other joints' staying put; an EMI spike does not
     move it; without a dq sensor and the command ``ripple=True`` raises."""
-    from agents.features import RIPPLE_RISES, ObservationPipeline
+    from agents.feature_config import RIPPLE_RISES
+    from agents.observation_stack import ObservationPipeline
     from scara_gym.faults.config import FaultConfig
     from scara_gym.faults.wear import WearConfig
 
@@ -146,7 +148,7 @@ def test_dq_features_read_the_q_channel_alone(make_env):
     carry no torque, can be anything without moving a feature, and the level is the RMS of
     the filtered q channel."""
     from agents.baselines import joint_samples
-    from agents.features import ObservationPipeline
+    from agents.observation_stack import ObservationPipeline
     from predictors.reference import LEVEL_FLOOR_A
 
     env = make_env(sensor_mode="dq", command_observation=True, randomize=True)

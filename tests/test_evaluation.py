@@ -12,16 +12,11 @@ import pytest
 from agent_helpers import SHORT
 
 from agents import seeds as seed_blocks
-from agents.evaluate import (
-    EvaluationSettings,
-    PolicySpec,
-    evaluate_all,
-    markdown_table,
-    paired_difference,
-    run_specs,
-    summarise,
-)
+from agents.evaluate import EvaluationSettings, evaluate_all
 from agents.evaluation import evaluate
+from agents.evaluation_report import markdown_table
+from agents.evaluation_stats import paired_difference, summarise
+from agents.policy_specs import PolicySpec, run_specs
 
 
 def test_evaluation_json_structure(trained, classifier_file, tmp_path):
@@ -98,7 +93,8 @@ def test_evaluation_json_structure(trained, classifier_file, tmp_path):
 def test_search_parameters_searches_only_the_given_specs_with_default_grids_where_unset():
     """The evaluation's search as a function (the maintenance-problem benchmark uses it): a
     grid given for one kind, the default for another, rows sorted, the best chosen."""
-    from agents.evaluate import DEFAULT_GRIDS, search_parameters
+    from agents.baseline_search import search_parameters
+    from agents.policy_specs import DEFAULT_GRIDS
 
     specs = [PolicySpec("interval", "fixed_interval", 1), PolicySpec("oracle", "oracle", 0.9)]
     search, chosen = search_parameters(
@@ -121,7 +117,7 @@ def test_search_parameters_searches_only_the_given_specs_with_default_grids_wher
 def test_the_search_steps_past_a_grid_end_within_the_parameters_range():
     """Past an end, as far again as from its neighbour: on a log scale for the interval, of the
     excess over 1 for the RMS ratio, on a logit scale for thresholds in (0, 1)."""
-    from agents.evaluate import step_beyond
+    from agents.baseline_search import step_beyond
 
     assert step_beyond("fixed_interval", [40, 60, 80], 40) == 27
     assert step_beyond("fixed_interval", [160, 200], 200) == 250
@@ -176,8 +172,8 @@ def test_the_wear_at_maintenance_is_the_wear_the_policy_saw():
 def test_reports_in_a_log_file_keep_the_table_whole(capsys):
     """Where stdout is not a terminal (here pytest's capture, as a log file under nohup), the
     pipeline's console and the evaluation's report are wide enough that no cell wraps."""
-    from agents.evaluate import LOG_WIDTH, print_evaluation, report_console
     from agents.evaluation import EpisodeStats
+    from agents.evaluation_report import LOG_WIDTH, print_evaluation, report_console
     from agents.pipeline import Stages
 
     assert report_console().width == LOG_WIDTH and Stages(1).console.width == LOG_WIDTH
@@ -231,16 +227,16 @@ def test_same_seeds_give_the_same_episodes_in_workers():
 
 def test_a_policy_named_twice_plays_once(monkeypatch):
     """Specs that build the same policy under two names share one set of episodes."""
-    import agents.evaluate as evaluate_module
+    import agents.policy_specs as policy_specs
 
     played = []
-    run_task = evaluate_module._run_task
+    run_task = policy_specs._run_task
 
     def counting(spec, *args):
         played.append(spec.name)
         return run_task(spec, *args)
 
-    monkeypatch.setattr(evaluate_module, "_run_task", counting)
+    monkeypatch.setattr(policy_specs, "_run_task", counting)
     specs = [
         PolicySpec("fixed_interval", "fixed_interval", 7),
         PolicySpec("also_every_7", "fixed_interval", 7),

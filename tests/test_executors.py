@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import agents.evaluate as evaluate_module
-from agents.evaluate import PolicySpec, run_specs
+import agents.policy_specs as policy_specs
 from agents.executors import (
     ExecutorReport,
     LocalExecutor,
@@ -24,6 +23,7 @@ from agents.executors import (
     make_executor,
 )
 from agents.maintenance_data import record_maintenance_dataset
+from agents.policy_specs import PolicySpec, run_specs
 from agents.pretrain import PretrainConfig, collect
 
 SPECS = [
@@ -34,7 +34,7 @@ SEEDS = [5_000_000, 5_000_001, 5_000_002]
 ENV = {"randomize": True}
 STEPS = 8
 #: The evaluation's own call, taken before any test replaces it (a worker imports it afresh).
-RUN_TASK = evaluate_module._run_task
+RUN_TASK = policy_specs._run_task
 
 
 def die(*args) -> None:
@@ -55,7 +55,7 @@ def kill_once(marker: str, *args):
 def kill_first_call(monkeypatch, marker: Path) -> None:
     """The evaluation's call replaced by :func:`kill_once` (in worker processes only: this
     process would kill itself)."""
-    monkeypatch.setattr(evaluate_module, "_run_task", partial(kill_once, str(marker)))
+    monkeypatch.setattr(policy_specs, "_run_task", partial(kill_once, str(marker)))
 
 
 def in_process():
@@ -179,7 +179,8 @@ def teacher_env():
     """The observation stack of an agent on the currents, with short episodes."""
     import gymnasium as gym
 
-    from agents.features import FeatureConfig, PolicyFeatures
+    from agents.engineered_features import PolicyFeatures
+    from agents.feature_config import FeatureConfig
 
     return PolicyFeatures(
         gym.make("ScaraCurrent-v0", max_episode_steps=8, randomize=True), FeatureConfig()

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from agent_helpers import stump_readout
 
-from agents.features import FeatureConfig, PolicyFeatures, observation_wrappers
+from agents.engineered_features import PolicyFeatures
+from agents.feature_config import FeatureConfig
+from agents.observation_stack import observation_wrappers
 
 
 def test_feature_level_is_the_rms_over_periods(make_env):
@@ -107,7 +109,8 @@ def test_current_rise_reads_the_dwells_in_amps_where_the_peak_ratio_does_not(mak
 def test_readout_columns_are_the_joint_features_and_their_rises(make_env):
     """A joint's read-out columns are its four ratio features, the rise of each read-out
     quantile as ``current_rise`` gives it, and a constant; ``fitted_wear`` reads them."""
-    from agents.features import RATIO_FLOOR, READOUT_RATIOS, wear_readout
+    from agents.engineered_features import RATIO_FLOOR, wear_readout
+    from agents.feature_config import READOUT_RATIOS
 
     readout = stump_readout(column=4, threshold=0.2, low=0.1, high=0.7)
     config = FeatureConfig(
@@ -153,7 +156,7 @@ def test_a_dead_channel_reads_as_worn_out(make_env):
     periods (their median) counts as worn out in ``fitted_wear`` (its wear cannot be seen, and a
     maintenance clears the fault); one dead period, a channel dead from the start, a
     single one among sound ones, or a joint at 0.6 of its reference do not."""
-    from agents.features import DEAD_CHANNEL_PERIODS, HELD_WHEN_DEAD, UNSEEN_WEAR
+    from agents.engineered_features import DEAD_CHANNEL_PERIODS, HELD_WHEN_DEAD, UNSEEN_WEAR
 
     config = FeatureConfig(
         reference_steps=4, readout_quantiles=(0.5,), readout=stump_readout(low=0.1, high=0.7)
@@ -193,7 +196,7 @@ def test_a_reference_above_the_class_bound_reads_as_unseen(make_env):
     an obstruction) reads ``UNSEEN_WEAR`` in ``fitted_wear``; a reference below it, one not yet
     complete, or one at the slow speed does not."""
     from agents.baselines import joint_rms_levels
-    from agents.features import UNSEEN_WEAR, tainted_references
+    from agents.engineered_features import UNSEEN_WEAR, tainted_references
     from predictors.reference import LEVEL_FLOOR_A
 
     readout = stump_readout(low=0.1, high=0.7)
@@ -245,7 +248,7 @@ def test_the_reference_leaves_out_the_first_period_from_rest(make_env, skip):
 
 
 def test_wear_index_is_the_largest_ratio_per_unit_of_wear():
-    from agents.features import wear_index
+    from agents.engineered_features import wear_index
 
     ratios = np.array([[0.09, 0.02, 0.5, 0.8], [0.18, 0.0, 0.0, 0.4]])
     fast = ratios + 0.1
@@ -258,7 +261,7 @@ def test_wear_index_is_the_largest_ratio_per_unit_of_wear():
 def test_wear_readout_reads_each_joint_from_its_own_columns():
     """A joint whose median rise tracks its wear is read back from it; another joint's columns
     do not leak in, and periods whose references are still forming read 0."""
-    from agents.features import wear_readout
+    from agents.engineered_features import wear_readout
     from agents.wear_readout import fit_wear_readout
 
     rng = np.random.default_rng(0)

@@ -13,8 +13,8 @@ from agent_helpers import tiny_config
 import scara_gym  # noqa: F401
 from agents.agent_io import ESTIMATOR_MEMBERS, load_policy
 from agents.evaluation import evaluate
-from agents.features import observation_wrappers
 from agents.health_inputs import HealthPolicyInputs
+from agents.observation_stack import observation_wrappers
 from agents.training import train_agent
 from predictors.health.estimator import save_health_estimator, untrained_estimator
 from predictors.health.model import HealthConfig

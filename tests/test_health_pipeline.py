@@ -9,8 +9,8 @@ import zipfile
 import pytest
 
 from agents.agent_io import ESTIMATOR_MEMBERS
+from agents.config import CONFIG_DIR, load_config
 from agents.pipeline import PipelinePreset, run_pipeline
-from agents.training import CONFIG_DIR, load_config
 
 TINY = PipelinePreset(
     name="tiny",

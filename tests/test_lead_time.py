@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from agents.baselines import ConstantAction, Oracle
-from agents.evaluate import evaluation_table, markdown_table, summarise
 from agents.evaluation import evaluate
+from agents.evaluation_report import evaluation_table, markdown_table
+from agents.evaluation_stats import summarise
 from scara_gym import ScaraCurrentEnv
 from scara_gym.envs.maintenance import (
     ACTION_MAINTAIN,

@@ -12,9 +12,12 @@ import pytest
 from agent_helpers import SHORT, tiny_config
 
 from agents.agent_io import load_policy, read_agent_meta
-from agents.features import ESTIMATOR_FEATURES, FeatureConfig, PolicyFeatures
+from agents.config import AgentConfig
+from agents.engineered_features import ESTIMATOR_FEATURES, PolicyFeatures
+from agents.feature_config import FeatureConfig
 from agents.pretrain import PretrainConfig
-from agents.training import AgentConfig, currents_alone, teacher_runs, train_agent
+from agents.teacher_runs import currents_alone, teacher_runs
+from agents.training import train_agent
 from agents.wear_readout import WearReadout
 from scara_gym.envs.maintenance import ACTION_MAINTAIN, ACTION_NOMINAL, ACTION_SLOW
 
@@ -48,7 +51,7 @@ def test_an_obstruction_through_the_reference_is_caught_on_a_real_robot(make_env
     torque) acting from the start puts the wrist's reference above the bound fitted on sound
     robots; sound robots of the class stay below it, and the teacher's labels say "maintain"
     from then on."""
-    from agents.features import tainted_references
+    from agents.engineered_features import tainted_references
     from agents.pretrain import fit_reference_bound, relabel_unseen
 
     env = PolicyFeatures(make_env(randomize=True, faults=False), FeatureConfig())

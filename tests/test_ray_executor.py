@@ -25,9 +25,10 @@ from test_executors import (
 
 from agents import executors
 from agents.cli import main
-from agents.evaluate import EvaluationSettings, evaluate_all, run_specs
+from agents.evaluate import EvaluationSettings, evaluate_all
 from agents.executors import LocalExecutor, RayExecutor, active, ray_available
 from agents.maintenance_data import record_maintenance_dataset
+from agents.policy_specs import run_specs
 
 pytestmark = pytest.mark.ray
 

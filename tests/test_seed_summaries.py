@@ -23,7 +23,7 @@ def test_the_warm_start_spread_reclones_a_run(tmp_path, capsys, classifier_file)
     the same episodes."""
     import importlib.util
 
-    from agents.evaluate import PolicySpec, run_specs
+    from agents.policy_specs import PolicySpec, run_specs
 
     spec = importlib.util.spec_from_file_location(
         "warm_start_spread", REPO_ROOT / "studies" / "warm_start_spread.py"

@@ -148,7 +148,7 @@ def test_increasing_columns_never_lower_the_readout():
 
 
 def test_the_ripple_columns_are_the_increasing_ones():
-    from agents.features import FeatureConfig
+    from agents.feature_config import FeatureConfig
 
     config = FeatureConfig(readout_quantiles=(0.5,), drag=True, ripple=True)
     names = config.readout_ratios
