@@ -41,6 +41,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.environments import make_env
 from agents.feature_config import FeatureConfig
 from agents.observation_stack import ObservationPipeline, observation_wrappers
 from predictors.datasets.atomic import atomic_write
@@ -464,18 +465,16 @@ def check_agent_file(path: str | os.PathLike, env_kwargs: dict[str, Any] | None 
     that every check of :func:`load_policy` runs (digests, no pickled code, the stored
     estimators, the weights against the observation the configuration builds). A second of
     work; raises FileNotFoundError or a ValueError naming the file."""
-    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-
     if env_kwargs is None:
         env_kwargs = read_agent_meta(path).get("env_kwargs") or {}
         if not isinstance(env_kwargs, dict):
             raise ValueError(f"{path}: its env_kwargs are not a table of arguments")
         try:
-            env = gym.make("ScaraCurrent-v0", **env_kwargs)
+            env = make_env(env_kwargs)
         except (TypeError, ValueError) as err:
             raise ValueError(f"{path}: its environment cannot be built ({err})") from err
     else:
-        env = gym.make("ScaraCurrent-v0", **env_kwargs)
+        env = make_env(env_kwargs)
     try:
         load_policy(path, env)
     finally:

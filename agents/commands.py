@@ -65,9 +65,7 @@ def check_estimator_inputs(files: dict[str, str], env_kwargs: dict[str, Any]) ->
     file is loaded completely (:func:`predictors.estimator.check_estimator_file`, of its
     role's task; a health estimator by its wrapper) and fitted to a ScaraCurrent-v0 of
     ``env_kwargs``; the error names the file."""
-    import gymnasium as gym
-
-    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+    from agents.environments import make_env
     from predictors.estimator import check_estimator_file  # torch stays off --help
     from predictors.health.wrapper import HealthObservation
     from predictors.wrappers import EstimatorObservation
@@ -79,7 +77,7 @@ def check_estimator_inputs(files: dict[str, str], env_kwargs: dict[str, Any]) ->
             raise ValueError("--health is the agent's only estimator: leave out the others")
         if role != "health":
             check_estimator_file(path, task=ROLE_TASKS[role])
-        env = gym.make("ScaraCurrent-v0", **env_kwargs)
+        env = make_env(env_kwargs)
         try:
             if role == "health":  # loads and verifies the file, and fits it to the env
                 HealthObservation(env, path)

@@ -1,28 +1,36 @@
-"""The environments of a training run: ``ScaraCurrent-v0`` with a config's arguments
-(:func:`make_env`), the learner's vectorised environments (:func:`make_vec_env`: the observation
-stack, a Monitor of unscaled returns, the reward scaled by ``reward_scale``) and how many
-processes play the validation episodes (:func:`validation_workers`).
+"""The environments of the agents: ``ScaraCurrent-v0`` with given arguments (:func:`make_env`,
+the one place an agent's environment is made), the learner's vectorised environments
+(:func:`make_vec_env`: the observation stack, a Monitor of unscaled returns, the reward scaled by
+``reward_scale``) and how many processes play the validation episodes
+(:func:`validation_workers`).
 """
 
 from __future__ import annotations
 
 import os
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
-from agents.config import AgentConfig
 from agents.observation_stack import observation_wrappers
+
+if TYPE_CHECKING:  # the config reads agent files, which make their environment here
+    from agents.config import AgentConfig
 
 ENV_ID = "ScaraCurrent-v0"
 
 
-def make_env(config: AgentConfig) -> gym.Env:
-    """A plain ``ScaraCurrent-v0`` with the config's arguments and time limit."""
+def make_env(
+    env_kwargs: dict[str, Any] | None = None, max_episode_steps: int | None = None
+) -> gym.Env:
+    """A plain ``ScaraCurrent-v0`` with the arguments ``env_kwargs`` (a config's ``[env]``) and a
+    time limit of ``max_episode_steps`` (None: the one in ``env_kwargs``, else the registered
+    one)."""
     import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
 
-    return gym.make(ENV_ID, max_episode_steps=config.max_episode_steps, **config.env)
+    limit = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+    return gym.make(ENV_ID, **limit, **(env_kwargs or {}))
 
 
 def _scale_reward(reward: float, scale: float) -> float:
@@ -38,7 +46,7 @@ def _make_train_env(config: AgentConfig, estimator_files: dict[str, str], thread
         import torch
 
         torch.set_num_threads(threads)
-    env = make_env(config)
+    env = make_env(config.env, config.max_episode_steps)
     env = observation_wrappers(env, estimator_files or None, config.features)[-1]
     env = Monitor(env)
     return gym.wrappers.TransformReward(env, partial(_scale_reward, scale=config.reward_scale))

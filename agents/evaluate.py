@@ -36,11 +36,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-
 from agents import seeds as seed_blocks
 from agents.agent_io import check_agent_file
 from agents.baseline_search import GRID_RANGES, search_parameters
+from agents.environments import make_env
 from agents.evaluation_report import plot_evaluation
 from agents.evaluation_stats import gap_closed, summarise
 from agents.policy_specs import (
@@ -119,14 +118,13 @@ def check_input_files(
     is loaded completely (:func:`predictors.estimator.check_estimator_file`, the health
     estimator's wrapper, :func:`agents.agent_io.check_agent_file`) and fitted to the
     evaluation's environment."""
-    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
     from predictors.estimator import check_estimator_file, load_estimator  # torch only for files
 
     if classifier is not None:
         if not Path(classifier).is_file():
             raise FileNotFoundError(f"classifier file not found: {classifier}")
         check_estimator_file(classifier, task="classification")
-        env = gym.make("ScaraCurrent-v0", **env_kwargs)
+        env = make_env(env_kwargs)
         try:
             EstimatorThreshold(0.5, load_estimator(classifier), env)
         except ValueError as err:
@@ -138,7 +136,7 @@ def check_input_files(
 
         if not Path(health).is_file():
             raise FileNotFoundError(f"health estimator file not found: {health}")
-        env = gym.make("ScaraCurrent-v0", **env_kwargs)
+        env = make_env(env_kwargs)
         try:
             HealthObservation(env, health)
         except ValueError as err:

@@ -17,11 +17,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-
 from agents import seeds as seed_blocks
 from agents.agent_io import load_policy
 from agents.config import load_config
+from agents.environments import make_env
 from agents.evaluate import EvaluationSettings, evaluate_all
 from agents.evaluation import run_episode
 from agents.evaluation_report import print_evaluation, report_console
@@ -199,9 +198,7 @@ def _record_episode(
     """One held-out episode of the agent as a Rerun recording, if the recorder is available;
     ``estimator`` maps the agent's estimator role (``"classifier"`` or ``"health"``) to its
     file, whose outputs go into the recording too."""
-    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-
-    env = gym.make("ScaraCurrent-v0", max_episode_steps=steps, **env_kwargs)
+    env = make_env(env_kwargs, steps)
     try:
         policy = load_policy(agent_path, env, name="ppo_estimator")
         if "health" in estimator:  # torch only when the stage runs

@@ -24,6 +24,7 @@ import numpy as np
 
 from agents.agent_io import load_policy
 from agents.baselines import ConstantAction, CurrentRMSThreshold, FixedInterval, Oracle
+from agents.environments import make_env
 from agents.evaluation import EpisodeStats, evaluate
 from agents.executors import Executor, LocalExecutor
 from agents.executors import current as current_executor
@@ -138,9 +139,7 @@ _CACHE: dict[Any, Any] = {}
 def _cached_env(env_kwargs: dict[str, Any], max_steps: int) -> gym.Env:
     key = ("env", json.dumps(env_kwargs, sort_keys=True), max_steps)
     if key not in _CACHE:
-        import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
-
-        _CACHE[key] = gym.make("ScaraCurrent-v0", max_episode_steps=max_steps, **env_kwargs)
+        _CACHE[key] = make_env(env_kwargs, max_steps)
     return _CACHE[key]
 
 

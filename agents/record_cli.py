@@ -77,9 +77,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _record(args: argparse.Namespace) -> int:
-    import gymnasium as gym
-
-    import scara_gym  # noqa: F401  (registers ScaraCurrent-v0)
+    from agents.environments import make_env
     from agents.evaluation import run_episode  # the simulator and numpy stay off --help
     from predictors.filters import anti_pulse_average
     from scara_gym.recording import DEFAULT_VIEWER_URL, RerunRecorder
@@ -97,7 +95,7 @@ def _record(args: argparse.Namespace) -> int:
     sensor_mode = kwargs.get("sensor_mode", "rms")
     if args.max_steps is not None:
         kwargs["max_episode_steps"] = args.max_steps
-    env = gym.make("ScaraCurrent-v0", **kwargs)
+    env = make_env(kwargs)
     try:
         policy = resolve_policy(args.policy, env)
         recorder = RerunRecorder(

@@ -122,7 +122,9 @@ def teacher_seeds(config: AgentConfig) -> tuple[list[int], list[int]]:
 
 def teacher_env(config: AgentConfig, files: dict[str, str]) -> gym.Env:
     """The observation stack a teacher run plays in (built again in a worker)."""
-    return observation_wrappers(make_env(config), files or None, config.features)[-1]
+    return observation_wrappers(
+        make_env(config.env, config.max_episode_steps), files or None, config.features
+    )[-1]
 
 
 def teacher_runs(

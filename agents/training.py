@@ -164,7 +164,7 @@ def check_training(config: AgentConfig, estimator_files: dict[str, str] | None =
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     try:
-        env = make_env(config)
+        env = make_env(config.env, config.max_episode_steps)
     except (TypeError, ValueError) as err:
         raise ValueError(f"[env]: {err}") from err
     try:

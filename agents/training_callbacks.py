@@ -61,7 +61,7 @@ def training_callbacks(
             self.next_at = config.eval_freq
             self.best: np.ndarray | None = None  # best.zip's validation returns, by seed
             self.workers = validation_workers(config)
-            self.env = make_env(config) if self.workers == 1 else None
+            self.env = make_env(config.env, config.max_episode_steps) if self.workers == 1 else None
             self.seeds = seed_blocks.seeds(seed_blocks.VALIDATION, config.eval_episodes)
 
         def _on_training_start(self) -> None:

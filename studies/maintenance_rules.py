@@ -189,7 +189,7 @@ def main() -> int:
 
     torch.set_num_threads(1)
     config = load_config(args.config)
-    env = make_env(config)
+    env = make_env(config.env, config.max_episode_steps)
     base = env.unwrapped
     estimators, features, model = None, config.features, None
     if args.agent:

@@ -51,7 +51,7 @@ def period_levels(robots: int, periods: int, config_name: str) -> np.ndarray:
     from scara_gym.envs.maintenance import ACTION_NOMINAL
 
     config = load_config(config_name)
-    env = make_env(config)
+    env = make_env(config.env, config.max_episode_steps)
     out = np.zeros((robots, periods, 4))
     for r in tqdm(range(robots), desc="robots", unit="robot"):
         env.reset(seed=FIRST_SEED + r)

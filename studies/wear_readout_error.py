@@ -79,7 +79,7 @@ def main() -> int:
     features = config.features
     if features.readout_quantiles is None:
         parser.error(f"config {args.config!r} has no wear read-out (readout_quantiles unset)")
-    env = observation_wrappers(make_env(config), None, features)[-1]
+    env = observation_wrappers(make_env(config.env, config.max_episode_steps), None, features)[-1]
     gamma = float(config.hyperparams.get("gamma", 0.99))
     ordinary, obstructed = teacher_seeds(config)
     half, half_obstructed = len(ordinary) // 2, len(obstructed) // 2

@@ -190,7 +190,7 @@ def test_subprocess_validation_plays_what_the_saved_agent_plays(tmp_path):
     history = outcome.validation
     assert [h["timesteps"] for h in history] == [256] and history[0]["best"]
     assert sorted(p.name for p in tmp_path.glob("*.zip")) == ["agent.zip", "best.zip"]
-    env = make_config_env(cfg)
+    env = make_config_env(cfg.env, cfg.max_episode_steps)
     seeds = json.loads((tmp_path / "validation.json").read_text())["seeds"]
     stats = evaluate(env, load_policy(outcome.best, env), seeds)
     assert [s.episode_return for s in stats] == history[0]["returns"]
