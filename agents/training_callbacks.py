@@ -26,6 +26,7 @@ from predictors.datasets.atomic import atomic_write
 
 
 def write_json(path: Path, payload: Any) -> None:
+    """``payload`` as indented JSON (no NaN) at ``path``, written atomically."""
     with atomic_write(path) as handle:
         handle.write(json.dumps(payload, indent=2, allow_nan=False).encode())
 
@@ -38,6 +39,11 @@ def training_callbacks(
     history: list[dict[str, Any]],
     label: str,
 ) -> list[Any]:
+    """The SB3 callbacks of a run written into ``out``: checkpoints every ``checkpoint_freq``
+    steps, and validation every ``eval_freq`` steps (and at the start with a warm start, and at
+    the end) on the validation seeds, which keeps the best as ``best.zip`` (:func:`beats` by
+    ``selection_margin``) and appends to ``history`` (``validation.json``). ``save`` writes an
+    agent file, ``policy_for`` makes the in-process policy of a model."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Checkpoints(BaseCallback):
