@@ -25,7 +25,6 @@ filtered sample carries its step's label. Whole episodes are split chronological
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -132,7 +131,8 @@ class BehaviourConfig:
             )
 
 
-def _check_int(name: str, value: object, minimum: int) -> int:
+def check_int(name: str, value: object, minimum: int) -> int:
+    """``value`` as an int, checked to be an integer >= ``minimum`` (``name`` in the error)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
@@ -323,14 +323,14 @@ def record_maintenance_dataset(
     one after another in this process); each draws its behaviour from its own stream, seeded by
     its reset seed, so the data set is the same on any executor.
     """
-    n_episodes = _check_int("n_episodes", n_episodes, 2)
-    first_seed = _check_int("first_seed", first_seed, 0)
+    n_episodes = check_int("n_episodes", n_episodes, 2)
+    first_seed = check_int("first_seed", first_seed, 0)
     filter_n = validate_filter_n(filter_n)
-    segment_steps = _check_int("segment_steps", segment_steps, 1)
+    segment_steps = check_int("segment_steps", segment_steps, 1)
     if max_steps is not None:
-        max_steps = _check_int("max_steps", max_steps, 1)
+        max_steps = check_int("max_steps", max_steps, 1)
     if reference_steps is not None:
-        reference_steps = _check_int("reference_steps", reference_steps, 1)
+        reference_steps = check_int("reference_steps", reference_steps, 1)
     if not (isinstance(test_fraction, (int, float)) and 0.0 < float(test_fraction) < 1.0):
         raise ValueError(f"test_fraction must be in (0, 1), got {test_fraction!r}")
     n_test = max(1, int(round(n_episodes * float(test_fraction))))
@@ -453,111 +453,13 @@ def record_maintenance_dataset(
     )
 
 
-#: The search space of the maintenance estimator: small, fast cells (they run every step of
-#: every agent) and windows of one to three pick-and-place cycles; the cells read the samples'
-#: changes too (``input_diff``: causal, so the estimator still streams).
-MAINTENANCE_SPACE_BOUNDS: dict[str, Any] = {
-    "learning_rate": (1e-3, 1e-2),
-    "hidden_size": (16, 64),
-    "num_layers": (1, 1),
-    "dropout": (0.0, 0.3),
-    "batch_size": (64, 128, 256),
-    "epochs": (4, 12),
-    "optimizers": ("adam", "adamw", "rmsprop"),
-    "window": (20, 60),
-    "input_diffs": (True,),
-}
-#: A known-good point evaluated first, so that a study of a few trials starts from it.
-MAINTENANCE_START_POINT: dict[str, Any] = {
-    "learning_rate": 3e-3,
-    "hidden_size": 32,
-    "dropout": 0.1,
-    "batch_size": 128,
-    "epochs": 10,
-    "optimizer": "adam",
-    "window": 40,
-}
-
-
-def maintenance_search_space(**changes: Any) -> Any:
-    """The :class:`predictors.tuning.SearchSpace` of the maintenance estimator."""
-    from predictors.tuning import SearchSpace  # torch and Optuna: not for recording
-
-    return SearchSpace(**{**MAINTENANCE_SPACE_BOUNDS, **changes})
-
-
-def tune_maintenance_estimator(
-    dataset: CurrentDataset,
-    out_dir: str | os.PathLike,
-    *,
-    n_trials: int = 8,
-    layer: str = "lstm",
-    sampler: str = "gp",
-    seed: int = 0,
-    max_windows: int | None = 20_000,
-    space: Any = None,
-    study_name: str | None = None,
-    progress: bool = True,
-) -> Any:
-    """Bayesian-optimise the maintenance classifier with :func:`predictors.tuning.tune` (same
-    pipeline as the study's estimators: GP sampler, pruning, SQLite storage in ``out_dir``).
-
-    The study runs until it has ``n_trials`` finished trials (a rerun resumes it); the first is
-    :data:`MAINTENANCE_START_POINT`. Classes are weighted by inverse frequency (critical and
-    obstructed periods are rare). Writes ``best-<layer>-classification.safetensors`` and its
-    summary into ``out_dir``; returns the :class:`predictors.tuning.TuneResult`.
-    """
-    from predictors.tuning import TuneSettings, tune  # torch and Optuna: not for recording
-
-    if tuple(dataset.label_names) != MAINTENANCE_LABELS:
-        raise ValueError(
-            f"dataset labels must be {MAINTENANCE_LABELS} (record_maintenance_dataset), got "
-            f"{dataset.label_names}"
-        )
-    _check_int("n_trials", n_trials, 1)
-    space = space or maintenance_search_space()
-    start = {k: v for k, v in MAINTENANCE_START_POINT.items()}
-    start["window"] = min(max(start["window"], space.window[0]), space.window[1])
-    start["epochs"] = min(max(start["epochs"], space.epochs[0]), space.epochs[1])
-    start["hidden_size"] = min(
-        max(start["hidden_size"], space.hidden_size[0]), space.hidden_size[1]
-    )
-    dims = space.dimensions()
-    start = {k: v for k, v in start.items() if len(set(dims[k])) > 1}  # sampled ones only
-    settings = TuneSettings(
-        layer=layer,
-        task="classification",
-        sampler=sampler,
-        n_trials=n_trials,
-        seed=seed,
-        patience=3,
-        pruner_warmup_epochs=2,
-        max_windows=max_windows,
-        balanced_classes=True,
-        device="cpu",
-        enqueue=(start,),
-    )
-    return tune(
-        dataset,
-        settings,
-        space,
-        out_dir=out_dir,
-        total_trials=n_trials,
-        study_name=study_name or f"maintenance-{layer}-classification-{sampler}",
-        progress=progress,
-    )
-
-
 __all__ = [
     "MAINTENANCE_LABELS",
-    "MAINTENANCE_SPACE_BOUNDS",
-    "MAINTENANCE_START_POINT",
     "OBSTRUCTION_JOINTS",
     "BehaviourConfig",
     "WearBands",
+    "check_int",
     "jitter_channels",
     "maintenance_label",
-    "maintenance_search_space",
     "record_maintenance_dataset",
-    "tune_maintenance_estimator",
 ]
