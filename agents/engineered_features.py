@@ -36,8 +36,8 @@ the observation alone (never from ``info``):
   0.14 ± 0.02 A over robots of the class; a shoulder's median falls by 0.04 A when its motor is
   sound and rises by 0.18 A when it demagnetises (``studies/wear_signatures.py``);
 * ``wear_index`` (2,), with ``peak_sensitivity`` set (the warm start fits it on its teacher's
-  runs, :func:`agents.pretrain.fit_peak_sensitivity`): the largest over the joints of each
-  peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
+  runs, :func:`agents.feature_calibration.fit_peak_sensitivity`): the largest over the joints of
+  each peak ratio over that joint's log-ratio per unit of wear, slow and fast, so about the wear
   of the most worn joint. One threshold then serves all four joints, and a policy learns it
   from every joint's maintenances, though the shoulder rarely wears out first;
 * ``fitted_wear`` (1,), with a ``readout`` (the warm start fits it on its teacher's runs
@@ -54,8 +54,8 @@ the observation alone (never from ``info``):
   start's teacher maintains on a dropout too); its level and ratio features hold their last
   live values meanwhile (:data:`HELD_WHEN_DEAD`). So does a joint whose reference, taken at the
   nominal speed, lies above ``reference_bound`` (the warm start fits it on its teacher's runs,
-  :func:`agents.pretrain.fit_reference_bound`): an obstruction acted through its reference
-  periods (:func:`tainted_references`);
+  :func:`agents.feature_calibration.fit_reference_bound`): an obstruction acted through its
+  reference periods (:func:`tainted_references`);
 * with ``drag`` (a ``"dq"`` sensor and the environment's ``command_observation``):
   ``drag_ratio`` (4,), the log-ratio of each joint's friction current
   (:func:`agents.current_trackers.friction_current`, fitted on its q current and the commanded
@@ -192,7 +192,7 @@ def nominal_references(features: dict[str, np.ndarray]) -> tuple[np.ndarray, np.
 
 def tainted_references(features: dict[str, np.ndarray], bound: tuple[float, ...]) -> np.ndarray:
     """Which joints' references (:func:`nominal_references`) lie above ``bound`` (joints,)
-    [log A] (:func:`agents.pretrain.fit_reference_bound`): (..., joints).
+    [log A] (:func:`agents.feature_calibration.fit_reference_bound`): (..., joints).
 
     A reference above every sound joint's of the class was taken under an obstruction: the
     obstruction's current hides the wear's rise, and the work it adds wears the joint fast (a

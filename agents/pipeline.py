@@ -26,11 +26,8 @@ from agents.evaluation import run_episode
 from agents.evaluation_report import print_evaluation, report_console
 from agents.executors import ExecutorReport, active, check_executor, make_executor
 from agents.health_data import HealthRecording, record_health_dataset
-from agents.maintenance_data import (
-    maintenance_search_space,
-    record_maintenance_dataset,
-    tune_maintenance_estimator,
-)
+from agents.maintenance_data import record_maintenance_dataset
+from agents.maintenance_estimator import maintenance_search_space, tune_maintenance_estimator
 from agents.policy_specs import DEFAULT_GRIDS
 from agents.teacher_runs import TeacherRuns, teacher_runs
 from agents.training import check_training, train_agent

@@ -28,7 +28,8 @@ estimator gets its labels: from ground truth at training time only.
   wear it out before it ends, periods earlier than ``lead_periods`` alone. Once the read-out
   is fitted, the labels also say "maintain" wherever the features cannot see a joint
   (:func:`relabel_unseen`): its channel reads dead, or its reference lies above the class's
-  (:func:`fit_reference_bound`), which an obstruction through the reference periods causes.
+  (:func:`agents.feature_calibration.fit_reference_bound`), which an obstruction through the
+  reference periods causes.
 * Lead time: where the environment has one (``MaintenanceConfig.lead_time_s`` > 0), the labels
   and the behaviour are those of the lead-aware oracle
   (:meth:`agents.baselines.Oracle.for_env`): "maintain" calls the technician when the wear
@@ -36,10 +37,10 @@ estimator gets its labels: from ground truth at training time only.
   pending), and while the call is pending the label is "slow" wherever the nominal speed would
   not carry the worn joint to the arrival; the behaviour is the same oracle at the drawn
   overshooting threshold.
-* Calibration: with the runs' true wear, :func:`fit_peak_sensitivity` measures how far each
-  joint's peak ratio rises per unit of wear on robots of the class; the agent's features then
-  carry a wear index (:func:`agents.engineered_features.wear_index`) that one threshold reads for
-  all joints. Where the features ask for it (``readout_quantiles``),
+* Calibration: with the runs' true wear, :func:`agents.feature_calibration.fit_peak_sensitivity`
+  measures how far each joint's peak ratio rises per unit of wear on robots of the class; the
+  agent's features then carry a wear index (:func:`agents.engineered_features.wear_index`) that
+  one threshold reads for all joints. Where the features ask for it (``readout_quantiles``),
   :func:`agents.wear_readout.fit_wear_readout` fits boosted trees that read each joint's wear
   from its own features, which the agent then sees as ``fitted_wear``.
 * Learning: cross-entropy of the policy on the labels, classes weighted by their frequency to

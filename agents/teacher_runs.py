@@ -25,6 +25,7 @@ from agents.engineered_features import (
     wear_readout,
 )
 from agents.environments import make_env
+from agents.feature_calibration import fit_peak_sensitivity, fit_reference_bound
 from agents.observation_stack import observation_wrappers
 from agents.wear_readout import fit_wear_readout
 
@@ -167,7 +168,7 @@ def teacher_runs(
     obs = data["obs"]
     features = config.features
     if "peak_ratio" in obs:  # the engineered features' wear index (not on the health estimate)
-        sensitivity = features.peak_sensitivity or pretrain.fit_peak_sensitivity(
+        sensitivity = features.peak_sensitivity or fit_peak_sensitivity(
             obs["peak_ratio"], data["wear"]
         )
         features = dataclasses.replace(features, peak_sensitivity=sensitivity)
@@ -176,7 +177,7 @@ def teacher_runs(
         readout = features.readout or fit_wear_readout(
             data["columns"], data["wear"], seed=config.seed, increasing=features.readout_increasing
         )
-        bound = features.reference_bound or pretrain.fit_reference_bound(obs)
+        bound = features.reference_bound or fit_reference_bound(obs)
         features = dataclasses.replace(features, readout=readout, reference_bound=bound)
         unseen = data.pop("dead")
         if bound is not None:

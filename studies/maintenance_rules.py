@@ -17,7 +17,8 @@ and reported on the check cycles (tuning seed block):
 * ``oracle``: the largest true wear reaches the threshold (as :class:`agents.baselines.Oracle`);
 * ``wear_index``: the features' wear index (slow) reaches it: each joint's peak ratio over its
   sensitivity, the largest over the joints (sensitivities fitted on the fit cycles as the warm
-  start fits them, :func:`agents.pretrain.fit_peak_sensitivity`, unless the agent has its own);
+  start fits them, :func:`agents.feature_calibration.fit_peak_sensitivity`, unless the agent has
+  its own);
 * ``wear_index, demag known``: the same with separate sensitivities for demagnetised and sound
   joints, read with each joint's true state: what a demagnetisation-aware index could reach;
 * ``fitted wear``: per joint, boosted trees of its true wear on its own features (the peak,
@@ -183,8 +184,8 @@ def main() -> int:
     from agents.config import load_config
     from agents.engineered_features import wear_index, wear_readout
     from agents.environments import make_env
+    from agents.feature_calibration import fit_peak_sensitivity
     from agents.observation_stack import observation_wrappers
-    from agents.pretrain import fit_peak_sensitivity
     from agents.wear_readout import TreeSettings, fit_wear_readout, readout_ready
 
     torch.set_num_threads(1)

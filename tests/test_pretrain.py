@@ -26,7 +26,7 @@ def test_the_reference_bound_passes_over_tainted_runs():
     """The bound is the median plus four robust deviations of the log references at the nominal
     speed: a few tainted references, periods without a reference, floored ratios and the slow
     speed's periods leave it where the sound robots put it."""
-    from agents.pretrain import REFERENCE_BOUND_SPREADS, fit_reference_bound
+    from agents.feature_calibration import REFERENCE_BOUND_SPREADS, fit_reference_bound
 
     rng = np.random.default_rng(0)
     periods = 2000
@@ -52,7 +52,8 @@ def test_an_obstruction_through_the_reference_is_caught_on_a_real_robot(make_env
     robots; sound robots of the class stay below it, and the teacher's labels say "maintain"
     from then on."""
     from agents.engineered_features import tainted_references
-    from agents.pretrain import fit_reference_bound, relabel_unseen
+    from agents.feature_calibration import fit_reference_bound
+    from agents.pretrain import relabel_unseen
 
     env = PolicyFeatures(make_env(randomize=True, faults=False), FeatureConfig())
     base = env.unwrapped
@@ -247,7 +248,7 @@ def test_obstructed_teacher_runs_meet_an_obstruction_for_certain(make_env):
 
 
 def test_peak_sensitivity_is_fitted_robustly_per_joint():
-    from agents.pretrain import fit_peak_sensitivity
+    from agents.feature_calibration import fit_peak_sensitivity
 
     rng = np.random.default_rng(0)
     wear = rng.uniform(0.0, 1.0, (400, 4))

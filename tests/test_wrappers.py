@@ -19,10 +19,9 @@ from agents.maintenance_data import (
     WearBands,
     jitter_channels,
     maintenance_label,
-    maintenance_search_space,
     record_maintenance_dataset,
-    tune_maintenance_estimator,
 )
+from agents.maintenance_estimator import maintenance_search_space, tune_maintenance_estimator
 from predictors.datasets import CurrentDataset
 from predictors.estimator import (
     Estimator,
