@@ -42,7 +42,8 @@ def _number(value: float | None) -> float:
 
 def train_missing(args: argparse.Namespace) -> dict[int, Path]:
     """Each seed's run folder, training those that hold no finished run."""
-    from agents.training import load_config, train_agent
+    from agents.config import load_config
+    from agents.training import train_agent
 
     runs = {}
     for seed in args.seeds:
@@ -75,14 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--seeds must be at least two different training seeds")
 
     from agents.commands import agents_environment
-    from agents.evaluate import (
-        EvaluationSettings,
-        evaluate_all,
-        gap_closed,
-        paired_difference,
-        print_evaluation,
-    )
-    from agents.training import load_config
+    from agents.config import load_config
+    from agents.evaluate import EvaluationSettings, evaluate_all
+    from agents.evaluation_report import print_evaluation
+    from agents.evaluation_stats import gap_closed, paired_difference
 
     runs = train_missing(args)
     agents = {}
