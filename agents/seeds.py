@@ -22,7 +22,9 @@ HELD_OUT = 8_000_000
 #: Blocks that are no longer held out. 5,000,000 was the held-out block up to v48: it judged
 #: 48 versions of the pipeline and was inspected episode by episode. 11,000,000 judged the
 #: first health agent at the 60 s lead time, and the health config changed after it.
-RETIRED = (5_000_000, 11_000_000)
+#: 12,000,000 judged four training seeds of the sharpened health agent, whose checkpoint
+#: choice it called into question.
+RETIRED = (5_000_000, 11_000_000, 12_000_000)
 
 BLOCK_SIZE = 1_000_000
 #: Blocks that fit something (data, training, checkpoint choice, the baselines' search).
