@@ -98,16 +98,7 @@ class EstimatorThreshold:
 # --------------------------------------------------------------------------------------
 # Policy specifications (picklable, rebuilt in each worker)
 # --------------------------------------------------------------------------------------
-KINDS = (
-    "run_to_failure",
-    "always_slow",
-    "fixed_interval",
-    "rms_threshold",
-    "estimator_threshold",
-    "health_threshold",
-    "oracle",
-    "agent",
-)
+KINDS = (*POLICY_NAMES, "agent")
 
 
 @dataclass(frozen=True)
