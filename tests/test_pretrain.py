@@ -313,6 +313,29 @@ def test_behaviour_cloning_warm_start(tmp_path, make_env, classifier_file):
         PretrainConfig(teacher="human")
 
 
+class _Toy(gym.Env):
+    """Two features and the three actions: enough to build an SB3 policy on."""
+
+    observation_space = gym.spaces.Dict({"x": gym.spaces.Box(-3.0, 3.0, (2,), np.float32)})
+    action_space = gym.spaces.Discrete(3)
+
+    def reset(self, *, seed=None, options=None):
+        return {"x": np.zeros(2, np.float32)}, {}
+
+    def step(self, action):
+        return {"x": np.zeros(2, np.float32)}, 0.0, True, False, {}
+
+
+def _toy_teacher_data(seed: int) -> dict:
+    """600 teacher-labelled samples: "maintain" where the first feature passes 1."""
+    x = np.random.default_rng(seed).normal(size=(600, 2)).astype(np.float32)
+    return {
+        "obs": {"x": x},
+        "actions": np.where(x[:, 0] > 1.0, ACTION_MAINTAIN, 0).astype(np.int64),
+        "returns": x[:, 1].copy(),
+    }
+
+
 def test_the_clone_reports_its_fit_on_all_the_teacher_data():
     """The warm start's report (``pretrain.json``) gives the final policy's losses and
     agreement on all the teacher's data, not those of its last mini-batch."""
@@ -321,24 +344,9 @@ def test_the_clone_reports_its_fit_on_all_the_teacher_data():
 
     from agents.pretrain import clone
 
-    class Toy(gym.Env):
-        observation_space = gym.spaces.Dict({"x": gym.spaces.Box(-3.0, 3.0, (2,), np.float32)})
-        action_space = gym.spaces.Discrete(3)
-
-        def reset(self, *, seed=None, options=None):
-            return {"x": np.zeros(2, np.float32)}, {}
-
-        def step(self, action):
-            return {"x": np.zeros(2, np.float32)}, 0.0, True, False, {}
-
-    rng = np.random.default_rng(0)
-    x = rng.normal(size=(600, 2)).astype(np.float32)
-    data = {
-        "obs": {"x": x},
-        "actions": np.where(x[:, 0] > 1.0, ACTION_MAINTAIN, 0).astype(np.int64),
-        "returns": x[:, 1].copy(),
-    }
-    model = PPO("MultiInputPolicy", Toy(), seed=0, device="cpu", n_steps=64, batch_size=64)
+    data = _toy_teacher_data(0)
+    x = data["obs"]["x"]
+    model = PPO("MultiInputPolicy", _Toy(), seed=0, device="cpu", n_steps=64, batch_size=64)
     report = clone(model, data, PretrainConfig(teacher="oracle", epochs=30, batch_size=100))
     with torch.no_grad():
         obs = {"x": torch.as_tensor(x)}
@@ -364,21 +372,11 @@ def test_sharpening_keeps_the_clones_actions_and_makes_sampling_follow_them():
 
     from agents.pretrain import MAX_SHARPEN, clone
 
-    class Toy(gym.Env):
-        observation_space = gym.spaces.Dict({"x": gym.spaces.Box(-3.0, 3.0, (2,), np.float32)})
-        action_space = gym.spaces.Discrete(3)
-
-    rng = np.random.default_rng(1)
-    x = rng.normal(size=(600, 2)).astype(np.float32)
-    data = {
-        "obs": {"x": x},
-        "actions": np.where(x[:, 0] > 1.0, ACTION_MAINTAIN, 0).astype(np.int64),
-        "returns": x[:, 1].copy(),
-    }
-    obs = {"x": torch.as_tensor(x)}
+    data = _toy_teacher_data(1)
+    obs = {"x": torch.as_tensor(data["obs"]["x"])}
     fitted = {}
     for factor in (1.0, 4.0):
-        model = PPO("MultiInputPolicy", Toy(), seed=0, device="cpu", n_steps=64, batch_size=64)
+        model = PPO("MultiInputPolicy", _Toy(), seed=0, device="cpu", n_steps=64, batch_size=64)
         config = PretrainConfig(teacher="oracle", epochs=10, batch_size=100, sharpen=factor)
         report = clone(model, data, config)
         with torch.no_grad():
