@@ -4,9 +4,11 @@ lines (a tiny real run)."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -53,3 +55,49 @@ def test_two_seeds_are_trained_evaluated_and_compared(tmp_path, capsys, dq_healt
     assert (Path(f"{prefix}eval_8000000") / "evaluation.json").is_file()
     with pytest.raises(SystemExit):
         health_agent_seeds.main(["--health", str(health), "--seeds", "0", "--held-out-block", "1"])
+
+
+def test_the_ablation_trains_without_the_estimator_and_is_compared_on_the_same_robots(
+    tmp_path, capsys, dq_health_file
+):
+    from agents.agent_io import read_agent_meta
+    from agents.evaluation_stats import paired_difference
+
+    config = _tiny_config(tmp_path / "tiny.toml")
+    prefix, ablation = str(tmp_path / "run_s"), str(tmp_path / "plain_s")
+    args = ["--health", str(dq_health_file), "--seeds", "0", "1", "--config", str(config)]
+    args += ["--out-prefix", prefix, "--held-out-block", "8000000", "--episodes", "2"]
+    args += ["--tuning-episodes", "1", "--workers", "1", "--no-warm-starts"]
+    args += ["--ablation", "--ablation-prefix", ablation]
+    assert health_agent_seeds.main(args) == 0
+    out = capsys.readouterr().out
+    for seed in (0, 1):
+        meta = read_agent_meta(Path(f"{ablation}{seed}") / "agent.zip")
+        assert meta["features"]["inputs"] == "current_summaries"
+        assert meta["estimators"] == {}
+        assert meta["config"]["seed"] == seed
+        assert read_agent_meta(Path(f"{prefix}{seed}") / "agent.zip")["estimators"]
+    result = json.loads((Path(f"{prefix}eval_8000000") / "evaluation.json").read_text())
+    policies = result["policies"]
+    assert {"final_s0", "final_s1", "ablation_s0", "ablation_s1"} <= set(policies)
+    assert not any(name.startswith("warm_s") for name in policies)
+    seeds = [[r["seed"] for r in policies[name]["episodes_detail"]] for name in policies]
+    assert all(s == seeds[0] for s in seeds)  # every policy on the same held-out robots
+    deltas = [paired_difference(result, f"final_s{s}", f"ablation_s{s}") for s in (0, 1)]
+    for seed, delta in zip((0, 1), deltas, strict=True):
+        assert f"| {seed} | " in out and f"{delta['difference']:+.1f} [" in out
+    lines = out.strip().splitlines()
+    assert not any(line.startswith("final_beats_warm_start_seeds") for line in lines)
+    assert lines[-2].startswith("health_gap_closed: ")
+    name, value = lines[-1].split(": ")
+    assert name == "health_minus_ablation_return"
+    mean = np.mean([d["difference"] for d in deltas])
+    assert float(value) == pytest.approx(mean, abs=0.051)
+
+    stamp = (Path(f"{ablation}0") / "agent.zip").stat().st_mtime_ns
+    saved = Path(f"{ablation}1") / "config.json"
+    text = saved.read_text()
+    saved.write_text(text.replace('"total_timesteps": 64', '"total_timesteps": 128'))
+    with pytest.raises(ValueError, match="seed 1: .* 64 timesteps .* 128"):
+        health_agent_seeds.main(args)  # finished runs are kept, but not of another budget
+    assert (Path(f"{ablation}0") / "agent.zip").stat().st_mtime_ns == stamp
