@@ -9,6 +9,7 @@ import pytest
 from model_fixtures import one_torch_thread, synthetic_dataset  # noqa: F401
 
 from agents.cli import main
+from predictors.augment import AugmentConfig
 from predictors.estimator import HyperParams, load_estimator
 from predictors.study import PRESETS, render_report, run_study
 from predictors.tuning import SearchSpace
@@ -143,6 +144,39 @@ def test_bo_starts_from_the_hand_tuned_twin_with_each_readout(tmp_path, data_fil
     for h in history:
         assert h["params"]["window"] == hand["window"]
         assert h["params"]["learning_rate"] == pytest.approx(hand["learning_rate"])
+
+
+def test_the_hand_tuned_twin_trains_with_its_augmentation_and_bo_starts_from_it(
+    tmp_path, data_file
+) -> None:
+    kwargs = dict(
+        seed=0,
+        progress=False,
+        figures=False,
+        layers=["lstm"],
+        tasks=["classification"],
+        baselines=False,
+    )
+    searched = TINY.space.with_augment("search")
+    plain = run_study(
+        dataclasses.replace(TINY, space=searched), data_file, tmp_path / "a", **kwargs
+    )
+    preset = dataclasses.replace(
+        TINY,
+        space=searched,
+        enqueue_hand_tuned=True,
+        hand_augment=AugmentConfig(gain=0.25, offset=0.9),  # offset outside the searched range
+    )
+    res = run_study(preset, data_file, tmp_path / "b", **kwargs)
+    hand, before = res["LSTM"]["classification_training"], plain["LSTM"]["classification_training"]
+    assert hand["augment"] == {"gain": 0.25, "offset": 0.9, "stretch": 0.0}
+    assert "augment" not in before
+    assert hand["val_loss"] != before["val_loss"]
+    first = res["BO-LSTM"]["bo"]["per_task"]["classification"]["history"][0]["params"]
+    assert first["augment_gain"] == pytest.approx(0.25)
+    assert first["augment_offset"] != pytest.approx(0.9)  # BO drew it inside its range
+    with pytest.raises(ValueError, match="hand_augment must be None or an AugmentConfig"):
+        dataclasses.replace(TINY, hand_augment={"gain": 0.25})
 
 
 def test_study_command_quick_path(tmp_path, data_file, capsys) -> None:

@@ -7,6 +7,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from predictors.augment import AugmentConfig
 from predictors.estimator import HyperParams
 from predictors.tuning import SearchSpace
 from predictors.tuning.settings import check_ensemble_size
@@ -19,8 +20,10 @@ class StudyPreset:
     ``hand_tuned`` is the fixed configuration of the hand-tuned twins, trained for its full
     ``epochs`` (``hand_patience=0``, as the study) with the best validation epoch kept;
     BO trials stop early after ``bo_patience`` epochs without improvement;
-    ``enqueue_hand_tuned`` makes BO's first trials the hand-tuned configuration, once with
-    each readout of the search space.
+    ``hand_augment`` is the hand-tuned twins' training-time augmentation (classification only;
+    None: off); ``enqueue_hand_tuned`` makes BO's first trials the hand-tuned configuration,
+    once with each readout of the search space, with the hand-tuned spreads where the space
+    searches them.
     ``max_train_windows`` subsamples the training windows evenly (None: all);
     ``samples_per_state`` applies when the data are recorded from the simulator.
     ``balanced_classes`` weights the classification loss by inverse class frequency; None
@@ -47,8 +50,13 @@ class StudyPreset:
     balanced_classes: bool | None = None
     notes: tuple[str, ...] = ()
     ensemble_size: int = 1
+    hand_augment: AugmentConfig | None = None
 
     def __post_init__(self) -> None:
+        if self.hand_augment is not None and not isinstance(self.hand_augment, AugmentConfig):
+            raise ValueError(
+                f"hand_augment must be None or an AugmentConfig, got {self.hand_augment!r}"
+            )
         if (
             isinstance(self.n_trials, bool)
             or not isinstance(self.n_trials, int)

@@ -19,6 +19,7 @@ from predictors.estimator import EnsembleEstimator, Estimator, build_windows
 from predictors.study.preset import StudyPreset
 from predictors.tuning import TuneSettings, model_display_name, tune
 from predictors.tuning.final_fit import fit_final
+from predictors.tuning.space import AUGMENT_DIMENSIONS
 
 BASELINE_CLASSIFIER = "MiniRocket"
 BASELINE_FORECASTER = "Naive"
@@ -99,7 +100,8 @@ def hand_tuned_run(
     ensemble)."""
     start = time.perf_counter()
     settings = fit_settings(p, layer, task, seed, patience=p.hand_patience)
-    est = fit_final(ds, settings, p.hand_tuned)
+    augment = p.hand_augment if task == "classification" else None
+    est = fit_final(ds, settings, p.hand_tuned, augment=augment)
     name = model_display_name(layer, False)
     if save:
         est.save(out / "estimators" / f"{name}-{task}.safetensors")
@@ -112,7 +114,23 @@ def hand_tuned_run(
         "wall_s": time.perf_counter() - start,
         "hyperparams": p.hand_tuned.to_dict(),
     }
+    if augment is not None and augment.enabled:
+        info["augment"] = augment.to_dict()
     return _scored_run(name, task, est, ds, info)
+
+
+def _hand_spreads(p: StudyPreset, task: str) -> dict[str, float]:
+    """The hand-tuned augmentation's spreads as BO's parameters, for the dimensions that the
+    space searches and whose range holds them (the others BO draws itself)."""
+    if p.hand_augment is None or task != "classification":
+        return {}
+    out = {}
+    for name in AUGMENT_DIMENSIONS:
+        lo, hi = getattr(p.space, name)
+        value = getattr(p.hand_augment, name.removeprefix("augment_"))
+        if lo < hi and lo <= value <= hi:
+            out[name] = float(value)
+    return out
 
 
 def bayes_opt_run(
@@ -131,7 +149,8 @@ def bayes_opt_run(
     enqueue: tuple[dict[str, Any], ...] = ()
     if p.enqueue_hand_tuned:  # once per readout the space offers, the twin's own first
         readouts = sorted(p.space.readouts, key=lambda r: r != p.hand_tuned.readout)
-        enqueue = tuple({**p.hand_tuned.to_dict(), "readout": r} for r in readouts)
+        point = {**p.hand_tuned.to_dict(), **_hand_spreads(p, task)}
+        enqueue = tuple({**point, "readout": r} for r in readouts)
     settings = fit_settings(
         p,
         layer,
