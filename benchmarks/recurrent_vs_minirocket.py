@@ -12,9 +12,11 @@ is ``record_study_dataset(seed=first_seed + r)``, and it is one group (``recordi
 
 Each fold runs :func:`predictors.study.run_study` on its split (a fixed hold-out of that
 recording) with the LSTM only and the classification task: the hand-tuned front-end LSTM
-(strided convolutions, a 1 s window), its BO twin (:data:`SPACE`: the front-end's sizes, the
-window, the normalisation per recording and the training sizes; the twin's configuration is
-its first trial) and MiniRocket + ridge, all scored on the same test targets. With
+(strided convolutions, a 2 s window, trained on windows whose channels' gains are drawn
+anew, :data:`HAND_AUGMENT`), its BO twin (:data:`SPACE`: the front-end's sizes, the window,
+the normalisation per recording and the training sizes; the twin's configuration is its
+first trial) and MiniRocket + ridge on windows as long as the longest LSTM's, all scored on
+the same test targets. With
 ``--validation groups`` (the default) early stopping and BO score one whole training
 recording (another robot) instead of the tail of each training recording.
 ``--ensemble-seeds K`` fits both LSTMs as seed ensembles of K networks (the study's
@@ -23,12 +25,14 @@ Each figure is the mean accuracy over folds, given as mean ± sd over ``--seeds`
 seeds (MiniRocket: its kernels' seed).
 
 The hand-tuned settings were chosen on recordings of seeds 100-102 (one fold, one seed: the
-normalisation's mode, the front-end's stride, epochs and windows per fit), BO's ranges on
-recordings of seeds 100-104 (fold 0, seed 0: BO-LSTM 0.663 with these ranges, 0.532 with
-learning rates from 1e-3, hidden sizes from 32, dropout to 0.3 and epochs from 8); the
-reported figure uses recordings of seeds 0-4 (the default).
+normalisation's mode, the front-end's stride, epochs and windows per fit) and 100-104 (all
+five folds, three seeds, single networks: mean accuracy 0.604 ± 0.009 with a 1 s window
+read at its last step, 0.616 ± 0.014 with 2 s read also by its mean, 0.610 ± 0.034 with the
+1 s window and the gain augmentation, 0.771 ± 0.019 with both); BO's ranges on recordings
+of seeds 100-104 (fold 0, seed 0). Reported figures take recordings that no design run has
+seen (``--first-seed``; seeds 0-4, 200-204 and 300-304 are seen).
 
-    python benchmarks/recurrent_vs_minirocket.py --threads 1 --folds 2 --trials 6
+    python benchmarks/recurrent_vs_minirocket.py --threads 1 --first-seed 400 --folds 2
 
 Last lines: ``bo_recurrent_minus_minirocket_accuracy: X`` (BO-LSTM's mean accuracy minus
 MiniRocket's, on the same folds) and ``bo_recurrent_accuracy_sd: X`` (BO-LSTM's sd over seeds).
@@ -37,6 +41,7 @@ MiniRocket's, on the same folds) and ``bo_recurrent_accuracy_sd: X`` (BO-LSTM's 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import tempfile
@@ -48,6 +53,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from predictors.augment import AugmentConfig  # noqa: E402
 from predictors.datasets import CurrentDataset  # noqa: E402
 from predictors.datasets.splits import VALIDATION_KINDS, SplitSpec, make_folds  # noqa: E402
 from predictors.datasets.study_protocol import record_study_dataset  # noqa: E402
@@ -62,27 +68,36 @@ ENV_KWARGS = {"randomize": True, "sensor_mode": "abc", "adc_rate": "plc_fast", "
 FILTER_N = 4
 #: Filtered samples per state and recording [samples] (6 s at 250 Hz).
 SAMPLES_PER_RECORDING = 1500
+#: The fewest samples per state and recording: the hand-tuned window and 100 targets.
+MIN_SAMPLES = 600
 #: Training windows per recurrent fit, evenly subsampled (bounds the CPU time of a fit).
 MAX_RECURRENT_WINDOWS = 1200
 #: MiniRocket's training windows (evenly subsampled) and feature budget.
 MAX_TRAIN_WINDOWS = 2000
 MINIROCKET_KERNELS = 10_000
-#: The hand-tuned LSTM with the front-end: a 1 s window (several electrical periods), seen
-#: by the cell as 16 steps of 16 samples each.
+#: The hand-tuned LSTM with the front-end: a 2 s window (every window holds part of a motion
+#: at either speed), seen by the cell as 32 steps of 16 samples each, read at its last step and
+#: by its mean over the window.
 HAND = HyperParams(
     learning_rate=3e-3,
     hidden_size=64,
     dropout=0.1,
     batch_size=64,
     epochs=12,
-    window=250,
+    window=500,
+    readout="last_mean",
     front_channels=32,
     front_kernel=8,
     front_stride=4,
     front_layers=2,
 )
+#: The hand-tuned twin's augmentation: per-channel log-gains of sd 0.7, so that a network
+#: cannot tell the states by the current's amplitude, which varies as much between robots.
+HAND_AUGMENT = AugmentConfig(gain=0.7)
+#: The augmentation's ranges for ``--augment search`` (around :data:`HAND_AUGMENT`).
+AUGMENT_RANGES = {"augment_gain": (0.3, 1.0), "augment_offset": (0.0, 0.5)}
 #: What BO searches around :data:`HAND` (which lies inside it): the front-end's sizes, windows
-#: of 0.4-1 s, the normalisation per recording, and the cell's and training's sizes, down to
+#: of 1-2 s, the normalisation per recording, and the cell's and training's sizes, down to
 #: slow learning rates and heavy dropout (on the design recordings the hand-tuned network's
 #: validation loss on another robot is lowest after one or two epochs, then rises).
 SPACE = SearchSpace(
@@ -93,7 +108,8 @@ SPACE = SearchSpace(
     batch_size=(64,),
     epochs=(4, 16),
     optimizers=("adam", "adamw"),
-    window=(100, 250),
+    window=(250, 500),
+    readouts=("last_mean",),
     front_channels=(16, 32),
     front_stride=(2, 4),
     front_kernel=(4, 16),
@@ -115,16 +131,30 @@ SHARED_META = (
 )
 #: The models of a fold, as the study names them.
 MODELS = ("MiniRocket", "LSTM", "BO-LSTM")
+#: What ``--augment`` may say (see :func:`bench_preset`).
+AUGMENTS = ("fixed", "search", "off")
 
 
-def bench_preset(n_trials: int, ensemble_size: int, augment: str = "off") -> StudyPreset:
+def bench_preset(n_trials: int, ensemble_size: int, augment: str = "fixed") -> StudyPreset:
     """The study's sizes for this log: :data:`HAND` and its BO twin over :data:`SPACE` with
-    ``n_trials`` trials (the augmentation ``"off"`` or searched), each LSTM a seed ensemble of
-    ``ensemble_size`` networks."""
+    ``n_trials`` trials, each LSTM a seed ensemble of ``ensemble_size`` networks. ``augment``:
+    both LSTMs train with :data:`HAND_AUGMENT` (``"fixed"``), BO searches
+    :data:`AUGMENT_RANGES` from it (``"search"``), or neither augments (``"off"``)."""
+    if augment not in AUGMENTS:
+        raise ValueError(f"augment must be one of {AUGMENTS}, got {augment!r}")
+    hand_augment = None if augment == "off" else HAND_AUGMENT
+    space = SPACE.with_augment("off")
+    if augment == "fixed":
+        space = dataclasses.replace(
+            space, augment_gain=(HAND_AUGMENT.gain,) * 2, augment_offset=(HAND_AUGMENT.offset,) * 2
+        )
+    elif augment == "search":
+        space = dataclasses.replace(space, **AUGMENT_RANGES)
     return StudyPreset(
         name="recordings",
         hand_tuned=HAND,
-        space=SPACE.with_augment(augment),
+        hand_augment=hand_augment,
+        space=space,
         n_trials=n_trials,
         bo_patience=4,
         pruner_warmup_epochs=2,
@@ -277,7 +307,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--samples",
         type=int,
         default=SAMPLES_PER_RECORDING,
-        help=f"filtered samples per state and recording (>= 300; default {SAMPLES_PER_RECORDING})",
+        help=f"filtered samples per state and recording (>= {MIN_SAMPLES}; default {SAMPLES_PER_RECORDING})",
     )
     parser.add_argument("--seeds", type=int, default=3, help="training seeds (>= 2)")
     parser.add_argument("--trials", type=int, default=6, help="BO trials per fold and seed")
@@ -291,9 +321,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument(
         "--augment",
-        choices=("off", "search"),
-        default="off",
-        help="BO also searches the robot-variation augmentation of the training windows",
+        choices=AUGMENTS,
+        default="fixed",
+        help="both LSTMs train with the robot-variation augmentation of the hand-tuned twin "
+        "(fixed, the default), BO also searches its spreads (search), or neither augments (off)",
     )
     add_ensemble_option(parser, "both LSTMs (the hand-tuned one and BO's)")
     args = parser.parse_args(argv)
@@ -307,8 +338,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             f"--recordings must be >= {least} with --validation {args.validation}, "
             f"got {args.recordings}"
         )
-    if args.samples < 300:  # the hand-tuned window (250) and a few targets
-        parser.error(f"--samples must be >= 300, got {args.samples}")
+    if args.samples < MIN_SAMPLES:  # the hand-tuned window and a few targets
+        parser.error(f"--samples must be >= {MIN_SAMPLES}, got {args.samples}")
     if args.first_seed < 0:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
     if args.seeds < 2 or args.trials < 1 or args.threads < 1:

@@ -54,6 +54,22 @@ def test_recurrent_benchmark_validates_on_whole_recordings_by_default(recurrent)
     assert recurrent.bench_preset(4, 3).n_trials == 4
 
 
+def test_recurrent_benchmark_augments_both_lstms_by_default(recurrent, capsys) -> None:
+    assert recurrent.parse_args([]).augment == "fixed"
+    fixed = recurrent.bench_preset(4, 1)
+    gain = recurrent.HAND_AUGMENT.gain
+    assert fixed.hand_augment == recurrent.HAND_AUGMENT and gain > 0
+    assert fixed.space.augment_gain == (gain, gain)  # every BO trial as the hand-tuned twin
+    search = recurrent.bench_preset(4, 1, "search").space
+    assert search.augment_gain == recurrent.AUGMENT_RANGES["augment_gain"]
+    assert search.augment_gain[0] <= gain <= search.augment_gain[1]
+    off = recurrent.bench_preset(4, 1, "off")
+    assert off.hand_augment is None and not off.space.augments
+    with pytest.raises(ValueError, match="augment must be one of"):
+        recurrent.bench_preset(4, 1, "on")
+    _refused(recurrent.parse_args, ["--samples", "599"], capsys, "--samples", ">= 600")
+
+
 @pytest.mark.parametrize("size", ["0", "17", "two", "1.5"])
 def test_both_benchmarks_refuse_an_ensemble_size_outside_1_to_16(
     recurrent, ur3, capsys, size
