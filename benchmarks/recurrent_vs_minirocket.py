@@ -94,8 +94,6 @@ HAND = HyperParams(
 #: The hand-tuned twin's augmentation: per-channel log-gains of sd 0.7, so that a network
 #: cannot tell the states by the current's amplitude, which varies as much between robots.
 HAND_AUGMENT = AugmentConfig(gain=0.7)
-#: The augmentation's ranges for ``--augment search`` (around :data:`HAND_AUGMENT`).
-AUGMENT_RANGES = {"augment_gain": (0.3, 1.0), "augment_offset": (0.0, 0.5)}
 #: What BO searches around :data:`HAND` (which lies inside it): the front-end's sizes, windows
 #: of 1-2 s, the normalisation per recording, and the cell's and training's sizes, down to
 #: slow learning rates and heavy dropout (on the design recordings the hand-tuned network's
@@ -139,17 +137,15 @@ def bench_preset(n_trials: int, ensemble_size: int, augment: str = "fixed") -> S
     """The study's sizes for this log: :data:`HAND` and its BO twin over :data:`SPACE` with
     ``n_trials`` trials, each LSTM a seed ensemble of ``ensemble_size`` networks. ``augment``:
     both LSTMs train with :data:`HAND_AUGMENT` (``"fixed"``), BO searches
-    :data:`AUGMENT_RANGES` from it (``"search"``), or neither augments (``"off"``)."""
+    the library's ranges from it (``"search"``), or neither augments (``"off"``)."""
     if augment not in AUGMENTS:
         raise ValueError(f"augment must be one of {AUGMENTS}, got {augment!r}")
     hand_augment = None if augment == "off" else HAND_AUGMENT
-    space = SPACE.with_augment("off")
+    space = SPACE.with_augment("search" if augment == "search" else "off")
     if augment == "fixed":
         space = dataclasses.replace(
             space, augment_gain=(HAND_AUGMENT.gain,) * 2, augment_offset=(HAND_AUGMENT.offset,) * 2
         )
-    elif augment == "search":
-        space = dataclasses.replace(space, **AUGMENT_RANGES)
     return StudyPreset(
         name="recordings",
         hand_tuned=HAND,

@@ -275,7 +275,7 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
         default="off",
         help="robot-to-robot variation of the training windows (per window and channel a "
         "random gain and offset; classification only): off, or its spreads searched by BO "
-        "(log-gain sd 0-0.3, offset sd 0-0.5 training sds); nothing changes at inference "
+        "(log-gain sd 0-1, offset sd 0-0.5 training sds); nothing changes at inference "
         "(default off)",
     )
 

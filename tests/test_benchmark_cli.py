@@ -15,6 +15,7 @@ from model_fixtures import one_torch_thread  # noqa: F401
 
 from predictors.estimator import HyperParams
 from predictors.tuning import SearchSpace
+from predictors.tuning.space import AUGMENT_SEARCH
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -61,7 +62,7 @@ def test_recurrent_benchmark_augments_both_lstms_by_default(recurrent, capsys) -
     assert fixed.hand_augment == recurrent.HAND_AUGMENT and gain > 0
     assert fixed.space.augment_gain == (gain, gain)  # every BO trial as the hand-tuned twin
     search = recurrent.bench_preset(4, 1, "search").space
-    assert search.augment_gain == recurrent.AUGMENT_RANGES["augment_gain"]
+    assert search.augment_gain == AUGMENT_SEARCH["augment_gain"]
     assert search.augment_gain[0] <= gain <= search.augment_gain[1]
     off = recurrent.bench_preset(4, 1, "off")
     assert off.hand_augment is None and not off.space.augments

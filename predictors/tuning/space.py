@@ -30,8 +30,9 @@ FRONT_END_SEARCH = {
     "front_layers": (1, 2),
 }
 #: The augmentation's ranges when BO searches it (``--augment search``): per-channel log-gain
-#: sd 0-0.3 and offset sd 0-0.5 training sds; no time stretch.
-AUGMENT_SEARCH = {"augment_gain": (0.0, 0.3), "augment_offset": (0.0, 0.5)}
+#: sd 0-1 (robots whose currents differ twofold and more in amplitude) and offset sd 0-0.5
+#: training sds; no time stretch.
+AUGMENT_SEARCH = {"augment_gain": (0.0, 1.0), "augment_offset": (0.0, 0.5)}
 #: The dimensions that :meth:`SearchSpace.suggest_augment` draws (not HyperParams fields).
 AUGMENT_DIMENSIONS: tuple[str, ...] = ("augment_gain", "augment_offset", "augment_stretch")
 
