@@ -53,6 +53,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.evaluation_stats import mean_ci95  # noqa: E402
 from predictors.augment import AugmentConfig  # noqa: E402
 from predictors.datasets import CurrentDataset  # noqa: E402
 from predictors.datasets.splits import VALIDATION_KINDS, SplitSpec, make_folds  # noqa: E402
@@ -351,6 +352,17 @@ def mean_sd(values: np.ndarray) -> str:
     return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
 
 
+def paired_over_seeds(first: np.ndarray, second: np.ndarray) -> str:
+    """Two models' per-seed differences (each a mean over the folds), their mean and its 95 %
+    Student-t interval over the seeds."""
+    diffs = np.asarray(first, dtype=np.float64) - np.asarray(second, dtype=np.float64)
+    mean, _, half = mean_ci95(diffs)
+    return (
+        f"per seed [{', '.join(f'{d:+.3f}' for d in diffs)}], mean {mean:+.3f}, "
+        f"95 % interval [{mean - half:+.3f}, {mean + half:+.3f}]"
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     k = args.ensemble_seeds
@@ -372,6 +384,10 @@ def main(argv: list[str] | None = None) -> None:
         if n in out["members"]:  # each member's mean over folds, pooled over the seeds
             line += f"  (members {mean_sd(out['members'][n].mean(axis=1).ravel())})"
         print(line)
+    print(
+        "BO-LSTM - MiniRocket, paired over the seeds: "
+        + paired_over_seeds(per_seed["BO-LSTM"], per_seed["MiniRocket"])
+    )
     print(f"wall_s: {time.perf_counter() - start:.0f}")
     rocket = statistics.mean(per_seed["MiniRocket"])
     print(f"front_lstm_minus_minirocket_accuracy: {statistics.mean(per_seed['LSTM']) - rocket:.3f}")

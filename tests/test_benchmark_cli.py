@@ -182,3 +182,9 @@ def test_a_tiny_ur3_run_reports_its_seed_ensembles_and_goal_lines(ur3, tmp_path,
     assert results["meta"]["preset"]["ensemble_size"] == 2
     assert results["BO-LSTM"]["classification"]["ensemble_seeds"] == [0, 1]
     assert "BO-RNN" not in results
+
+
+def test_the_paired_line_gives_each_seed_and_the_t_interval(recurrent) -> None:
+    line = recurrent.paired_over_seeds(np.array([0.8, 0.7, 0.6]), np.array([0.7, 0.7, 0.7]))
+    # differences +0.1, 0, -0.1: sd 0.1, t(0.975, 2) = 4.303, half-width 4.303 * 0.1 / sqrt(3)
+    assert line == "per seed [+0.100, +0.000, -0.100], mean +0.000, 95 % interval [-0.248, +0.248]"
