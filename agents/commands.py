@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from agents import RECOMMENDED_CONFIG
 from agents.workers import WORKERS_PER_CPU, check_workers, max_workers
 from predictors.cli import integer_at_least
 
@@ -107,9 +108,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     train.add_argument(
         "--config",
-        default="ppo_health",
-        help="a TOML file or the name of one in agents/configs (ppo_health, the recommended "
-        "one and the default; engineered_features, ppo, ppo_drag, dqn: agents on hand-made "
+        default=RECOMMENDED_CONFIG,
+        help=f"a TOML file or the name of one in agents/configs ({RECOMMENDED_CONFIG}, the "
+        "recommended one and the default; engineered_features, ppo, ppo_drag, dqn: agents on hand-made "
         "current features)",
     )
     train.add_argument(
@@ -223,15 +224,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo",
         help="the whole pipeline at a small scale: data, BO estimator, PPO, evaluation, recording",
         description=(
-            "Record a maintenance data set from randomised robots, tune an estimator with a few "
-            "Bayesian-optimisation trials, train PPO on it, evaluate against the baselines and "
-            "the oracle on held-out episodes, and record one episode for Rerun. The demo preset "
-            "takes about 10 minutes on 2 CPU cores; small and full run longer."
+            "Record a data set from randomised robots (for the default config, run to failure "
+            "and maintained at random wears), tune the config's estimator with a few "
+            "Bayesian-optimisation trials (the health estimator by default), train PPO on its "
+            "outputs, evaluate against the baselines and the oracle on held-out episodes, and "
+            "record one episode for Rerun. The demo preset takes under 10 minutes on 2 CPU "
+            "cores; small and full run longer."
         ),
     )
     demo.add_argument("--preset", default="demo", choices=("demo", "small", "full"))
     demo.add_argument("--out", default=None, help="output folder (default runs/<preset>)")
-    demo.add_argument("--config", default="ppo", help="agent config (default ppo)")
+    demo.add_argument(
+        "--config",
+        default=RECOMMENDED_CONFIG,
+        help=f"agent config (default {RECOMMENDED_CONFIG}, the recommended one; ppo: the agent "
+        "on hand-made current features and the state classifier)",
+    )
     demo.add_argument("--workers", type=worker_count, default=2, help=WORKERS_HELP)
     add_executor_arguments(demo)
     demo.add_argument("--seed", type=int, default=0)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents import RECOMMENDED_CONFIG
 from agents import seeds as seed_blocks
 from agents.agent_io import load_policy
 from agents.config import load_config
@@ -229,7 +230,7 @@ def run_pipeline(
     preset: str | PipelinePreset = "demo",
     out_dir: str | Path = "runs/demo",
     *,
-    config: str = "ppo",
+    config: str = RECOMMENDED_CONFIG,
     workers: int = 2,
     executor: str = "local",
     ray_address: str = "auto",

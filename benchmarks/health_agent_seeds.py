@@ -46,6 +46,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents import RECOMMENDED_CONFIG  # noqa: E402
+
 FINAL, WARM, ABLATION = "final_s{}", "warm_s{}", "ablation_s{}"
 
 
@@ -188,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--health", required=True, help="the health estimator file")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
-    parser.add_argument("--config", default="ppo_health")
+    parser.add_argument("--config", default=RECOMMENDED_CONFIG)
     parser.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")
     parser.add_argument("--out-prefix", default="runs/health_agent_s")
     parser.add_argument(

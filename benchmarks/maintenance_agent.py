@@ -30,13 +30,17 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents import RECOMMENDED_CONFIG  # noqa: E402
+
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="runs/bench_agent")
     parser.add_argument("--preset", default="small", choices=("demo", "small", "full"))
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--config", default="ppo_health", help="agents/configs name or a TOML path")
+    parser.add_argument(
+        "--config", default=RECOMMENDED_CONFIG, help="agents/configs name or a TOML path"
+    )
     parser.add_argument("--seed", type=int, default=0, help="estimator tuning and training seed")
     parser.add_argument(
         "--held-out-block",

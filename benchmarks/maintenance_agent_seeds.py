@@ -36,6 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents import RECOMMENDED_CONFIG  # noqa: E402
 from agents.evaluate import load_evaluation  # noqa: E402
 from agents.evaluation_stats import mean_ci95, paired_difference  # noqa: E402
 
@@ -108,7 +109,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out-prefix", default="runs/bench_agent_s")
     parser.add_argument("--preset", default="small", choices=("demo", "small", "full"))
-    parser.add_argument("--config", default="ppo_health", help="agents/configs name or a TOML path")
+    parser.add_argument(
+        "--config", default=RECOMMENDED_CONFIG, help="agents/configs name or a TOML path"
+    )
     parser.add_argument("--workers", type=int, default=2, help="processes of each run")
     parser.add_argument(
         "--parallel", type=int, default=1, help="with --executor local: runs at a time"

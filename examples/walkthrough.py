@@ -1,5 +1,6 @@
-"""The whole chain in a few lines: environment, estimator wrapper, trained agent, evaluation,
-recording. Runs on the files ``scara-pdm demo`` (``make demo``) writes under ``runs/demo``.
+"""The whole chain in a few lines: environment, health estimator wrapper, trained agent,
+evaluation, recording. Runs on the files ``scara-pdm demo`` (``make demo``) writes under
+``runs/demo``.
 
     python examples/walkthrough.py [--run runs/demo] [--episodes 3] [--out episode.rrd]
 """
@@ -12,9 +13,9 @@ from pathlib import Path
 
 def main(run: Path, episodes: int, out: Path) -> None:
     """Walk through the chain on a finished pipeline run's estimator and agent files."""
-    classifier = run / "estimator" / "best-lstm-classification.safetensors"
+    health = run / "estimator" / "best-health.safetensors"
     agent_file = run / "agents" / "ppo_estimator" / "best.zip"
-    for path in (classifier, agent_file):
+    for path in (health, agent_file):
         if not path.is_file():
             raise SystemExit(f"{path} not found: run `make demo` first (or pass --run)")
     # --8<-- [start:walkthrough]
@@ -24,14 +25,16 @@ def main(run: Path, episodes: int, out: Path) -> None:
     from agents.agent_io import load_policy
     from agents.evaluation import evaluate, mean_return
     from agents.seeds import HELD_OUT
-    from predictors.wrappers import EstimatorObservation
+    from predictors.health import HealthObservation
     from scara_gym.recording import RerunRecorder
 
-    # a new robot of the class per episode; the stop at the flag, as the demo's agent was trained
-    env = gym.make("ScaraCurrent-v0", randomize=True, maintenance={"lead_time_s": 0.0})
-    wrapped = EstimatorObservation(env, classifier=classifier)
-    obs, info = wrapped.reset(seed=0)  # obs["currents"]: (240, 4) A, obs["state_probs"]
+    # a new robot of the class per episode, sensed as the demo's agent was trained: dq currents
+    # and the commanded motion, which the health estimator reads
+    env = gym.make("ScaraCurrent-v0", randomize=True, sensor_mode="dq", command_observation=True)
+    wrapped = HealthObservation(env, health)
+    obs, info = wrapped.reset(seed=0)
     obs, reward, terminated, truncated, info = wrapped.step(0)  # truth: info["health"]
+    print("estimated wear", obs["wear"], "RUL [s]", obs["rul_s"])  # and its 90 % interval
     agent = load_policy(agent_file, env)  # the agent builds its own observation stack
     stats = evaluate(env, agent, seeds=range(HELD_OUT, HELD_OUT + episodes))
     print(f"mean return {mean_return(stats):.1f}, failures {sum(s.failed for s in stats)}")
