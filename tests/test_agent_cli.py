@@ -19,6 +19,21 @@ def test_cli_lists_the_agent_commands(capsys):
     assert cli_main(["train", "--config", "nope"]) == 2
 
 
+def test_train_demo_and_the_pipeline_default_to_the_recommended_health_config():
+    import inspect
+
+    from agents import RECOMMENDED_CONFIG
+    from agents.cli import build_parser
+    from agents.config import load_config
+    from agents.pipeline import run_pipeline
+
+    parser = build_parser()
+    assert parser.parse_args(["train"]).config == RECOMMENDED_CONFIG
+    assert parser.parse_args(["demo"]).config == RECOMMENDED_CONFIG
+    assert inspect.signature(run_pipeline).parameters["config"].default == RECOMMENDED_CONFIG
+    assert load_config(RECOMMENDED_CONFIG).estimator == "health"
+
+
 def test_evaluate_plays_on_the_environment_its_agents_were_trained_on(tmp_path, capsys):
     """A dq agent is evaluated on dq robots (the baselines too), without an option to say so;
     agents of two environments are refused before any episode."""

@@ -148,7 +148,9 @@ def test_the_demo_runs_at_its_defaults_and_the_walkthrough_on_its_files(tmp_path
     assert cli_main(["demo", "--out", str(out), "--no-progress"]) == 0
     pipeline = json.loads((out / "pipeline.json").read_text())
     evaluation = json.loads(Path(pipeline["paths"]["evaluation"]).read_text())
-    assert "ppo_estimator" in evaluation["policies"]
+    assert {"ppo_estimator", "health_threshold"} <= set(evaluation["policies"])
+    # the recommended agent's estimator
+    assert pipeline["paths"]["health"].endswith("best-health.safetensors")
     assert (out / "recording" / "episode.rrd").is_file()
 
     script = Path(__file__).resolve().parents[1] / "examples" / "walkthrough.py"

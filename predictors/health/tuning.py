@@ -162,10 +162,10 @@ def tune_health(
     progress: bool = True,
 ) -> HealthTuneResult:
     """Run ``n_trials`` trials of a study (created or resumed) on ``ds``'s training robots,
-        selecting on its validation robots. With the GP sampler a trial the pruner stops is completed
-    at its best validation loss so far (the GP learns from completed trials only), as
-    :func:`predictors.tuning.make_objective` does. Writes ``BEST_FILE`` and ``health-tune.json`` into
-        ``out_dir``."""
+    selecting on its validation robots. With the GP sampler a trial the pruner stops is
+    completed at its best validation loss so far (the GP learns from completed trials only), as
+    :func:`predictors.tuning.make_objective` does. Writes ``BEST_FILE`` and ``health-tune.json``
+    into ``out_dir``."""
     import optuna
     from optuna.pruners import MedianPruner
 
