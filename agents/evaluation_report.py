@@ -140,11 +140,14 @@ def report_console() -> Any:
 
 
 def print_evaluation(result: dict[str, Any], console: Any = None) -> None:
-    """The table, then the gap line (on ``console``, by default :func:`report_console`)."""
+    """The table, then the best baseline and, as the last line, ``gap_closed: X`` (nan where the
+    oracle does not beat the best baseline), on ``console``, by default :func:`report_console`."""
     console = console or report_console()
     console.print(evaluation_table(result))
-    if result.get("gap_closed") is not None:
+    if result.get("best_baseline") is not None:
+        gap = result.get("gap_closed")
         console.print(f"best non-oracle baseline: {result['best_baseline']}")
+        console.print(f"gap_closed: {'nan' if gap is None else f'{gap:.3f}'}")
 
 
 __all__ = [

@@ -91,8 +91,8 @@ class PipelinePreset:
 PRESETS: dict[str, PipelinePreset] = {
     "demo": PipelinePreset(
         name="demo",
-        dataset_episodes=12,
-        dataset_max_steps=300,
+        dataset_episodes=24,
+        dataset_max_steps=None,
         bo_trials=3,
         bo_max_windows=6_000,
         bo_space={"hidden_size": (16, 32), "epochs": (3, 6), "window": (20, 40)},
@@ -111,10 +111,10 @@ PRESETS: dict[str, PipelinePreset] = {
         eval_freq=6_144,
         validation_episodes=2,
         record_steps=200,
-        health_space={"epochs": (10, 20)},
-        notes="demo: 12 short recorded episodes, 3 BO trials, a warm start from 6 episodes and "
-        "12k PPO steps, 8 held-out episodes (the CLI's evaluate uses >= 50); the numbers show "
-        "the pipeline at work, not what it reaches",
+        health_space={"epochs": (30, 60)},
+        notes="demo: 24 recorded episodes, 3 BO trials, a warm start from 6 episodes and 12k "
+        "PPO steps, 8 held-out episodes (the CLI's evaluate uses >= 50); the numbers show the "
+        "pipeline at work, not what it reaches",
     ),
     "small": PipelinePreset(
         name="small",

@@ -195,6 +195,25 @@ def test_reports_in_a_log_file_keep_the_table_whole(capsys):
     cells = (*policies, "threshold 0.8069", "every 100 steps", f"[{lo:.1f}, {hi:.1f}]")
     for cell in (*cells, "downtime [s]"):
         assert cell in out, cell
+    assert "gap_closed" not in out  # no oracle, no gap
+
+
+def test_the_evaluation_report_ends_in_the_gap_line(capsys):
+    from agents.evaluation import EpisodeStats
+    from agents.evaluation_report import print_evaluation
+
+    def entry(ret: float) -> dict:
+        stats = [
+            EpisodeStats(k, ret, 600, False, None, 3, 0, 297.4, 86.0, (0.7,) * 3) for k in (0, 1)
+        ]
+        return {**summarise(stats), "kind": "agent", "parameter": None}
+
+    names = ("fixed_interval", "oracle", "ppo_estimator")
+    policies = {name: entry(ret) for name, ret in zip(names, (200.0, 260.0, 230.0), strict=True)}
+    result = {"policies": policies, "best_baseline": "fixed_interval", "gap_closed": 0.5}
+    print_evaluation(result)
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-2:] == ["best non-oracle baseline: fixed_interval", "gap_closed: 0.500"]
 
 
 def test_paired_difference_pairs_episodes_by_seed():
