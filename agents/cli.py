@@ -36,6 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
 EXIT_INTERRUPTED = 130
 
 
+def _ignore_unraisable(_unraisable: object) -> None:
+    """After Ctrl-C, objects the interrupt left half-built (a JIT compiler's handles, say) can
+    fail in their finalizers at shutdown, which Python would print as "Exception ignored"
+    tracebacks under the one-line message."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``scara-pdm`` console script: bad input (a ``ValueError``) or a
     file that cannot be read or written (an ``OSError``, which names it) ends in one line on
@@ -49,6 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print(f"scara-pdm {args.command}: interrupted", file=sys.stderr)
+        sys.unraisablehook = _ignore_unraisable
         return EXIT_INTERRUPTED
 
 

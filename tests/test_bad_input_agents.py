@@ -341,6 +341,26 @@ def test_ctrl_c_during_evaluate_is_one_line_and_exit_130_with_nothing_written(tm
     assert not out.exists() or not [p for p in out.rglob("*") if p.is_file()]
 
 
+def test_after_ctrl_c_a_finalizer_that_fails_at_shutdown_prints_nothing(monkeypatch, capsys):
+    """Ctrl-C can leave a half-built object (llvmlite's, while numba compiles) whose finalizer
+    fails at shutdown: its "Exception ignored" traceback would follow the one-line message."""
+    import agents.commands
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # restored after the test
+    monkeypatch.setattr(agents.commands, "_evaluate", interrupted)
+    assert main(["evaluate"]) == 130
+
+    class HalfBuilt:
+        def __del__(self):
+            raise AttributeError("no attribute '_as_parameter_'")
+
+    HalfBuilt()
+    assert capsys.readouterr().err == "scara-pdm evaluate: interrupted\n"
+
+
 def test_an_output_path_that_is_a_folder_is_one_line(tmp_path, capsys):
     log = tmp_path / "log.csv"
     log.write_text("time,I1,I2,label\n" + "".join(f"{i / 20},0.1,-0.2,0\n" for i in range(200)))
