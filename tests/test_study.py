@@ -121,23 +121,24 @@ def test_run_study_writes_results_report_and_figures(tmp_path, data_file) -> Non
     assert "BO-RNN" in (tmp_path / "subset" / "report.md").read_text()
 
 
+#: run_study's options for one LSTM on the classification task alone, without baselines
+LSTM_CLASSIFICATION_ONLY = dict(
+    seed=0,
+    progress=False,
+    figures=False,
+    layers=["lstm"],
+    tasks=["classification"],
+    baselines=False,
+)
+
+
 def test_bo_starts_from_the_hand_tuned_twin_with_each_readout(tmp_path, data_file) -> None:
     preset = dataclasses.replace(
         TINY,
         enqueue_hand_tuned=True,
         space=dataclasses.replace(TINY.space, readouts=("last_mean", "last")),
     )
-    res = run_study(
-        preset,
-        data_file,
-        tmp_path,
-        seed=0,
-        progress=False,
-        figures=False,
-        layers=["lstm"],
-        tasks=["classification"],
-        baselines=False,
-    )
+    res = run_study(preset, data_file, tmp_path, **LSTM_CLASSIFICATION_ONLY)
     history = res["BO-LSTM"]["bo"]["per_task"]["classification"]["history"]
     hand = TINY.hand_tuned.to_dict()
     assert [h["params"]["readout"] for h in history] == ["last", "last_mean"]
@@ -149,17 +150,12 @@ def test_bo_starts_from_the_hand_tuned_twin_with_each_readout(tmp_path, data_fil
 def test_the_hand_tuned_twin_trains_with_its_augmentation_and_bo_starts_from_it(
     tmp_path, data_file
 ) -> None:
-    kwargs = dict(
-        seed=0,
-        progress=False,
-        figures=False,
-        layers=["lstm"],
-        tasks=["classification"],
-        baselines=False,
-    )
     searched = TINY.space.with_augment("search")
     plain = run_study(
-        dataclasses.replace(TINY, space=searched), data_file, tmp_path / "a", **kwargs
+        dataclasses.replace(TINY, space=searched),
+        data_file,
+        tmp_path / "a",
+        **LSTM_CLASSIFICATION_ONLY,
     )
     preset = dataclasses.replace(
         TINY,
@@ -167,7 +163,7 @@ def test_the_hand_tuned_twin_trains_with_its_augmentation_and_bo_starts_from_it(
         enqueue_hand_tuned=True,
         hand_augment=AugmentConfig(gain=0.25, offset=0.9),  # offset outside the searched range
     )
-    res = run_study(preset, data_file, tmp_path / "b", **kwargs)
+    res = run_study(preset, data_file, tmp_path / "b", **LSTM_CLASSIFICATION_ONLY)
     hand, before = res["LSTM"]["classification_training"], plain["LSTM"]["classification_training"]
     assert hand["augment"] == {"gain": 0.25, "offset": 0.9, "stretch": 0.0}
     assert "augment" not in before
