@@ -110,8 +110,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--config",
         default=RECOMMENDED_CONFIG,
         help=f"a TOML file or the name of one in agents/configs ({RECOMMENDED_CONFIG}, the "
-        "recommended one and the default; engineered_features, ppo, ppo_drag, dqn: agents on hand-made "
-        "current features)",
+        "recommended one and the default; engineered_features, ppo, ppo_drag, dqn: agents on "
+        "hand-made current features)",
     )
     train.add_argument(
         "--algorithm",

@@ -30,9 +30,9 @@ five folds, three seeds, single networks: mean accuracy 0.604 ± 0.009 with a 1 
 read at its last step, 0.616 ± 0.014 with 2 s read also by its mean, 0.610 ± 0.034 with the
 1 s window and the gain augmentation, 0.771 ± 0.019 with both); BO's ranges on recordings
 of seeds 100-104 (fold 0, seed 0). Reported figures take recordings that no design run has
-seen (``--first-seed``; seeds 0-4, 200-204 and 300-304 are seen).
+seen (``--first-seed``; seeds 0-4 and 200-704 are seen, docs/benchmarks.md):
 
-    python benchmarks/recurrent_vs_minirocket.py --threads 1 --first-seed 400 --folds 2
+    python benchmarks/recurrent_vs_minirocket.py --threads 2 --first-seed 800 --ensemble-seeds 3
 
 Last lines: ``bo_recurrent_minus_minirocket_accuracy: X`` (BO-LSTM's mean accuracy minus
 MiniRocket's, on the same folds) and ``bo_recurrent_accuracy_sd: X`` (BO-LSTM's sd over seeds).
@@ -304,7 +304,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--samples",
         type=int,
         default=SAMPLES_PER_RECORDING,
-        help=f"filtered samples per state and recording (>= {MIN_SAMPLES}; default {SAMPLES_PER_RECORDING})",
+        help=f"filtered samples per state and recording (>= {MIN_SAMPLES}; "
+        f"default {SAMPLES_PER_RECORDING})",
     )
     parser.add_argument("--seeds", type=int, default=3, help="training seeds (>= 2)")
     parser.add_argument("--trials", type=int, default=6, help="BO trials per fold and seed")
