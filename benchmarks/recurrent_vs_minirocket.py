@@ -211,11 +211,14 @@ def merge(parts: list[CurrentDataset]) -> CurrentDataset:
     )
 
 
-def fold_spec(ds: CurrentDataset, fold: int, validation: str) -> SplitSpec:
+def fold_spec(ds: CurrentDataset, fold: int, validation: str, val_rotations: int = 1) -> SplitSpec:
     """Fold ``fold`` of leave-one-recording-out as the study's fixed hold-out of that
-    recording; with ``validation="groups"`` refused (ValueError) where no whole training
-    recording can validate."""
-    spec = SplitSpec(test_groups=(ds.group_names[fold],), validation=validation)
+    recording, validating on ``val_rotations`` choices of one training recording in turn;
+    with ``validation="groups"`` refused (ValueError) where no whole training recording can
+    validate."""
+    spec = SplitSpec(
+        test_groups=(ds.group_names[fold],), validation=validation, val_rotations=val_rotations
+    )
     if validation == "groups" and not make_folds(ds, spec)[0].validation_groups:
         raise ValueError(
             f"validation='groups' needs at least 2 training recordings, fold {fold} has "
@@ -231,11 +234,13 @@ def run(
     n_folds: int,
     validation: str = "groups",
     threads: int | None = 1,
+    val_rotations: int = 1,
 ) -> dict[str, Any]:
     """One study per fold and seed: accuracy per (seed, fold) of every model (``acc``); for
     seed ensembles their members' accuracies per (seed, fold, member) (``members``) and
     seeds per training seed (``ensemble_seeds``); each fold's validation groups as the
-    study used them (empty: the tails)."""
+    study used them (empty: the tails; with ``val_rotations`` > 1, every rotation's joined
+    by ``|``)."""
     if not 1 <= n_folds <= len(ds.group_names):
         raise ValueError(f"n_folds must be in 1..{len(ds.group_names)}, got {n_folds!r}")
     k = preset.ensemble_size
@@ -245,7 +250,7 @@ def run(
     val_groups: list[list[str]] = []
     with tempfile.TemporaryDirectory(prefix="recurrent_vs_minirocket-") as tmp:
         for f in range(n_folds):
-            spec = fold_spec(ds, f, validation)
+            spec = fold_spec(ds, f, validation, val_rotations)
             for s, seed in enumerate(seeds):
                 t0 = time.perf_counter()
                 res = run_study(
@@ -262,7 +267,13 @@ def run(
                     cv=spec,
                 )
                 if s == 0:
-                    val_groups.append(res["cv"]["folds"][0]["validation_groups"])
+                    cv_fold = res["cv"]["folds"][0]
+                    rotations = cv_fold["validation_rotations"]
+                    val_groups.append(
+                        [" | ".join(", ".join(r) for r in rotations)]
+                        if len(rotations) > 1
+                        else cv_fold["validation_groups"]
+                    )
                 for n in MODELS:
                     cls = res[n]["classification"]
                     acc[n][s, f] = cls["accuracy"]
@@ -316,6 +327,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="early stopping and BO validate on a whole training recording (groups, the "
         "default) or on the tail of each training recording (tail)",
     )
+    parser.add_argument(
+        "--val-rotations",
+        type=int,
+        default=1,
+        help="with --validation groups: BO scores each trial on this many training recordings "
+        "in turn (the mean of their validation losses) and the ensemble's members validate on "
+        "them in turn (default 1: one recording)",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument(
         "--augment",
@@ -340,6 +359,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--samples must be >= {MIN_SAMPLES}, got {args.samples}")
     if args.first_seed < 0:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
+    if args.val_rotations < 1 or (args.val_rotations > 1 and args.validation != "groups"):
+        parser.error(
+            f"--val-rotations must be >= 1, and 1 unless --validation groups, got "
+            f"{args.val_rotations}"
+        )
+    if args.val_rotations > args.recordings - 1:  # one training recording per rotation
+        parser.error(
+            f"--val-rotations must be <= {args.recordings - 1} (the training recordings), "
+            f"got {args.val_rotations}"
+        )
     if args.seeds < 2 or args.trials < 1 or args.threads < 1:
         parser.error("--seeds must be >= 2, --trials and --threads >= 1")
     if args.folds is None:
@@ -371,12 +400,13 @@ def main(argv: list[str] | None = None) -> None:
     start = time.perf_counter()
     ds = record_log(args.first_seed, args.recordings, args.samples)
     preset = bench_preset(args.trials, k, args.augment)
-    out = run(ds, preset, seeds, args.folds, args.validation, args.threads)
+    out = run(ds, preset, seeds, args.folds, args.validation, args.threads, args.val_rotations)
     acc = out["acc"]
     print(
         f"recordings per state: {args.recordings} (seeds {args.first_seed}..) of "
         f"{args.samples} samples, folds "
-        f"{args.folds}, validation {args.validation}, BO trials {args.trials}, ensemble of {k}"
+        f"{args.folds}, validation {args.validation} ({args.val_rotations} rotation(s)), "
+        f"BO trials {args.trials}, ensemble of {k}"
     )
     print("mean accuracy over leave-one-recording-out folds, mean ± sd over training seeds:")
     per_seed = {n: a.mean(axis=1) for n, a in acc.items()}

@@ -200,6 +200,15 @@ def add_split_options(parser: argparse.ArgumentParser) -> None:
         help="early stopping and BO validate on the tail of each training recording (tail, "
         "the default) or on whole training groups (groups)",
     )
+    split.add_argument(
+        "--val-rotations",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --validation groups: N disjoint choices of validation groups (default 1); "
+        "BO scores each trial by its mean validation loss over them and the members of a "
+        "seed ensemble (--ensemble-seeds) validate on them in turn",
+    )
 
 
 def log_options(args: argparse.Namespace) -> dict:
@@ -227,6 +236,7 @@ def split_options(args: argparse.Namespace):
         and args.test_groups is None
         and not args.allow_missing_classes
         and args.validation is None
+        and args.val_rotations is None
     ):
         return None
     return split_spec(
@@ -234,6 +244,7 @@ def split_options(args: argparse.Namespace):
         test_groups=args.test_groups,
         allow_missing_classes=args.allow_missing_classes,
         validation=args.validation,
+        val_rotations=args.val_rotations,
     )
 
 
@@ -279,9 +290,7 @@ def run_dataset(args: argparse.Namespace) -> int:
     out = check_output_path(args.out)
     if args.protocol == "maintenance":
         return _run_maintenance(args, out)
-    spec = split_options(
-        args
-    )  # bad split options fail before the conversion  # before the recording or conversion, not after it
+    spec = split_options(args)  # bad split options fail before the recording or conversion
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DroppedRowsWarning)
         warnings.simplefilter("always", ChannelsPickedWarning)

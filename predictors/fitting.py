@@ -17,7 +17,7 @@ import numpy as np
 
 from predictors.augment import AugmentConfig, Augmenter
 from predictors.datasets import CurrentDataset
-from predictors.datasets.splits import validation_parts
+from predictors.datasets.splits import validation_parts, validation_rotation_count
 from predictors.ensemble import EnsembleEstimator, ensemble_of
 from predictors.estimator_spec import EstimatorSpec
 from predictors.hyperparams import HyperParams
@@ -74,9 +74,10 @@ def fit_estimator(
 ) -> FitResult:
     """Train an estimator on the training part (split 0) of ``datasets``.
 
-    The validation split is the chronological tail of each training segment; scaling comes
-    from the training rows (after the normalisation per recording, whose prior is the raw
-    training rows' statistics). ``max_windows`` subsamples the training windows evenly.
+    The validation split is the chronological tail of each training segment, or the data
+    sets' validation groups; scaling comes from the fitting rows (with rotated validation
+    groups, from all training rows; after the normalisation per recording, whose prior is the
+    raw training rows' statistics). ``max_windows`` subsamples the training windows evenly.
     ``augment`` (classification only) draws robot-to-robot variation for every training
     batch, seeded with ``seed``; off (None or all spreads 0), the fit is exactly as without.
     """
@@ -98,7 +99,9 @@ def fit_estimator(
     overrides = dict(train_overrides or {})
     if any(p is not None for p in parts):  # validation by whole groups of the training part
         fit_items = [ds if p is None else p[0] for ds, p in zip(items, parts, strict=True)]
-        scaling = fit_scaling(fit_items)
+        # with rotated validation groups, from the whole training part: one scaling whichever
+        # rotation validates, so that the members of a seed ensemble share it
+        scaling = fit_scaling(items if validation_rotation_count(items) > 1 else fit_items)
         X, y, _, keys = build_windows(
             fit_items, hyperparams.window, task, 0, max_windows=max_windows, return_keys=True
         )

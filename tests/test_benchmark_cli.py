@@ -85,6 +85,10 @@ def test_recurrent_benchmark_refuses_folds_it_cannot_form(recurrent, capsys) -> 
     _refused(recurrent.parse_args, ["--recordings", "2"], capsys, "--recordings", ">= 3")
     assert recurrent.parse_args(["--recordings", "2", "--validation", "tail"]).folds == 2
     _refused(recurrent.parse_args, ["--validation", "middle"], capsys, "--validation")
+    assert recurrent.parse_args(["--val-rotations", "2"]).val_rotations == 2
+    _refused(recurrent.parse_args, ["--val-rotations", "5"], capsys, "--val-rotations", "<= 4")
+    argv = ["--val-rotations", "2", "--validation", "tail"]
+    _refused(recurrent.parse_args, argv, capsys, "--val-rotations", "--validation groups")
 
 
 def test_ur3_benchmark_passes_its_sizes_to_the_study_preset(ur3, capsys) -> None:
@@ -147,6 +151,17 @@ def test_a_tiny_run_fits_seed_ensembles_and_validates_on_a_whole_recording(
         assert m.shape == (2, 1, 2) and np.all((m >= 0) & (m <= 1))
     # fold 0 tests recording 0; the last training recording validates
     assert out["validation_groups"] == [["recording 2"]]
+
+
+def test_a_tiny_run_with_two_rotations_validates_on_both_training_recordings(
+    recurrent, tiny_log
+) -> None:
+    out = recurrent.run(
+        tiny_log, tiny_preset(recurrent, 2), [0, 2], 1, "groups", threads=1, val_rotations=2
+    )
+    assert out["validation_groups"] == [["recording 2 | recording 1"]]
+    assert np.isfinite(out["acc"]["BO-LSTM"]).all()
+    assert np.isfinite(out["members"]["BO-LSTM"]).all()
 
 
 def test_a_tiny_run_with_tail_validation_fits_single_networks(recurrent, tiny_log) -> None:

@@ -194,3 +194,17 @@ def test_bad_options_name_the_option(extra, match, capsys) -> None:
 def test_log_options_refused_for_the_simulator(tmp_path, capsys) -> None:
     assert main(["study", "--data", "study", "--label-column", "x", "--out", str(tmp_path)]) == 2
     assert "--label-column apply to a log file" in capsys.readouterr().err
+
+
+def test_dataset_keeps_rotated_validation_and_refuses_it_without_groups(
+    tmp_path, log_path, capsys
+) -> None:
+    data = tmp_path / "ds.npz"
+    split = ["--group-column", "run", "--cv", "group-kfold:5", "--val-rotations", "2"]
+    args = ["dataset", "--from-log", str(log_path), "--out", str(data), *LOG_ARGS, *split]
+    assert main(args) == 2
+    assert "needs validation='groups'" in capsys.readouterr().err and not data.exists()
+    assert main([*args, "--validation", "groups"]) == 0
+    from predictors.datasets import CurrentDataset
+
+    assert CurrentDataset.load(data).meta["cv"]["val_rotations"] == 2

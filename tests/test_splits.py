@@ -216,3 +216,70 @@ def test_fit_estimator_validates_on_the_validation_groups(log_path, monkeypatch)
     fitted, validated = seen[-1]
     assert (fitted.size, validated.size) == (n_fit, n_check)
     assert validated.min() == n_fit  # the validation groups' windows, after the fitting ones
+
+
+def test_validation_rotations_are_disjoint_choices_that_keep_every_class(log_path) -> None:
+    """Rotation r validates on other whole training groups than rotation 0, each still leaves
+    every class training rows, and a data set switched to rotation r validates on exactly
+    its groups."""
+    from predictors.datasets.splits import validation_rotation_count, with_validation_rotation
+
+    ds = load(log_path, group_column="run")
+    spec = split_spec("group-kfold:5", validation="groups", val_rotations=3)
+    assert "rotated over 3 disjoint choices" in spec.rule("run")
+    for f in make_folds(ds, spec):
+        rotations = f.validation_rotations
+        assert len(rotations) == 3 and rotations[0] == f.validation_groups
+        assert len({g for r in rotations for g in r}) == sum(len(r) for r in rotations)
+        fds = fold_dataset(ds, f, spec)
+        assert validation_rotation_count(fds) == 3
+        assert f.to_dict()["validation_rotations"] == [list(r) for r in rotations]
+        for r, groups in enumerate(rotations):
+            turned = with_validation_rotation(fds, r + 3)  # cyclic
+            val = validation_rows(turned)
+            assert {turned.group_names[g] for g in np.unique(turned.group[val])} == set(groups)
+            assert not set(groups) & set(f.test_groups)
+            for label in CLASSES:
+                assert min(split_counts(turned)[label].values()) > 0
+
+
+def test_bad_rotations_are_refused_with_the_option_named(log_path) -> None:
+    with pytest.raises(ValueError, match="needs validation='groups'"):
+        split_spec("group-kfold:5", val_rotations=2)
+    with pytest.raises(ValueError, match="val_rotations must be an integer >= 1"):
+        split_spec("group-kfold:5", validation="groups", val_rotations=0)
+    ds = load(log_path, group_column="run")  # 4 training groups of each class per fold
+    with pytest.raises(ValueError, match="lower --val-rotations"):
+        make_folds(ds, split_spec("group-kfold:5", validation="groups", val_rotations=5))
+
+
+def test_a_trial_scores_the_mean_over_rotations_and_members_take_them_in_turn(
+    log_path, tmp_path
+) -> None:
+    """With two rotations every trial trains twice and returns the mean of the two best
+    validation losses; the two members of the final ensemble validate on different groups."""
+    from predictors.tuning import SearchSpace, TuneSettings, tune
+
+    ds = load(log_path, group_column="run")
+    spec = split_spec("group-kfold:5", validation="groups", val_rotations=2)
+    fds = fold_dataset(ds, make_folds(ds, spec)[0], spec)
+    space = SearchSpace(
+        learning_rate=(1e-3, 1e-2),
+        hidden_size=(4, 4),
+        dropout=(0.0, 0.0),
+        batch_size=(64,),
+        epochs=(1, 1),
+        optimizers=("adam",),
+        window=(20, 20),
+    )
+    settings = TuneSettings(n_trials=2, sampler="random", ensemble_size=2)
+    res = tune(fds, settings, space, out_dir=tmp_path, save=False, progress=False)
+    for row in res.history:
+        losses = row["rotation_val_losses"]
+        assert len(losses) == 2 and losses[0] != losses[1]
+        assert row["value"] == pytest.approx(sum(losses) / 2)
+    members = res.estimator.members
+    windows = [m.spec.info["n_train_windows"] for m in members]
+    losses = [m.spec.info["best_val_loss"] for m in members]
+    assert len(members) == 2 and losses[0] != losses[1]
+    assert windows[0] > 0 and windows[1] > 0

@@ -31,6 +31,9 @@ TEST: int = 1
 SPLIT_NAMES: dict[int, str] = {TRAIN: "train", TEST: "test"}
 #: ``meta`` key naming the groups of the training part that validate (early stopping, BO).
 VALIDATION_GROUPS_KEY = "validation_groups"
+#: ``meta`` key listing every rotation of the validation groups (the first is
+#: ``validation_groups``): BO scores a trial on each, seed-ensemble members take them in turn.
+VALIDATION_ROTATIONS_KEY = "validation_rotations"
 
 
 def package_version() -> str:

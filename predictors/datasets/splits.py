@@ -6,7 +6,9 @@ set's own (chronological) split, ``leave-one-group-out`` is ``LeaveOneGroupOut``
 ``group-kfold:K`` is ``StratifiedGroupKFold`` (``GroupKFold`` for an unlabelled set), and
 ``test_groups`` names a fixed hold-out. A fold that leaves a class out of training is refused.
 Validation for early stopping and BO may be whole training groups
-(``meta["validation_groups"]``) instead of the tail of each training recording.
+(``meta["validation_groups"]``) instead of the tail of each training recording, and may
+rotate over several disjoint choices of them (``meta["validation_rotations"]``), so that BO
+does not select on one robot alone.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from predictors.datasets.container import (
     TEST,
     TRAIN,
     VALIDATION_GROUPS_KEY,
+    VALIDATION_ROTATIONS_KEY,
     CurrentDataset,
     run_ids,
 )
@@ -44,8 +47,11 @@ class SplitSpec:
     """How to split: ``kind`` (:data:`CV_KINDS`), ``n_splits`` (K of ``group-kfold``),
     ``test_groups`` (a fixed hold-out by group name, with ``kind="holdout"``),
     ``allow_missing_classes`` (accept a fold whose training part lacks a class),
-    ``validation`` (:data:`VALIDATION_KINDS`) and ``val_fraction`` (share of each class's
-    training groups that validate, ``validation="groups"`` only)."""
+    ``validation`` (:data:`VALIDATION_KINDS`), ``val_fraction`` (share of each class's
+    training groups that validate, ``validation="groups"`` only) and ``val_rotations`` (that
+    many disjoint choices of validation groups, taken in turn: BO scores a trial by its mean
+    validation loss over them, and the members of a seed ensemble validate on each in turn;
+    1: one choice, as before; > 1 needs ``validation="groups"``)."""
 
     kind: str = "holdout"
     n_splits: int | None = None
@@ -53,6 +59,7 @@ class SplitSpec:
     allow_missing_classes: bool = False
     validation: str = "tail"
     val_fraction: float = DEFAULT_VAL_GROUP_FRACTION
+    val_rotations: int = 1
 
     def __post_init__(self) -> None:
         if self.kind not in CV_KINDS:
@@ -77,6 +84,14 @@ class SplitSpec:
         frac = self.val_fraction
         if isinstance(frac, bool) or not isinstance(frac, (int, float)) or not 0 < frac < 1:
             raise ValueError(f"val_fraction must be in (0, 1), got {frac!r}")
+        r = self.val_rotations
+        if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+            raise ValueError(f"val_rotations must be an integer >= 1, got {r!r}")
+        if r > 1 and self.validation != "groups":
+            raise ValueError(
+                f"val_rotations={r} rotates whole validation groups: it needs "
+                f"validation='groups', got validation={self.validation!r}"
+            )
 
     @property
     def cv(self) -> str:
@@ -102,6 +117,8 @@ class SplitSpec:
                 f"; validation: whole training groups ({self.val_fraction:g} of each "
                 "class's groups)"
             )
+            if self.val_rotations > 1:
+                text += f", rotated over {self.val_rotations} disjoint choices"
         else:
             text += "; validation: the tail of each training recording"
         return text
@@ -140,6 +157,7 @@ def split_spec(
     test_groups: str | Sequence[str] | None = None,
     allow_missing_classes: bool = False,
     validation: str | None = None,
+    val_rotations: int | None = None,
 ) -> SplitSpec:
     """A :class:`SplitSpec` from the command-line forms (``cv`` text, ``"A,B"`` groups)."""
     if isinstance(cv, SplitSpec):
@@ -158,6 +176,8 @@ def split_spec(
         changes["allow_missing_classes"] = True
     if validation is not None:
         changes["validation"] = validation
+    if val_rotations is not None:
+        changes["val_rotations"] = val_rotations
     return dataclasses.replace(spec, **changes) if changes else spec
 
 
@@ -170,6 +190,7 @@ class Fold:
     train_groups: tuple[str, ...]
     test_groups: tuple[str, ...]
     validation_groups: tuple[str, ...] = ()
+    validation_rotations: tuple[tuple[str, ...], ...] = ()
     untested_classes: tuple[str, ...] = ()
     untrained_classes: tuple[str, ...] = ()
 
@@ -179,6 +200,7 @@ class Fold:
             "index": self.index,
             "train_groups": list(self.train_groups),
             "validation_groups": list(self.validation_groups),
+            "validation_rotations": [list(r) for r in self.validation_rotations],
             "test_groups": list(self.test_groups),
             "untested_classes": list(self.untested_classes),
             "untrained_classes": list(self.untrained_classes),
@@ -216,7 +238,12 @@ def make_folds(ds: CurrentDataset, spec: SplitSpec, *, check: bool = True) -> li
     for i, split in enumerate(splits):
         fold = _describe(ds, codes, names, i, split)
         if spec.validation == "groups":
-            fold.validation_groups = _validation_groups(ds, codes, names, split, spec.val_fraction)
+            fold.validation_rotations = tuple(
+                _validation_groups(ds, codes, names, split, spec.val_fraction, r)
+                for r in range(spec.val_rotations)
+            )
+            fold.validation_groups = fold.validation_rotations[0]
+            _check_rotations(fold, spec)
         if check:
             _check_classes(fold, spec, len(splits))
         folds.append(fold)
@@ -304,10 +331,13 @@ def _validation_groups(
     names: tuple[str, ...],
     split: np.ndarray,
     fraction: float,
+    rotation: int = 0,
 ) -> tuple[str, ...]:
-    """Whole training groups that validate: per class (a group's commonest label), the last
+    """Whole training groups that validate: per class (a group's commonest label),
     ``round(n * fraction)`` of its ``n`` training groups (at least one when ``n >= 2``, never
-    all), so that every class keeps training rows and validates where it has two groups."""
+    all), so that every class keeps training rows and validates where it has two groups.
+    Rotation 0 takes the last of them, rotation ``r`` the ones ``r`` such blocks earlier
+    (cyclically)."""
     train = split == TRAIN
     order = list(dict.fromkeys(codes[train].tolist()))  # first appearance
     if ds.y is None:
@@ -321,7 +351,8 @@ def _validation_groups(
     for groups in by_class.values():
         if len(groups) >= MIN_FOLDS:
             n_val = min(len(groups) - 1, max(1, int(round(len(groups) * fraction))))
-            chosen += groups[len(groups) - n_val :]
+            end = len(groups) - rotation * n_val
+            chosen += [groups[i % len(groups)] for i in range(end - n_val, end)]
     if ds.y is not None:  # a class that is only a minority inside validation groups stays
         for k in np.unique(ds.y[train]):
             keeps = train & ~np.isin(codes, chosen) & (ds.y == k)
@@ -331,12 +362,24 @@ def _validation_groups(
     return tuple(names[g] for g in sorted(chosen, key=order.index))
 
 
+def _check_rotations(fold: Fold, spec: SplitSpec) -> None:
+    """Refuse rotations that repeat a choice (too few training groups for that many)."""
+    rotations = fold.validation_rotations
+    if len({frozenset(r) for r in rotations}) < len(rotations):
+        raise ValueError(
+            f"val_rotations={spec.val_rotations} needs that many different choices of "
+            f"validation groups; fold {fold.index}'s {len(fold.train_groups)} training groups "
+            f"give {len({frozenset(r) for r in rotations})}: lower --val-rotations"
+        )
+
+
 def fold_dataset(ds: CurrentDataset, fold: Fold, spec: SplitSpec | None = None) -> CurrentDataset:
     """``ds`` with the fold's split, and its validation groups and rule in ``meta``."""
     meta = {
         **ds.meta,
         "fold": fold.index,
         VALIDATION_GROUPS_KEY: list(fold.validation_groups),
+        VALIDATION_ROTATIONS_KEY: [list(r) for r in fold.validation_rotations],
     }
     if spec is not None and (spec.kind != "holdout" or spec.test_groups):
         meta["split_rule"] = spec.rule(ds.meta.get("columns", {}).get("group_column"))
@@ -355,6 +398,30 @@ def validation_rows(ds: CurrentDataset) -> np.ndarray | None:
     if unknown:
         raise ValueError(f"meta[{VALIDATION_GROUPS_KEY!r}] names unknown groups {unknown}")
     return (ds.split == TRAIN) & np.isin(codes, [lookup[g] for g in wanted])
+
+
+def validation_rotation_count(datasets: CurrentDataset | Sequence[CurrentDataset]) -> int:
+    """How many rotations of validation groups the data sets name (1: one choice or none)."""
+    items = [datasets] if isinstance(datasets, CurrentDataset) else list(datasets)
+    return max([len(ds.meta.get(VALIDATION_ROTATIONS_KEY) or ()) for ds in items] + [1])
+
+
+def with_validation_rotation(
+    datasets: CurrentDataset | Sequence[CurrentDataset], rotation: int
+) -> CurrentDataset | list[CurrentDataset]:
+    """The data sets with rotation ``rotation`` (modulo their count) as their validation
+    groups; a data set naming no rotations is returned as it is."""
+
+    def rotated(ds: CurrentDataset) -> CurrentDataset:
+        rotations = ds.meta.get(VALIDATION_ROTATIONS_KEY) or []
+        if len(rotations) < 2:
+            return ds
+        meta = {**ds.meta, VALIDATION_GROUPS_KEY: list(rotations[rotation % len(rotations)])}
+        return dataclasses.replace(ds, meta=meta)
+
+    if isinstance(datasets, CurrentDataset):
+        return rotated(datasets)
+    return [rotated(ds) for ds in datasets]
 
 
 def validation_parts(ds: CurrentDataset) -> tuple[CurrentDataset, CurrentDataset] | None:

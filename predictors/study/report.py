@@ -55,10 +55,7 @@ def split_section(cv: dict[str, Any]) -> list[str]:
     if len(folds) > 1:
         lines += ["| fold | test groups | validation groups |", "|---|---|---|"]
         for f in folds:
-            lines.append(
-                f"| {f['index']} | {_groups(f['test_groups'])} | "
-                f"{_groups(f['validation_groups']) or '(tail)'} |"
-            )
+            lines.append(f"| {f['index']} | {_groups(f['test_groups'])} | {_validation(f)} |")
         lines.append("")
     labels = list(folds[0]["counts"])
     head = (
@@ -91,6 +88,14 @@ def _groups(names: list[str]) -> str:
     return shown + (
         f" (+{len(names) - _MAX_GROUPS_SHOWN})" if len(names) > _MAX_GROUPS_SHOWN else ""
     )
+
+
+def _validation(fold: dict[str, Any]) -> str:
+    """A fold's validation groups; rotations (several choices, in turn) joined by ``|``."""
+    rotations = fold.get("validation_rotations") or []
+    if len(rotations) > 1:
+        return " \\| ".join(_groups(r) for r in rotations)
+    return _groups(fold["validation_groups"]) or "(tail)"
 
 
 def ensemble_section(results: dict[str, Any], names: list[str]) -> list[str]:

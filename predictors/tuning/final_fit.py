@@ -15,6 +15,7 @@ import numpy as np
 from predictors.augment import AugmentConfig
 from predictors.datasets import CurrentDataset
 from predictors.datasets.atomic import atomic_write
+from predictors.datasets.splits import with_validation_rotation
 from predictors.ensemble import EnsembleEstimator, ensemble_of
 from predictors.inference import Estimator
 from predictors.metrics import accuracy, r2
@@ -112,7 +113,9 @@ def fit_final(
     ``ensemble_size`` 1 the single network, as before. ``first``, the best trial's network
     when this process trained it, is the first member (the trial's seed and data give the
     same weights again), so that only the other members are trained. ``augment``: the
-    training-time augmentation of every member (None: off)."""
+    training-time augmentation of every member (None: off). Where the data sets name
+    rotations of their validation groups, member ``i`` validates on rotation ``i`` (cyclically),
+    so that the members together train on every training group."""
     from tqdm.auto import tqdm
 
     seeds = settings.member_seeds
@@ -124,12 +127,14 @@ def fit_final(
         disable=not progress or len(seeds) == 1,
     )
     with bar:
-        for seed in bar:
+        for i, seed in enumerate(bar):
             if seed == settings.seed and first is not None:
                 members.append(first)
             else:
                 member_settings = dataclasses.replace(settings, seed=seed)
-                fit = fit_with_settings(datasets, member_settings, hp, augment=augment)
+                fit = fit_with_settings(
+                    with_validation_rotation(datasets, i), member_settings, hp, augment=augment
+                )
                 members.append(fit.estimator)
     return members[0] if len(members) == 1 else ensemble_of(members)
 

@@ -1,6 +1,6 @@
 """The objective of a trial: train an estimator with the trial's hyper-parameters (and
 augmentation), report every epoch's validation loss to the pruner, and return the best
-validation loss."""
+validation loss (with rotated validation groups, its mean over the rotations)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from typing import Any
 
 from predictors.augment import AugmentConfig
 from predictors.datasets import CurrentDataset
+from predictors.datasets.splits import validation_rotation_count, with_validation_rotation
 from predictors.estimator import Estimator, fit_estimator
 from predictors.training import EpochRecord
 from predictors.tuning.settings import TuneSettings
@@ -81,6 +82,11 @@ def make_objective(
     trace and the same point would be proposed again; with ``sampler="gp"`` a trial the
     pruner stops is therefore completed with its best validation loss so far (a pessimistic
     value) and marked with the user attribute ``stopped_by_pruner``.
+
+    Where the data sets name rotations of their validation groups
+    (:func:`~predictors.datasets.splits.with_validation_rotation`), the trial trains once per
+    rotation and returns the mean of the best validation losses (user attribute
+    ``rotation_val_losses``); the pruner watches the first rotation's epochs.
     """
     import optuna
 
@@ -109,7 +115,13 @@ def make_objective(
 
         try:
             extra = {"augment": augment} if augment.enabled else {}  # off: the call as before
-            fit = fit_with_settings(datasets, settings, hp, callback=on_epoch, **extra)
+            fit = fit_with_settings(
+                with_validation_rotation(datasets, 0), settings, hp, callback=on_epoch, **extra
+            )
+            others = [
+                fit_with_settings(with_validation_rotation(datasets, r), settings, hp, **extra)
+                for r in range(1, validation_rotation_count(datasets))
+            ]
         except _StoppedByPruner:
             if not math.isfinite(best_so_far[0]):  # no finite loss: not a point for the GP
                 trial.set_user_attr(FAIL_REASON_ATTR, "the validation loss diverged (not finite)")
@@ -125,15 +137,15 @@ def make_objective(
         best = res.history[res.best_epoch - 1] if res.best_epoch else None
         if best is not None and best.val_accuracy is not None:
             trial.set_user_attr("val_accuracy", best.val_accuracy)
-        if not math.isfinite(res.best_val_loss):
+        losses = [float(res.best_val_loss)] + [float(f.train.best_val_loss) for f in others]
+        if others:
+            trial.set_user_attr("rotation_val_losses", losses)
+        value = sum(losses) / len(losses)
+        if not math.isfinite(value):
             trial.set_user_attr(FAIL_REASON_ATTR, "the validation loss diverged (not finite)")
             return float("nan")  # diverged: Optuna marks the trial FAIL
-        if keeper is not None and res.best_val_loss < keeper.value:
-            keeper.value, keeper.number, keeper.estimator = (
-                res.best_val_loss,
-                trial.number,
-                (fit.estimator),
-            )
-        return float(res.best_val_loss)
+        if keeper is not None and value < keeper.value:
+            keeper.value, keeper.number, keeper.estimator = value, trial.number, fit.estimator
+        return value
 
     return objective

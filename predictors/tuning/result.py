@@ -73,7 +73,8 @@ class TuneResult:
 
 
 def trial_history(study: Any) -> list[dict[str, Any]]:
-    """Per trial: number, state, value, params, epochs trained, wall time (JSON-ready)."""
+    """Per trial: number, state, value, params, epochs trained, wall time and, with rotated
+    validation groups, the best validation loss of each rotation (JSON-ready)."""
     from optuna.trial import TrialState
 
     rows = []
@@ -97,6 +98,7 @@ def trial_history(study: Any) -> list[dict[str, Any]]:
                 "worker": t.user_attrs.get("worker"),
                 "retry_of": t.system_attrs.get("failed_trial"),
                 "pruned": t.state == TrialState.PRUNED or "stopped_by_pruner" in t.user_attrs,
+                "rotation_val_losses": t.user_attrs.get("rotation_val_losses"),
             }
         )
     return rows
