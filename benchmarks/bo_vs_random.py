@@ -28,8 +28,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.evaluation_stats import mean_ci95  # noqa: E402
 from predictors.datasets.atomic import atomic_write  # noqa: E402
 from predictors.study import PRESETS, UR3_CREDIT_LINE, load_data  # noqa: E402
 from predictors.training import set_threads  # noqa: E402
@@ -41,8 +44,6 @@ TARGET_REL_TOL = 0.02
 MIN_BUDGET = 30
 #: The fewest seeds of a reported run.
 MIN_SEEDS = 5
-#: Confidence of the paired interval of the final-best difference.
-CONFIDENCE = 0.95
 
 
 def trial_value(row: dict) -> float | None:
@@ -84,17 +85,6 @@ def trials_to_reach(history: Sequence[dict], target: float, budget: int) -> int:
         if best <= target:
             return k
     return budget + 1
-
-
-def paired_interval(diffs: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, float]:
-    """Student-t interval of the mean of paired differences (needs two or more)."""
-    from scipy import stats
-
-    if len(diffs) < 2:
-        raise ValueError(f"diffs must hold at least 2 values, got {len(diffs)}")
-    mean = statistics.fmean(diffs)
-    half = stats.t.ppf(0.5 + confidence / 2, len(diffs) - 1) * statistics.stdev(diffs)
-    return mean - half / math.sqrt(len(diffs)), mean + half / math.sqrt(len(diffs))
 
 
 def compare_seed(histories: dict[str, Sequence[dict]], budget: int) -> dict[str, dict]:
@@ -205,11 +195,12 @@ def main() -> int:
         )
     bo_best, random_best = column(args.bo, "final_best"), column("random", "final_best")
     diffs = [b - r for b, r in zip(bo_best, random_best, strict=True)]
-    lo, hi = paired_interval(diffs)
+    mean, _, half = mean_ci95(np.asarray(diffs, dtype=np.float64))
+    lo, hi = mean - half, mean + half
     wins = sum(d < 0 for d in diffs)
     print(f"{args.bo}'s final best beats random search's in {wins}/{len(rows)} seeds")
     print(
-        f"final best {args.bo} - random: {mean_sd(diffs)}, paired {CONFIDENCE:.0%} interval "
+        f"final best {args.bo} - random: {mean_sd(diffs)}, paired 95 % interval "
         f"[{lo:.4f}, {hi:.4f}]"
     )
     ratio = summary[args.bo]["mean_trials"] / summary["random"]["mean_trials"]

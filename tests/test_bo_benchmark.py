@@ -8,6 +8,7 @@ import importlib.util
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -79,9 +80,9 @@ def test_compare_seed_gives_the_better_sampler_a_hit_and_the_other_a_miss(bench)
 
 
 def test_the_paired_interval_holds_the_mean_difference(bench) -> None:
-    lo, hi = bench.paired_interval([-0.1, -0.2, -0.15, -0.05, -0.12])
-    assert lo < -0.124 < hi < 0  # the mean -0.124; every seed favours BO: the interval < 0
-    lo, hi = bench.paired_interval([0.1, -0.1])
-    assert lo < 0 < hi
-    with pytest.raises(ValueError, match="diffs"):
-        bench.paired_interval([0.1])
+    """The benchmark's paired interval is the shared Student-t one (agents.evaluation_stats)."""
+    mean, sd, half = bench.mean_ci95(np.array([-0.1, -0.2, -0.15, -0.05, -0.12]))
+    assert mean == pytest.approx(-0.124) and sd > 0
+    assert mean + half < 0  # every seed favours BO: the interval < 0
+    mean, _, half = bench.mean_ci95(np.array([0.1, -0.1]))
+    assert mean - half < 0 < mean + half
