@@ -19,6 +19,8 @@ first trial) and MiniRocket + ridge on windows as long as the longest LSTM's, al
 the same test targets. With
 ``--validation groups`` (the default) early stopping and BO score one whole training
 recording (another robot) instead of the tail of each training recording.
+``--val-rotations R`` scores every BO trial on R training recordings in turn and lets the
+ensemble's members validate on them in turn.
 ``--ensemble-seeds K`` fits both LSTMs as seed ensembles of K networks (the study's
 ``ensemble_size``); training seed ``i`` is ``i * K``, so that no two ensembles share a member.
 Each figure is the mean accuracy over folds, given as mean ± sd over ``--seeds`` training
@@ -30,9 +32,9 @@ five folds, three seeds, single networks: mean accuracy 0.604 ± 0.009 with a 1 
 read at its last step, 0.616 ± 0.014 with 2 s read also by its mean, 0.610 ± 0.034 with the
 1 s window and the gain augmentation, 0.771 ± 0.019 with both); BO's ranges on recordings
 of seeds 100-104 (fold 0, seed 0). Reported figures take recordings that no design run has
-seen (``--first-seed``; seeds 0-4 and 200-704 are seen, docs/benchmarks.md):
+seen (``--first-seed``; seeds 0-4 and 200-804 are seen, docs/benchmarks.md):
 
-    python benchmarks/recurrent_vs_minirocket.py --threads 2 --first-seed 800 --ensemble-seeds 3
+    python benchmarks/recurrent_vs_minirocket.py --threads 2 --first-seed 900 --ensemble-seeds 3
 
 Last lines: ``bo_recurrent_minus_minirocket_accuracy: X`` (BO-LSTM's mean accuracy minus
 MiniRocket's, on the same folds) and ``bo_recurrent_accuracy_sd: X`` (BO-LSTM's sd over seeds).
