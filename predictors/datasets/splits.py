@@ -189,10 +189,14 @@ class Fold:
     split: np.ndarray
     train_groups: tuple[str, ...]
     test_groups: tuple[str, ...]
-    validation_groups: tuple[str, ...] = ()
     validation_rotations: tuple[tuple[str, ...], ...] = ()
     untested_classes: tuple[str, ...] = ()
     untrained_classes: tuple[str, ...] = ()
+
+    @property
+    def validation_groups(self) -> tuple[str, ...]:
+        """The groups that validate first (rotation 0); empty: the tails."""
+        return self.validation_rotations[0] if self.validation_rotations else ()
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form (without the split array)."""
@@ -242,7 +246,6 @@ def make_folds(ds: CurrentDataset, spec: SplitSpec, *, check: bool = True) -> li
                 _validation_groups(ds, codes, names, split, spec.val_fraction, r)
                 for r in range(spec.val_rotations)
             )
-            fold.validation_groups = fold.validation_rotations[0]
             _check_rotations(fold, spec)
         if check:
             _check_classes(fold, spec, len(splits))
@@ -364,12 +367,12 @@ def _validation_groups(
 
 def _check_rotations(fold: Fold, spec: SplitSpec) -> None:
     """Refuse rotations that repeat a choice (too few training groups for that many)."""
-    rotations = fold.validation_rotations
-    if len({frozenset(r) for r in rotations}) < len(rotations):
+    distinct = len({frozenset(r) for r in fold.validation_rotations})
+    if distinct < len(fold.validation_rotations):
         raise ValueError(
             f"val_rotations={spec.val_rotations} needs that many different choices of "
             f"validation groups; fold {fold.index}'s {len(fold.train_groups)} training groups "
-            f"give {len({frozenset(r) for r in rotations})}: lower --val-rotations"
+            f"give {distinct}: lower --val-rotations"
         )
 
 
