@@ -61,7 +61,7 @@ from predictors.datasets import CurrentDataset  # noqa: E402
 from predictors.datasets.splits import VALIDATION_KINDS, SplitSpec, make_folds  # noqa: E402
 from predictors.datasets.study_protocol import record_study_dataset  # noqa: E402
 from predictors.estimator import HyperParams  # noqa: E402
-from predictors.model_cli import add_ensemble_option, ensemble_seeds  # noqa: E402
+from predictors.model_cli import add_ensemble_option, ensemble_seeds, trial_ensembles  # noqa: E402
 from predictors.study import StudyPreset, run_study  # noqa: E402
 from predictors.tuning import SearchSpace  # noqa: E402
 
@@ -136,9 +136,12 @@ MODELS = ("MiniRocket", "LSTM", "BO-LSTM")
 AUGMENTS = ("fixed", "search", "off")
 
 
-def bench_preset(n_trials: int, ensemble_size: int, augment: str = "fixed") -> StudyPreset:
+def bench_preset(
+    n_trials: int, ensemble_size: int, augment: str = "fixed", trial_ensemble: bool = False
+) -> StudyPreset:
     """The study's sizes for this log: :data:`HAND` and its BO twin over :data:`SPACE` with
-    ``n_trials`` trials, each LSTM a seed ensemble of ``ensemble_size`` networks. ``augment``:
+    ``n_trials`` trials, each LSTM a seed ensemble of ``ensemble_size`` networks (with
+    ``trial_ensemble``, every BO trial trains and scores that ensemble). ``augment``:
     both LSTMs train with :data:`HAND_AUGMENT` (``"fixed"``), BO searches
     the library's ranges from it (``"search"``), or neither augments (``"off"``)."""
     if augment not in AUGMENTS:
@@ -163,6 +166,7 @@ def bench_preset(n_trials: int, ensemble_size: int, augment: str = "fixed") -> S
         enqueue_hand_tuned=True,
         balanced_classes=False,
         ensemble_size=ensemble_size,
+        trial_ensemble=trial_ensemble,
         notes=("benchmarks/recurrent_vs_minirocket.py: leave-one-recording-out",),
     )
 
@@ -349,6 +353,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     try:
         args.ensemble_seeds = ensemble_seeds(args)
+        args.trial_ensembles = trial_ensembles(args)
     except ValueError as err:
         parser.error(str(err))
     least = 3 if args.validation == "groups" else 2  # a training recording must validate
@@ -401,7 +406,7 @@ def main(argv: list[str] | None = None) -> None:
     seeds = [i * k for i in range(args.seeds)]
     start = time.perf_counter()
     ds = record_log(args.first_seed, args.recordings, args.samples)
-    preset = bench_preset(args.trials, k, args.augment)
+    preset = bench_preset(args.trials, k, args.augment, args.trial_ensembles)
     out = run(ds, preset, seeds, args.folds, args.validation, args.threads, args.val_rotations)
     acc = out["acc"]
     print(
@@ -409,6 +414,7 @@ def main(argv: list[str] | None = None) -> None:
         f"{args.samples} samples, folds "
         f"{args.folds}, validation {args.validation} ({args.val_rotations} rotation(s)), "
         f"BO trials {args.trials}, ensemble of {k}"
+        + (" (every trial trains it)" if args.trial_ensembles else "")
     )
     print("mean accuracy over leave-one-recording-out folds, mean ± sd over training seeds:")
     per_seed = {n: a.mean(axis=1) for n, a in acc.items()}

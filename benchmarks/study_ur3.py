@@ -32,7 +32,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from predictors.datasets import split_spec  # noqa: E402
-from predictors.model_cli import add_ensemble_option, ensemble_seeds  # noqa: E402
+from predictors.model_cli import add_ensemble_option, ensemble_seeds, trial_ensembles  # noqa: E402
 from predictors.models import validate_layer  # noqa: E402
 from predictors.study import UR3_CREDIT_LINE, StudyPreset, get_preset, run_study  # noqa: E402
 from predictors.tuning import model_display_name  # noqa: E402
@@ -54,6 +54,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     try:
         args.ensemble_seeds = ensemble_seeds(args)
+        args.trial_ensembles = trial_ensembles(args)
         args.layers = [validate_layer(x.strip()) for x in args.layers.split(",") if x.strip()]
     except ValueError as err:
         ap.error(str(err))
@@ -70,6 +71,7 @@ def preset_of(args: argparse.Namespace) -> StudyPreset:
     """The preset with the command line's seed ensemble, trial budget and window cap."""
     sizes = {
         "ensemble_size": args.ensemble_seeds,
+        "trial_ensemble": args.trial_ensembles,
         "n_trials": args.trials,
         "max_train_windows": args.max_windows,
     }

@@ -290,6 +290,23 @@ def add_ensemble_option(parser: argparse.ArgumentParser, what: str) -> None:
         f"averaged, in one estimator file; K times the final fit's time, 1..{MAX_ENSEMBLE_SIZE} "
         "(default 1: one network)",
     )
+    parser.add_argument(
+        "--trial-ensembles",
+        action="store_true",
+        help="with --ensemble-seeds K >= 2: every BO trial trains and scores the whole "
+        "ensemble (the mean of its members' validation losses; K times a trial's time), and the "
+        "best trial's members are the final fit",
+    )
+
+
+def trial_ensembles(args: argparse.Namespace) -> bool:
+    """``--trial-ensembles``, refused in one line without ``--ensemble-seeds`` K >= 2."""
+    if args.trial_ensembles and ensemble_seeds(args) < 2:
+        raise ValueError(
+            f"--trial-ensembles needs --ensemble-seeds >= 2 (the ensemble each trial trains), "
+            f"got {args.ensemble_seeds!r}"
+        )
+    return bool(args.trial_ensembles)
 
 
 def ensemble_seeds(args: argparse.Namespace) -> int:
@@ -359,6 +376,7 @@ def _run_tune(args: argparse.Namespace) -> int:
         pruner_warmup_epochs=preset.pruner_warmup_epochs,
         balanced_classes=args.balanced,
         ensemble_size=n_members,
+        trial_ensemble=trial_ensembles(args),
     )
     # a storage that cannot be used, or nothing to build from, fails before the data are read
     check_tune_inputs(
@@ -452,6 +470,7 @@ def _run_study(args: argparse.Namespace) -> int:
 
     sizes = {
         "ensemble_size": ensemble_seeds(args),
+        "trial_ensemble": trial_ensembles(args),
         "n_trials": args.n_trials,
         "max_train_windows": args.max_windows,
         "samples_per_state": args.samples_per_state,

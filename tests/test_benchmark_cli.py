@@ -79,6 +79,15 @@ def test_both_benchmarks_refuse_an_ensemble_size_outside_1_to_16(
         _refused(parse, ["--ensemble-seeds", size], capsys, "--ensemble-seeds", "1..16", repr(size))
 
 
+def test_trial_ensembles_need_an_ensemble_and_reach_the_preset(recurrent, ur3, capsys) -> None:
+    for parse in (recurrent.parse_args, ur3.parse_args):
+        _refused(parse, ["--trial-ensembles"], capsys, "--trial-ensembles", "--ensemble-seeds >= 2")
+        assert parse(["--trial-ensembles", "--ensemble-seeds", "3"]).trial_ensembles
+    assert recurrent.bench_preset(4, 3, trial_ensemble=True).trial_ensemble
+    with pytest.raises(ValueError, match="ensemble_size >= 2"):
+        recurrent.bench_preset(4, 1, trial_ensemble=True)
+
+
 def test_recurrent_benchmark_refuses_folds_it_cannot_form(recurrent, capsys) -> None:
     _refused(recurrent.parse_args, ["--folds", "6"], capsys, "--folds", "1..5")
     _refused(recurrent.parse_args, ["--folds", "0"], capsys, "--folds")

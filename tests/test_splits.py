@@ -283,3 +283,37 @@ def test_a_trial_scores_the_mean_over_rotations_and_members_take_them_in_turn(
     losses = [m.spec.info["best_val_loss"] for m in members]
     assert len(members) == 2 and losses[0] != losses[1]
     assert windows[0] > 0 and windows[1] > 0
+
+
+def test_trial_ensembles_score_every_member_and_become_the_final_fit(log_path, tmp_path) -> None:
+    """With ``trial_ensemble`` every trial trains the whole seed ensemble (member ``i`` on
+    rotation ``i``) and returns the mean of its members' best validation losses; the best
+    trial's networks are the final estimator (their validation losses are the trial's)."""
+    from predictors.tuning import SearchSpace, TuneSettings, tune
+
+    ds = load(log_path, group_column="run")
+    spec = split_spec("group-kfold:5", validation="groups", val_rotations=2)
+    fds = fold_dataset(ds, make_folds(ds, spec)[0], spec)
+    space = SearchSpace(
+        learning_rate=(1e-3, 1e-2),
+        hidden_size=(4, 4),
+        dropout=(0.0, 0.0),
+        batch_size=(64,),
+        epochs=(1, 1),
+        optimizers=("adam",),
+        window=(20, 20),
+    )
+    settings = TuneSettings(n_trials=2, sampler="random", ensemble_size=2, trial_ensemble=True)
+    res = tune(fds, settings, space, out_dir=tmp_path, save=False, progress=False)
+    for row in res.history:
+        losses = row["member_val_losses"]
+        assert len(losses) == 2 and losses[0] != losses[1] and row["rotation_val_losses"] is None
+        assert row["value"] == pytest.approx(sum(losses) / 2)
+    best = next(r for r in res.history if r["number"] == res.best_trial)
+    members = res.estimator.members
+    assert [m.spec.info["seed"] for m in members] == [0, 1]
+    assert [m.spec.info["best_val_loss"] for m in members] == pytest.approx(
+        best["member_val_losses"]
+    )
+    with pytest.raises(ValueError, match="ensemble_size >= 2"):
+        TuneSettings(trial_ensemble=True)

@@ -30,7 +30,9 @@ class StudyPreset:
     turns it on when the rarest training label has under a fifth of the commonest's samples
     (a fault log such as the UR3's protective stops).
     ``ensemble_size`` > 1 fits each BO model as a seed ensemble of that many members (seeds
-    ``seed``, ``seed + 1``, ...; the hand-tuned twins stay single networks).
+    ``seed``, ``seed + 1``, ...; the hand-tuned twins stay single networks);
+    ``trial_ensemble`` makes every BO trial train and score that ensemble
+    (:class:`~predictors.tuning.TuneSettings`).
     """
 
     name: str
@@ -51,6 +53,7 @@ class StudyPreset:
     notes: tuple[str, ...] = ()
     ensemble_size: int = 1
     hand_augment: AugmentConfig | None = None
+    trial_ensemble: bool = False
 
     def __post_init__(self) -> None:
         if self.hand_augment is not None and not isinstance(self.hand_augment, AugmentConfig):
@@ -64,6 +67,13 @@ class StudyPreset:
         ):
             raise ValueError(f"n_trials must be an integer >= 1, got {self.n_trials!r}")
         check_ensemble_size(self.ensemble_size)
+        if self.trial_ensemble is not False and (
+            self.trial_ensemble is not True or self.ensemble_size < 2
+        ):
+            raise ValueError(
+                "trial_ensemble must be True or False, and True needs ensemble_size >= 2, got "
+                f"trial_ensemble={self.trial_ensemble!r}, ensemble_size={self.ensemble_size}"
+            )
         if self.max_train_windows is not None and self.max_train_windows < 16:
             raise ValueError(
                 f"max_train_windows must be None or >= 16, got {self.max_train_windows}"

@@ -161,6 +161,7 @@ def bayes_opt_run(
         patience=p.bo_patience,
         pruner_warmup_epochs=p.pruner_warmup_epochs,
         enqueue=enqueue,
+        trial_ensemble=p.trial_ensemble,
     )
     result = tune(
         ds,

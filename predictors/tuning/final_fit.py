@@ -64,9 +64,12 @@ def finish_study(
     estimator = None
     if build_estimator:
         kept = keeper.estimator if keeper.number == best.number else None
-        estimator = fit_final(
-            datasets, settings, hp, first=kept, progress=progress, augment=augment
-        )
+        if settings.trial_ensemble and kept is not None:  # the trial trained the ensemble
+            estimator = kept
+        else:
+            estimator = fit_final(
+                datasets, settings, hp, first=kept, progress=progress, augment=augment
+            )
     epochs_total = sum(int(t.user_attrs.get("epochs_trained", 0)) for t in trials)
     result = TuneResult(
         study_name=name,

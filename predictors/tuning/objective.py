@@ -1,9 +1,11 @@
 """The objective of a trial: train an estimator with the trial's hyper-parameters (and
 augmentation), report every epoch's validation loss to the pruner, and return the best
-validation loss (with rotated validation groups, its mean over the rotations)."""
+validation loss (with rotated validation groups, its mean over the rotations; with trial
+ensembles, the mean over the ensemble's members)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import socket
@@ -15,6 +17,7 @@ from typing import Any
 from predictors.augment import AugmentConfig
 from predictors.datasets import CurrentDataset
 from predictors.datasets.splits import validation_rotation_count, with_validation_rotation
+from predictors.ensemble import EnsembleEstimator, ensemble_of
 from predictors.estimator import Estimator, fit_estimator
 from predictors.training import EpochRecord
 from predictors.tuning.settings import TuneSettings
@@ -62,11 +65,23 @@ class _StoppedByPruner(Exception):
 
 @dataclass
 class BestKeeper:
-    """Keeps the best estimator trained in this process (saves a retrain at the end)."""
+    """Keeps the best estimator trained in this process (saves a retrain at the end): the
+    trial's first network, or with trial ensembles the trial's whole ensemble."""
 
     value: float = math.inf
     number: int | None = None
-    estimator: Estimator | None = None
+    estimator: Estimator | EnsembleEstimator | None = None
+
+
+def trial_fits(
+    datasets: CurrentDataset | Sequence[CurrentDataset], settings: TuneSettings
+) -> list[tuple[int, int]]:
+    """The (rotation, seed) of every network a trial trains, the pruned one first: one per
+    rotation of the validation groups at the study's seed, or with ``trial_ensemble`` the
+    final fit's members (member ``i``: rotation ``i``, cyclically, and its own seed)."""
+    if settings.trial_ensemble:
+        return list(enumerate(settings.member_seeds))
+    return [(r, settings.seed) for r in range(validation_rotation_count(datasets))]
 
 
 def make_objective(
@@ -86,7 +101,9 @@ def make_objective(
     Where the data sets name rotations of their validation groups
     (:func:`~predictors.datasets.splits.with_validation_rotation`), the trial trains once per
     rotation and returns the mean of the best validation losses (user attribute
-    ``rotation_val_losses``); the pruner watches the first rotation's epochs.
+    ``rotation_val_losses``); with ``settings.trial_ensemble`` it trains the final fit's seed
+    ensemble instead (:func:`trial_fits`; ``member_val_losses``). The pruner watches the first
+    network's epochs.
     """
     import optuna
 
@@ -115,12 +132,16 @@ def make_objective(
 
         try:
             extra = {"augment": augment} if augment.enabled else {}  # off: the call as before
-            fit = fit_with_settings(
-                with_validation_rotation(datasets, 0), settings, hp, callback=on_epoch, **extra
-            )
-            others = [
-                fit_with_settings(with_validation_rotation(datasets, r), settings, hp, **extra)
-                for r in range(1, validation_rotation_count(datasets))
+            plan = trial_fits(datasets, settings)
+            fits = [
+                fit_with_settings(
+                    with_validation_rotation(datasets, rotation),
+                    dataclasses.replace(settings, seed=seed),
+                    hp,
+                    callback=on_epoch if i == 0 else None,
+                    **extra,
+                )
+                for i, (rotation, seed) in enumerate(plan)
             ]
         except _StoppedByPruner:
             if not math.isfinite(best_so_far[0]):  # no finite loss: not a point for the GP
@@ -130,22 +151,28 @@ def make_objective(
         except ValueError as err:  # the study catches it: the trial fails, the reason is kept
             trial.set_user_attr(FAIL_REASON_ATTR, first_line(err))
             raise
-        res = fit.train
+        fit, res = fits[0], fits[0].train
         trial.set_user_attr("epochs_trained", res.epochs_trained)
         trial.set_user_attr("best_epoch", res.best_epoch)
         trial.set_user_attr("wall_s", time.perf_counter() - start)
         best = res.history[res.best_epoch - 1] if res.best_epoch else None
         if best is not None and best.val_accuracy is not None:
             trial.set_user_attr("val_accuracy", best.val_accuracy)
-        losses = [float(res.best_val_loss)] + [float(f.train.best_val_loss) for f in others]
-        if others:
-            trial.set_user_attr("rotation_val_losses", losses)
+        losses = [float(f.train.best_val_loss) for f in fits]
+        if len(fits) > 1:
+            key = "member_val_losses" if settings.trial_ensemble else "rotation_val_losses"
+            trial.set_user_attr(key, losses)
         value = sum(losses) / len(losses)
         if not math.isfinite(value):
             trial.set_user_attr(FAIL_REASON_ATTR, "the validation loss diverged (not finite)")
             return float("nan")  # diverged: Optuna marks the trial FAIL
         if keeper is not None and value < keeper.value:
-            keeper.value, keeper.number, keeper.estimator = value, trial.number, fit.estimator
+            keeper.value, keeper.number = value, trial.number
+            keeper.estimator = (
+                ensemble_of([f.estimator for f in fits])
+                if settings.trial_ensemble
+                else fit.estimator
+            )
         return value
 
     return objective

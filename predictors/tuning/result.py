@@ -99,6 +99,7 @@ def trial_history(study: Any) -> list[dict[str, Any]]:
                 "retry_of": t.system_attrs.get("failed_trial"),
                 "pruned": t.state == TrialState.PRUNED or "stopped_by_pruner" in t.user_attrs,
                 "rotation_val_losses": t.user_attrs.get("rotation_val_losses"),
+                "member_val_losses": t.user_attrs.get("member_val_losses"),
             }
         )
     return rows

@@ -40,7 +40,12 @@ class TuneSettings:
     needs the regression task and ``balanced_classes`` the classification task.
     ``ensemble_size`` > 1 makes the best trial's final fit a seed ensemble of that many
     members, trained with seeds ``seed``, ``seed + 1``, ... on the same data and
-    hyper-parameters (1: the single network, as the trials).
+    hyper-parameters (1: the single network, as the trials). ``trial_ensemble`` (with
+    ``ensemble_size`` > 1) makes every trial train that whole ensemble, member ``i`` validating
+    on rotation ``i`` of the validation groups, and score the mean of the members' best
+    validation losses: one network's loss moves with its training seed as much as the good
+    configurations differ (``benchmarks/validation_ranking.py``), so single-network trials
+    choose among them by chance. The best trial's members are the final estimator.
     """
 
     layer: str = "lstm"
@@ -63,6 +68,7 @@ class TuneSettings:
     timeout_s: float | None = None
     enqueue: tuple[dict[str, Any], ...] = ()
     ensemble_size: int = 1
+    trial_ensemble: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "layer", validate_layer(self.layer))
@@ -84,6 +90,13 @@ class TuneSettings:
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
         check_ensemble_size(self.ensemble_size)
+        if not isinstance(self.trial_ensemble, bool):
+            raise ValueError(f"trial_ensemble must be True or False, got {self.trial_ensemble!r}")
+        if self.trial_ensemble and self.ensemble_size < 2:
+            raise ValueError(
+                "trial_ensemble=True needs ensemble_size >= 2 (the ensemble each trial trains), "
+                f"got ensemble_size={self.ensemble_size}"
+            )
         if self.n_startup_trials is not None and (
             not isinstance(self.n_startup_trials, int) or self.n_startup_trials < 0
         ):
