@@ -39,7 +39,10 @@ class FeatureConfig:
     ``inputs`` (:data:`POLICY_INPUTS`) picks what a policy without an estimator reads:
     ``"engineered"`` (these features) or ``"current_summaries"``
     (:class:`agents.current_inputs.CurrentSummaryInputs`, with ``filter_n``,
-    ``reference_steps``, ``ema_steps`` and ``horizon_steps``; the other settings unused)."""
+    ``reference_steps``, ``ema_steps`` and ``horizon_steps``; the other settings unused).
+    ``trend_steps`` is read by the policy on the health estimator alone
+    (:class:`agents.health_inputs.HealthPolicyInputs`): the running periods over which it reads
+    the estimated wear's growth (0: no ``"wear_trend"`` input)."""
 
     filter_n: int = 12
     ema_steps: float = 8.0
@@ -56,6 +59,7 @@ class FeatureConfig:
     drag: bool = False
     ripple: bool = False
     inputs: str = "engineered"
+    trend_steps: int = 0
 
     @property
     def readout_ratios(self) -> tuple[str, ...]:
@@ -92,6 +96,9 @@ class FeatureConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        v = self.trend_steps
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"trend_steps must be an integer >= 0 (periods; 0: off), got {v!r}")
         for name in ("drag", "ripple"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")

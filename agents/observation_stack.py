@@ -61,7 +61,7 @@ def observation_wrappers(
     :class:`agents.engineered_features.PolicyFeatures`. With a ``"health"`` estimator alone, a
     :class:`~predictors.health.wrapper.HealthObservation` and then
     :class:`~agents.health_inputs.HealthPolicyInputs` (``features.horizon_steps`` its
-    horizon): no feature computed from the currents. With ``features.inputs`` of
+    horizon, ``features.trend_steps`` its wear trend's window): no feature computed from the currents. With ``features.inputs`` of
     ``"current_summaries"`` (no estimator: a health config's ablation), a
     :class:`~agents.current_inputs.CurrentSummaryInputs` alone. ``stack[-1]`` is the
     environment the policy acts in."""
@@ -94,7 +94,10 @@ def observation_wrappers(
                 f"a health estimator is the policy's only estimator, got roles {sorted(estimators)}"
             )
         inner = HealthObservation(inner, estimators["health"])
-        return [inner, HealthPolicyInputs(inner, horizon_steps=features.horizon_steps)]
+        inputs = HealthPolicyInputs(
+            inner, horizon_steps=features.horizon_steps, trend_steps=features.trend_steps
+        )
+        return [inner, inputs]
     if estimators:
         from predictors.wrappers import EstimatorObservation  # torch only with estimators
 

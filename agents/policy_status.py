@@ -60,6 +60,12 @@ class OperatingStatus:
         """Forget the episode: the next observation (a reset's, the period at rest) counts 0."""
         self._operating = -1
 
+    @property
+    def periods_since_maintenance(self) -> int:
+        """Periods since the last maintenance stop (or the reset) up to the last observation:
+        0 at the reset's observation and during a stop."""
+        return max(self._operating, 0)
+
     def __call__(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The scaled entries of one step (counts the periods since maintenance)."""
         downtime = float(observation["maintenance"][0])

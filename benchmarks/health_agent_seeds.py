@@ -26,6 +26,11 @@ and the paired difference with its 95 % interval over seeds, and last
 
     health_minus_ablation_return: X
 
+``--compare-prefix P`` evaluates, per seed, the finished run ``P`` + S (say, the agents of an
+earlier config) in the same evaluation, as ``compared_s{S}``, and prints the same paired
+comparison against it, last ``health_minus_compared_return: X``: a change to the agent judged on
+the same held-out robots as the agents it would replace.
+
     python benchmarks/health_agent_seeds.py --health runs/health/best-health.safetensors \
         --seeds 0 1 2 3 --timesteps 51200 --held-out-block 12000000 --episodes 30
 
@@ -48,7 +53,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents import RECOMMENDED_CONFIG  # noqa: E402
 
-FINAL, WARM, ABLATION = "final_s{}", "warm_s{}", "ablation_s{}"
+FINAL, WARM, ABLATION, COMPARED = "final_s{}", "warm_s{}", "ablation_s{}", "compared_s{}"
 
 
 def _number(value: float | None) -> float:
@@ -87,17 +92,29 @@ def train_missing(args: argparse.Namespace, prefix: str, health: str | None) -> 
     return runs
 
 
-def check_ablation_budgets(runs: dict[int, Path], ablations: dict[int, Path]) -> None:
-    """Refuse an ablation run trained for other timesteps than its seed's agent: the
-    comparison is of inputs at one budget."""
+def check_budgets(runs: dict[int, Path], others: dict[int, Path], what: str = "ablation") -> None:
+    """Refuse another run (an ablation, a compared agent) trained for other timesteps than
+    its seed's agent: the comparison is of inputs or configs at one budget."""
     for seed, run in runs.items():
-        agent, ablation = _run_timesteps(run), _run_timesteps(ablations[seed])
-        if agent != ablation:
+        agent, other = _run_timesteps(run), _run_timesteps(others[seed])
+        if agent != other:
+            hint = "runs of the same budget (or none)" if what == "ablation" else "such runs"
             raise ValueError(
                 f"seed {seed}: the agent in {run} was trained for {agent} timesteps and the "
-                f"ablation in {ablations[seed]} for {ablation}; --ablation-prefix must hold runs "
-                "of the same budget (or none)"
+                f"{what} in {others[seed]} for {other}; --{what}-prefix must hold {hint}"
             )
+
+
+def finished_runs(prefix: str, seeds: list[int]) -> dict[int, Path]:
+    """The finished run of every seed under ``prefix`` (FileNotFoundError naming the first
+    that is missing)."""
+    runs = {seed: Path(f"{prefix}{seed}") for seed in seeds}
+    for seed, run in runs.items():
+        if not (run / "agent.zip").is_file():
+            raise FileNotFoundError(
+                f"--compare-prefix {prefix}: seed {seed} has no finished run ({run / 'agent.zip'})"
+            )
+    return runs
 
 
 def print_warm_starts(result: dict, seeds: list[int], warm: bool) -> np.ndarray:
@@ -148,21 +165,21 @@ def print_warm_starts(result: dict, seeds: list[int], warm: bool) -> np.ndarray:
     return f
 
 
-def print_ablation(result: dict, seeds: list[int]) -> float:
-    """Per seed the paired difference final agent − its ablation over the held-out episodes,
-    over the seeds both agents' mean return ± sd and the paired difference with its 95 %
-    interval; returns that mean difference."""
+def print_paired(result: dict, seeds: list[int], other: str = ABLATION) -> float:
+    """Per seed the paired difference final agent − its ablation (``other`` = ``ABLATION``)
+    or compared run (``COMPARED``) over the held-out episodes, over the seeds both agents'
+    mean return ± sd and the paired difference with its 95 % interval; returns that mean
+    difference."""
     from agents.evaluation_stats import gap_closed, mean_ci95, paired_difference
 
     policies = result["policies"]
-    print(
-        "\n| seed | agent (estimator) | ablation (current summaries) | agent − ablation [95 % CI]"
-        " | gap_closed ablation |"
-    )
+    name = "ablation" if other == ABLATION else "compared"
+    title = "ablation (current summaries)" if other == ABLATION else "compared run"
+    print(f"\n| seed | agent | {title} | agent − {name} [95 % CI] | gap_closed {name} |")
     print("|---|---|---|---|---|")
     agent, ablation, deltas = [], [], []
     for seed in seeds:
-        final, plain = FINAL.format(seed), ABLATION.format(seed)
+        final, plain = FINAL.format(seed), other.format(seed)
         delta = paired_difference(result, final, plain)
         lo, hi = delta["ci95"] or (float("nan"), float("nan"))
         agent.append(policies[final]["mean_return"])
@@ -177,12 +194,12 @@ def print_ablation(result: dict, seeds: list[int]) -> float:
     mean, sd, half = mean_ci95(np.array(deltas))
     lo, hi = (mean - half, mean + half) if math.isfinite(half) else (math.nan, math.nan)
     print(f"\nmean return of the agents on the estimator: {a.mean():.1f} ± {a.std(ddof=1):.1f}")
-    print(f"mean return of the ablations: {b.mean():.1f} ± {b.std(ddof=1):.1f}")
+    print(f"mean return of the {name} runs: {b.mean():.1f} ± {b.std(ddof=1):.1f}")
     print(
-        f"agent − ablation over {len(seeds)} seeds: {mean:+.1f} ± {sd:.1f}"
+        f"agent − {name} over {len(seeds)} seeds: {mean:+.1f} ± {sd:.1f}"
         f" [95 % CI {lo:+.1f}, {hi:+.1f}]"
     )
-    print(f"ablation_below_agent_seeds: {sum(d > 0.0 for d in deltas)} of {len(seeds)}")
+    print(f"{name}_below_agent_seeds: {sum(d > 0.0 for d in deltas)} of {len(seeds)}")
     return mean
 
 
@@ -202,6 +219,12 @@ def main(argv: list[str] | None = None) -> int:
         "--ablation-prefix",
         default=None,
         help="the ablation runs (default: <out-prefix>ablation_s)",
+    )
+    parser.add_argument(
+        "--compare-prefix",
+        default=None,
+        help="also evaluate the finished runs <prefix><seed> (say, an earlier config's) and "
+        "compare the agents with them on the same robots",
     )
     parser.add_argument(
         "--no-warm-starts", action="store_true", help="leave the warm starts out of the evaluation"
@@ -228,7 +251,10 @@ def main(argv: list[str] | None = None) -> int:
     runs = train_missing(args, args.out_prefix, args.health)
     ablations = train_missing(args, ablation_prefix, None) if args.ablation else {}
     if ablations:
-        check_ablation_budgets(runs, ablations)
+        check_budgets(runs, ablations)
+    compared = finished_runs(args.compare_prefix, args.seeds) if args.compare_prefix else {}
+    if compared:
+        check_budgets(runs, compared, "compare")
     agents = {}
     for seed, run in runs.items():
         agents[FINAL.format(seed)] = str(run / "agent.zip")
@@ -236,6 +262,8 @@ def main(argv: list[str] | None = None) -> int:
             agents[WARM.format(seed)] = str(run / "pretrained.zip")
     for seed, run in ablations.items():
         agents[ABLATION.format(seed)] = str(run / "agent.zip")
+    for seed, run in compared.items():
+        agents[COMPARED.format(seed)] = str(run / "agent.zip")
     settings = EvaluationSettings(
         episodes=args.episodes,
         tuning_episodes=args.tuning_episodes,
@@ -256,10 +284,14 @@ def main(argv: list[str] | None = None) -> int:
     print_evaluation(result)
     finals = print_warm_starts(result, args.seeds, not args.no_warm_starts)
     if args.ablation:
-        difference = print_ablation(result, args.seeds)
+        difference = print_paired(result, args.seeds)
+    if compared:
+        against = print_paired(result, args.seeds, COMPARED)
     print(f"health_gap_closed: {finals.mean():.3f}")
     if args.ablation:
         print(f"health_minus_ablation_return: {difference:+.1f}")
+    if compared:
+        print(f"health_minus_compared_return: {against:+.1f}")
     return 0
 
 

@@ -71,6 +71,46 @@ def test_the_inputs_are_the_estimate_and_the_operating_status(health_file):
     env.close()
 
 
+def _health_obs(inputs: HealthPolicyInputs, wear: float, downtime: float = 0.0) -> dict:
+    """A HealthObservation-like observation of ``inputs``' inner space, every joint at ``wear``."""
+    obs = {k: np.zeros(s.shape, np.float32) for k, s in inputs.env.observation_space.spaces.items()}
+    obs["wear"][:] = wear
+    obs["speed"][0] = 1.0
+    obs["maintenance"][0] = downtime
+    return obs
+
+
+def test_the_wear_trend_is_the_growth_over_the_recent_periods_of_a_life(health_file):
+    """With ``trend_steps`` the policy also reads how fast the estimated wear grows: the slope
+    over the last ``trend_steps`` running periods times ``trend_steps``; a stop starts afresh,
+    and the reset's period at rest is not a running period."""
+    from agents.feature_config import FeatureConfig
+
+    stack = observation_wrappers(_env(3.0), {"health": health_file}, FeatureConfig(trend_steps=4))
+    inputs = stack[-1]
+    assert inputs.observation_space["wear_trend"].shape == (4,)
+    inputs.reset_state()
+    trends = [inputs.observation(_health_obs(inputs, w))["wear_trend"] for w in (0.5, 0.0, 0.1)]
+    assert np.allclose(trends[0], 0.0) and np.allclose(trends[1], 0.0)  # the reset, one period
+    assert np.allclose(trends[2], 0.4)  # 0.1 a period, over 4 periods
+    for w in (0.3, 0.6):  # the window: 0.0, 0.1, 0.3, 0.6, slope 0.2 a period
+        trend = inputs.observation(_health_obs(inputs, w))["wear_trend"]
+    assert np.allclose(trend, 0.8)
+    trend = inputs.observation(_health_obs(inputs, 0.9))["wear_trend"]  # 0.1 .. 0.9: 0.27
+    assert np.allclose(trend, 1.0)  # 1.08 over 4 periods, clipped
+    assert np.allclose(inputs.observation(_health_obs(inputs, 0.4, downtime=2.0))["wear_trend"], 0)
+    assert np.allclose(inputs.observation(_health_obs(inputs, 0.0))["wear_trend"], 0.0)
+    assert np.allclose(inputs.observation(_health_obs(inputs, 0.05))["wear_trend"], 0.2)
+    env = stack[-1]
+    obs, _ = env.reset(seed=3)
+    for action in (0, 0, 2, 1, 0, 0):
+        obs, *_ = env.step(action)
+        assert env.observation_space.contains(obs), obs
+    env.close()
+    with pytest.raises(ValueError, match="trend_steps"):
+        FeatureConfig(trend_steps=-1)
+
+
 def test_a_health_estimator_is_the_policys_only_estimator(health_file):
     with pytest.raises(ValueError, match="only estimator"):
         observation_wrappers(_env(0.0), {"health": health_file, "classifier": health_file})

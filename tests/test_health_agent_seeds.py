@@ -101,3 +101,29 @@ def test_the_ablation_trains_without_the_estimator_and_is_compared_on_the_same_r
     with pytest.raises(ValueError, match="seed 1: .* 64 timesteps .* 128"):
         health_agent_seeds.main(args)  # finished runs are kept, but not of another budget
     assert (Path(f"{ablation}0") / "agent.zip").stat().st_mtime_ns == stamp
+
+
+def test_earlier_runs_are_compared_on_the_same_robots(tmp_path, capsys, dq_health_file):
+    """``--compare-prefix`` evaluates finished runs of the same seeds beside the agents (an
+    earlier config's, here the same tiny config) and prints the paired comparison last; a
+    missing run is refused before any evaluation."""
+    from agents.evaluation_stats import paired_difference
+
+    config = _tiny_config(tmp_path / "tiny.toml")
+    base = ["--health", str(dq_health_file), "--seeds", "0", "1", "--config", str(config)]
+    base += ["--held-out-block", "8000000", "--episodes", "2", "--tuning-episodes", "1"]
+    base += ["--workers", "1", "--no-warm-starts"]
+    earlier, prefix = str(tmp_path / "old_s"), str(tmp_path / "new_s")
+    assert health_agent_seeds.main([*base, "--out-prefix", earlier]) == 0
+    capsys.readouterr()
+    args = [*base, "--out-prefix", prefix, "--compare-prefix", earlier]
+    assert health_agent_seeds.main(args) == 0
+    out = capsys.readouterr().out
+    result = json.loads((Path(f"{prefix}eval_8000000") / "evaluation.json").read_text())
+    assert {"final_s0", "final_s1", "compared_s0", "compared_s1"} <= set(result["policies"])
+    delta = paired_difference(result, "final_s1", "compared_s1")
+    assert "| 1 | " in out and f"{delta['difference']:+.1f} [" in out
+    name, value = out.strip().splitlines()[-1].split(": ")
+    assert name == "health_minus_compared_return" and np.isfinite(float(value))
+    with pytest.raises(FileNotFoundError, match="--compare-prefix .* seed 0"):
+        health_agent_seeds.main([*args[:-1], str(tmp_path / "missing_s")])
