@@ -239,3 +239,34 @@ def test_the_numpy_step_equals_the_torch_network(layer):
         est, state = step.step(z[p], float(speed[p]), state)
         assert np.allclose(est["wear"], out.wear[0, p].numpy(), atol=1e-5)
         assert np.allclose(np.log(est["rul_s_interval"]), out.log_rul[0, p][:, [0, 2]], atol=1e-4)
+
+
+def test_rul_balance_gives_every_rul_band_the_same_weight_and_trains():
+    """``rul_balance`` weights the (period, joint) pairs so that each band of
+    ``RUL_BALANCE_EDGES_S`` sums to the same total over the training lives (the few pairs near
+    a joint's end count as much as the many far from it), and a fit with it runs."""
+    import torch
+
+    from predictors.health.training import (
+        RUL_BALANCE_EDGES_S,
+        HealthHyperParams,
+        fit_health,
+        rul_band_weights,
+    )
+    from predictors.health.tuning import split_robots
+
+    ds = synthetic()
+    weights = rul_band_weights(ds)
+    run = ~ds.stop
+    bands = np.digitize(ds.rul_s[run], RUL_BALANCE_EDGES_S)
+    totals = [weights[b] * np.sum(bands == b) for b in np.unique(bands)]
+    assert np.allclose(totals, totals[0])
+    assert np.isclose(np.mean(weights[bands]), 1.0)
+    assert weights[bands].max() > 1.0 > weights[bands].min()
+    with pytest.raises(ValueError, match="rul_balance"):
+        HealthHyperParams(rul_balance=1)
+    torch.set_num_threads(1)
+    train, val = split_robots(ds, 0.34)
+    hp = HealthHyperParams(inner_hidden=8, outer_hidden=8, epochs=3, rul_balance=True)
+    fit = fit_health(train, val, hp, seed=0)
+    assert np.isfinite(fit.best_val_loss) and fit.estimator.spec.hyperparams["rul_balance"]

@@ -172,14 +172,18 @@ def health_loss(
     log_rul: torch.Tensor,
     obstruction: torch.Tensor,
     mask: torch.Tensor,
+    rul_weight: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """The training loss, a mean over the periods ``mask`` keeps (..., bool): weighted wear
-    MSE, the log-RUL quantiles' pinball loss and the obstructions' binary cross-entropy, each
-    a mean over joints."""
+    MSE, the log-RUL quantiles' pinball loss (each joint's weighted by ``rul_weight`` (..., 4)
+    where given) and the obstructions' binary cross-entropy, each a mean over joints."""
     m = mask.to(out.wear.dtype)
+    rul_terms = pinball(out.log_rul, log_rul)
+    if rul_weight is not None:
+        rul_terms = rul_terms * rul_weight
     per_period = (
         WEAR_WEIGHT * ((out.wear - wear) ** 2).mean(-1)
-        + pinball(out.log_rul, log_rul).mean(-1)
+        + rul_terms.mean(-1)
         + F.binary_cross_entropy_with_logits(
             out.obstruction_logit, obstruction, reduction="none"
         ).mean(-1)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from predictors.health.dataset import RUL_FLOOR_S, HealthDataset
+from predictors.health.dataset import RUL_CAP_S, RUL_FLOOR_S, HealthDataset
 from predictors.health.estimator import HealthEstimator, HealthSpec
 from predictors.health.inputs import recorded_inputs
 from predictors.health.model import HEALTH_LAYERS, HealthConfig, HealthNet, health_loss
@@ -24,9 +24,12 @@ from predictors.health.model import HEALTH_LAYERS, HealthConfig, HealthNet, heal
 @dataclass(frozen=True)
 class HealthHyperParams:
     """One point of the search: layer, inner encoder, the two widths, dropout, learning rate
-    [1/step], epochs, lives per batch, early stopping's patience [epochs] and the
+    [1/step], epochs, lives per batch, early stopping's patience [epochs], the
     self-calibration's ``reference_steps`` [periods] (None: absolute currents only;
-    :mod:`predictors.health.inputs`)."""
+    :mod:`predictors.health.inputs`) and ``rul_balance``: weight each (period, joint)'s log-RUL
+    loss so that every band of :data:`RUL_BALANCE_EDGES_S` counts alike in the training lives
+    (:func:`rul_band_weights`). Pairs with a minute or less left are a few per cent of the
+    data, and they are the ones a call for maintenance turns on."""
 
     layer: str = "lstm"
     inner: str = "pool"
@@ -38,6 +41,7 @@ class HealthHyperParams:
     batch_size: int = 8
     patience: int = 15
     reference_steps: int | None = 5
+    rul_balance: bool = False
 
     def __post_init__(self) -> None:
         if self.layer not in HEALTH_LAYERS:
@@ -51,6 +55,8 @@ class HealthHyperParams:
         k = self.reference_steps
         if k is not None and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
             raise ValueError(f"reference_steps must be None or an integer >= 1, got {k!r}")
+        if not isinstance(self.rul_balance, bool):
+            raise ValueError(f"rul_balance must be True or False, got {self.rul_balance!r}")
 
 
 @dataclass
@@ -64,6 +70,23 @@ class HealthFit:
     wall_s: float = 0.0
 
 
+#: Upper edges of the RUL bands that ``rul_balance`` weights alike [s]; the last band holds the
+#: capped labels (a joint whose wear does not grow).
+RUL_BALANCE_EDGES_S = (15.0, 30.0, 60.0, 120.0, 300.0, RUL_CAP_S)
+
+
+def rul_band_weights(train: HealthDataset) -> np.ndarray:
+    """Per band of :data:`RUL_BALANCE_EDGES_S` (and the capped labels beyond), the weight
+    that gives every band the same total over ``train``'s running (period, joint) pairs,
+    their mean weight 1; a band with no pair gets 1."""
+    bands = np.digitize(train.rul_s[~train.stop], RUL_BALANCE_EDGES_S)
+    counts = np.bincount(bands.ravel(), minlength=len(RUL_BALANCE_EDGES_S) + 1).astype(float)
+    present = counts > 0
+    weights = np.ones_like(counts)
+    weights[present] = counts[present].sum() / (present.sum() * counts[present])
+    return weights
+
+
 def _lives(ds: HealthDataset) -> list[np.ndarray]:
     life = ds.life
     return [np.flatnonzero(life == lid) for lid in np.unique(life[life >= 0])]
@@ -72,11 +95,23 @@ def _lives(ds: HealthDataset) -> list[np.ndarray]:
 class _Batches:
     """The lives of a data set as padded tensors: scaled ``x``, speed, targets and mask."""
 
-    def __init__(self, ds: HealthDataset, inputs: np.ndarray, mean: np.ndarray, std: np.ndarray):
+    def __init__(
+        self,
+        ds: HealthDataset,
+        inputs: np.ndarray,
+        mean: np.ndarray,
+        std: np.ndarray,
+        band_weights: np.ndarray | None = None,
+    ):
         self.lives = _lives(ds)
         self.z = ((inputs - mean) / std).astype(np.float32)
         self.ds = ds
         self.log_rul = np.log(np.maximum(ds.rul_s, RUL_FLOOR_S)).astype(np.float32)
+        self.rul_weight = (
+            np.ones_like(self.log_rul)
+            if band_weights is None
+            else band_weights[np.digitize(ds.rul_s, RUL_BALANCE_EDGES_S)].astype(np.float32)
+        )
 
     def batch(self, which: list[int]) -> tuple[torch.Tensor, ...]:
         lives = [self.lives[i] for i in which]
@@ -86,24 +121,27 @@ class _Batches:
         speed = np.zeros((b, n), np.float32)
         wear = np.zeros((b, n, 4), np.float32)
         log_rul = np.zeros((b, n, 4), np.float32)
+        rul_weight = np.zeros((b, n, 4), np.float32)
         ob = np.zeros((b, n, 4), np.float32)
         mask = np.zeros((b, n), bool)
         for k, idx in enumerate(lives):
             m = len(idx)
             x[k, :m], speed[k, :m] = self.z[idx], self.ds.speed[idx]
             wear[k, :m], log_rul[k, :m] = self.ds.wear[idx], self.log_rul[idx]
+            rul_weight[k, :m] = self.rul_weight[idx]
             ob[k, :m], mask[k, :m] = self.ds.obstruction[idx], True
-        return tuple(torch.from_numpy(a) for a in (x, speed, wear, log_rul, ob, mask))
+        arrays = (x, speed, wear, log_rul, ob, mask, rul_weight)
+        return tuple(torch.from_numpy(a) for a in arrays)
 
 
 def _loss(model: HealthNet, batches: _Batches, order: list[int], size: int) -> float:
     total, weight = 0.0, 0
     with torch.no_grad():
         for start in range(0, len(order), size):
-            x, speed, wear, log_rul, ob, mask = batches.batch(order[start : start + size])
+            x, speed, wear, log_rul, ob, mask, rul_w = batches.batch(order[start : start + size])
             out, _ = model(x, speed)
             n = int(mask.sum())
-            total += float(health_loss(out, wear, log_rul, ob, mask)) * n
+            total += float(health_loss(out, wear, log_rul, ob, mask, rul_w)) * n
             weight += n
     return total / max(weight, 1)
 
@@ -151,8 +189,9 @@ def fit_health(
     opt = torch.optim.Adam(model.parameters(), lr=hp.learning_rate)
     # the rate falls along a cosine to a tenth over the epochs: late epochs settle
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, hp.epochs, hp.learning_rate / 10)
-    tr = _Batches(train, train_inputs, mean, std)
-    va = _Batches(validation, val_inputs, mean, std)
+    band_weights = rul_band_weights(train) if hp.rul_balance else None
+    tr = _Batches(train, train_inputs, mean, std, band_weights)
+    va = _Batches(validation, val_inputs, mean, std, band_weights)
     if not tr.lives or not va.lives:
         raise ValueError("training and validation data sets must each hold at least one life")
     va_order = sorted(range(len(va.lives)), key=lambda i: len(va.lives[i]))
@@ -165,9 +204,9 @@ def fit_health(
         chunks = [order[i : i + hp.batch_size] for i in range(0, len(order), hp.batch_size)]
         train_total = 0.0
         for j in rng.permutation(len(chunks)):
-            x, speed, wear, log_rul, ob, mask = tr.batch(list(chunks[j]))
+            x, speed, wear, log_rul, ob, mask, rul_w = tr.batch(list(chunks[j]))
             out, _ = model(x, speed)
-            loss = health_loss(out, wear, log_rul, ob, mask)
+            loss = health_loss(out, wear, log_rul, ob, mask, rul_w)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -208,4 +247,11 @@ def fit_health(
     return fit
 
 
-__all__ = ["HealthFit", "HealthHyperParams", "channel_scaling", "fit_health"]
+__all__ = [
+    "RUL_BALANCE_EDGES_S",
+    "HealthFit",
+    "HealthHyperParams",
+    "channel_scaling",
+    "fit_health",
+    "rul_band_weights",
+]
