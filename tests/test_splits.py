@@ -253,12 +253,9 @@ def test_bad_rotations_are_refused_with_the_option_named(log_path) -> None:
         make_folds(ds, split_spec("group-kfold:5", validation="groups", val_rotations=5))
 
 
-def test_a_trial_scores_the_mean_over_rotations_and_members_take_them_in_turn(
-    log_path, tmp_path
-) -> None:
-    """With two rotations every trial trains twice and returns the mean of the two best
-    validation losses; the two members of the final ensemble validate on different groups."""
-    from predictors.tuning import SearchSpace, TuneSettings, tune
+def _two_rotations_and_a_tiny_space(log_path):
+    """Fold 0 of five with two rotations of validation groups, and a one-epoch search space."""
+    from predictors.tuning import SearchSpace
 
     ds = load(log_path, group_column="run")
     spec = split_spec("group-kfold:5", validation="groups", val_rotations=2)
@@ -272,6 +269,17 @@ def test_a_trial_scores_the_mean_over_rotations_and_members_take_them_in_turn(
         optimizers=("adam",),
         window=(20, 20),
     )
+    return fds, space
+
+
+def test_a_trial_scores_the_mean_over_rotations_and_members_take_them_in_turn(
+    log_path, tmp_path
+) -> None:
+    """With two rotations every trial trains twice and returns the mean of the two best
+    validation losses; the two members of the final ensemble validate on different groups."""
+    from predictors.tuning import TuneSettings, tune
+
+    fds, space = _two_rotations_and_a_tiny_space(log_path)
     settings = TuneSettings(n_trials=2, sampler="random", ensemble_size=2)
     res = tune(fds, settings, space, out_dir=tmp_path, save=False, progress=False)
     for row in res.history:
@@ -289,20 +297,9 @@ def test_trial_ensembles_score_every_member_and_become_the_final_fit(log_path, t
     """With ``trial_ensemble`` every trial trains the whole seed ensemble (member ``i`` on
     rotation ``i``) and returns the mean of its members' best validation losses; the best
     trial's networks are the final estimator (their validation losses are the trial's)."""
-    from predictors.tuning import SearchSpace, TuneSettings, tune
+    from predictors.tuning import TuneSettings, tune
 
-    ds = load(log_path, group_column="run")
-    spec = split_spec("group-kfold:5", validation="groups", val_rotations=2)
-    fds = fold_dataset(ds, make_folds(ds, spec)[0], spec)
-    space = SearchSpace(
-        learning_rate=(1e-3, 1e-2),
-        hidden_size=(4, 4),
-        dropout=(0.0, 0.0),
-        batch_size=(64,),
-        epochs=(1, 1),
-        optimizers=("adam",),
-        window=(20, 20),
-    )
+    fds, space = _two_rotations_and_a_tiny_space(log_path)
     settings = TuneSettings(n_trials=2, sampler="random", ensemble_size=2, trial_ensemble=True)
     res = tune(fds, settings, space, out_dir=tmp_path, save=False, progress=False)
     for row in res.history:
