@@ -25,8 +25,18 @@ HELD_OUT = 8_000_000
 #: 12,000,000 judged four training seeds of the sharpened health agent, whose checkpoint
 #: choice it called into question. 14,000,000 and 15,000,000 chose the demo's health data
 #: (docs/maintenance_agent_runs.md, the demo on the recommended agent). 13,000,000 judged the
-#: health agent against its ablation.
-RETIRED = (5_000_000, 11_000_000, 12_000_000, 13_000_000, 14_000_000, 15_000_000)
+#: health agent against its ablation, and its episodes were replayed. 16,000,000 judged the
+#: wear-trend input; 17,000,000 scored two health estimators.
+RETIRED = (
+    5_000_000,
+    11_000_000,
+    12_000_000,
+    13_000_000,
+    14_000_000,
+    15_000_000,
+    16_000_000,
+    17_000_000,
+)
 
 BLOCK_SIZE = 1_000_000
 #: Blocks that fit something (data, training, checkpoint choice, the baselines' search).
