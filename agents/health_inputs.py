@@ -111,8 +111,9 @@ class HealthPolicyInputs(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 
     def _trend(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         """The growth of the estimated wear over the recent running periods of this life (a
-        stop starts a new life; the reset's period at rest is not one)."""
-        if float(observation["maintenance"][0]) > 0.0 or self.status.periods_since_maintenance == 0:
+        stop starts a new life; the reset's period at rest is not one). Called after the
+        status has counted this observation."""
+        if self.status.periods_since_maintenance == 0:  # the reset's period, or a stop's
             self._recent.clear()
         else:
             self._recent.append(np.asarray(observation["wear"], np.float64))

@@ -61,8 +61,8 @@ def observation_wrappers(
     :class:`agents.engineered_features.PolicyFeatures`. With a ``"health"`` estimator alone, a
     :class:`~predictors.health.wrapper.HealthObservation` and then
     :class:`~agents.health_inputs.HealthPolicyInputs` (``features.horizon_steps`` its
-    horizon, ``features.trend_steps`` its wear trend's window): no feature computed from the currents. With ``features.inputs`` of
-    ``"current_summaries"`` (no estimator: a health config's ablation), a
+    horizon, ``features.trend_steps`` its wear trend's window): no feature computed from the
+    currents. With ``features.inputs`` of ``"current_summaries"`` (no estimator: a health config's ablation), a
     :class:`~agents.current_inputs.CurrentSummaryInputs` alone. ``stack[-1]`` is the
     environment the policy acts in."""
     stack: list[gym.ObservationWrapper] = []

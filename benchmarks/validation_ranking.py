@@ -41,13 +41,16 @@ from predictors.task_windows import build_windows  # noqa: E402
 from predictors.training import set_threads  # noqa: E402
 from predictors.tuning.objective import fit_with_settings  # noqa: E402
 
+#: The benchmark's study sizes: its hand-tuned point, BO space and a trial's patience.
+PRESET = rvm.bench_preset(1, 1)
+
 
 def random_points(n: int, seed: int) -> list[tuple[HyperParams, Any]]:
     """``n`` points of the benchmark's BO space drawn by Optuna's random sampler."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    space = rvm.bench_preset(1, 1).space
+    space = PRESET.space
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=seed))
     points = []
     for _ in range(n):
@@ -62,8 +65,7 @@ def fit_and_score(
     """One BO-trial fit of ``hp`` on the fold: its best validation loss, the validation accuracy
     at that epoch and the restored network's test accuracy on the targets ``test_keys`` (those
     of the longest window, which every point reaches, as the study scores its models)."""
-    preset = rvm.bench_preset(1, 1)
-    settings = fit_settings(preset, "lstm", "classification", seed, patience=preset.bo_patience)
+    settings = fit_settings(PRESET, "lstm", "classification", seed, patience=PRESET.bo_patience)
     fit = fit_with_settings(fds, settings, hp, augment=augment)
     res = fit.train
     best = res.history[res.best_epoch - 1]
@@ -116,15 +118,14 @@ def main(argv: list[str] | None = None) -> None:
     set_threads(args.threads)
     start = time.perf_counter()
     ds = rvm.record_log(args.first_seed, args.recordings)
-    preset = rvm.bench_preset(1, 1)
-    points = [(rvm.HAND, preset.hand_augment)] + random_points(args.configs, args.sampler_seed)
+    points = [(rvm.HAND, PRESET.hand_augment)] + random_points(args.configs, args.sampler_seed)
     rho_loss, rho_acc = [], []
     for f in range(args.folds):
         spec = rvm.fold_spec(ds, f, "groups")
         fds = fold_dataset(ds, make_folds(ds, spec)[0], spec)
-        keys = build_windows(fds, max(preset.space.window), "classification", 1, return_keys=True)[
-            3
-        ]
+        _, _, _, keys = build_windows(
+            fds, max(PRESET.space.window), "classification", 1, return_keys=True
+        )
         rows = []
         for i, (hp, augment) in enumerate(points):
             row = fit_and_score(fds, hp, augment, 0, keys)
@@ -136,7 +137,7 @@ def main(argv: list[str] | None = None) -> None:
                 flush=True,
             )
         hand_rows = [rows[0]] + [
-            fit_and_score(fds, rvm.HAND, preset.hand_augment, s, keys)
+            fit_and_score(fds, rvm.HAND, PRESET.hand_augment, s, keys)
             for s in range(1, args.hand_seeds)
         ]
         hand = [r["test_accuracy"] for r in hand_rows]

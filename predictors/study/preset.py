@@ -10,7 +10,7 @@ from typing import Any
 from predictors.augment import AugmentConfig
 from predictors.estimator import HyperParams
 from predictors.tuning import SearchSpace
-from predictors.tuning.settings import check_ensemble_size
+from predictors.tuning.settings import check_ensemble_size, check_trial_ensemble
 
 
 @dataclass(frozen=True)
@@ -67,13 +67,7 @@ class StudyPreset:
         ):
             raise ValueError(f"n_trials must be an integer >= 1, got {self.n_trials!r}")
         check_ensemble_size(self.ensemble_size)
-        if self.trial_ensemble is not False and (
-            self.trial_ensemble is not True or self.ensemble_size < 2
-        ):
-            raise ValueError(
-                "trial_ensemble must be True or False, and True needs ensemble_size >= 2, got "
-                f"trial_ensemble={self.trial_ensemble!r}, ensemble_size={self.ensemble_size}"
-            )
+        check_trial_ensemble(self.trial_ensemble, self.ensemble_size)
         if self.max_train_windows is not None and self.max_train_windows < 16:
             raise ValueError(
                 f"max_train_windows must be None or >= 16, got {self.max_train_windows}"

@@ -21,7 +21,12 @@ from predictors.inference import Estimator
 from predictors.metrics import accuracy, r2
 from predictors.scaling import as_dataset_list
 from predictors.task_windows import build_windows
-from predictors.tuning.objective import FAIL_REASON_ATTR, BestKeeper, fit_with_settings
+from predictors.tuning.objective import (
+    FAIL_REASON_ATTR,
+    BestKeeper,
+    fit_with_settings,
+    member_plan,
+)
 from predictors.tuning.result import TuneResult, best_augment, best_hyperparams, trial_history
 from predictors.tuning.settings import TuneSettings
 from predictors.tuning.space import SearchSpace
@@ -121,22 +126,25 @@ def fit_final(
     so that the members together train on every training group."""
     from tqdm.auto import tqdm
 
-    seeds = settings.member_seeds
+    plan = member_plan(settings)
     members: list[Estimator] = []
     bar = tqdm(
-        seeds,
-        desc=f"final fit, {len(seeds)} seeds",
+        plan,
+        desc=f"final fit, {len(plan)} seeds",
         unit="member",
-        disable=not progress or len(seeds) == 1,
+        disable=not progress or len(plan) == 1,
     )
     with bar:
-        for i, seed in enumerate(bar):
+        for rotation, seed in bar:
             if seed == settings.seed and first is not None:
                 members.append(first)
             else:
                 member_settings = dataclasses.replace(settings, seed=seed)
                 fit = fit_with_settings(
-                    with_validation_rotation(datasets, i), member_settings, hp, augment=augment
+                    with_validation_rotation(datasets, rotation),
+                    member_settings,
+                    hp,
+                    augment=augment,
                 )
                 members.append(fit.estimator)
     return members[0] if len(members) == 1 else ensemble_of(members)

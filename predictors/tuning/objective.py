@@ -73,14 +73,20 @@ class BestKeeper:
     estimator: Estimator | EnsembleEstimator | None = None
 
 
+def member_plan(settings: TuneSettings) -> list[tuple[int, int]]:
+    """The (rotation, seed) of every member of the final fit's seed ensemble: member ``i``
+    validates on rotation ``i`` (cyclically) and trains with its own seed."""
+    return list(enumerate(settings.member_seeds))
+
+
 def trial_fits(
     datasets: CurrentDataset | Sequence[CurrentDataset], settings: TuneSettings
 ) -> list[tuple[int, int]]:
     """The (rotation, seed) of every network a trial trains, the pruned one first: one per
     rotation of the validation groups at the study's seed, or with ``trial_ensemble`` the
-    final fit's members (member ``i``: rotation ``i``, cyclically, and its own seed)."""
+    final fit's members (:func:`member_plan`)."""
     if settings.trial_ensemble:
-        return list(enumerate(settings.member_seeds))
+        return member_plan(settings)
     return [(r, settings.seed) for r in range(validation_rotation_count(datasets))]
 
 

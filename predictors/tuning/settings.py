@@ -27,6 +27,19 @@ def check_ensemble_size(size: object) -> int:
     return size
 
 
+def check_trial_ensemble(flag: object, ensemble_size: int) -> bool:
+    """``flag`` if it is a valid ``trial_ensemble`` for ``ensemble_size`` members (True needs
+    at least 2: the ensemble each trial trains), else a ValueError that says so."""
+    if not isinstance(flag, bool):
+        raise ValueError(f"trial_ensemble must be True or False, got {flag!r}")
+    if flag and ensemble_size < 2:
+        raise ValueError(
+            "trial_ensemble=True needs ensemble_size >= 2 (the ensemble each trial trains), "
+            f"got ensemble_size={ensemble_size}"
+        )
+    return flag
+
+
 @dataclass(frozen=True)
 class TuneSettings:
     """How one study is run.
@@ -90,13 +103,7 @@ class TuneSettings:
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
         check_ensemble_size(self.ensemble_size)
-        if not isinstance(self.trial_ensemble, bool):
-            raise ValueError(f"trial_ensemble must be True or False, got {self.trial_ensemble!r}")
-        if self.trial_ensemble and self.ensemble_size < 2:
-            raise ValueError(
-                "trial_ensemble=True needs ensemble_size >= 2 (the ensemble each trial trains), "
-                f"got ensemble_size={self.ensemble_size}"
-            )
+        check_trial_ensemble(self.trial_ensemble, self.ensemble_size)
         if self.n_startup_trials is not None and (
             not isinstance(self.n_startup_trials, int) or self.n_startup_trials < 0
         ):
