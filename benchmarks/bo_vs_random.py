@@ -10,7 +10,8 @@ with the last validation loss it reported (the GP sampler completes such trials 
 best loss so far). Printed: per sampler the mean trials to the target and the mean ± sd of
 the final bests over seeds, in how many seeds BO's final best beats random's, and a paired
 95 % t interval of BO's final best minus random's. BO runs with :class:`TuneSettings`'
-defaults (the sampler the study uses). Last line: ``bo_over_random_trials: X``, BO's mean
+defaults (the sampler the study uses; ``--startup-trials N`` sets its random start-up
+trials, the same points random search of that seed tries first). Last line: ``bo_over_random_trials: X``, BO's mean
 trials over random's (below 1: BO needs fewer).
 
     python benchmarks/bo_vs_random.py --threads 1             # simulator data, seeds 0-4
@@ -104,9 +105,10 @@ def mean_sd(values: Sequence[float]) -> str:
     return f"{statistics.fmean(values):.4f} ± {sd:.4f}"
 
 
-def run_sampler(ds, args, preset, sampler: str, seed: int, out: Path) -> dict:
-    """One study of ``args.n_trials`` trials; its history and cost."""
-    settings = TuneSettings(
+def sampler_settings(args: argparse.Namespace, preset, sampler: str, seed: int) -> TuneSettings:
+    """The settings of one sampler's study: the preset's training, ``args``' model, task and
+    budget; ``args.startup_trials`` applies to the model-based sampler only."""
+    return TuneSettings(
         layer=args.model,
         task=args.task,
         sampler=sampler,
@@ -115,7 +117,13 @@ def run_sampler(ds, args, preset, sampler: str, seed: int, out: Path) -> dict:
         patience=preset.bo_patience,
         pruner_warmup_epochs=preset.pruner_warmup_epochs,
         max_windows=preset.max_train_windows,
+        n_startup_trials=args.startup_trials if sampler != "random" else None,
     )
+
+
+def run_sampler(ds, args, preset, sampler: str, seed: int, out: Path) -> dict:
+    """One study of ``args.n_trials`` trials; its history and cost."""
+    settings = sampler_settings(args, preset, sampler, seed)
     res = tune(
         ds,
         settings,
@@ -144,6 +152,12 @@ def main() -> int:
         "--bo", default=TuneSettings.sampler, choices=[s for s in SAMPLERS if s != "random"]
     )
     ap.add_argument("--n-trials", type=int, default=MIN_BUDGET, help="budget per sampler and seed")
+    ap.add_argument(
+        "--startup-trials",
+        type=int,
+        default=None,
+        help="BO's random start-up trials (default: TuneSettings', a third of the budget, 2..10)",
+    )
     ap.add_argument("--seeds", type=int, default=MIN_SEEDS)
     ap.add_argument("--first-seed", type=int, default=0, help="design on others than 0..4")
     ap.add_argument("--out", default="runs/bench/bo_vs_random")
@@ -151,6 +165,8 @@ def main() -> int:
     args = ap.parse_args()
     if args.n_trials < 1 or args.seeds < 2:
         ap.error("--n-trials must be >= 1 and --seeds >= 2")
+    if args.startup_trials is not None and not 0 <= args.startup_trials <= args.n_trials:
+        ap.error(f"--startup-trials must be in 0..{args.n_trials} (--n-trials)")
     if args.n_trials < MIN_BUDGET or args.seeds < MIN_SEEDS:
         print(f"note: the measure is meant for >= {MIN_BUDGET} trials and >= {MIN_SEEDS} seeds")
     preset = PRESETS[args.space]
@@ -210,7 +226,8 @@ def main() -> int:
     print(
         f"wall time {time.perf_counter() - t0:.0f} s; data: {args.data}, model {args.model}, "
         f"task {args.task}, budget {args.n_trials} trials, seeds {args.first_seed}.."
-        f"{args.first_seed + args.seeds - 1}"
+        f"{args.first_seed + args.seeds - 1}, {args.bo}'s random start-up trials "
+        f"{sampler_settings(args, preset, args.bo, args.first_seed).startup_trials}"
     )
     if "ur3" in str(args.data).lower():
         print(f"data set: {UR3_CREDIT_LINE}")

@@ -86,3 +86,25 @@ def test_the_paired_interval_holds_the_mean_difference(bench) -> None:
     assert mean + half < 0  # every seed favours BO: the interval < 0
     mean, _, half = bench.mean_ci95(np.array([0.1, -0.1]))
     assert mean - half < 0 < mean + half
+
+
+def test_startup_trials_reach_the_model_based_sampler_only(bench) -> None:
+    import argparse
+
+    from predictors.study import PRESETS
+
+    args = argparse.Namespace(model="lstm", task="regression", n_trials=30, startup_trials=4)
+    gp = bench.sampler_settings(args, PRESETS["quick"], "gp", seed=0)
+    random = bench.sampler_settings(args, PRESETS["quick"], "random", seed=0)
+    assert (gp.sampler, gp.startup_trials) == ("gp", 4)
+    assert random.n_startup_trials is None
+    args.startup_trials = None
+    assert bench.sampler_settings(args, PRESETS["quick"], "gp", seed=0).startup_trials == 10
+
+
+def test_startup_trials_beyond_the_budget_are_refused(bench, monkeypatch, capsys) -> None:
+    argv = ["bo_vs_random.py", "--n-trials", "30", "--startup-trials", "31"]
+    monkeypatch.setattr("sys.argv", argv)
+    with pytest.raises(SystemExit):
+        bench.main()
+    assert "--startup-trials must be in 0..30" in capsys.readouterr().err
