@@ -111,7 +111,7 @@ PRESETS: dict[str, PipelinePreset] = {
         eval_freq=6_144,
         validation_episodes=2,
         record_steps=200,
-        health_space={"epochs": (30, 60)},
+        health_space={"epochs": (100, 200)},
         notes="demo: 24 recorded episodes, 3 BO trials, a warm start from 6 episodes and 12k "
         "PPO steps, 8 held-out episodes (the CLI's evaluate uses >= 50); the numbers show the "
         "pipeline at work, not what it reaches",

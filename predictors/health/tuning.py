@@ -33,7 +33,9 @@ BEST_FILE = "best-health.safetensors"
 @dataclass(frozen=True)
 class HealthSearchSpace:
     """Ranges of the tuned quantities (bounds inclusive; learning rate [1/step] and the widths
-    on a log scale)."""
+    on a log scale). Epochs reach 240: with a cap of 120 the 180-robot study's best sat at 119,
+    and fits to 240 (early stopping ends them sooner) lowered the high-wear error in three of
+    three seeds (docs/health-estimator.md)."""
 
     layers: tuple[str, ...] = HEALTH_LAYERS
     inners: tuple[str, ...] = ("pool",)
@@ -41,7 +43,7 @@ class HealthSearchSpace:
     outer_hidden: tuple[int, int] = (16, 96)
     dropout: tuple[float, float] = (0.0, 0.3)
     learning_rate: tuple[float, float] = (2e-3, 1e-2)
-    epochs: tuple[int, int] = (40, 120)
+    epochs: tuple[int, int] = (40, 240)
     batch_size: tuple[int, ...] = (4, 8, 16)
     reference_steps: tuple[int | None, ...] = (5,)
 
@@ -96,7 +98,7 @@ QUICK_SPACE = HealthSearchSpace(
 )
 #: The larger preset: the recurrent inner encoder is searched as well (about three times the
 #: cost of a trial).
-LARGE_SPACE = HealthSearchSpace(inners=INNER_KINDS, epochs=(40, 200))
+LARGE_SPACE = HealthSearchSpace(inners=INNER_KINDS)
 #: A known-good point evaluated first.
 START_POINT: dict[str, Any] = {
     "layer": "lstm",
