@@ -11,7 +11,10 @@ best loss so far). Printed: per sampler the mean trials to the target and the me
 the final bests over seeds, in how many seeds BO's final best beats random's, and a paired
 95 % t interval of BO's final best minus random's. BO runs with :class:`TuneSettings`'
 defaults (the sampler the study uses; ``--startup-trials N`` sets its random start-up
-trials, the same points random search of that seed tries first). Last line: ``bo_over_random_trials: X``, BO's mean
+trials, the same points random search of that seed tries first). With ``--ensemble-seeds K
+--trial-ensembles`` every trial of both samplers trains K networks and scores the mean of their
+best validation losses: one network's loss moves with its training seed by about as much as
+the target allows (docs/benchmarks.md). Last line: ``bo_over_random_trials: X``, BO's mean
 trials over random's (below 1: BO needs fewer).
 
     python benchmarks/bo_vs_random.py --threads 1             # simulator data, seeds 0-4
@@ -35,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.evaluation_stats import mean_ci95  # noqa: E402
 from predictors.datasets.atomic import atomic_write  # noqa: E402
+from predictors.model_cli import add_ensemble_option, ensemble_seeds, trial_ensembles  # noqa: E402
 from predictors.study import PRESETS, UR3_CREDIT_LINE, load_data  # noqa: E402
 from predictors.training import set_threads  # noqa: E402
 from predictors.tuning import SAMPLERS, TuneSettings, tune  # noqa: E402
@@ -118,6 +122,8 @@ def sampler_settings(args: argparse.Namespace, preset, sampler: str, seed: int) 
         pruner_warmup_epochs=preset.pruner_warmup_epochs,
         max_windows=preset.max_train_windows,
         n_startup_trials=args.startup_trials if sampler != "random" else None,
+        ensemble_size=args.ensemble_size,
+        trial_ensemble=args.trial_ensemble,
     )
 
 
@@ -158,6 +164,7 @@ def main() -> int:
         default=None,
         help="BO's random start-up trials (default: TuneSettings', a third of the budget, 2..10)",
     )
+    add_ensemble_option(ap, "each sampler's trials (with --trial-ensembles)")
     ap.add_argument("--seeds", type=int, default=MIN_SEEDS)
     ap.add_argument("--first-seed", type=int, default=0, help="design on others than 0..4")
     ap.add_argument("--out", default="runs/bench/bo_vs_random")
@@ -167,6 +174,10 @@ def main() -> int:
         ap.error("--n-trials must be >= 1 and --seeds >= 2")
     if args.startup_trials is not None and not 0 <= args.startup_trials <= args.n_trials:
         ap.error(f"--startup-trials must be in 0..{args.n_trials} (--n-trials)")
+    try:
+        args.ensemble_size, args.trial_ensemble = ensemble_seeds(args), trial_ensembles(args)
+    except ValueError as err:
+        ap.error(str(err))
     if args.n_trials < MIN_BUDGET or args.seeds < MIN_SEEDS:
         print(f"note: the measure is meant for >= {MIN_BUDGET} trials and >= {MIN_SEEDS} seeds")
     preset = PRESETS[args.space]
@@ -228,6 +239,7 @@ def main() -> int:
         f"task {args.task}, budget {args.n_trials} trials, seeds {args.first_seed}.."
         f"{args.first_seed + args.seeds - 1}, {args.bo}'s random start-up trials "
         f"{sampler_settings(args, preset, args.bo, args.first_seed).startup_trials}"
+        + (f", trials as ensembles of {args.ensemble_size}" if args.trial_ensemble else "")
     )
     if "ur3" in str(args.data).lower():
         print(f"data set: {UR3_CREDIT_LINE}")

@@ -93,11 +93,19 @@ def test_startup_trials_reach_the_model_based_sampler_only(bench) -> None:
 
     from predictors.study import PRESETS
 
-    args = argparse.Namespace(model="lstm", task="regression", n_trials=30, startup_trials=4)
+    args = argparse.Namespace(
+        model="lstm",
+        task="regression",
+        n_trials=30,
+        startup_trials=4,
+        ensemble_size=3,
+        trial_ensemble=True,
+    )
     gp = bench.sampler_settings(args, PRESETS["quick"], "gp", seed=0)
     random = bench.sampler_settings(args, PRESETS["quick"], "random", seed=0)
     assert (gp.sampler, gp.startup_trials) == ("gp", 4)
     assert random.n_startup_trials is None
+    assert (gp.ensemble_size, gp.trial_ensemble) == (random.ensemble_size, True) == (3, True)
     args.startup_trials = None
     assert bench.sampler_settings(args, PRESETS["quick"], "gp", seed=0).startup_trials == 10
 
@@ -108,3 +116,10 @@ def test_startup_trials_beyond_the_budget_are_refused(bench, monkeypatch, capsys
     with pytest.raises(SystemExit):
         bench.main()
     assert "--startup-trials must be in 0..30" in capsys.readouterr().err
+
+
+def test_trial_ensembles_without_an_ensemble_are_refused(bench, monkeypatch, capsys) -> None:
+    monkeypatch.setattr("sys.argv", ["bo_vs_random.py", "--trial-ensembles"])
+    with pytest.raises(SystemExit):
+        bench.main()
+    assert "--trial-ensembles needs --ensemble-seeds >= 2" in capsys.readouterr().err
