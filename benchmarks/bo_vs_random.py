@@ -111,7 +111,8 @@ def mean_sd(values: Sequence[float]) -> str:
 
 def sampler_settings(args: argparse.Namespace, preset, sampler: str, seed: int) -> TuneSettings:
     """The settings of one sampler's study: the preset's training, ``args``' model, task and
-    budget; ``args.startup_trials`` applies to the model-based sampler only."""
+    budget; ``args.startup_trials`` applies to the model-based sampler only, the trial
+    ensembles to both."""
     return TuneSettings(
         layer=args.model,
         task=args.task,

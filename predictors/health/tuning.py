@@ -33,9 +33,8 @@ BEST_FILE = "best-health.safetensors"
 @dataclass(frozen=True)
 class HealthSearchSpace:
     """Ranges of the tuned quantities (bounds inclusive; learning rate [1/step] and the widths
-    on a log scale). Epochs reach 240: with a cap of 120 the 180-robot study's best sat at 119,
-    and fits to 240 (early stopping ends them sooner) lowered the high-wear error in three of
-    three seeds (docs/health-estimator.md)."""
+    on a log scale). Epochs reach 240: the 180-robot study's best sat at the former cap of 120,
+    and early stopping ends a fit that no longer improves (docs/health-estimator.md)."""
 
     layers: tuple[str, ...] = HEALTH_LAYERS
     inners: tuple[str, ...] = ("pool",)
