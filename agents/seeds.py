@@ -26,7 +26,8 @@ HELD_OUT = 8_000_000
 #: choice it called into question. 14,000,000 and 15,000,000 chose the demo's health data
 #: (docs/maintenance_agent_runs.md, the demo on the recommended agent). 13,000,000 judged the
 #: health agent against its ablation, and its episodes were replayed. 16,000,000 judged the
-#: wear-trend input; 17,000,000 scored two health estimators.
+#: wear-trend input; 17,000,000 scored two health estimators; 18,000,000 judged four training
+#: seeds of the wear-trend agent.
 RETIRED = (
     5_000_000,
     11_000_000,
@@ -36,6 +37,7 @@ RETIRED = (
     15_000_000,
     16_000_000,
     17_000_000,
+    18_000_000,
 )
 
 BLOCK_SIZE = 1_000_000
