@@ -136,6 +136,19 @@ def load_trials(storage: str, study_name: str) -> list:
     return load_study(storage, study_name).get_trials(deepcopy=False)
 
 
+def has_heartbeat(storage: str, trial_id: int) -> bool:
+    """Whether the trial has recorded a heartbeat: Optuna never finds a RUNNING trial without
+    one stale, so a worker killed before its trial's first beat leaves nothing to fail."""
+    import sqlalchemy
+
+    from predictors.tuning import open_storage, resolve_storage
+
+    engine = open_storage(resolve_storage(storage, REPO_ROOT)).engine
+    with engine.connect() as conn:
+        query = sqlalchemy.text("SELECT COUNT(*) FROM trial_heartbeats WHERE trial_id = :t")
+        return bool(conn.execute(query, {"t": trial_id}).scalar())
+
+
 def check_two_workers(storage: str, study_name: str, data: Path, out: Path) -> None:
     """Two worker processes of 2 trials each on one study: 4 trials, unique numbers, and
     the best trial is the best of all."""
@@ -191,8 +204,14 @@ def check_sigkill_worker(
                 continue
             running = [t for t in trials if t.state == TrialState.RUNNING]
             complete = [t for t in trials if t.state == TrialState.COMPLETE]
-            # Kill only once the running trial has drawn all its parameters, i.e. it is training.
-            if complete and running and set(running[0].params) >= set(complete[0].params):
+            # Kill only once the running trial has drawn all its parameters, i.e. it is
+            # training, and has recorded its first heartbeat (its thread starts beside it).
+            if (
+                complete
+                and running
+                and set(running[0].params) >= set(complete[0].params)
+                and has_heartbeat(storage, running[0]._trial_id)
+            ):
                 # Freeze the worker, then look again: the trial may have finished in between.
                 os.kill(a.pid, signal.SIGSTOP)
                 try:
