@@ -229,6 +229,33 @@ def test_ctrl_c_during_training_over_an_earlier_run_keeps_that_run_byte_identica
     assert {k: v for k, v in digests(earlier_run).items() if not k.startswith(".run-")} == before
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_ctrl_c_that_a_c_callback_swallows_is_raised_again():
+    """A Ctrl-C that lands in a ctypes callback (Numba's JIT cache notifying llvmlite, the
+    first time a compiled loop runs) is dropped by ctypes; under the CLI it is raised again
+    at the next Python line, so that ``train`` stops instead of training on."""
+    import ctypes
+
+    from agents.cli import ctrl_c_not_swallowed
+
+    @ctypes.CFUNCTYPE(None)
+    def callback() -> None:
+        raise KeyboardInterrupt
+
+    callback()  # alone, ctypes prints "Exception ignored" and goes on
+    reached = []
+    with pytest.raises(KeyboardInterrupt), ctrl_c_not_swallowed():
+        callback()
+        for _ in range(500):  # the main thread going on with its own Python code
+            time.sleep(0.01)
+            reached.append(1)
+    assert len(reached) < 500
+    before = sys.unraisablehook
+    with ctrl_c_not_swallowed():
+        pass
+    assert sys.unraisablehook is before
+
+
 # --------------------------------------------------------------------------------------
 # agents loaded onto another environment than their own
 # --------------------------------------------------------------------------------------
