@@ -17,9 +17,15 @@ Printed per set: wear RMSE and bias by true-wear band; RUL RMSE, α-λ accuracy 
 coverage of the 90 % interval, against the label (the present wear rate) and, for α-λ and the
 horizon, against the realised time to failure; obstruction accuracy. The goal lines come last.
 
+Several ``--estimator`` files are scored on the same robots; the goal lines are the first
+one's, and each other one gets a paired comparison over the held-out robots: the mean
+difference of their per-robot high-wear RMSE with a 95 % t interval. ``--ensemble-seeds K``
+makes the tuned estimator a seed ensemble of K networks.
+
     python benchmarks/health_estimator.py                  # small: minutes on 2 cores
     python benchmarks/health_estimator.py --preset large   # more robots and trials
     python benchmarks/health_estimator.py --estimator runs/health/best-health.safetensors
+    python benchmarks/health_estimator.py --estimator ensemble.safetensors one.safetensors
 
 The small preset records 24 training episodes and runs 3 BO trials; the large one 80 and 12,
 with the recurrent inner encoder in the space (an hour or more on 2 cores).
@@ -118,10 +124,60 @@ def report(name: str, ds, pred) -> dict:
     return {k: float(v) if np.isfinite(v) else float("nan") for k, v in scores.items()}
 
 
+def per_robot_high_rmse(ds, pred) -> dict[int, float]:
+    """Each episode's (robot's) high-wear RMSE, for the episodes that reach that band."""
+    from predictors.health.metrics import largest_wear_rmse
+
+    out = {}
+    for e in ds.episodes:
+        rows = (ds.episode == e) & ~ds.stop
+        rmse, n = largest_wear_rmse(ds.wear[rows], pred["wear"][rows])
+        if n:
+            out[int(e)] = rmse
+    return out
+
+
+def paired_lines(names: list[str], per_robot: list[dict[int, float]]) -> list[str]:
+    """Each estimator after the first against the first, paired over the robots both score."""
+    import numpy as np
+
+    from agents.evaluation_stats import mean_ci95
+
+    lines = []
+    for name, robots in zip(names[1:], per_robot[1:], strict=True):
+        common = sorted(set(robots) & set(per_robot[0]))
+        if not common:
+            lines.append(f"paired: no held-out robot reaches wear 0.8 ({name}, {names[0]})")
+            continue
+        diff = np.array([robots[e] - per_robot[0][e] for e in common])
+        mean, sd, half = mean_ci95(diff)
+        better = int((diff > 0).sum())
+        lines.append(
+            f"paired over {len(common)} robots, per-robot wear RMSE (0.8-1.0) {name} - "
+            f"{names[0]}: {mean:+.4f} ± {sd:.4f}, 95 % [{mean - half:+.4f}, {mean + half:+.4f}]; "
+            f"{names[0]} lower on {better} of {len(common)}"
+        )
+    return lines
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="small", choices=sorted(PRESETS))
-    parser.add_argument("--estimator", default=None, help="a health estimator file (skip BO)")
+    parser.add_argument(
+        "--estimator",
+        nargs="+",
+        default=None,
+        metavar="FILE",
+        help="health estimator files (skip BO), scored on the same robots; the first one's "
+        "figures are the goal lines",
+    )
+    parser.add_argument(
+        "--ensemble-seeds",
+        type=int,
+        default=1,
+        metavar="K",
+        help="without --estimator: fit BO's best point as a seed ensemble of K networks",
+    )
     parser.add_argument("--data", default=None, help="a training data set .npz (skip recording)")
     parser.add_argument("--out", default="runs/bench-health", help="output folder")
     parser.add_argument("--held-out-block", type=int, default=9_000_000)
@@ -133,6 +189,8 @@ def main() -> int:
         )
     parser.add_argument("--max-steps", type=int, default=None, help="cap on each episode")
     args = parser.parse_args()
+    if args.estimator and args.ensemble_seeds != 1:
+        parser.error("--ensemble-seeds applies to the tuned estimator, not to --estimator files")
 
     import torch
 
@@ -155,8 +213,11 @@ def main() -> int:
     out = Path(args.out)
     start = time.perf_counter()
     if args.estimator:
-        estimator = load_health_estimator(args.estimator)
-        print(f"estimator: {args.estimator}")
+        estimators = {f: load_health_estimator(f) for f in args.estimator}
+        if len(estimators) < len(args.estimator):
+            parser.error("--estimator names a file twice")
+        for f, e in estimators.items():
+            print(f"estimator: {f} ({e.spec.n_members} network(s))")
     else:
         if args.data:
             train = HealthDataset.load(args.data)
@@ -177,9 +238,10 @@ def main() -> int:
             space=space,
             seed=args.seed,
             study_name=f"health-bench-{args.preset}-{args.seed}",
+            ensemble_size=args.ensemble_seeds,
             progress=False,
         )
-        estimator = result.estimator
+        estimators = {"tuned": result.estimator}
         print(f"BO ({preset.trials} trials): best validation loss {result.best_value:.4f}")
         print(f"best params: {result.best_params}")
     print(f"(training and BO: {time.perf_counter() - start:.0f} s)")
@@ -191,20 +253,29 @@ def main() -> int:
             block + 500_000,
         ),
     }
-    results = {}
+    names = list(estimators)
+    results, per_robot = {}, []
     for name, (kwargs, n, first) in sets.items():
         ds = record_health_dataset(
             HealthRecording(n_episodes=n, first_seed=first, max_steps=args.max_steps),
             env_kwargs=kwargs,
             progress=False,
         )
-        results[name] = report(name, ds, estimator.predict(ds))
-    held = results["held-out robots"]
+        for f, estimator in estimators.items():
+            pred = estimator.predict(ds)
+            label = name if len(names) == 1 else f"{name}, {f}"
+            results[(name, f)] = report(label, ds, pred)
+            if name == "held-out robots":
+                per_robot.append(per_robot_high_rmse(ds, pred))
+    if len(names) > 1:
+        print()
+        print("\n".join(paired_lines(names, per_robot)))
+    held = results[("held-out robots", names[0])]
     print(f"\n(total {time.perf_counter() - start:.0f} s; held-out seed block {block:,})")
     print(f"wear_rmse_high: {held['wear_rmse_high']:.4f}  (goal <= 0.04)")
     print(f"rul_alpha_lambda: {held['rul_alpha_lambda']:.4f}  (goal >= 0.8)")
     print(f"interval_coverage_90: {held['interval_coverage_90']:.4f}  (goal 0.85-0.95)")
-    oor = results["out-of-range robots"]
+    oor = results[("out-of-range robots", names[0])]
     print(
         f"out_of_range: wear_rmse_high {oor['wear_rmse_high']:.4f}, rul_alpha_lambda "
         f"{oor['rul_alpha_lambda']:.4f}, interval_coverage_90 {oor['interval_coverage_90']:.4f}"

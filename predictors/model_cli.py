@@ -337,9 +337,12 @@ def _split(text: str) -> list[str]:
 def _run_tune(args: argparse.Namespace) -> int:
     n_members = ensemble_seeds(args)
     if args.task == "health":
-        if n_members != 1:
-            raise ValueError("--ensemble-seeds applies to --task classification or regression")
-        return _run_health_tune(args)
+        if trial_ensembles(args):
+            raise ValueError(
+                "--trial-ensembles applies to --task classification or regression; with --task "
+                "health, --ensemble-seeds K fits the best trial's point K times"
+            )
+        return _run_health_tune(args, n_members)
     from predictors.study import PRESETS, load_data  # torch: loaded by the command, not --help
     from predictors.training import set_threads
     from predictors.tuning import TuneSettings, check_tune_inputs, tune
@@ -414,8 +417,9 @@ def _run_tune(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_health_tune(args: argparse.Namespace) -> int:
-    """``tune --task health``: BO of the health estimator on a maintenance data set file."""
+def _run_health_tune(args: argparse.Namespace, n_members: int) -> int:
+    """``tune --task health``: BO of the health estimator on a maintenance data set file; the
+    saved estimator is a seed ensemble of ``n_members`` networks when it is above 1."""
     from predictors.health.dataset import HealthDataset
     from predictors.health.tuning import QUICK_SPACE, HealthSearchSpace, tune_health
     from predictors.training import set_threads
@@ -441,6 +445,7 @@ def _run_health_tune(args: argparse.Namespace) -> int:
         seed=args.seed,
         storage=storage,
         study_name=args.study_name or f"health-{args.sampler}",
+        ensemble_size=n_members,
         progress=not args.no_progress,
     )
     summary = result.summary()

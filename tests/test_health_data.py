@@ -65,3 +65,11 @@ def test_dataset_and_tune_commands_record_and_tune_the_health_estimator(tmp_path
     )
     assert main(["tune", "--task", "health", "--data", "study", "--out", str(out)]) == 2
     assert "FILE.npz" in capsys.readouterr().err
+    ens = tmp_path / "ensemble"
+    assert main([*tune, "--ensemble-seeds", "2", "--out", str(ens), "--no-progress"]) == 0
+    spec = load_health_estimator(ens / "best-health.safetensors").spec
+    assert spec.ensemble_seeds == (0, 1) and [m["seed"] for m in spec.facts["members"]] == [0, 1]
+    capsys.readouterr()
+    refused = [*tune, "--ensemble-seeds", "2", "--trial-ensembles", "--out", str(tmp_path / "x")]
+    assert main(refused) == 2
+    assert "--trial-ensembles" in capsys.readouterr().err and not (tmp_path / "x").exists()

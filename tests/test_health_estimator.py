@@ -234,11 +234,125 @@ def test_the_numpy_step_equals_the_torch_network(layer):
     speed = np.array([1.0, 0.5, 1.0], np.float32)
     with torch.no_grad():
         out, _ = net(torch.from_numpy(z)[None], torch.from_numpy(speed)[None])
-    step, state = NumpyHealthStep(net), None
+    other = HealthNet(net.config).eval()  # a second member: the step batches over members
+    with torch.no_grad():
+        out2, _ = other(torch.from_numpy(z)[None], torch.from_numpy(speed)[None])
+    step, state = NumpyHealthStep([net, other]), None
     for p in range(3):
         est, state = step.step(z[p], float(speed[p]), state)
-        assert np.allclose(est["wear"], out.wear[0, p].numpy(), atol=1e-5)
-        assert np.allclose(np.log(est["rul_s_interval"]), out.log_rul[0, p][:, [0, 2]], atol=1e-4)
+        for m, o in enumerate((out, out2)):
+            assert np.allclose(est["wear"][m], o.wear[0, p].numpy(), atol=1e-5)
+            log_interval = np.log(est["rul_s_interval"][m])
+            assert np.allclose(log_interval, o.log_rul[0, p][:, [0, 2]], atol=1e-4)
+
+
+def _untrained_pair(**kwargs):
+    from predictors.health.estimator import untrained_estimator
+
+    joints = tuple(f"J{i}_rms" for i in range(1, 5))  # the channels of synthetic()
+    return [untrained_estimator(joints, jitter=joints, seed=s, **kwargs) for s in (0, 1)]
+
+
+@pytest.mark.parametrize("inner", ["pool", "recurrent"])
+def test_an_ensemble_is_its_members_mean_and_streams_as_it_predicts(inner):
+    from predictors.health.estimator import health_ensemble, mean_of_members
+    from predictors.health.model import HealthConfig
+
+    config = HealthConfig(inner=inner, inner_hidden=6, outer_hidden=8)
+    members = _untrained_pair(config=config, reference_steps=None)
+    ens = health_ensemble(members, seeds=[3, 7])
+    assert ens.spec.ensemble_seeds == (3, 7) and ens.spec.n_members == 2
+    ds = synthetic(2, 12, seed=5)
+    singles = [m.predict(ds) for m in members]
+    pred = ens.predict(ds)
+    for k in pred:
+        both = np.stack([p[k] for p in singles])
+        assert np.allclose(pred[k], mean_of_members({k: both})[k])
+    assert np.allclose(pred["wear"], (singles[0]["wear"] + singles[1]["wear"]) / 2, atol=1e-6)
+    geometric = np.sqrt(singles[0]["rul_s"] * singles[1]["rul_s"])
+    assert np.allclose(pred["rul_s"], geometric, rtol=1e-5)
+    wear = []
+    for i in range(ds.n_periods):
+        if i == 0 or ds.episode[i] != ds.episode[i - 1]:
+            state = ens.init_state()
+        out, state = ens.step(ds.x[i], float(ds.speed[i]), bool(ds.stop[i]), state)
+        wear.append(out.wear)
+    assert np.allclose(np.array(wear), pred["wear"], atol=1e-5)
+
+
+def test_an_ensemble_file_round_trips_and_a_single_network_file_is_unchanged(tmp_path):
+    from predictors.health.estimator import (
+        health_ensemble,
+        load_health_estimator,
+        save_health_estimator,
+    )
+
+    members = _untrained_pair()
+    ds = synthetic(2, 12, seed=6)
+    ens = health_ensemble(members, seeds=[0, 1])
+    back = load_health_estimator(save_health_estimator(tmp_path / "e.safetensors", ens))
+    assert back.spec == ens.spec
+    for k, v in ens.predict(ds).items():
+        assert np.array_equal(back.predict(ds)[k], v)
+    single = load_health_estimator(save_health_estimator(tmp_path / "s.safetensors", members[0]))
+    assert single.spec.n_members == 1
+    assert np.array_equal(single.predict(ds)["wear"], members[0].predict(ds)["wear"])
+
+
+def test_a_format_1_file_still_loads(tmp_path):
+    """Files written before ensembles (format version 1: no ``ensemble_seeds``) load as one
+    network."""
+    import json
+
+    from safetensors.torch import save
+
+    from predictors.estimator_file import digest
+    from predictors.health.estimator import load_health_estimator
+
+    est = _untrained_pair()[0]
+    meta = json.loads(est.spec.to_json())
+    meta["format_version"] = 1
+    del meta["ensemble_seeds"]
+    text = json.dumps(meta, sort_keys=True)
+    tensors = {k: v.contiguous() for k, v in est.members[0].state_dict().items()}
+    path = tmp_path / "v1.safetensors"
+    path.write_bytes(save(tensors, {"scara_pdm_health": text, "sha256": digest(text, tensors)}))
+    back = load_health_estimator(path)
+    assert back.spec.n_members == 1 and back.spec.ensemble_seeds == ()
+    ds = synthetic(1, 8, seed=2)
+    assert np.array_equal(back.predict(ds)["wear"], est.predict(ds)["wear"])
+
+
+def test_bad_ensembles_are_refused_with_the_reason():
+    import dataclasses
+
+    from predictors.health.estimator import HealthEstimator, health_ensemble
+    from predictors.health.model import HealthConfig
+
+    a, b = _untrained_pair()
+    with pytest.raises(ValueError, match="at least 2 estimators"):
+        health_ensemble([a], seeds=[0])
+    with pytest.raises(ValueError, match="ensemble_seeds"):
+        health_ensemble([a, b], seeds=[1, 1])
+    with pytest.raises(ValueError, match="one seed per estimator"):
+        health_ensemble([a, b], seeds=[0])
+    wider = _untrained_pair(config=HealthConfig(outer_hidden=20))[1]
+    with pytest.raises(ValueError, match="more than its weights"):
+        health_ensemble([a, wider], seeds=[0, 1])
+    with pytest.raises(ValueError, match="must be single networks"):
+        health_ensemble([health_ensemble([a, b], seeds=[0, 1]), a], seeds=[2, 3])
+    with pytest.raises(ValueError, match="at least 2 distinct integers"):
+        dataclasses.replace(a.spec, ensemble_seeds=(4,))
+    two = dataclasses.replace(a.spec, ensemble_seeds=(0, 1))
+    with pytest.raises(ValueError, match="declares 2 member"):
+        HealthEstimator(a.members[0], two)
+
+
+def test_an_estimator_refuses_a_data_set_of_other_channels():
+    from predictors.health.estimator import untrained_estimator
+
+    with pytest.raises(ValueError, match="channels .* not the ones the estimator reads"):
+        untrained_estimator(("J1_rms",)).predict(synthetic(1, 8))
 
 
 def test_rul_balance_gives_every_rul_band_the_same_weight_and_trains():

@@ -6,7 +6,8 @@ obstruction probabilities, learned from the current stream at two time scales.
 * :mod:`predictors.health.model`: the network (Eq. 4 within and across decision periods);
 * :mod:`predictors.health.training` and :mod:`predictors.health.tuning`: training and
   Bayesian optimisation on validation robots;
-* :mod:`predictors.health.estimator`: the trained estimator, streaming, and its file;
+* :mod:`predictors.health.estimator`: the trained estimator (one network or a seed
+  ensemble), streaming, and its file;
 * :mod:`predictors.health.wrapper`: :class:`HealthObservation`.
 
 Names other than the data set's load torch on first use, so that recording needs none.
@@ -36,6 +37,7 @@ _LAZY = {
     "split_robots": "tuning",
     "HealthEstimator": "estimator",
     "HealthSpec": "estimator",
+    "health_ensemble": "estimator",
     "load_health_estimator": "estimator",
     "save_health_estimator": "estimator",
     "HealthObservation": "wrapper",

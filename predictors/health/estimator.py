@@ -1,9 +1,15 @@
 """A trained health estimator: the network with the facts it needs to run on an environment
 (channels, filter, scaling), streaming period by period, and its file.
 
-The file is one ``.safetensors`` with the weights and, in its string metadata, the
-:class:`HealthSpec`'s JSON and a SHA-256 digest of that JSON and every tensor
-(:func:`predictors.estimator_file.digest`), written atomically and loaded without pickle.
+The estimator may be a seed ensemble: members of one config and scaling, trained with
+distinct seeds, whose estimates are averaged (:func:`health_ensemble`). One network's
+high-wear error moves with its training seed by more than most settings move it
+(docs/health-estimator.md); the members' mean is steadier.
+
+The file is one ``.safetensors`` with the weights (a member's under ``member{i}.``) and, in
+its string metadata, the :class:`HealthSpec`'s JSON and a SHA-256 digest of that JSON and
+every tensor (:func:`predictors.estimator_file.digest`), written atomically and loaded
+without pickle.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,7 +39,9 @@ from predictors.health.streaming import NumpyHealthStep
 from predictors.reference import ReferenceLevels
 
 FORMAT_NAME = "scara-pdm/health-estimator"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: The versions this code reads (1: a single network, before ensembles).
+READABLE_VERSIONS = (1, 2)
 _META_KEY = "scara_pdm_health"
 _DIGEST_KEY = "sha256"
 
@@ -44,7 +53,9 @@ class HealthSpec:
     filtered channels' names, the anti-pulse filter's block length, the decision period [s],
     the sensor mode, the raw channels whose block jitter it reads, the self-calibration's
     ``reference_steps`` (None: none), whether it reads the commanded joint velocity
-    (``command``: the last four channels), its hyper-parameters and free-form facts."""
+    (``command``: the last four channels), its hyper-parameters and free-form facts.
+    ``ensemble_seeds`` names the training seed of every member of a seed ensemble (at least
+    two, distinct); ``()`` is a single network."""
 
     config: HealthConfig
     mean: tuple[float, ...]
@@ -58,8 +69,18 @@ class HealthSpec:
     command: bool = False
     hyperparams: dict[str, Any] = field(default_factory=dict)
     facts: dict[str, Any] = field(default_factory=dict)
+    ensemble_seeds: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        seeds = self.ensemble_seeds
+        if seeds and (
+            len(seeds) < 2
+            or len(set(seeds)) < len(seeds)
+            or any(isinstance(v, bool) or not isinstance(v, int) for v in seeds)
+        ):
+            raise ValueError(
+                f"ensemble_seeds must be () or at least 2 distinct integers, got {seeds!r}"
+            )
         c = self.config.n_inputs
         names = input_names(self.channel_names, self.reference_steps)
         if not (len(self.mean) == len(self.std) == len(names) == c):
@@ -69,6 +90,11 @@ class HealthSpec:
             )
         if any(not s > 0 for s in self.std):
             raise ValueError(f"std must be > 0 for every channel, got {self.std}")
+
+    @property
+    def n_members(self) -> int:
+        """The networks the estimator averages (1: a single network)."""
+        return max(1, len(self.ensemble_seeds))
 
     def to_json(self) -> str:
         d = dataclasses.asdict(self)
@@ -81,11 +107,12 @@ class HealthSpec:
         if d.pop("format", None) != FORMAT_NAME:
             raise ValueError(f"not a {FORMAT_NAME} file")
         version = d.pop("format_version", None)
-        if version != FORMAT_VERSION:
-            raise ValueError(f"format version {version}, this code reads {FORMAT_VERSION}")
+        if version not in READABLE_VERSIONS:
+            raise ValueError(f"format version {version}, this code reads {READABLE_VERSIONS}")
         d["config"] = HealthConfig.from_dict(d["config"])
-        for k in ("mean", "std", "channel_names", "jitter"):
-            d[k] = tuple(d[k])
+        for k in ("mean", "std", "channel_names", "jitter", "ensemble_seeds"):
+            if k in d:
+                d[k] = tuple(d[k])
         return cls(**d)
 
 
@@ -111,15 +138,43 @@ def _estimate(out, index: Any = ...) -> dict[str, np.ndarray]:
     }
 
 
-class HealthEstimator:
-    """A :class:`HealthNet` with its :class:`HealthSpec`, in eval mode on the CPU."""
+def mean_of_members(estimates: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The ensemble's estimate of its members' (member axis first): the mean wear and
+    obstruction probability, and the geometric mean of each RUL quantile (the mean of the
+    log-quantiles the members' heads output)."""
+    out = {}
+    for k, v in estimates.items():
+        v = np.asarray(v, np.float32)
+        if v.shape[0] == 1:  # a single network's estimate, as it is
+            out[k] = v[0]
+        elif k.startswith("rul_s"):
+            out[k] = np.exp(np.log(v).mean(axis=0)).astype(np.float32)
+        else:
+            out[k] = v.mean(axis=0).astype(np.float32)
+    return out
 
-    def __init__(self, model: HealthNet, spec: HealthSpec) -> None:
-        if model.config != spec.config:
-            raise ValueError("the model's config differs from the spec's")
-        self.model = model.eval()
+
+def _stack_members(per_member: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {k: np.stack([p[k] for p in per_member]) for k in per_member[0]}
+
+
+class HealthEstimator:
+    """:class:`HealthNet` members (one, or a seed ensemble's) with their
+    :class:`HealthSpec`, in eval mode on the CPU; its estimates are the members' mean
+    (:func:`mean_of_members`)."""
+
+    def __init__(self, members: HealthNet | Sequence[HealthNet], spec: HealthSpec) -> None:
+        members = (members,) if isinstance(members, HealthNet) else tuple(members)
+        if len(members) != spec.n_members:
+            raise ValueError(
+                f"the spec declares {spec.n_members} member(s) (ensemble_seeds="
+                f"{spec.ensemble_seeds}), got {len(members)} network(s)"
+            )
+        if any(m.config != spec.config for m in members):
+            raise ValueError("a member's config differs from the spec's")
+        self.members = tuple(m.eval() for m in members)
         self.spec = spec
-        self._numpy = NumpyHealthStep(model) if spec.config.inner == "pool" else None
+        self._numpy = NumpyHealthStep(self.members) if spec.config.inner == "pool" else None
         self._mean = np.asarray(spec.mean, np.float32)
         self._inv_std = (1.0 / np.asarray(spec.std, np.float32)).astype(np.float32)
 
@@ -128,10 +183,15 @@ class HealthEstimator:
         return (np.asarray(x, np.float32) - self._mean) * self._inv_std
 
     def init_state(self) -> Any:
-        """The state at the start of an episode: the outer layer's (None: zeros) and the
+        """The state at the start of an episode: the outer layers' (None: zeros) and the
         self-calibration's references."""
         k = self.spec.reference_steps
         return (None, None if k is None else ReferenceLevels(k))
+
+    def _fresh(self) -> dict[str, np.ndarray]:
+        """The members' estimates from the zero outer state (member axis first)."""
+        h = torch.zeros(self.spec.config.outer_hidden)
+        return _stack_members([_estimate(m.head_outputs(h)) for m in self.members])
 
     @torch.no_grad()
     def step(
@@ -139,30 +199,42 @@ class HealthEstimator:
     ) -> tuple[HealthEstimate, Any]:
         """One period: its filtered samples ``x`` (samples, channels), speed setting and
         whether the robot is in a maintenance stop; ``state`` from :meth:`init_state` or the
-        last step. A pooled inner encoder runs in numpy
-        (:class:`~predictors.health.streaming.NumpyHealthStep`), a recurrent one in torch. A stop ends the life: the estimate is the fresh state's and the state
-        returned is the start of the next life."""
+        last step. A pooled inner encoder runs in numpy for all members at once
+        (:class:`~predictors.health.streaming.NumpyHealthStep`), a recurrent one in torch. A
+        stop ends the life: the estimate is the fresh state's and the state returned is the
+        start of the next life."""
         rnn_state, levels = self.init_state() if state is None else state
         inputs = period_inputs(x, float(speed), bool(stop), levels)
         if self._numpy is not None:  # the pooled encoder: numpy, a fraction of torch's cost
             if stop:
                 fresh = self._numpy.head(np.zeros(self.spec.config.outer_hidden, np.float32))
-                return HealthEstimate(**fresh), (None, levels)
+                return HealthEstimate(**mean_of_members(fresh)), (None, levels)
             out, rnn_state = self._numpy.step(self.scale(inputs), float(speed), rnn_state)
-            return HealthEstimate(**out), (rnn_state, levels)
+            return HealthEstimate(**mean_of_members(out)), (rnn_state, levels)
         if stop:
-            h = torch.zeros(self.spec.config.outer_hidden)
-            return HealthEstimate(**_estimate(self.model.head_outputs(h))), (None, levels)
+            return HealthEstimate(**mean_of_members(self._fresh())), (None, levels)
         z = torch.from_numpy(self.scale(inputs))[None]
-        summary = self.model.summarise(z, torch.tensor([float(speed)]))
-        h, rnn_state = self.model.outer(summary[None], rnn_state)
-        estimate = HealthEstimate(**_estimate(self.model.head_outputs(h[0, 0])))
-        return estimate, (rnn_state, levels)
+        s = torch.tensor([float(speed)])
+        states = rnn_state or (None,) * len(self.members)
+        per_member, after = [], []
+        for model, member_state in zip(self.members, states, strict=True):
+            h, member_state = model.outer(model.summarise(z, s)[None], member_state)
+            per_member.append(_estimate(model.head_outputs(h[0, 0])))
+            after.append(member_state)
+        return HealthEstimate(**mean_of_members(_stack_members(per_member))), (tuple(after), levels)
 
     @torch.no_grad()
     def predict(self, ds: HealthDataset) -> dict[str, np.ndarray]:
         """Estimates for every period of ``ds``, each life from its start (as streaming
         gives them); stop periods get the fresh state's. Arrays (P, 4) and (P, 4, 2)."""
+        if tuple(ds.channel_names) != tuple(self.spec.channel_names):
+            raise ValueError(
+                f"the data set's channels {tuple(ds.channel_names)} are not the ones the "
+                f"estimator reads, {self.spec.channel_names}"
+            )
+        return mean_of_members(_stack_members([self._predict_member(m, ds) for m in self.members]))
+
+    def _predict_member(self, model: HealthNet, ds: HealthDataset) -> dict[str, np.ndarray]:
         p = ds.n_periods
         result = {
             "wear": np.zeros((p, 4), np.float32),
@@ -170,7 +242,7 @@ class HealthEstimator:
             "rul_s_interval": np.zeros((p, 4, 2), np.float32),
             "obstruction_probs": np.zeros((p, 4), np.float32),
         }
-        fresh = _estimate(self.model.head_outputs(torch.zeros(self.spec.config.outer_hidden)))
+        fresh = _estimate(model.head_outputs(torch.zeros(self.spec.config.outer_hidden)))
         for k, v in fresh.items():
             result[k][ds.stop] = v
         life = ds.life
@@ -179,12 +251,45 @@ class HealthEstimator:
         )
         for lid in np.unique(life[life >= 0]):
             idx = np.flatnonzero(life == lid)
-            out, _ = self.model(
-                torch.from_numpy(z[idx])[None], torch.from_numpy(ds.speed[idx])[None]
-            )
+            out, _ = model(torch.from_numpy(z[idx])[None], torch.from_numpy(ds.speed[idx])[None])
             for k, v in _estimate(out, 0).items():
                 result[k][idx] = v
         return result
+
+
+def health_ensemble(
+    estimators: Sequence[HealthEstimator], seeds: Sequence[int] | None = None
+) -> HealthEstimator:
+    """The seed ensemble of single-network ``estimators`` fitted on the same data with the
+    same hyper-parameters and distinct training seeds (``seeds``; None: each one's
+    ``facts["seed"]``). Its spec is the first one's, with every member's facts under
+    ``facts["members"]``. Refused unless the members agree on everything but their weights
+    and facts."""
+    estimators = tuple(estimators)
+    if len(estimators) < 2:
+        raise ValueError(f"an ensemble needs at least 2 estimators, got {len(estimators)}")
+    if any(e.spec.n_members != 1 for e in estimators):
+        raise ValueError("the members of an ensemble must be single networks")
+    if seeds is None:
+        seeds = [e.spec.facts.get("seed") for e in estimators]
+    seeds = tuple(seeds)
+    if len(seeds) != len(estimators):
+        raise ValueError(f"seeds must name one seed per estimator, got {len(seeds)} seeds")
+    first = estimators[0].spec
+    for i, e in enumerate(estimators[1:], start=1):
+        if dataclasses.replace(e.spec, facts={}) != dataclasses.replace(first, facts={}):
+            raise ValueError(
+                f"estimator {i} differs from estimator 0 in more than its weights and facts: "
+                "the members of an ensemble share their config, scaling, channels and "
+                "hyper-parameters"
+            )
+    members_facts = [dict(e.spec.facts, seed=s) for e, s in zip(estimators, seeds, strict=True)]
+    spec = dataclasses.replace(
+        first,
+        ensemble_seeds=seeds,  # checked by HealthSpec
+        facts={**first.facts, "seed": None, "members": members_facts},
+    )
+    return HealthEstimator([e.members[0] for e in estimators], spec)
 
 
 def untrained_estimator(
@@ -227,7 +332,11 @@ def save_health_estimator(path: str | os.PathLike, estimator: HealthEstimator) -
     """Write ``estimator`` to one ``.safetensors`` file (atomically)."""
     from safetensors.torch import save
 
-    tensors = {k: v.detach().cpu().contiguous() for k, v in estimator.model.state_dict().items()}
+    tensors = {
+        f"{prefix}{k}": v.detach().cpu().contiguous()
+        for prefix, model in zip(_member_prefixes(estimator.spec), estimator.members, strict=True)
+        for k, v in model.state_dict().items()
+    }
     meta_json = estimator.spec.to_json()
     blob = save(tensors, metadata={_META_KEY: meta_json, _DIGEST_KEY: digest(meta_json, tensors)})
     with atomic_write(path) as handle:
@@ -245,12 +354,27 @@ def load_health_estimator(path: str | os.PathLike) -> HealthEstimator:
         spec = HealthSpec.from_json(meta[_META_KEY])
     except (ValueError, KeyError, TypeError) as err:
         raise ValueError(f"{path}: {err}") from err
-    model = HealthNet(spec.config)
-    expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    members = [HealthNet(spec.config) for _ in range(spec.n_members)]
+    prefixes = _member_prefixes(spec)
+    expected = {
+        f"{prefix}{k}": tuple(v.shape)
+        for prefix, model in zip(prefixes, members, strict=True)
+        for k, v in model.state_dict().items()
+    }
     if expected != {k: tuple(v.shape) for k, v in tensors.items()}:
-        raise ValueError(f"{path}: the weights do not fit the declared network {spec.config}")
-    model.load_state_dict(tensors)
-    return HealthEstimator(model, spec)
+        raise ValueError(
+            f"{path}: the weights do not fit the declared network {spec.config} "
+            f"({spec.n_members} member(s))"
+        )
+    for prefix, model in zip(prefixes, members, strict=True):
+        own = {k.removeprefix(prefix): v for k, v in tensors.items() if k.startswith(prefix)}
+        model.load_state_dict(own)
+    return HealthEstimator(members, spec)
+
+
+def _member_prefixes(spec: HealthSpec) -> list[str]:
+    """The tensor-name prefix of each member in the file: none for a single network."""
+    return [""] if spec.n_members == 1 else [f"member{i}." for i in range(spec.n_members)]
 
 
 __all__ = [
@@ -258,7 +382,9 @@ __all__ = [
     "HealthEstimate",
     "HealthEstimator",
     "HealthSpec",
+    "health_ensemble",
     "load_health_estimator",
+    "mean_of_members",
     "save_health_estimator",
     "untrained_estimator",
 ]

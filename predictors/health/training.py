@@ -240,7 +240,12 @@ def fit_health(
         reference_steps=hp.reference_steps,
         command=bool(raw.get("command", False)),
         hyperparams=dataclasses.asdict(hp),
-        facts={"best_val_loss": fit.best_val_loss, "best_epoch": fit.best_epoch, **(facts or {})},
+        facts={
+            "best_val_loss": fit.best_val_loss,
+            "best_epoch": fit.best_epoch,
+            "seed": seed,
+            **(facts or {}),
+        },
     )
     fit.estimator = HealthEstimator(model, spec)
     fit.wall_s = time.perf_counter() - start

@@ -19,10 +19,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from predictors.datasets.atomic import atomic_write
 from predictors.health.dataset import HealthDataset
-from predictors.health.estimator import HealthEstimator, save_health_estimator
+from predictors.health.estimator import HealthEstimator, health_ensemble, save_health_estimator
 from predictors.health.model import HEALTH_LAYERS, INNER_KINDS
 from predictors.health.training import HealthFit, HealthHyperParams, fit_health
 
@@ -145,6 +146,7 @@ class HealthTuneResult:
             "n_trials": len(self.trials),
             "trials": self.trials,
             "estimator": None if self.path is None else str(self.path),
+            "ensemble_seeds": list(self.estimator.spec.ensemble_seeds),
         }
 
 
@@ -160,20 +162,25 @@ def tune_health(
     study_name: str = "health-gp",
     validation_fraction: float = 0.2,
     enqueue_start: bool = True,
+    ensemble_size: int = 1,
     progress: bool = True,
 ) -> HealthTuneResult:
     """Run ``n_trials`` trials of a study (created or resumed) on ``ds``'s training robots,
     selecting on its validation robots. With the GP sampler a trial the pruner stops is
     completed at its best validation loss so far (the GP learns from completed trials only), as
-    :func:`predictors.tuning.make_objective` does. Writes ``BEST_FILE`` and ``health-tune.json``
-    into ``out_dir``."""
+    :func:`predictors.tuning.make_objective` does. With ``ensemble_size`` K > 1 the saved
+    estimator is a seed ensemble (:func:`~predictors.health.estimator.health_ensemble`): the
+    best trial's network (seed ``seed``) and K - 1 more fitted at its point with seeds
+    ``seed + 1``, ... Writes ``BEST_FILE`` and ``health-tune.json`` into ``out_dir``."""
     import optuna
     from optuna.pruners import MedianPruner
 
     from predictors.tuning import make_sampler, open_storage, resolve_storage
+    from predictors.tuning.settings import check_ensemble_size
 
     if isinstance(n_trials, bool) or not isinstance(n_trials, int) or n_trials < 1:
         raise ValueError(f"n_trials must be an integer >= 1, got {n_trials!r}")
+    check_ensemble_size(ensemble_size)
     train, validation = split_robots(ds, validation_fraction)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -226,12 +233,20 @@ def tune_health(
         raise ValueError("no trial of the health study completed: nothing to save")
     top = min(complete, key=lambda t: t.value)
     fit = best["fit"]
+    hp = space.suggest(optuna.trial.FixedTrial(top.params))
     if fit is None or best["value"] > top.value:  # the best trial ran in an earlier call
-        hp = space.suggest(optuna.trial.FixedTrial(top.params))
         fit = fit_health(train, validation, hp, seed=seed)
-    path = save_health_estimator(out / BEST_FILE, fit.estimator)
+    estimator = fit.estimator
+    if ensemble_size > 1:
+        seeds = range(seed + 1, seed + ensemble_size)
+        members = [fit.estimator] + [
+            fit_health(train, validation, hp, seed=s).estimator
+            for s in tqdm(seeds, desc="ensemble members", disable=not progress)
+        ]
+        estimator = health_ensemble(members)
+    path = save_health_estimator(out / BEST_FILE, estimator)
     result = HealthTuneResult(
-        estimator=fit.estimator,
+        estimator=estimator,
         best_value=float(top.value),
         best_params=dict(top.params),
         trials=[
