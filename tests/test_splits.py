@@ -312,5 +312,7 @@ def test_trial_ensembles_score_every_member_and_become_the_final_fit(log_path, t
     assert [m.spec.info["best_val_loss"] for m in members] == pytest.approx(
         best["member_val_losses"]
     )
+    # a trial's cost is its networks' epochs together
+    assert best["epochs_trained"] == sum(m.spec.info["epochs_trained"] for m in members)
     with pytest.raises(ValueError, match="ensemble_size >= 2"):
         TuneSettings(trial_ensemble=True)

@@ -158,7 +158,8 @@ def make_objective(
             trial.set_user_attr(FAIL_REASON_ATTR, first_line(err))
             raise
         fit, res = fits[0], fits[0].train
-        trial.set_user_attr("epochs_trained", res.epochs_trained)
+        # the trial's cost: the epochs of all its networks (rotations or ensemble members)
+        trial.set_user_attr("epochs_trained", sum(f.train.epochs_trained for f in fits))
         trial.set_user_attr("best_epoch", res.best_epoch)
         trial.set_user_attr("wall_s", time.perf_counter() - start)
         best = res.history[res.best_epoch - 1] if res.best_epoch else None
