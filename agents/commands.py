@@ -215,6 +215,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "nothing (default: agents.seeds.HELD_OUT, 8,000,000); take a fresh block for each "
         "reported figure",
     )
+    ev.add_argument(
+        "--out-of-range",
+        action="store_true",
+        help="play every policy (and tune the baselines) on robots outside the training "
+        "ranges: payload 3.5-4 kg, friction x 1.25-1.5, magnet flux x 0.93-0.97, rotor inertia "
+        "x 1.1-1.2, wear rate x 2.5-4 (agents.environments.out_of_range)",
+    )
     add_executor_arguments(ev)
     ev.add_argument("--out", default="runs/evaluate", help="output folder (default runs/evaluate)")
     ev.add_argument("--no-progress", action="store_true")
@@ -336,6 +343,10 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ValueError("each --agent NAME must be different")
     check_agent_names(agents)  # before any file is read
     env = agents_environment(agents)
+    if args.out_of_range:
+        from agents.environments import out_of_range
+
+        env = out_of_range(env)
     settings = EvaluationSettings(
         episodes=args.episodes,
         tuning_episodes=args.tuning_episodes,

@@ -41,7 +41,9 @@ def evaluation_table(result: dict[str, Any]) -> Any:
     from rich.table import Table
 
     n = next(iter(result["policies"].values()))["episodes"]
-    table = Table(title=f"Maintenance policies on {n} held-out episodes (randomised robots)")
+    env = result.get("settings", {}).get("env") or {}
+    robots = "outside the training ranges" if "randomization" in env else "randomised robots"
+    table = Table(title=f"Maintenance policies on {n} held-out episodes ({robots})")
     for col, justify in (
         ("policy", "left"),
         ("parameter", "left"),

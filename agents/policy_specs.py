@@ -128,7 +128,8 @@ _CACHE: dict[Any, Any] = {}
 
 
 def _cached_env(env_kwargs: dict[str, Any], max_steps: int) -> gym.Env:
-    key = ("env", json.dumps(env_kwargs, sort_keys=True), max_steps)
+    # a parameter dataclass (out-of-range robots' ranges) is keyed by its repr: all its fields
+    key = ("env", json.dumps(env_kwargs, sort_keys=True, default=repr), max_steps)
     if key not in _CACHE:
         _CACHE[key] = make_env(env_kwargs, max_steps)
     return _CACHE[key]

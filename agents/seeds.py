@@ -27,7 +27,8 @@ HELD_OUT = 8_000_000
 #: (docs/maintenance_agent_runs.md, the demo on the recommended agent). 13,000,000 judged the
 #: health agent against its ablation, and its episodes were replayed. 16,000,000 judged the
 #: wear-trend input; 17,000,000 scored two health estimators; 18,000,000 judged four training
-#: seeds of the wear-trend agent; 19,000,000 scored a health seed ensemble against its members.
+#: seeds of the wear-trend agent; 19,000,000 scored a health seed ensemble against its members;
+#: 20,000,000 judged those agents on robots outside the training ranges.
 RETIRED = (
     5_000_000,
     11_000_000,
@@ -39,6 +40,7 @@ RETIRED = (
     17_000_000,
     18_000_000,
     19_000_000,
+    20_000_000,
 )
 
 BLOCK_SIZE = 1_000_000

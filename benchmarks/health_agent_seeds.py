@@ -31,6 +31,10 @@ earlier config) in the same evaluation, as ``compared_s{S}``, and prints the sam
 comparison against it, last ``health_minus_compared_return: X``: a change to the agent judged on
 the same held-out robots as the agents it would replace.
 
+``--out-of-range`` plays the evaluation (and tunes the baselines) on robots outside the
+training ranges (:func:`agents.environments.out_of_range`: payload, friction, magnet flux,
+rotor inertia and wear rate beyond the randomisation's); the agents are trained as always.
+
     python benchmarks/health_agent_seeds.py --health runs/health/best-health.safetensors \
         --seeds 0 1 2 3 --timesteps 51200 --held-out-block 12000000 --episodes 30
 
@@ -230,6 +234,11 @@ def main(argv: list[str] | None = None) -> int:
         "--no-warm-starts", action="store_true", help="leave the warm starts out of the evaluation"
     )
     parser.add_argument("--held-out-block", type=int, required=True, metavar="N")
+    parser.add_argument(
+        "--out-of-range",
+        action="store_true",
+        help="evaluate on robots outside the training ranges (agents.environments.out_of_range)",
+    )
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--tuning-episodes", type=int, default=8)
     parser.add_argument("--workers", type=int, default=2)
@@ -245,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from agents.commands import agents_environment
     from agents.config import load_config
+    from agents.environments import out_of_range
     from agents.evaluate import EvaluationSettings, evaluate_all
     from agents.evaluation_report import print_evaluation
 
@@ -264,15 +274,17 @@ def main(argv: list[str] | None = None) -> int:
         agents[ABLATION.format(seed)] = str(run / "agent.zip")
     for seed, run in compared.items():
         agents[COMPARED.format(seed)] = str(run / "agent.zip")
+    env = agents_environment(agents)
     settings = EvaluationSettings(
         episodes=args.episodes,
         tuning_episodes=args.tuning_episodes,
         workers=args.workers,
         max_episode_steps=load_config(args.config).max_episode_steps,  # as trained
-        env=agents_environment(agents),
+        env=out_of_range(env) if args.out_of_range else env,
         held_out_block=args.held_out_block,
     )
-    out = args.out or f"{args.out_prefix}eval_{args.held_out_block}"
+    robots = "_out_of_range" if args.out_of_range else ""
+    out = args.out or f"{args.out_prefix}eval_{args.held_out_block}{robots}"
     result = evaluate_all(
         out,
         agents=agents,
@@ -287,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
         difference = print_paired(result, args.seeds)
     if compared:
         against = print_paired(result, args.seeds, COMPARED)
+    if args.out_of_range:
+        print("robots: outside the training ranges (--out-of-range)")
     print(f"health_gap_closed: {finals.mean():.3f}")
     if args.ablation:
         print(f"health_minus_ablation_return: {difference:+.1f}")

@@ -6,9 +6,10 @@ robots recorded from a held-out seed block (``--held-out-block``, default 9,000,
 nothing fits on):
 
 * held-out randomised robots (``randomize=True``, the training ranges);
-* robots outside the training ranges: payload 3.5-4 kg (the class's top), friction x 1.25-1.5,
-  magnet flux x 0.93-0.97, rotor inertia x 1.1-1.2, wear rate x 2.5-4 (training: 0-4 kg,
-  0.8-1.25, 0.97-1.03, 0.9-1.1, 0.3-2.5).
+* robots outside the training ranges (:func:`agents.environments.out_of_range`, as
+  ``scara-pdm evaluate --out-of-range`` plays them): payload 3.5-4 kg (the class's top),
+  friction x 1.25-1.5, magnet flux x 0.93-0.97, rotor inertia x 1.1-1.2, wear rate x 2.5-4
+  (training: 0-4 kg, 0.8-1.25, 0.97-1.03, 0.9-1.1, 0.3-2.5).
 
 Both are driven by the training's behaviour policy (runs at slow speed, maintenance at a
 random wear or none), so that lives run to failure and lives cut short by a maintenance mix.
@@ -62,23 +63,6 @@ PRESETS = {
         train_episodes=80, trials=12, held_out_episodes=40, out_of_range_episodes=24, space="large"
     ),
 }
-
-
-def out_of_range_kwargs() -> dict:
-    """Environment arguments of robots outside the training ranges (module docstring)."""
-    from scara_gym.envs.randomization import RandomizationRanges
-    from scara_gym.faults.config import FaultConfig
-    from scara_gym.faults.wear import WearConfig
-
-    return {
-        "randomization": RandomizationRanges(
-            payload_kg=(3.5, 4.0),
-            friction_scale=(1.25, 1.5),
-            flux_scale=(0.93, 0.97),
-            rotor_inertia_scale=(1.1, 1.2),
-        ),
-        "faults": FaultConfig(wear=WearConfig(rate=(2.5, 4.0))),
-    }
 
 
 def report(name: str, ds, pred) -> dict:
@@ -194,6 +178,7 @@ def main() -> int:
 
     import torch
 
+    from agents.environments import out_of_range
     from agents.health_data import HealthRecording, record_health_dataset
     from agents.seeds import DATASET, held_out_block
     from predictors.health.dataset import HealthDataset
@@ -248,7 +233,7 @@ def main() -> int:
     sets = {
         "held-out robots": ({}, preset.held_out_episodes, block),
         "out-of-range robots": (
-            out_of_range_kwargs(),
+            out_of_range(),
             preset.out_of_range_episodes,
             block + 500_000,
         ),

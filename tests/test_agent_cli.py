@@ -52,9 +52,49 @@ def test_evaluate_plays_on_the_environment_its_agents_were_trained_on(tmp_path, 
     assert cli_main(["evaluate", *sizes, "--agent", f"dq={dq.final}", "--out", str(out)]) == 0
     result = json.loads((out / "evaluation.json").read_text())
     assert result["settings"]["env"] == env
+    far = tmp_path / "out_of_range"
+    oor = ["evaluate", *sizes, "--agent", f"dq={dq.final}", "--out-of-range", "--out", str(far)]
+    capsys.readouterr()
+    assert cli_main(oor) == 0
+    assert "(outside the training ranges)" in " ".join(capsys.readouterr().out.split())
+    played = json.loads((far / "evaluation.json").read_text())["settings"]["env"]
+    assert played["sensor_mode"] == "dq" and played["randomization"]["payload_kg"] == [3.5, 4.0]
+    assert played["faults"]["wear"]["rate"] == [2.5, 4.0]
     mixed = ["--agent", f"dq={dq.final}", "--agent", f"rms={rms.final}"]
     capsys.readouterr()
     assert cli_main(["evaluate", *sizes, *mixed, "--out", str(tmp_path / "mixed")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "different environments" in err[0]
     assert not (tmp_path / "mixed").exists()
+
+
+def test_out_of_range_robots_are_drawn_beyond_the_training_ranges():
+    from agents.environments import (
+        OUT_OF_RANGE_ROBOTS,
+        OUT_OF_RANGE_WEAR_RATE,
+        make_env,
+        out_of_range,
+    )
+    from scara_gym.envs.randomization import RandomizationRanges
+    from scara_gym.faults.config import FaultConfig
+
+    kwargs = out_of_range({"sensor_mode": "rms"})
+    assert kwargs["sensor_mode"] == "rms" and kwargs["randomize"] is True
+    env = make_env(kwargs)
+    try:
+        for seed in range(4):
+            env.reset(seed=seed)
+            robot = env.unwrapped
+            assert OUT_OF_RANGE_ROBOTS["payload_kg"][0] <= robot.payload_kg <= 4.0
+            lo, hi = OUT_OF_RANGE_ROBOTS["friction_scale"]
+            assert ((robot.friction_scale >= lo) & (robot.friction_scale <= hi)).all()
+        assert robot.fault_config.wear.rate == OUT_OF_RANGE_WEAR_RATE
+    finally:
+        env.close()
+    assert RandomizationRanges().friction_scale[1] <= OUT_OF_RANGE_ROBOTS["friction_scale"][0]
+    no_obstruction = FaultConfig(obstruction=None)
+    assert out_of_range({"faults": no_obstruction})["faults"].obstruction is None
+    with pytest.raises(ValueError, match="already sets randomization"):
+        out_of_range({"randomization": RandomizationRanges()})
+    with pytest.raises(ValueError, match="needs the wear fault process"):
+        out_of_range({"faults": False})
