@@ -5,26 +5,20 @@ seed ensembles and validation groups the benchmarks report."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from model_fixtures import one_torch_thread  # noqa: F401
+from script_loader import load_script
 
 from predictors.estimator import HyperParams
 from predictors.tuning import SearchSpace
 from predictors.tuning.space import AUGMENT_SEARCH
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-
 
 def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, REPO_ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(f"benchmarks/{name}.py")
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from script_loader import load_script
 
 from agents.cli import main as cli_main
 
@@ -142,8 +143,6 @@ def test_record_and_replay_run_at_their_defaults(work, trained_agent, capsys):
 def test_the_demo_runs_at_its_defaults_and_the_walkthrough_on_its_files(tmp_path, monkeypatch):
     """``make demo``'s command with no option but the output folder, then
     ``examples/walkthrough.py`` (the README's Python walk-through) on what it wrote."""
-    import importlib.util
-
     out = tmp_path / "demo"
     assert cli_main(["demo", "--out", str(out), "--no-progress"]) == 0
     pipeline = json.loads((out / "pipeline.json").read_text())
@@ -153,10 +152,7 @@ def test_the_demo_runs_at_its_defaults_and_the_walkthrough_on_its_files(tmp_path
     assert pipeline["paths"]["health"].endswith("best-health.safetensors")
     assert (out / "recording" / "episode.rrd").is_file()
 
-    script = Path(__file__).resolve().parents[1] / "examples" / "walkthrough.py"
-    spec = importlib.util.spec_from_file_location("walkthrough", script)
-    walkthrough = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(walkthrough)
+    walkthrough = load_script("examples/walkthrough.py")
     walkthrough.main(out, episodes=1, out=tmp_path / "walk.rrd")
     from scara_gym.recording import read_rrd
 

@@ -3,29 +3,19 @@ robots, and the others are compared with the first per robot (a paired interval)
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-from tests.test_health_estimator import synthetic
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from script_loader import REPO_ROOT, load_script
+from test_health_estimator import synthetic
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location(
-        "health_estimator_bench", REPO_ROOT / "benchmarks" / "health_estimator.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses resolve their module's names
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/health_estimator.py")
 
 
 def test_per_robot_errors_and_the_paired_line(bench):

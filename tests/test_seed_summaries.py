@@ -9,7 +9,8 @@ import zipfile
 
 import numpy as np
 import pytest
-from agent_helpers import REPO_ROOT, SHORT, tiny_config
+from agent_helpers import SHORT, tiny_config
+from script_loader import load_script
 
 from agents.agent_io import read_agent_meta
 from agents.pretrain import PretrainConfig
@@ -21,15 +22,9 @@ def test_the_warm_start_spread_reclones_a_run(tmp_path, capsys, classifier_file)
     start, which plays the held-out episodes as the run's file does; clone 1, from the next
     seed, is another draw; each row's gap_closed is against the run's baselines and oracle on
     the same episodes."""
-    import importlib.util
-
     from agents.policy_specs import PolicySpec, run_specs
 
-    spec = importlib.util.spec_from_file_location(
-        "warm_start_spread", REPO_ROOT / "studies" / "warm_start_spread.py"
-    )
-    spread_script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(spread_script)
+    spread_script = load_script("studies/warm_start_spread.py")
 
     pre = PretrainConfig(teacher="oracle", threshold=0.5, overshoot=(0.0, 0.3), episodes=2)
     cfg = tiny_config(total_timesteps=128, pretrain=pre)
@@ -97,13 +92,7 @@ def test_the_warm_start_spread_reclones_a_run(tmp_path, capsys, classifier_file)
 
 def test_the_seed_summary_pools_the_runs(tmp_path, capsys):
     """benchmarks/maintenance_agent_seeds.py on two runs' evaluation files."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "maintenance_agent_seeds", REPO_ROOT / "benchmarks" / "maintenance_agent_seeds.py"
-    )
-    seeds_script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(seeds_script)
+    seeds_script = load_script("benchmarks/maintenance_agent_seeds.py")
 
     def policy(returns):
         detail = [{"seed": 7 + k, "episode_return": r} for k, r in enumerate(returns)]
