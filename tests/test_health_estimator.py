@@ -384,3 +384,38 @@ def test_rul_balance_gives_every_rul_band_the_same_weight_and_trains():
     hp = HealthHyperParams(inner_hidden=8, outer_hidden=8, epochs=3, rul_balance=True)
     fit = fit_health(train, val, hp, seed=0)
     assert np.isfinite(fit.best_val_loss) and fit.estimator.spec.hyperparams["rul_balance"]
+
+
+def test_pace_augmentation_adds_every_life_at_a_faster_pace_and_trains():
+    """``pace_augment=(2,)``: each training life again as every second period, its RUL labels
+    halved (the cap kept), so that the estimator sees wear grow twice as fast; a fit runs."""
+    import torch
+
+    from predictors.health.dataset import RUL_CAP_S, RUL_FLOOR_S
+    from predictors.health.inputs import recorded_inputs
+    from predictors.health.training import HealthHyperParams, _Batches, fit_health
+    from predictors.health.tuning import split_robots
+
+    ds = synthetic(3, 20)
+    inputs = recorded_inputs(ds.x, ds.speed, ds.stop, ds.episode, None)
+    zero, one = np.zeros(inputs.shape[2]), np.ones(inputs.shape[2])
+    plain = _Batches(ds, inputs, zero, one)
+    paced = _Batches(ds, inputs, zero, one, paces=(2,), rng=np.random.default_rng(0))
+    n = len(plain.lives)
+    assert len(paced.lives) == 2 * n and paced.paces == [1] * n + [2] * n
+    for own, fast in zip(paced.lives[:n], paced.lives[n:], strict=True):
+        assert set(fast) <= set(own) and len(fast) in (len(own) // 2, (len(own) + 1) // 2)
+        assert np.all(np.diff(fast) == 2)
+        rul, half = ds.rul_s[fast], paced._rul_s(fast, 2)
+        assert np.allclose(half, np.where(rul >= RUL_CAP_S, rul, rul / 2))
+    *_, log_rul, _, mask, _ = paced.batch([n])
+    m = int(mask[0].sum())
+    expected = np.maximum(paced._rul_s(paced.lives[n], 2), RUL_FLOOR_S)
+    assert np.allclose(np.exp(log_rul[0, :m].numpy()), expected, rtol=1e-5)
+    with pytest.raises(ValueError, match="pace_augment"):
+        HealthHyperParams(pace_augment=(1,))
+    torch.set_num_threads(1)
+    train, val = split_robots(synthetic(), 0.34)
+    hp = HealthHyperParams(inner_hidden=4, outer_hidden=8, epochs=2, pace_augment=(2, 3))
+    fit = fit_health(train, val, hp, seed=0)
+    assert fit.best_epoch >= 1 and fit.estimator.spec.hyperparams["pace_augment"] == (2, 3)

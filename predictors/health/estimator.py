@@ -276,8 +276,12 @@ def health_ensemble(
     if len(seeds) != len(estimators):
         raise ValueError(f"seeds must name one seed per estimator, got {len(seeds)} seeds")
     first = estimators[0].spec
+
+    def shared(spec: HealthSpec) -> str:  # as the file holds it: tuples and lists alike
+        return dataclasses.replace(spec, facts={}).to_json()
+
     for i, e in enumerate(estimators[1:], start=1):
-        if dataclasses.replace(e.spec, facts={}) != dataclasses.replace(first, facts={}):
+        if shared(e.spec) != shared(first):
             raise ValueError(
                 f"estimator {i} differs from estimator 0 in more than its weights and facts: "
                 "the members of an ensemble share their config, scaling, channels and "

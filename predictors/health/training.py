@@ -29,7 +29,11 @@ class HealthHyperParams:
     :mod:`predictors.health.inputs`) and ``rul_balance``: weight each (period, joint)'s log-RUL
     loss so that every band of :data:`RUL_BALANCE_EDGES_S` counts alike in the training lives
     (:func:`rul_band_weights`). Pairs with a minute or less left are a few per cent of the
-    data, and they are the ones a call for maintenance turns on."""
+    data, and they are the ones a call for maintenance turns on. ``pace_augment`` adds every
+    training life again at each of these paces (integers >= 2): every k-th period from a random
+    first one, so that the wear grows k times as fast per period and the RUL labels are a k-th
+    (a joint whose wear does not grow keeps the cap); the estimate should not lean on how fast
+    the training robots happened to wear. Validation lives keep their own pace."""
 
     layer: str = "lstm"
     inner: str = "pool"
@@ -42,6 +46,7 @@ class HealthHyperParams:
     patience: int = 15
     reference_steps: int | None = 5
     rul_balance: bool = False
+    pace_augment: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.layer not in HEALTH_LAYERS:
@@ -57,6 +62,14 @@ class HealthHyperParams:
             raise ValueError(f"reference_steps must be None or an integer >= 1, got {k!r}")
         if not isinstance(self.rul_balance, bool):
             raise ValueError(f"rul_balance must be True or False, got {self.rul_balance!r}")
+        paces = tuple(self.pace_augment)
+        if any(isinstance(k, bool) or not isinstance(k, int) or k < 2 for k in paces) or len(
+            set(paces)
+        ) < len(paces):
+            raise ValueError(
+                f"pace_augment must be distinct integers >= 2, got {self.pace_augment!r}"
+            )
+        object.__setattr__(self, "pace_augment", paces)
 
 
 @dataclass
@@ -93,7 +106,9 @@ def _lives(ds: HealthDataset) -> list[np.ndarray]:
 
 
 class _Batches:
-    """The lives of a data set as padded tensors: scaled ``x``, speed, targets and mask."""
+    """The lives of a data set as padded tensors: scaled ``x``, speed, targets and mask; with
+    ``paces`` (and ``rng`` for their first periods) each life also at every pace
+    (:class:`HealthHyperParams`' ``pace_augment``)."""
 
     def __init__(
         self,
@@ -102,19 +117,29 @@ class _Batches:
         mean: np.ndarray,
         std: np.ndarray,
         band_weights: np.ndarray | None = None,
+        paces: tuple[int, ...] = (),
+        rng: np.random.Generator | None = None,
     ):
-        self.lives = _lives(ds)
+        own = _lives(ds)
+        self.lives, self.paces = list(own), [1] * len(own)
+        for k in paces:
+            for idx in own:
+                first = int(rng.integers(k)) if rng is not None else 0
+                if len(idx) > first:
+                    self.lives.append(idx[first::k])
+                    self.paces.append(k)
         self.z = ((inputs - mean) / std).astype(np.float32)
         self.ds = ds
-        self.log_rul = np.log(np.maximum(ds.rul_s, RUL_FLOOR_S)).astype(np.float32)
-        self.rul_weight = (
-            np.ones_like(self.log_rul)
-            if band_weights is None
-            else band_weights[np.digitize(ds.rul_s, RUL_BALANCE_EDGES_S)].astype(np.float32)
-        )
+        self.band_weights = band_weights
+
+    def _rul_s(self, idx: np.ndarray, pace: int) -> np.ndarray:
+        """The RUL labels of a life's periods at ``pace``: a ``pace``-th, the cap kept."""
+        rul = self.ds.rul_s[idx]
+        return rul if pace == 1 else np.where(rul >= RUL_CAP_S, rul, rul / pace)
 
     def batch(self, which: list[int]) -> tuple[torch.Tensor, ...]:
         lives = [self.lives[i] for i in which]
+        paces = [self.paces[i] for i in which]
         n = max(len(idx) for idx in lives)
         b, s, c = len(lives), self.z.shape[1], self.z.shape[2]
         x = np.zeros((b, n, s, c), np.float32)
@@ -124,11 +149,15 @@ class _Batches:
         rul_weight = np.zeros((b, n, 4), np.float32)
         ob = np.zeros((b, n, 4), np.float32)
         mask = np.zeros((b, n), bool)
-        for k, idx in enumerate(lives):
+        for k, (idx, pace) in enumerate(zip(lives, paces, strict=True)):
             m = len(idx)
+            rul = self._rul_s(idx, pace)
             x[k, :m], speed[k, :m] = self.z[idx], self.ds.speed[idx]
-            wear[k, :m], log_rul[k, :m] = self.ds.wear[idx], self.log_rul[idx]
-            rul_weight[k, :m] = self.rul_weight[idx]
+            wear[k, :m], log_rul[k, :m] = self.ds.wear[idx], np.log(np.maximum(rul, RUL_FLOOR_S))
+            if self.band_weights is None:
+                rul_weight[k, :m] = 1.0
+            else:
+                rul_weight[k, :m] = self.band_weights[np.digitize(rul, RUL_BALANCE_EDGES_S)]
             ob[k, :m], mask[k, :m] = self.ds.obstruction[idx], True
         arrays = (x, speed, wear, log_rul, ob, mask, rul_weight)
         return tuple(torch.from_numpy(a) for a in arrays)
@@ -190,7 +219,7 @@ def fit_health(
     # the rate falls along a cosine to a tenth over the epochs: late epochs settle
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, hp.epochs, hp.learning_rate / 10)
     band_weights = rul_band_weights(train) if hp.rul_balance else None
-    tr = _Batches(train, train_inputs, mean, std, band_weights)
+    tr = _Batches(train, train_inputs, mean, std, band_weights, hp.pace_augment, rng)
     va = _Batches(validation, val_inputs, mean, std, band_weights)
     if not tr.lives or not va.lives:
         raise ValueError("training and validation data sets must each hold at least one life")
