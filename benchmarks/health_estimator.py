@@ -175,6 +175,12 @@ def main() -> int:
     args = parser.parse_args()
     if args.estimator and args.ensemble_seeds != 1:
         parser.error("--ensemble-seeds applies to the tuned estimator, not to --estimator files")
+    from predictors.tuning.settings import check_ensemble_size
+
+    try:  # before anything is recorded
+        check_ensemble_size(args.ensemble_seeds)
+    except ValueError as err:
+        parser.error(f"--ensemble-seeds: {err}")
 
     import torch
 

@@ -177,6 +177,10 @@ class HealthEstimator:
         self._numpy = NumpyHealthStep(self.members) if spec.config.inner == "pool" else None
         self._mean = np.asarray(spec.mean, np.float32)
         self._inv_std = (1.0 / np.asarray(spec.std, np.float32)).astype(np.float32)
+        with torch.no_grad():  # a stop's estimate: the zero outer state's, fixed by the weights
+            h = torch.zeros(spec.config.outer_hidden)
+            per_member = [_estimate(m.head_outputs(h)) for m in self.members]
+        self._fresh = mean_of_members(_stack_members(per_member))
 
     def scale(self, x: np.ndarray) -> np.ndarray:
         """Filtered samples (..., channels) in the network's units."""
@@ -187,11 +191,6 @@ class HealthEstimator:
         self-calibration's references."""
         k = self.spec.reference_steps
         return (None, None if k is None else ReferenceLevels(k))
-
-    def _fresh(self) -> dict[str, np.ndarray]:
-        """The members' estimates from the zero outer state (member axis first)."""
-        h = torch.zeros(self.spec.config.outer_hidden)
-        return _stack_members([_estimate(m.head_outputs(h)) for m in self.members])
 
     @torch.no_grad()
     def step(
@@ -205,14 +204,11 @@ class HealthEstimator:
         start of the next life."""
         rnn_state, levels = self.init_state() if state is None else state
         inputs = period_inputs(x, float(speed), bool(stop), levels)
+        if stop:
+            return HealthEstimate(**{k: v.copy() for k, v in self._fresh.items()}), (None, levels)
         if self._numpy is not None:  # the pooled encoder: numpy, a fraction of torch's cost
-            if stop:
-                fresh = self._numpy.head(np.zeros(self.spec.config.outer_hidden, np.float32))
-                return HealthEstimate(**mean_of_members(fresh)), (None, levels)
             out, rnn_state = self._numpy.step(self.scale(inputs), float(speed), rnn_state)
             return HealthEstimate(**mean_of_members(out)), (rnn_state, levels)
-        if stop:
-            return HealthEstimate(**mean_of_members(self._fresh())), (None, levels)
         z = torch.from_numpy(self.scale(inputs))[None]
         s = torch.tensor([float(speed)])
         states = rnn_state or (None,) * len(self.members)

@@ -77,8 +77,7 @@ class NumpyHealthStep:
         return np.tanh(gi + gh + self.b)[:, None].astype(np.float32)
 
     def head(self, h: np.ndarray) -> dict[str, np.ndarray]:
-        """The members' estimates of outer states ``h`` (M, H) (or (H,), the same for all)."""
-        h = np.broadcast_to(h, (self.n_members, self.hidden))
+        """The members' estimates of their outer states ``h`` (M, H)."""
         a = np.where(h >= 0.0, h, self.a_out[:, 0] * h)
         y = np.einsum("mh,mho->mo", a, self.w_head) + self.b_head
         y = y.reshape(self.n_members, N_JOINTS, OUTPUTS_PER_JOINT)
